@@ -1,0 +1,267 @@
+"""One DEM run's configuration: read from TOML, validated, with derived quantities.
+
+Every number of the LIGGGHTS input comes from here; the input deck is rendered from it
+(input_deck.py), so a run is repeatable from the configuration file alone.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .geometry import DeckSpec, SlotPattern, slot_pattern
+
+__all__ = ["ConfigError", "SizeClass", "DemConfig", "load_config"]
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing or outside what the pipeline can use."""
+
+
+def _get(table: dict, key: str, where: str, kind=float, positive: bool = False,
+         allow_zero: bool = False):
+    if key not in table:
+        raise ConfigError(f"[{where}] is missing '{key}'")
+    value = table[key]
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected a finite number")
+        if positive and not (value > 0 or (allow_zero and value == 0)):
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected a "
+                              f"{'non-negative' if allow_zero else 'positive'} number")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected an integer")
+        if positive and value <= 0:
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected a positive integer")
+    elif kind is str:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"[{where}] {key} = {value!r}; expected a non-empty string")
+    return value
+
+
+@dataclass(frozen=True)
+class SizeClass:
+    diameter_m: float
+    mass_fraction: float  # of the paper's full feed
+
+
+@dataclass(frozen=True)
+class DemConfig:
+    name: str
+    source_path: str
+    raw: dict = field(repr=False)
+    # run
+    steps_per_period: int
+    simulated_time_s: float
+    force_output_every_steps: int
+    dump_interval_s: float
+    restart_interval_s: float
+    thermo_every_steps: int
+    neighbor_skin_m: float
+    seed: int
+    # geometry
+    width_m: float
+    module_length_m: float
+    n_modules: int
+    slope_rad: float
+    deck_thickness_m: float
+    upper: DeckSpec
+    lower: DeckSpec
+    chute_y_m: float
+    feed_x_m: tuple[float, float]
+    band_above_upper_m: float
+    # materials
+    density_kg_m3: float
+    wall_density_kg_m3: float
+    youngs_particle_pa: float
+    youngs_wall_pa: float
+    poisson: float
+    restitution_pp: float
+    restitution_pw: float
+    friction_pp: float
+    friction_pw: float
+    rolling_friction: float
+    gravity_m_s2: float
+    # feed
+    size_classes_full: tuple[SizeClass, ...]
+    min_diameter_m: float
+    mass_flow_full_kg_s: float
+    # motion
+    frequency_hz: float
+    x_peak_to_peak_m: float
+    y_peak_to_peak_m: float
+    theta_peak_to_peak_rad: float
+    phase_x_rad: float
+    phase_y_rad: float
+    phase_theta_rad: float
+    cm_x_m: float
+    cm_y_m: float
+    motion_source: str
+    motion_frame: str  # "deck" (meshes at rest, inertial forces) or "moving_mesh"
+    # scale
+    dem_scale: float
+
+    # ---- derived ----
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.frequency_hz
+
+    @property
+    def dt_s(self) -> float:
+        # A whole number of steps per excitation period, so periods cut cleanly.
+        return self.period_s / self.steps_per_period
+
+    @property
+    def total_steps(self) -> int:
+        return int(round(self.simulated_time_s / self.dt_s))
+
+    @property
+    def size_classes(self) -> tuple[SizeClass, ...]:
+        return tuple(c for c in self.size_classes_full if c.diameter_m >= self.min_diameter_m)
+
+    @property
+    def kept_mass_fraction(self) -> float:
+        return sum(c.mass_fraction for c in self.size_classes)
+
+    @property
+    def mass_flow_kg_s(self) -> float:
+        # Dropped classes are removed from the feed, not redistributed: the classes kept
+        # arrive at the rate they have in the paper's feed.
+        return self.mass_flow_full_kg_s * self.kept_mass_fraction
+
+    def particle_mass_kg(self, diameter_m: float) -> float:
+        return self.density_kg_m3 * math.pi / 6.0 * diameter_m ** 3
+
+    @property
+    def particle_rate_per_s(self) -> float:
+        return sum(self.mass_flow_full_kg_s * c.mass_fraction / self.particle_mass_kg(c.diameter_m)
+                   for c in self.size_classes)
+
+    def rayleigh_time_s(self, diameter_m: float) -> float:
+        shear = self.youngs_particle_pa / (2.0 * (1.0 + self.poisson))
+        return (math.pi * 0.5 * diameter_m * math.sqrt(self.density_kg_m3 / shear)
+                / (0.1631 * self.poisson + 0.8766))
+
+
+def _size_classes(feed: dict) -> tuple[SizeClass, ...]:
+    d = feed.get("diameters_mm")
+    pct = feed.get("mass_percent")
+    if not isinstance(d, list) or not isinstance(pct, list) or len(d) != len(pct) or not d:
+        raise ConfigError("[feed] needs lists diameters_mm and mass_percent of equal, "
+                          f"non-zero length; got {d!r} and {pct!r}")
+    total = sum(pct)
+    if abs(total - 100.0) > 1e-6:
+        raise ConfigError(f"[feed] mass_percent sums to {total}; expected 100")
+    classes = []
+    for di, pi in zip(d, pct):
+        if not (di > 0 and pi >= 0):
+            raise ConfigError(f"[feed] size class {di} mm at {pi} %: expected a positive "
+                              "diameter and a non-negative share")
+        classes.append(SizeClass(di * 1e-3, pi / 100.0))
+    return tuple(classes)
+
+
+def load_config(path: str | Path) -> DemConfig:
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path} is not valid TOML: {exc}") from None
+    for section in ("run", "geometry", "materials", "feed", "motion", "scale"):
+        if section not in raw:
+            raise ConfigError(f"{path}: section [{section}] is missing")
+    run, geo, mat, feed, mot = (raw[s] for s in ("run", "geometry", "materials", "feed",
+                                                  "motion"))
+    slope = math.radians(_get(geo, "slope_deg", "geometry", positive=True))
+    width = _get(geo, "width_m", "geometry", positive=True)
+    module = _get(geo, "module_length_m", "geometry", positive=True)
+    n_modules = _get(geo, "n_modules", "geometry", int, positive=True)
+    thickness = _get(geo, "deck_thickness_m", "geometry", positive=True)
+
+    def deck(name: str) -> DeckSpec:
+        if name not in geo:
+            raise ConfigError(f"[geometry.{name}] is missing")
+        t = geo[name]
+        where = f"geometry.{name}"
+        pattern: SlotPattern = slot_pattern(
+            _get(t, "slot_length_mm", where, positive=True) * 1e-3,
+            _get(t, "slot_width_mm", where, positive=True) * 1e-3,
+            _get(t, "open_area_percent", where, positive=True) / 100.0, module, width)
+        return DeckSpec(name, _get(t, "y_feed_m", where), slope, thickness, n_modules,
+                        pattern)
+
+    upper, lower = deck("upper"), deck("lower")
+    chute_y = _get(geo, "chute_y_m", "geometry")
+    if not lower.y_feed_m < upper.y_feed_m < chute_y:
+        raise ConfigError(f"heights lower {lower.y_feed_m} m, upper {upper.y_feed_m} m, chute "
+                          f"{chute_y} m: expected lower < upper < chute")
+    feed_x = geo.get("feed_x_m")
+    if (not isinstance(feed_x, list) or len(feed_x) != 2
+            or not 0.0 <= feed_x[0] < feed_x[1] <= upper.discharge_x_m):
+        raise ConfigError(f"[geometry] feed_x_m = {feed_x!r}; expected [start, end] in metres "
+                          f"within the deck (0 .. {upper.discharge_x_m:.3f})")
+    classes = _size_classes(feed)
+    min_d = _get(feed, "min_diameter_mm", "feed", positive=True, allow_zero=True) * 1e-3
+    if not any(c.diameter_m >= min_d for c in classes):
+        raise ConfigError(f"[feed] min_diameter_mm = {min_d * 1e3} drops every size class")
+    phases = [math.radians(_get(mot, k, "motion"))
+              for k in ("phase_x_deg", "phase_y_deg", "phase_theta_deg")]
+    cfg = DemConfig(
+        name=_get(run, "name", "run", str), source_path=str(path.resolve()), raw=raw,
+        steps_per_period=_get(run, "steps_per_period", "run", int, positive=True),
+        simulated_time_s=_get(run, "simulated_time_s", "run", positive=True),
+        force_output_every_steps=_get(run, "force_output_every_steps", "run", int,
+                                      positive=True),
+        dump_interval_s=_get(run, "dump_interval_s", "run", positive=True),
+        restart_interval_s=_get(run, "restart_interval_s", "run", positive=True),
+        thermo_every_steps=_get(run, "thermo_every_steps", "run", int, positive=True),
+        neighbor_skin_m=_get(run, "neighbor_skin_m", "run", positive=True),
+        seed=_get(run, "seed", "run", int, positive=True),
+        width_m=width, module_length_m=module, n_modules=n_modules, slope_rad=slope,
+        deck_thickness_m=thickness, upper=upper, lower=lower, chute_y_m=chute_y,
+        feed_x_m=(float(feed_x[0]), float(feed_x[1])),
+        band_above_upper_m=_get(geo, "band_above_upper_m", "geometry", positive=True),
+        density_kg_m3=_get(mat, "density_kg_m3", "materials", positive=True),
+        wall_density_kg_m3=_get(mat, "wall_density_kg_m3", "materials", positive=True),
+        youngs_particle_pa=_get(mat, "youngs_particle_pa", "materials", positive=True),
+        youngs_wall_pa=_get(mat, "youngs_wall_pa", "materials", positive=True),
+        poisson=_get(mat, "poisson", "materials", positive=True),
+        restitution_pp=_get(mat, "restitution_pp", "materials", positive=True),
+        restitution_pw=_get(mat, "restitution_pw", "materials", positive=True),
+        friction_pp=_get(mat, "friction_pp", "materials", positive=True),
+        friction_pw=_get(mat, "friction_pw", "materials", positive=True),
+        rolling_friction=_get(mat, "rolling_friction", "materials", positive=True),
+        gravity_m_s2=_get(mat, "gravity_m_s2", "materials", positive=True),
+        size_classes_full=classes, min_diameter_m=min_d,
+        mass_flow_full_kg_s=_get(feed, "mass_flow_t_per_h", "feed", positive=True) / 3.6,
+        frequency_hz=_get(mot, "frequency_hz", "motion", positive=True),
+        x_peak_to_peak_m=_get(mot, "x_peak_to_peak_mm", "motion", positive=True,
+                              allow_zero=True) * 1e-3,
+        y_peak_to_peak_m=_get(mot, "y_peak_to_peak_mm", "motion", positive=True,
+                              allow_zero=True) * 1e-3,
+        theta_peak_to_peak_rad=_get(mot, "theta_peak_to_peak_rad", "motion", positive=True,
+                                    allow_zero=True),
+        phase_x_rad=phases[0], phase_y_rad=phases[1], phase_theta_rad=phases[2],
+        cm_x_m=_get(mot, "cm_x_m", "motion"), cm_y_m=_get(mot, "cm_y_m", "motion"),
+        motion_source=_get(mot, "source", "motion", str),
+        motion_frame=_get(mot, "frame", "motion", str),
+        dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
+    )
+    if cfg.motion_frame not in ("deck", "moving_mesh"):
+        raise ConfigError(f"[motion] frame = {cfg.motion_frame!r}; expected 'deck' or "
+                          "'moving_mesh'")
+    for name in ("poisson",):
+        if not 0 < cfg.poisson < 0.5:
+            raise ConfigError(f"[materials] poisson = {cfg.poisson}; expected 0 < nu < 0.5")
+    for name in ("restitution_pp", "restitution_pw"):
+        if not 0 < getattr(cfg, name) <= 1:
+            raise ConfigError(f"[materials] {name} = {getattr(cfg, name)}; expected (0, 1]")
+    return cfg

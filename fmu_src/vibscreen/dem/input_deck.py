@@ -1,0 +1,309 @@
+"""Render the LIGGGHTS input deck and the STL meshes of one run from its configuration.
+
+The run folder gets: meshes/*.stl, in.liggghts (fresh start) or in.resume.<k> (continuing
+from a restart file), and run_info.json with everything post-processing needs to know
+about the frames, the motion and the outlets.
+
+Deck motion: the meshes move (fix move/mesh viblin + vibrot). LIGGGHTS evaluates
+    u(t) = C cos(Omega t + phase)
+(doc of fix move/mesh, Eqs/viblin.tex), so Table 2 is applied in that convention:
+x_dem(t) = X0/2 cos(Omega t + phi_x), y_dem(t) = Y0/2 cos(Omega t + phi_y) and the
+rotation about z (counter-clockwise in the DEM frame) Theta0/2 cos(Omega t + phi_theta)
+about the screen's cm, which moves with the translation (the rotation fix comes second, so
+its origin is carried by the translations).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from string import Template
+
+from . import geometry as g
+from .config import DemConfig
+
+__all__ = ["render_run", "outlet_layout", "RUN_INFO_VERSION"]
+
+RUN_INFO_VERSION = 1
+MESH_NAMES = ("upper", "lower", "walls")  # the meshes bolted to the screen; forces summed
+
+_HEADER = Template("""\
+# LIGGGHTS input rendered by vibscreen.dem.input_deck from $config_path
+# configuration: $name   (do not edit: re-render from the configuration instead)
+atom_style      granular
+atom_modify     map array
+boundary        f f f
+newton          off
+communicate     single vel yes
+units           si
+soft_particles  yes
+""")
+
+_CREATE = Template("""\
+region          domain block $xlo $xhi $ylo $yhi $zlo $zhi units box
+create_box      2 domain
+""")
+
+_RESTART = Template("""\
+read_restart    $restart_file
+newton          off
+""")
+
+_BODY = Template("""\
+neighbor        $skin bin
+neigh_modify    delay 0
+
+fix m1 all property/global youngsModulus peratomtype $E_p $E_w
+fix m2 all property/global poissonsRatio peratomtype $nu $nu
+fix m3 all property/global coefficientRestitution peratomtypepair 2 $e_pp $e_pw $e_pw $e_pw
+fix m4 all property/global coefficientFriction peratomtypepair 2 $mu_pp $mu_pw $mu_pw $mu_pw
+fix m5 all property/global coefficientRollingFriction peratomtypepair 2 $mur $mur $mur $mur
+
+pair_style gran model hertz tangential history rolling_friction cdt
+pair_coeff * *
+timestep        $dt
+
+$gravity
+
+# screen meshes; torque reference = the empty screen's cm (moves with the mesh)
+fix upper all mesh/surface/stress file meshes/upper.stl type 2 reference_point $cmx $cmy 0.0
+fix lower all mesh/surface/stress file meshes/lower.stl type 2 reference_point $cmx $cmy 0.0
+fix walls all mesh/surface/stress file meshes/walls.stl type 2 reference_point $cmx $cmy 0.0
+fix screen all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 3 meshes upper lower walls
+
+$movers
+# outlets: transparent planes; particles crossing them are logged and deleted
+fix out_upper all mesh/surface/planar file meshes/out_upper.stl type 2
+fix out_lower all mesh/surface/planar file meshes/out_lower.stl type 2
+fix out_under all mesh/surface/planar file meshes/out_under.stl type 2
+fix flow_upper all massflow/mesh mesh out_upper vec_side 1.0 0.0 0.0 count once file $seg_dir/out_upper.txt screen no delete_atoms yes
+fix flow_lower all massflow/mesh mesh out_lower vec_side 1.0 0.0 0.0 count once file $seg_dir/out_lower.txt screen no delete_atoms yes
+fix flow_under all massflow/mesh mesh out_under vec_side 0.0 -1.0 0.0 count once file $seg_dir/out_under.txt screen no delete_atoms yes
+
+# feed
+fix pts1 all particletemplate/sphere 15485863 atom_type 1 density constant $rho radius constant $r1
+$templates
+fix pdd all particledistribution/discrete/massbased $seed_dist $n_classes $dist_pairs
+fix inface all mesh/surface/planar file meshes/inlet.stl type 2
+fix ins all insert/stream seed $seed_ins distributiontemplate pdd mass $feed_mass massrate $massrate overlapcheck yes all_in yes vel constant 0.0 $feed_vy 0.0 insertion_face inface extrude_length $extrude
+
+fix integr all nve/sphere
+
+# ore "on the decks": between the lower deck's underside and a band above the upper deck
+variable ondeck atom "(x>=0.0)*(x<=$xd)*(y>($yl0-$tan_b*x-$below))*(y<($yu0-$tan_b*x+$band))"
+variable mdeck atom "mass*v_ondeck"
+compute mdeck all reduce sum v_mdeck
+variable nall equal atoms
+
+# forces: every step sampled, averaged over each output interval (no aliasing)
+fix forces all ave/time 1 $nout $nout f_upper[1] f_upper[2] f_upper[6] f_lower[1] f_lower[2] f_lower[6] f_walls[1] f_walls[2] f_walls[6] f_upper[7] f_upper[8] file $seg_dir/forces.txt
+fix masses all ave/time $nout 1 $nout c_mdeck v_nall file $seg_dir/mass.txt
+
+dump parts all custom $dump_every $seg_dir/dump.*.txt id type x y z vx vy vz radius mass
+dump_modify parts pad 10
+
+restart         $restart_every restart/a.restart restart/b.restart
+thermo_style    custom step atoms ke cpu
+thermo          $thermo
+thermo_modify   lost ignore norm no
+run             $total_steps upto
+write_restart   restart/final.restart
+""")
+
+
+def _deck_frame_lines(cfg: DemConfig) -> str:
+    """Gravity plus the frame's inertial forces, for meshes at rest in the deck frame.
+
+    In the frame of the screen (translation a_C(t) of its cm, rotation theta(t) about it)
+    a particle feels g rotated by -theta, -a_C and the Euler term -theta'' k x (r - C).
+    Left out: rotating a_C by theta (|theta a_C| < 4e-3 m/s2), the centrifugal term
+    (theta'^2 |r - C| < 3e-4 m/s2) and Coriolis (2 theta' |v| < 1e-2 m/s2 at 0.5 m/s);
+    together below 0.1 % of g.
+    """
+    om = 2.0 * math.pi * cfg.frequency_hz
+    ax, ay, at = (0.5 * cfg.x_peak_to_peak_m, 0.5 * cfg.y_peak_to_peak_m,
+                  0.5 * cfg.theta_peak_to_peak_rad)
+    return "\n".join([
+        f"variable tsim equal step*{cfg.dt_s:.15g}",
+        f"variable theta equal {at:.9g}*cos({om:.15g}*v_tsim+{cfg.phase_theta_rad:.12g})",
+        # accelerations of the cm and the angular acceleration: d2/dt2 of C cos(Om t + ph)
+        f"variable acx equal {-om * om * ax:.12g}*cos({om:.15g}*v_tsim+{cfg.phase_x_rad:.12g})",
+        f"variable acy equal {-om * om * ay:.12g}*cos({om:.15g}*v_tsim+{cfg.phase_y_rad:.12g})",
+        f"variable alph equal {-om * om:.12g}*v_theta",
+        f"variable gx equal {-cfg.gravity_m_s2:.9g}*sin(v_theta)-v_acx",
+        f"variable gy equal {-cfg.gravity_m_s2:.9g}*cos(v_theta)-v_acy",
+        f"variable bfx atom mass*(v_gx+v_alph*(y-{cfg.cm_y_m:.9g}))",
+        f"variable bfy atom mass*(v_gy-v_alph*(x-{cfg.cm_x_m:.9g}))",
+        "fix frame all addforce v_bfx v_bfy 0.0",
+    ]) + "\n"
+
+
+def _mover_lines(cfg: DemConfig) -> str:
+    om_period = cfg.period_s
+    lines = []
+    for mesh in MESH_NAMES:
+        # translations first, then the rotation whose origin rides along with them
+        lines.append(f"fix mvx_{mesh} all move/mesh mesh {mesh} viblin axis 1.0 0.0 0.0 order 1 "
+                     f"amplitude {0.5 * cfg.x_peak_to_peak_m:.9g} phase {cfg.phase_x_rad:.12g} "
+                     f"period {om_period:.12g}")
+        lines.append(f"fix mvy_{mesh} all move/mesh mesh {mesh} viblin axis 0.0 1.0 0.0 order 1 "
+                     f"amplitude {0.5 * cfg.y_peak_to_peak_m:.9g} phase {cfg.phase_y_rad:.12g} "
+                     f"period {om_period:.12g}")
+        lines.append(f"fix mvt_{mesh} all move/mesh mesh {mesh} vibrot origin {cfg.cm_x_m:.9g} "
+                     f"{cfg.cm_y_m:.9g} 0.0 axis 0.0 0.0 1.0 order 1 amplitude "
+                     f"{0.5 * cfg.theta_peak_to_peak_rad:.9g} phase {cfg.phase_theta_rad:.12g} "
+                     f"period {om_period:.12g}")
+    return "\n".join(lines) + "\n"
+
+
+def outlet_layout(cfg: DemConfig) -> dict:
+    """Where the outlets and the box are (DEM frame, metres)."""
+    xd = cfg.upper.discharge_x_m
+    low_end = g.deck_top_height_m(cfg.lower.y_feed_m, cfg.slope_rad, xd)
+    up_end = g.deck_top_height_m(cfg.upper.y_feed_m, cfg.slope_rad, xd)
+    split_y = 0.5 * (low_end + up_end - cfg.deck_thickness_m)
+    under_y = low_end - cfg.deck_thickness_m - 0.08
+    x_out = xd + 0.04
+    return dict(
+        x_outlet_m=x_out, split_y_m=split_y, under_y_m=under_y,
+        box=dict(xlo=-0.05, xhi=x_out + 0.12, ylo=under_y - 0.10, yhi=cfg.chute_y_m + 0.35,
+                 zlo=0.0, zhi=cfg.width_m),
+        top_y_m=cfg.chute_y_m + 0.3,
+    )
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    lay = outlet_layout(cfg)
+    w = cfg.width_m
+    xd = cfg.upper.discharge_x_m
+    y_bottom = lay["under_y_m"] + 0.02
+    y_top = lay["top_y_m"]
+    panel = cfg.module_length_m
+    upper = g.deck_triangles(cfg.upper)
+    lower = g.deck_triangles(cfg.lower)
+    walls = (g.wall_triangles(0.0, xd, y_bottom, y_top, 0.0, panel)
+             + g.wall_triangles(0.0, xd, y_bottom, y_top, w, panel)
+             + g.back_wall_triangles(0.0, y_bottom, y_top, w, panel))
+    x_out = lay["x_outlet_m"]
+    e = 1e-4  # keep outlet planes strictly inside the box
+    out_upper = g.rectangle_triangles((x_out, lay["split_y_m"], e), (x_out, y_top, e),
+                                      (x_out, y_top, w - e), (x_out, lay["split_y_m"], w - e))
+    out_lower = g.rectangle_triangles((x_out, lay["under_y_m"], e), (x_out, lay["split_y_m"], e),
+                                      (x_out, lay["split_y_m"], w - e),
+                                      (x_out, lay["under_y_m"], w - e))
+    yu = lay["under_y_m"]
+    out_under = g.rectangle_triangles((-0.04, yu, e), (-0.04, yu, w - e), (x_out, yu, w - e),
+                                      (x_out, yu, e))
+    x0, x1 = cfg.feed_x_m
+    yc = cfg.chute_y_m
+    # the insertion volume is the face extruded against the feed velocity (upwards)
+    inlet = g.rectangle_triangles((x0, yc, 0.01), (x1, yc, 0.01), (x1, yc, w - 0.01),
+                                  (x0, yc, w - 0.01))
+    counts = {}
+    for name, tris in (("upper", upper), ("lower", lower), ("walls", walls),
+                       ("out_upper", out_upper), ("out_lower", out_lower),
+                       ("out_under", out_under), ("inlet", inlet)):
+        g.write_ascii_stl(str(mesh_dir / f"{name}.stl"), name, tris)
+        counts[name] = len(tris)
+    return counts
+
+
+def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
+                 feed_mass_kg: float) -> str:
+    lay = outlet_layout(cfg)
+    box = lay["box"]
+    classes = cfg.size_classes
+    kept = cfg.kept_mass_fraction
+    templates = []
+    pairs = []
+    for k, c in enumerate(classes, start=1):
+        if k > 1:
+            templates.append(f"fix pts{k} all particletemplate/sphere {_PRIMES[k]} atom_type 1 "
+                             f"density constant {cfg.density_kg_m3:.9g} radius constant "
+                             f"{0.5 * c.diameter_m:.9g}")
+        pairs.append(f"pts{k} {c.mass_fraction / kept:.9f}")
+    # the weights must sum to 1 exactly in LIGGGHTS' check; put the rounding on the last
+    weights = [round(c.mass_fraction / kept, 9) for c in classes]
+    weights[-1] = round(1.0 - sum(weights[:-1]), 9)
+    pairs = [f"pts{k} {wk:.9f}" for k, wk in enumerate(weights, start=1)]
+    max_d = max(c.diameter_m for c in classes)
+    header = _HEADER.substitute(config_path=cfg.source_path, name=cfg.name)
+    if restart_file is None:
+        start = _CREATE.substitute(**{k: f"{v:.9g}" for k, v in box.items()})
+    else:
+        start = _RESTART.substitute(restart_file=restart_file)
+    dump_every = max(1, int(round(cfg.dump_interval_s / cfg.dt_s)))
+    restart_every = max(1, int(round(cfg.restart_interval_s / cfg.dt_s)))
+    body = _BODY.substitute(
+        skin=f"{cfg.neighbor_skin_m:.9g}", E_p=f"{cfg.youngs_particle_pa:.9g}",
+        E_w=f"{cfg.youngs_wall_pa:.9g}", nu=f"{cfg.poisson:.9g}",
+        e_pp=f"{cfg.restitution_pp:.9g}", e_pw=f"{cfg.restitution_pw:.9g}",
+        mu_pp=f"{cfg.friction_pp:.9g}", mu_pw=f"{cfg.friction_pw:.9g}",
+        mur=f"{cfg.rolling_friction:.9g}", dt=f"{cfg.dt_s:.12g}", g=f"{cfg.gravity_m_s2:.9g}",
+        cmx=f"{cfg.cm_x_m:.9g}", cmy=f"{cfg.cm_y_m:.9g}",
+        movers=_mover_lines(cfg) if cfg.motion_frame == "moving_mesh" else "",
+        gravity=(f"fix gravi all gravity {cfg.gravity_m_s2:.9g} vector 0.0 -1.0 0.0"
+                 if cfg.motion_frame == "moving_mesh" else _deck_frame_lines(cfg)),
+        seg_dir=seg_dir, rho=f"{cfg.density_kg_m3:.9g}", r1=f"{0.5 * classes[0].diameter_m:.9g}",
+        templates="\n".join(templates), seed_dist=_PRIMES[-1],
+        n_classes=len(classes), dist_pairs=" ".join(pairs),
+        seed_ins=cfg.seed, feed_mass=f"{feed_mass_kg:.9g}", massrate=f"{cfg.mass_flow_kg_s:.9g}",
+        feed_vy="-1.0", extrude=f"{max(0.15, 2.0 * max_d):.9g}",
+        xd=f"{cfg.upper.discharge_x_m:.9g}", yl0=f"{cfg.lower.y_feed_m:.9g}",
+        yu0=f"{cfg.upper.y_feed_m:.9g}", tan_b=f"{math.tan(cfg.slope_rad):.12g}",
+        below=f"{cfg.deck_thickness_m / math.cos(cfg.slope_rad) + 0.005:.9g}",
+        band=f"{cfg.band_above_upper_m:.9g}", nout=cfg.force_output_every_steps,
+        dump_every=dump_every, restart_every=restart_every, thermo=cfg.thermo_every_steps,
+        total_steps=cfg.total_steps)
+    return header + start + body
+
+
+# primes > 10000 for LIGGGHTS' random seeds (it insists on primes)
+_PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 122949823, 141650939,
+           160481183, 179424673]
+
+
+def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | None,
+               start_time_s: float) -> tuple[Path, str]:
+    """Write meshes (first segment) and the input of one segment; return (path, sha256)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "restart").mkdir(exist_ok=True)
+    seg_dir = f"seg{segment:02d}"
+    (run_dir / seg_dir).mkdir(exist_ok=True)
+    counts = write_meshes(cfg, run_dir / "meshes")
+    remaining_s = max(cfg.simulated_time_s - start_time_s, 0.0)
+    # the feed mass covers the remaining time with a margin, so the stream never stops
+    feed_mass = cfg.mass_flow_kg_s * (remaining_s + 1.0)
+    text = render_input(cfg, seg_dir, restart_file, feed_mass)
+    name = "in.liggghts" if restart_file is None else f"in.resume.{segment:02d}"
+    path = run_dir / name
+    _atomic_write(path, text)
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    info = dict(
+        run_info_version=RUN_INFO_VERSION, config=cfg.name, config_path=cfg.source_path,
+        dt_s=cfg.dt_s, steps_per_period=cfg.steps_per_period, frequency_hz=cfg.frequency_hz,
+        force_output_every_steps=cfg.force_output_every_steps, total_steps=cfg.total_steps,
+        mesh_triangles=counts, layout=outlet_layout(cfg),
+        upper_open_area=cfg.upper.pattern.open_area_fraction,
+        lower_open_area=cfg.lower.pattern.open_area_fraction,
+        upper_slots=[cfg.upper.pattern.rows_along_flow, cfg.upper.pattern.columns_across],
+        lower_slots=[cfg.lower.pattern.rows_along_flow, cfg.lower.pattern.columns_across],
+    )
+    _atomic_write(run_dir / "run_info.json", json.dumps(info, indent=2))
+    return path, digest

@@ -1,0 +1,393 @@
+"""The Newmark family, HHT-alpha and generalised-alpha, as one stepper.
+
+All schemes are the generalised-alpha method of Chung and Hulbert (1993):
+
+    q1 = q0 + h v0 + h^2 ((1/2 - beta) a0 + beta a1)
+    v1 = v0 + h ((1 - gamma) a0 + gamma a1)
+    M a_{1-am} + f_int(q, v)_{1-af} = f(t0 + (1 - af) h)
+
+with x_{1-a} = (1 - a) x1 + a x0. Newmark is am = af = 0; HHT-alpha is am = 0. The
+unknown is a1, so central difference (beta = 0) needs no special case.
+
+The state is small and explicit: ``State(t, q, v, a)``. ``advance(state, H, load)`` takes
+ceil(H / h_max) equal substeps.
+
+- Linear model: for each step size the step is a fixed recurrence z1 = A z0 + B f with
+  z = (q, v, a); A and B are built once per step size. Many substeps are run as blocks
+  of ``BLOCK`` steps with two matrix products (a scan), so the Python cost per step is
+  small.
+- Nonlinear model: Newton on the residual with the analytic tangent, in plain floats.
+  A step converges when the residual's largest component is at most ``newton_tol_N``;
+  otherwise ``NewtonConvergenceError`` names the time, the residual and the iterations.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from .model import ScreenModel
+
+__all__ = ["Scheme", "State", "Load", "Integrator", "SimulationError",
+           "NewtonConvergenceError", "DivergenceError"]
+
+G_STANDARD = 9.81  # m/s^2, as the paper (Table 1)
+
+
+class SimulationError(RuntimeError):
+    """A step could not produce a valid state; the previous state is still valid."""
+
+
+class NewtonConvergenceError(SimulationError):
+    def __init__(self, t: float, residual_N: float, iterations: int, tol_N: float):
+        self.t, self.residual_N, self.iterations = t, residual_N, iterations
+        super().__init__(
+            f"Newton iterations did not converge in the step ending at t = {t:.9g} s: "
+            f"residual {residual_N:.3e} N (tolerance {tol_N:.3e} N) after {iterations} iterations; "
+            f"reduce h_max or check the load")
+
+
+class DivergenceError(SimulationError):
+    def __init__(self, t: float, what: str):
+        self.t = t
+        super().__init__(f"the state diverged at t = {t:.9g} s ({what}); the step was rejected")
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """Parameters of one member of the generalised-alpha family."""
+
+    name: str
+    gamma: float
+    beta: float
+    alpha_m: float = 0.0
+    alpha_f: float = 0.0
+
+    def __post_init__(self):
+        for key in ("gamma", "beta", "alpha_m", "alpha_f"):
+            val = getattr(self, key)
+            if not math.isfinite(val):
+                raise ValueError(f"{self.name}: {key} = {val!r} is invalid: expected a finite number")
+        if self.gamma < 0.0 or self.gamma > 1.0:
+            raise ValueError(f"{self.name}: gamma = {self.gamma!r} is invalid: expected 0 <= gamma <= 1")
+        if self.beta < 0.0 or self.beta > 0.5:
+            raise ValueError(f"{self.name}: beta = {self.beta!r} is invalid: expected 0 <= beta <= 1/2")
+        if not (-1.0 < self.alpha_m <= 0.5) or not (0.0 <= self.alpha_f <= 0.5):
+            raise ValueError(f"{self.name}: alpha_m = {self.alpha_m!r}, alpha_f = {self.alpha_f!r} are "
+                             "invalid: expected -1 < alpha_m <= 1/2 and 0 <= alpha_f <= 1/2")
+
+    @classmethod
+    def newmark(cls, gamma: float = 0.5, beta: float = 0.25) -> "Scheme":
+        return cls(f"Newmark(gamma={gamma:g}, beta={beta:g})", gamma, beta)
+
+    @classmethod
+    def average_acceleration(cls) -> "Scheme":
+        """Trapezoidal rule: second order, unconditionally stable, no numerical damping."""
+        return cls("average acceleration", 0.5, 0.25)
+
+    @classmethod
+    def linear_acceleration(cls) -> "Scheme":
+        """Second order, stable for omega h <= 2 sqrt(3)."""
+        return cls("linear acceleration", 0.5, 1.0 / 6.0)
+
+    @classmethod
+    def central_difference(cls) -> "Scheme":
+        """Explicit for a diagonal mass matrix and no damping; stable for omega h <= 2."""
+        return cls("central difference", 0.5, 0.0)
+
+    @classmethod
+    def hht(cls, rho_inf: float) -> "Scheme":
+        """HHT-alpha with spectral radius rho_inf at infinite omega h (1/2 <= rho_inf <= 1)."""
+        if not (0.5 <= rho_inf <= 1.0):
+            raise ValueError(f"HHT-alpha: rho_inf = {rho_inf!r} is invalid: expected 1/2 <= rho_inf <= 1")
+        af = (1.0 - rho_inf) / (1.0 + rho_inf)
+        return cls(f"HHT-alpha(rho_inf={rho_inf:g})", 0.5 + af, 0.25 * (1.0 + af) ** 2, 0.0, af)
+
+    @classmethod
+    def generalized_alpha(cls, rho_inf: float) -> "Scheme":
+        """Chung-Hulbert generalised-alpha with spectral radius rho_inf (0 <= rho_inf <= 1)."""
+        if not (0.0 <= rho_inf <= 1.0):
+            raise ValueError(f"generalised-alpha: rho_inf = {rho_inf!r} is invalid: expected 0 <= rho_inf <= 1")
+        am = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+        af = rho_inf / (rho_inf + 1.0)
+        return cls(f"generalised-alpha(rho_inf={rho_inf:g})", 0.5 - am + af,
+                   0.25 * (1.0 - am + af) ** 2, am, af)
+
+
+@dataclass(frozen=True)
+class State:
+    """Time (s), displacement q, velocity v and acceleration a (each (3,) in SI)."""
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def as_vector(self) -> np.ndarray:
+        return np.concatenate((self.q, self.v, self.a))
+
+    @classmethod
+    def from_vector(cls, t: float, z) -> "State":
+        z = np.array(z, dtype=float)
+        return cls(float(t), z[0:3], z[3:6], z[6:9])
+
+
+class Load:
+    """The time-dependent load: exciter force amplitude F(t) and any other force.
+
+    ``exciter_force(t)`` gives F(t) in N for an array of times; it acts along the
+    exciter direction (which turns with the body in the nonlinear model).
+    ``extra_force(t)`` gives (N, 3) generalised forces (N, N, N m) in the model frame:
+    the ore's force in Case 2 and any external input. Either may be None.
+    """
+
+    def __init__(self, exciter_force: Optional[Callable] = None,
+                 extra_force: Optional[Callable] = None):
+        self.exciter_force = exciter_force
+        self.extra_force = extra_force
+
+    def exciter(self, t: np.ndarray) -> np.ndarray:
+        if self.exciter_force is None:
+            return np.zeros_like(t)
+        return np.asarray(self.exciter_force(t), dtype=float)
+
+    def extra(self, t: np.ndarray) -> np.ndarray:
+        if self.extra_force is None:
+            return np.zeros((t.size, 3))
+        return np.asarray(self.extra_force(t), dtype=float).reshape(t.size, 3)
+
+
+def substep_count(H: float, h_max: float) -> int:
+    """ceil(H / h_max), forgiving the last bits of round-off in H / h_max."""
+    ratio = H / h_max
+    n = math.ceil(ratio)
+    if n > 1 and n - ratio > 1.0 - 1e-9:
+        n -= 1
+    return max(n, 1)
+
+
+class Integrator:
+    """Steps the screen model with one scheme; no state of its own besides caches."""
+
+    BLOCK = 32
+
+    def __init__(self, model: ScreenModel, scheme: Scheme, h_max: float, *,
+                 nonlinear: bool = False, newton_tol_N: Optional[float] = None,
+                 newton_max_iter: int = 25):
+        if not (math.isfinite(h_max) and h_max > 0):
+            raise ValueError(f"h_max = {h_max!r} is invalid: expected a step > 0 s")
+        if newton_max_iter < 1:
+            raise ValueError(f"newton_max_iter = {newton_max_iter!r} is invalid: expected >= 1")
+        self.model = model
+        self.scheme = scheme
+        self.h_max = float(h_max)
+        self.nonlinear = bool(nonlinear)
+        p = model.params
+        # A relative tolerance of 1e-10 on the largest forces in play: the exciter and
+        # the weight of the body. Round-off in the residual is around 1e-9 N.
+        self.newton_tol_N = (1e-10 * (p.F + p.M * G_STANDARD) if newton_tol_N is None
+                             else float(newton_tol_N))
+        if not (math.isfinite(self.newton_tol_N) and self.newton_tol_N > 0):
+            raise ValueError(f"newton_tol_N = {newton_tol_N!r} is invalid: expected > 0 N")
+        self.newton_max_iter = int(newton_max_iter)
+        self._linear_cache: dict[float, tuple] = {}
+        self.newton_iterations = 0   # total iterations, for benchmarks
+
+    # ------------------------------------------------------------------ set-up
+    def initial_state(self, t0: float, q0, v0, load: Load) -> State:
+        """State at t0 with the acceleration that satisfies equilibrium there."""
+        q0 = np.array(q0, dtype=float).reshape(3)
+        v0 = np.array(v0, dtype=float).reshape(3)
+        t = np.array([float(t0)])
+        F_t = float(load.exciter(t)[0])
+        extra = load.extra(t)[0]
+        if self.nonlinear:
+            f_int, _, _ = self.model.internal_force(q0, v0)
+            f_ext = np.array(self.model.exciter_load(q0[2], F_t)) + extra
+            rhs = f_ext - np.array(f_int)
+        else:
+            rhs = F_t * self.model.force_direction + extra - self.model.C @ v0 - self.model.K @ q0
+        a0 = rhs / np.array(self.model.mass_diagonal)
+        return State(float(t0), q0, v0, a0)
+
+    def step_times(self, t0: float, H: float) -> tuple[float, np.ndarray]:
+        """Substep size h and the times t0 + (k + 1 - alpha_f) h at which loads act."""
+        n = substep_count(H, self.h_max)
+        h = H / n
+        k = np.arange(1, n + 1, dtype=float)
+        return h, t0 + (k - self.scheme.alpha_f) * h
+
+    # ------------------------------------------------------------------ stepping
+    def advance(self, state: State, H: float, load: Load, *, record: bool = False):
+        """Advance by H with ceil(H / h_max) equal substeps.
+
+        Returns the new State; with ``record`` also (times (n,), states (n, 9)) of every
+        substep end. Raises SimulationError (the given state stays valid) on failure.
+        """
+        if not (math.isfinite(H) and H > 0):
+            raise ValueError(f"step H = {H!r} is invalid: expected a finite step > 0 s")
+        h, t_load = self.step_times(state.t, H)
+        F_t = load.exciter(t_load)
+        extra = load.extra(t_load)
+        if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
+            raise SimulationError(f"the load is not finite in the step from t = {state.t:.9g} s")
+        if self.nonlinear:
+            Z = self._run_nonlinear(state, h, F_t, extra, t_load, record)
+        else:
+            forces = F_t[:, None] * self.model.force_direction + extra
+            Z = self._run_linear(state.as_vector(), h, forces, record)
+        z_end = Z[-1]
+        if not np.all(np.isfinite(z_end)) or np.max(np.abs(z_end[:3])) > 1e3:
+            raise DivergenceError(state.t + H, "non-finite or beyond 1 km / 1000 rad")
+        new_state = State.from_vector(state.t + H, z_end)
+        if record:
+            times = state.t + h * np.arange(1, Z.shape[0] + 1)
+            return new_state, (times, Z)
+        return new_state
+
+    # ------------------------------------------------------------------ linear
+    def linear_recurrence(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """A (9x9) and B (9x3) with z1 = A z0 + B f(t0 + (1 - alpha_f) h)."""
+        return self._linear_operators(h)[:2]
+
+    def _linear_operators(self, h: float):
+        ops = self._linear_cache.get(h)
+        if ops is None:
+            ops = self._build_linear_operators(h)
+            if len(self._linear_cache) > 16:
+                self._linear_cache.clear()
+            self._linear_cache[h] = ops
+        return ops
+
+    def _build_linear_operators(self, h: float):
+        s = self.scheme
+        M, C, K = self.model.M, self.model.C, self.model.K
+        am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
+        S = (1 - am) * M + (1 - af) * g * h * C + (1 - af) * b * h * h * K
+        S_inv = np.linalg.inv(S)
+        I3 = np.eye(3)
+        # a1 = S^-1 (f - am M a0 - C (v0 + (1-af) h (1-g) a0) - K (q0 + (1-af)(h v0 + h^2 (1/2-b) a0)))
+        Aa = -S_inv @ np.hstack((K, C + (1 - af) * h * K,
+                                 am * M + (1 - af) * h * (1 - g) * C + (1 - af) * h * h * (0.5 - b) * K))
+        Ba = S_inv
+        Aq = np.hstack((I3, h * I3, h * h * (0.5 - b) * I3)) + h * h * b * Aa
+        Av = np.hstack((np.zeros((3, 3)), I3, h * (1 - g) * I3)) + h * g * Aa
+        A = np.vstack((Aq, Av, Aa))
+        B = np.vstack((h * h * b * Ba, h * g * Ba, Ba))
+        m = self.BLOCK
+        powers = [np.eye(9)]
+        for _ in range(m):
+            powers.append(A @ powers[-1])
+        P = np.stack(powers[1:])                        # (m, 9, 9): A^1 .. A^m
+        T = np.zeros((m, 9, m, 3))                      # T[i, :, j, :] = A^(i-j) B
+        for i in range(m):
+            for j in range(i + 1):
+                T[i, :, j, :] = powers[i - j] @ B
+        return A, B, P, T.reshape(9 * m, 3 * m)
+
+    def _run_linear(self, z0: np.ndarray, h: float, forces: np.ndarray, record: bool):
+        A, B, P, T = self._linear_operators(h)
+        n = forces.shape[0]
+        m = self.BLOCK
+        if n < 4:
+            Z = np.empty((n, 9))
+            z = z0
+            for k in range(n):
+                z = A @ z + B @ forces[k]
+                Z[k] = z
+            return Z
+        nb = -(-n // m)
+        U = np.zeros((nb * m, 3))
+        U[:n] = forces
+        Y = (U.reshape(nb, 3 * m) @ T.T).reshape(nb, m, 9)   # forced part of each block
+        Am = P[-1]
+        starts = np.empty((nb, 9))
+        z = z0
+        for k in range(nb):
+            starts[k] = z
+            z = Am @ z + Y[k, -1]
+        if not record:
+            last = n - (nb - 1) * m - 1
+            return (P[last] @ starts[-1] + Y[-1, last])[None, :]
+        Z = Y + np.einsum("mij,bj->bmi", P, starts)
+        return Z.reshape(nb * m, 9)[:n]
+
+    # ------------------------------------------------------------------ nonlinear
+    def _run_nonlinear(self, state: State, h: float, F_t: np.ndarray, extra: np.ndarray,
+                       t_load: np.ndarray, record: bool):
+        s = self.scheme
+        am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
+        model = self.model
+        m0, m1, m2 = model.mass_diagonal
+        internal_force = model.internal_force
+        exciter_load = model.exciter_load
+        exciter_tangent = model.exciter_tangent
+        tol = self.newton_tol_N
+        max_iter = self.newton_max_iter
+        hb, hg = h * h * b, h * g
+        cm, cf = 1.0 - am, 1.0 - af
+        q = [float(x) for x in state.q]
+        v = [float(x) for x in state.v]
+        a = [float(x) for x in state.a]
+        f0, _, _ = internal_force(q, v)
+        n = F_t.shape[0]
+        Z = np.empty((n if record else 1, 9))
+        Ftl = F_t.tolist()
+        exl = extra.tolist()
+        iterations = 0
+        for k in range(n):
+            Fk = Ftl[k]
+            ex = exl[k]
+            qp = [q[i] + h * v[i] + h * h * (0.5 - b) * a[i] for i in range(3)]
+            vp = [v[i] + h * (1.0 - g) * a[i] for i in range(3)]
+            a1 = list(a)
+            for it in range(1, max_iter + 1):
+                q1 = [qp[i] + hb * a1[i] for i in range(3)]
+                v1 = [vp[i] + hg * a1[i] for i in range(3)]
+                f1, Kt, Ct = internal_force(q1, v1)
+                th_m = cf * q1[2] + af * q[2]
+                e0, e1, e2 = exciter_load(th_m, Fk)
+                r0 = cm * m0 * a1[0] + am * m0 * a[0] + cf * f1[0] + af * f0[0] - e0 - ex[0]
+                r1 = cm * m1 * a1[1] + am * m1 * a[1] + cf * f1[1] + af * f0[1] - e1 - ex[1]
+                r2 = cm * m2 * a1[2] + am * m2 * a[2] + cf * f1[2] + af * f0[2] - e2 - ex[2]
+                res = max(abs(r0), abs(r1), abs(r2))
+                if res <= tol:
+                    break
+                if not math.isfinite(res):
+                    raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
+                dex, dey = exciter_tangent(th_m, Fk)
+                J = [[cm * (m0 if i == j == 0 else m1 if i == j == 1 else m2 if i == j == 2 else 0.0)
+                      + cf * (hb * Kt[i][j] + hg * Ct[i][j]) for j in range(3)] for i in range(3)]
+                J[0][2] -= cf * hb * dex
+                J[1][2] -= cf * hb * dey
+                d0, d1, d2 = _solve3(J, -r0, -r1, -r2)
+                a1[0] += d0
+                a1[1] += d1
+                a1[2] += d2
+            else:
+                raise NewtonConvergenceError(state.t + (k + 1) * h, res, max_iter, tol)
+            iterations += it
+            q, v, a, f0 = q1, v1, a1, f1
+            if record:
+                Z[k, 0:3] = q
+                Z[k, 3:6] = v
+                Z[k, 6:9] = a
+        self.newton_iterations += iterations
+        if not record:
+            Z[0, 0:3], Z[0, 3:6], Z[0, 6:9] = q, v, a
+        return Z
+
+
+def _solve3(J, b0, b1, b2):
+    """Solve a 3x3 system by Cramer's rule (the tangent is well conditioned here)."""
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = J
+    c00 = j11 * j22 - j12 * j21
+    c01 = j12 * j20 - j10 * j22
+    c02 = j10 * j21 - j11 * j20
+    det = j00 * c00 + j01 * c01 + j02 * c02
+    x0 = (b0 * c00 + j01 * (b2 * j12 - b1 * j22) + j02 * (b1 * j21 - b2 * j11)) / det
+    x1 = (j00 * (b1 * j22 - b2 * j12) + b0 * c01 + j02 * (b2 * j10 - b1 * j20)) / det
+    x2 = (j00 * (b2 * j11 - b1 * j21) + j01 * (b1 * j20 - b2 * j10) + b0 * c02) / det
+    return x0, x1, x2

@@ -1,0 +1,191 @@
+"""Equations of motion of the screen, per ``shared/design/model.md``.
+
+q = (x, y, theta) of the centre of mass, from static equilibrium. Both models share the
+geometry of the two supports (lever arms r_A, r_B and the spring and damper values).
+
+- Linear (consistent linearisation): M q'' + C q' + K q = F(t) e + f_ore(t).
+- Nonlinear: M q'' + f_int(q, q') = F(t) e(theta) + f_ore(t), with the exact rotation
+  of the support points; its analytic tangents are exactly K and C at rest.
+- ``printed_linear_matrices``: the paper's equations (5)-(7) as printed, for comparison.
+
+The nonlinear terms are written with plain floats: they are evaluated once per Newton
+iteration, three unknowns at a time, where numpy's per-call cost would dominate.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .parameters import ScreenParameters
+
+__all__ = ["Support", "ScreenModel"]
+
+
+@dataclass(frozen=True)
+class Support:
+    """One support point: lever arm from the cm (m) and its spring-dampers (SI)."""
+
+    name: str
+    r_x: float
+    r_y: float
+    K_x: float
+    K_y: float
+    C_x: float
+    C_y: float
+
+    @property
+    def G(self) -> np.ndarray:
+        """Small-rotation map q -> displacement of the support point (2 x 3)."""
+        return np.array([[1.0, 0.0, -self.r_y], [0.0, 1.0, self.r_x]])
+
+
+class ScreenModel:
+    """The 3-DOF screen: mass matrix, linear K and C, nonlinear forces and tangents."""
+
+    def __init__(self, params: ScreenParameters):
+        self.params = params
+        cb, sb = math.cos(params.beta), math.sin(params.beta)
+        t = (cb, sb)             # along AB, from A to B
+        n = (-sb, cb)            # normal to AB, up
+        r_A = (-params.a * t[0] - params.h * n[0], -params.a * t[1] - params.h * n[1])
+        r_B = (params.b * t[0] - params.h * n[0], params.b * t[1] - params.h * n[1])
+        self.supports = (
+            Support("A", r_A[0], r_A[1], params.K_ax, params.K_ay, params.C_ax, params.C_ay),
+            Support("B", r_B[0], r_B[1], params.K_bx, params.K_by, params.C_bx, params.C_by),
+        )
+        self.mass_diagonal = (params.M, params.M, params.I)
+        self.M = np.diag(self.mass_diagonal)
+        self.K = sum(s.G.T @ np.diag((s.K_x, s.K_y)) @ s.G for s in self.supports)
+        self.C = sum(s.G.T @ np.diag((s.C_x, s.C_y)) @ s.G for s in self.supports)
+        self._force_angle = params.alpha + params.beta
+        self._exciter_moment_arm = -params.p * math.cos(params.alpha)
+        # Plain-float copy of what the nonlinear terms need, in one tuple per support.
+        self._support_rows = tuple((s.r_x, s.r_y, s.K_x, s.K_y, s.C_x, s.C_y)
+                                   for s in self.supports)
+
+    # ----------------------------------------------------------------- linear model
+    @property
+    def force_direction(self) -> np.ndarray:
+        """Generalised force of a unit exciter force in the linear model."""
+        return np.array([math.cos(self._force_angle), math.sin(self._force_angle),
+                         self._exciter_moment_arm])
+
+    def natural_frequencies_hz(self) -> np.ndarray:
+        """Undamped natural frequencies of the linear model, ascending, Hz."""
+        import scipy.linalg
+        w2 = scipy.linalg.eigh(self.K, self.M, eigvals_only=True)
+        return np.sqrt(w2) / (2.0 * math.pi)
+
+    def printed_linear_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """K and C of the paper's equations (5)-(7) exactly as printed (comparison only).
+
+        The x and y rows lack the theta coupling, so K is not symmetric and is not the
+        linearisation of the nonlinear model (model.md explains why it is not used).
+        """
+        p = self.params
+        sb, cb = math.sin(p.beta), math.cos(p.beta)
+        K = np.array([
+            [p.K_ax + p.K_bx, 0.0, 0.0],
+            [0.0, p.K_ay + p.K_by, 0.0],
+            [-(p.a * p.K_ax + p.b * p.K_bx) * sb, (p.a * p.K_ay - p.b * p.K_by) * cb,
+             (p.a ** 2 * p.K_ay + p.b ** 2 * p.K_by) * cb]])
+        C = np.array([
+            [p.C_ax + p.C_bx, 0.0, 0.0],
+            [0.0, p.C_ay + p.C_by, 0.0],
+            [-(p.a * p.C_ax + p.b * p.C_bx) * sb, (p.a * p.C_ay - p.b * p.C_by) * cb,
+             (p.a ** 2 * p.C_ax + p.b ** 2 * p.C_bx) * sb]])
+        return K, C
+
+    # -------------------------------------------------------------- nonlinear model
+    def exciter_load(self, theta: float, F_t: float) -> tuple[float, float, float]:
+        """Generalised exciter force when the body has turned by theta (nonlinear)."""
+        ang = self._force_angle + theta
+        return (F_t * math.cos(ang), F_t * math.sin(ang), F_t * self._exciter_moment_arm)
+
+    def internal_force(self, q, v):
+        """f_int(q, v) = -(sum of support forces, their moment) and its tangents.
+
+        Returns (f_int, K_t, C_t): f_int a 3-tuple (N, N, N m); K_t = d f_int / d q and
+        C_t = d f_int / d v as 3x3 nested lists.
+        """
+        x, y, th = q
+        vx, vy, vth = v
+        c, s = math.cos(th), math.sin(th)
+        fx = fy = mz = 0.0
+        k00 = k11 = k02 = k12 = k20 = k21 = k22 = 0.0
+        c00 = c11 = c02 = c12 = c22 = 0.0
+        for rx, ry, kx, ky, cx, cy in self._support_rows:
+            sx = c * rx - s * ry            # R r: current lever arm
+            sy = s * rx + c * ry
+            ux = x + sx - rx
+            uy = y + sy - ry
+            wx = vx - vth * sy              # w = v + theta' J R r
+            wy = vy + vth * sx
+            fix = -kx * ux - cx * wx        # force of the support on the body
+            fiy = -ky * uy - cy * wy
+            fx += fix
+            fy += fiy
+            mz += sx * fiy - sy * fix
+            dfix_dth = kx * sy + cx * vth * sx
+            dfiy_dth = -ky * sx + cy * vth * sy
+            k00 += kx
+            k11 += ky
+            k02 -= dfix_dth
+            k12 -= dfiy_dth
+            k20 -= kx * sy
+            k21 += ky * sx
+            k22 -= -sy * fiy - sx * fix + sx * dfiy_dth - sy * dfix_dth
+            c00 += cx
+            c11 += cy
+            c02 -= cx * sy
+            c12 += cy * sx
+            c22 += cy * sx * sx + cx * sy * sy
+        K_t = [[k00, 0.0, k02], [0.0, k11, k12], [k20, k21, k22]]
+        C_t = [[c00, 0.0, c02], [0.0, c11, c12], [c02, c12, c22]]
+        return (-fx, -fy, -mz), K_t, C_t
+
+    def exciter_tangent(self, theta: float, F_t: float) -> tuple[float, float]:
+        """d(exciter load)/d theta for the x and y rows (the moment row does not turn)."""
+        ang = self._force_angle + theta
+        return (-F_t * math.sin(ang), F_t * math.cos(ang))
+
+    # ---------------------------------------------------------------- support motion
+    def support_motion(self, q, v, nonlinear: bool):
+        """Displacement and velocity of each support point (arrays, last axis = x, y).
+
+        ``q`` and ``v`` may be (3,) or (N, 3). Returns dict name -> (u, w), each (..., 2).
+        The linear model moves the points with G q, the nonlinear one rotates exactly.
+        """
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        out = {}
+        th, vth = q[..., 2], v[..., 2]
+        if nonlinear:
+            c, s = np.cos(th), np.sin(th)
+        for sp in self.supports:
+            if nonlinear:
+                sx = c * sp.r_x - s * sp.r_y
+                sy = s * sp.r_x + c * sp.r_y
+                u = np.stack((q[..., 0] + sx - sp.r_x, q[..., 1] + sy - sp.r_y), axis=-1)
+            else:
+                sx, sy = sp.r_x, sp.r_y
+                u = np.stack((q[..., 0] - sp.r_y * th, q[..., 1] + sp.r_x * th), axis=-1)
+            w = np.stack((v[..., 0] - vth * sy, v[..., 1] + vth * sx), axis=-1)
+            out[sp.name] = (u, w)
+        return out
+
+    def support_forces_on_foundation(self, q, v, nonlinear: bool):
+        """Dynamic force each support passes to the foundation (preload excluded), N.
+
+        It is the reaction of the force on the body: +K u + C w per axis.
+        """
+        motion = self.support_motion(q, v, nonlinear)
+        out = {}
+        for sp in self.supports:
+            u, w = motion[sp.name]
+            Fx = sp.K_x * u[..., 0] + sp.C_x * w[..., 0]
+            Fy = sp.K_y * u[..., 1] + sp.C_y * w[..., 1]
+            out[sp.name] = np.stack((Fx, Fy), axis=-1)
+        return out

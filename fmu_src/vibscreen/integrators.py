@@ -70,13 +70,15 @@ class Scheme:
             val = getattr(self, key)
             if not math.isfinite(val):
                 raise ValueError(f"{self.name}: {key} = {val!r} is invalid: expected a finite number")
-        if self.gamma < 0.0 or self.gamma > 1.0:
-            raise ValueError(f"{self.name}: gamma = {self.gamma!r} is invalid: expected 0 <= gamma <= 1")
-        if self.beta < 0.0 or self.beta > 0.5:
-            raise ValueError(f"{self.name}: beta = {self.beta!r} is invalid: expected 0 <= beta <= 1/2")
-        if not (-1.0 < self.alpha_m <= 0.5) or not (0.0 <= self.alpha_f <= 0.5):
+        # Bounds that contain every scheme offered (generalised-alpha at rho_inf = 0 has
+        # gamma = 3/2, beta = 1, alpha_m = -1); stability is the caller's choice.
+        if self.gamma < 0.0 or self.gamma > 1.5:
+            raise ValueError(f"{self.name}: gamma = {self.gamma!r} is invalid: expected 0 <= gamma <= 3/2")
+        if self.beta < 0.0 or self.beta > 1.0:
+            raise ValueError(f"{self.name}: beta = {self.beta!r} is invalid: expected 0 <= beta <= 1")
+        if not (-1.0 <= self.alpha_m <= 0.5) or not (0.0 <= self.alpha_f <= 0.5):
             raise ValueError(f"{self.name}: alpha_m = {self.alpha_m!r}, alpha_f = {self.alpha_f!r} are "
-                             "invalid: expected -1 < alpha_m <= 1/2 and 0 <= alpha_f <= 1/2")
+                             "invalid: expected -1 <= alpha_m <= 1/2 and 0 <= alpha_f <= 1/2")
 
     @classmethod
     def newmark(cls, gamma: float = 0.5, beta: float = 0.25) -> "Scheme":

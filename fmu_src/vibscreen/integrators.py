@@ -330,6 +330,8 @@ class Integrator:
         max_iter = self.newton_max_iter
         hb, hg = h * h * b, h * g
         cm, cf = 1.0 - am, 1.0 - af
+        hh_b = h * h * (0.5 - b)
+        h_g = h * (1.0 - g)
         q = [float(x) for x in state.q]
         v = [float(x) for x in state.v]
         a = [float(x) for x in state.a]
@@ -339,38 +341,61 @@ class Integrator:
         Ftl = F_t.tolist()
         exl = extra.tolist()
         iterations = 0
+        force_only = model.internal_force_only
         for k in range(n):
             Fk = Ftl[k]
-            ex = exl[k]
-            qp = [q[i] + h * v[i] + h * h * (0.5 - b) * a[i] for i in range(3)]
-            vp = [v[i] + h * (1.0 - g) * a[i] for i in range(3)]
-            a1 = list(a)
+            ex0, ex1, ex2 = exl[k]
+            qp0 = q[0] + h * v[0] + hh_b * a[0]
+            qp1 = q[1] + h * v[1] + hh_b * a[1]
+            qp2 = q[2] + h * v[2] + hh_b * a[2]
+            vp0 = v[0] + h_g * a[0]
+            vp1 = v[1] + h_g * a[1]
+            vp2 = v[2] + h_g * a[2]
+            # Residual terms that do not change during the iterations.
+            c0 = am * m0 * a[0] + af * f0[0] - ex0
+            c1 = am * m1 * a[1] + af * f0[1] - ex1
+            c2 = am * m2 * a[2] + af * f0[2] - ex2
+            a10, a11, a12 = a
+            tangent = True
             for it in range(1, max_iter + 1):
-                q1 = [qp[i] + hb * a1[i] for i in range(3)]
-                v1 = [vp[i] + hg * a1[i] for i in range(3)]
-                f1, Kt, Ct = internal_force(q1, v1)
+                q1 = (qp0 + hb * a10, qp1 + hb * a11, qp2 + hb * a12)
+                v1 = (vp0 + hg * a10, vp1 + hg * a11, vp2 + hg * a12)
+                # The tangent is needed only if this iterate turns out not converged; the
+                # first iterate never is, later ones usually are.
+                if tangent:
+                    f1, Kt, Ct = internal_force(q1, v1)
+                else:
+                    f1 = force_only(q1, v1)
                 th_m = cf * q1[2] + af * q[2]
                 e0, e1, e2 = exciter_load(th_m, Fk)
-                r0 = cm * m0 * a1[0] + am * m0 * a[0] + cf * f1[0] + af * f0[0] - e0 - ex[0]
-                r1 = cm * m1 * a1[1] + am * m1 * a[1] + cf * f1[1] + af * f0[1] - e1 - ex[1]
-                r2 = cm * m2 * a1[2] + am * m2 * a[2] + cf * f1[2] + af * f0[2] - e2 - ex[2]
+                r0 = cm * m0 * a10 + cf * f1[0] - e0 + c0
+                r1 = cm * m1 * a11 + cf * f1[1] - e1 + c1
+                r2 = cm * m2 * a12 + cf * f1[2] - e2 + c2
                 res = max(abs(r0), abs(r1), abs(r2))
                 if res <= tol:
                     break
                 if not math.isfinite(res):
                     raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
+                if not tangent:
+                    f1, Kt, Ct = internal_force(q1, v1)
                 dex, dey = exciter_tangent(th_m, Fk)
-                J = [[cm * (m0 if i == j == 0 else m1 if i == j == 1 else m2 if i == j == 2 else 0.0)
-                      + cf * (hb * Kt[i][j] + hg * Ct[i][j]) for j in range(3)] for i in range(3)]
-                J[0][2] -= cf * hb * dex
-                J[1][2] -= cf * hb * dey
+                (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = Kt
+                (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = Ct
+                J = ((cm * m0 + cf * (hb * k00 + hg * d00), cf * (hb * k01 + hg * d01),
+                      cf * (hb * (k02 - dex) + hg * d02)),
+                     (cf * (hb * k10 + hg * d10), cm * m1 + cf * (hb * k11 + hg * d11),
+                      cf * (hb * (k12 - dey) + hg * d12)),
+                     (cf * (hb * k20 + hg * d20), cf * (hb * k21 + hg * d21),
+                      cm * m2 + cf * (hb * k22 + hg * d22)))
                 d0, d1, d2 = _solve3(J, -r0, -r1, -r2)
-                a1[0] += d0
-                a1[1] += d1
-                a1[2] += d2
+                a10 += d0
+                a11 += d1
+                a12 += d2
+                tangent = False
             else:
                 raise NewtonConvergenceError(state.t + (k + 1) * h, res, max_iter, tol)
             iterations += it
+            a1 = (a10, a11, a12)
             q, v, a, f0 = q1, v1, a1, f1
             if record:
                 Z[k, 0:3] = q

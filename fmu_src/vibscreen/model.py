@@ -146,6 +146,22 @@ class ScreenModel:
         C_t = [[c00, 0.0, c02], [0.0, c11, c12], [c02, c12, c22]]
         return (-fx, -fy, -mz), K_t, C_t
 
+    def internal_force_only(self, q, v) -> tuple[float, float, float]:
+        """f_int(q, v) without tangents: the cheap check of a converged Newton iterate."""
+        x, y, th = q
+        vx, vy, vth = v
+        c, s = math.cos(th), math.sin(th)
+        fx = fy = mz = 0.0
+        for rx, ry, kx, ky, cx, cy in self._support_rows:
+            sx = c * rx - s * ry
+            sy = s * rx + c * ry
+            fix = -kx * (x + sx - rx) - cx * (vx - vth * sy)
+            fiy = -ky * (y + sy - ry) - cy * (vy + vth * sx)
+            fx += fix
+            fy += fiy
+            mz += sx * fiy - sy * fix
+        return (-fx, -fy, -mz)
+
     def exciter_tangent(self, theta: float, F_t: float) -> tuple[float, float]:
         """d(exciter load)/d theta for the x and y rows (the moment row does not turn)."""
         ang = self._force_angle + theta

@@ -118,7 +118,9 @@ class DemConfig:
 
     @property
     def total_steps(self) -> int:
-        return int(round(self.simulated_time_s / self.dt_s))
+        # whole output intervals, so the last force sample closes exactly at the end
+        n = self.force_output_every_steps
+        return int(math.ceil(round(self.simulated_time_s / self.dt_s, 6) / n)) * n
 
     @property
     def size_classes(self) -> tuple[SizeClass, ...]:

@@ -299,6 +299,8 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
         run_info_version=RUN_INFO_VERSION, config=cfg.name, config_path=cfg.source_path,
         dt_s=cfg.dt_s, steps_per_period=cfg.steps_per_period, frequency_hz=cfg.frequency_hz,
         force_output_every_steps=cfg.force_output_every_steps, total_steps=cfg.total_steps,
+        restart_every_steps=max(1, int(round(cfg.restart_interval_s / cfg.dt_s))),
+        dump_every_steps=max(1, int(round(cfg.dump_interval_s / cfg.dt_s))),
         mesh_triangles=counts, layout=outlet_layout(cfg),
         upper_open_area=cfg.upper.pattern.open_area_fraction,
         lower_open_area=cfg.lower.pattern.open_area_fraction,

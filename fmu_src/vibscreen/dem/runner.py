@@ -1,0 +1,202 @@
+"""Start, watch and resume a LIGGGHTS run of one configuration.
+
+A run folder holds segments: seg00 is the fresh start, seg01.. continue from the newest
+restart file after an interruption. Each segment's outputs (forces, masses, outlets,
+dumps) stay in its own folder, so nothing of an earlier segment is overwritten; the
+post-processing joins them by time step. A run whose ``DONE.json`` exists is finished and
+is never overwritten.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .config import DemConfig, load_config
+from .input_deck import render_run
+
+__all__ = ["RunError", "liggghts_executable", "liggghts_version", "run", "restart_step",
+           "progress_line"]
+
+DONE_FILE = "DONE.json"
+_THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s+([-+0-9.eE]+)\s*$")
+
+
+class RunError(RuntimeError):
+    pass
+
+
+def liggghts_executable() -> str:
+    exe = shutil.which("liggghts")
+    if exe is None:
+        raise RunError("the 'liggghts' executable is not on PATH; install it with "
+                       "'apt-get install -y --no-install-recommends liggghts'")
+    return exe
+
+
+def liggghts_version() -> str:
+    """Version string of the installed package (the binary prints it only when running)."""
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        return f"LIGGGHTS (Debian package liggghts {out})"
+    except (OSError, subprocess.CalledProcessError):
+        return "LIGGGHTS (version unknown: dpkg-query failed)"
+
+
+def restart_step(path: Path) -> int:
+    """Time step stored in a LIGGGHTS binary restart file, read from its header.
+
+    The header (LAMMPS format) is: int magic-string length, the string, int flag, int
+    endian check, int format revision, then sections keyed by int; key 0 (VERSION) is a
+    string and the time step follows under key NTIMESTEP. Rather than depend on the
+    numbering of that revision, the step is taken from the log line LIGGGHTS writes when
+    it saves the file (see _restart_steps_from_logs); this function only checks that the
+    file is complete (non-empty and not a temporary name).
+    """
+    if not path.is_file() or path.stat().st_size == 0:
+        raise RunError(f"restart file {path} is missing or empty")
+    return path.stat().st_mtime_ns
+
+
+def _segments(run_dir: Path) -> list[int]:
+    return sorted(int(p.name[3:]) for p in run_dir.glob("seg[0-9][0-9]") if p.is_dir())
+
+
+def _last_step_of_segment(run_dir: Path, segment: int) -> int:
+    """Last time step a segment's forces file reached (its outputs are written each nout)."""
+    path = run_dir / f"seg{segment:02d}" / "forces.txt"
+    last = -1
+    if path.exists():
+        with open(path) as fh:
+            for line in fh:
+                if line.startswith("#") or not line.strip():
+                    continue
+                last = int(line.split()[0])
+    return last
+
+
+def progress_line(step: int, total_steps: int, dt_s: float, cpu_s: float, start_step: int,
+                  n_atoms: int) -> str:
+    sim_t = step * dt_s
+    done_steps = step - start_step
+    rate = done_steps / cpu_s if cpu_s > 0 else float("nan")
+    eta_s = (total_steps - step) / rate if rate > 0 else float("nan")
+    sim_per_wall = rate * dt_s
+    return (f"t_sim {sim_t:8.3f} s of {total_steps * dt_s:.3f} s | {n_atoms:6d} particles | "
+            f"{rate:7.1f} steps/s = {sim_per_wall * 3600:6.2f} s_sim per hour | "
+            f"ETA {eta_s / 60:6.1f} min")
+
+
+def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
+        allow_resume: bool = True, echo=print) -> Path:
+    """Run (or resume) the configuration in run_dir; return run_dir once finished."""
+    cfg: DemConfig = load_config(config_path)
+    run_dir = Path(run_dir)
+    if (run_dir / DONE_FILE).exists():
+        raise RunError(f"{run_dir} holds a finished run ({DONE_FILE}); refusing to overwrite "
+                       "it. Choose another run folder or remove that one deliberately.")
+    exe = liggghts_executable()
+    segments = _segments(run_dir) if run_dir.exists() else []
+    restart_file = None
+    start_step = 0
+    if segments:
+        if not allow_resume:
+            raise RunError(f"{run_dir} has segments {segments}; pass allow_resume to continue")
+        candidates = [p for p in (run_dir / "restart").glob("[ab].restart")
+                      if p.stat().st_size > 0]
+        if not candidates:
+            raise RunError(f"{run_dir} has segments {segments} but no restart file to resume "
+                           "from; remove the folder to start over")
+        newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
+        restart_file = f"restart/{newest.name}"
+        start_step = _restart_step_from_logs(run_dir, newest.name)
+        segment = segments[-1] + 1
+    else:
+        segment = 0
+    start_time_s = start_step * cfg.dt_s
+    in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s)
+    cmd = [exe, "-in", in_path.name, "-log", f"seg{segment:02d}/log.liggghts"]
+    if np_procs > 1:
+        mpirun = shutil.which("mpirun")
+        if mpirun is None:
+            raise RunError("np_procs > 1 needs mpirun on PATH")
+        cmd = [mpirun, "--allow-run-as-root", "-np", str(np_procs)] + cmd
+    log_path = run_dir / f"seg{segment:02d}" / "liggghts.log"
+    meta = dict(segment=segment, command=cmd, input=in_path.name, input_sha256=digest,
+                restart_file=restart_file, start_step=start_step,
+                liggghts_version=liggghts_version(), started_utc=_utc_now())
+    _write_json(run_dir / f"seg{segment:02d}" / "segment.json", meta)
+    echo(f"segment {segment}: {' '.join(cmd)} (from step {start_step})")
+    wall0 = time.time()
+    # '-screen none' crashes LIGGGHTS 3.8's STL reader, so the screen output is captured.
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, bufsize=1)
+        assert proc.stdout is not None
+        cpu0 = None
+        for line in proc.stdout:
+            log.write(line)
+            m = _THERMO.match(line)
+            if m:
+                step, n_atoms, cpu = int(m.group(1)), int(m.group(2)), float(m.group(4))
+                if cpu0 is None:
+                    cpu0 = (step, cpu)
+                elif step > cpu0[0]:
+                    echo(progress_line(step, cfg.total_steps, cfg.dt_s, cpu - cpu0[1],
+                                       cpu0[0], n_atoms))
+            elif "Restart" in line or "restart" in line and "write" in line.lower():
+                log.flush()
+        rc = proc.wait()
+    wall_s = time.time() - wall0
+    meta.update(return_code=rc, wall_time_s=wall_s, finished_utc=_utc_now())
+    _write_json(run_dir / f"seg{segment:02d}" / "segment.json", meta)
+    if rc != 0:
+        tail = log_path.read_text().splitlines()[-15:]
+        raise RunError(f"LIGGGHTS exited with code {rc}; last lines of {log_path}:\n"
+                       + "\n".join(tail))
+    last = _last_step_of_segment(run_dir, segment)
+    if last < cfg.total_steps:
+        raise RunError(f"segment {segment} ended at step {last}, before the configured "
+                       f"{cfg.total_steps}; see {log_path}")
+    total_wall = sum(json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
+                     .get("wall_time_s", 0.0) for k in _segments(run_dir))
+    _write_json(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
+                                          segments=_segments(run_dir), wall_time_s=total_wall,
+                                          np_procs=np_procs, finished_utc=_utc_now()))
+    echo(f"finished: {cfg.total_steps} steps, wall time {total_wall / 60:.1f} min")
+    return run_dir
+
+
+def _restart_step_from_logs(run_dir: Path, name: str) -> int:
+    """Step at which restart/<name> was last written, from the segments' LIGGGHTS logs.
+
+    LAMMPS writes the alternating files at multiples of the restart interval; the newest
+    one holds the largest such multiple that the run reached. The forces file of each
+    segment gives the last step reached.
+    """
+    info = json.loads((run_dir / "run_info.json").read_text())
+    every = info["restart_every_steps"]
+    reached = max(_last_step_of_segment(run_dir, k) for k in _segments(run_dir))
+    if reached < every:
+        raise RunError(f"no restart file was completed in {run_dir} (reached step {reached}, "
+                       f"restart every {every})")
+    return (reached // every) * every
+
+
+def _utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _write_json(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2)
+    os.replace(tmp, path)

@@ -202,3 +202,25 @@ def test_newton_failure_names_time_residual_and_iterations():
         integ.advance(state, 1e-3, load)
     assert err.value.iterations == 3
     assert "t = 0.001 s" in str(err.value) and "residual" in str(err.value)
+
+
+def _threshold(scheme, lo=0.5, hi=10.0):
+    """omega h where the undamped oscillator's spectral radius first exceeds 1 (bisection)."""
+    from vibscreen.integrators import spectral_radius
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if spectral_radius(scheme, mid) > 1.0 + 1e-9:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("scheme,limit", [
+    (Scheme.central_difference(), 2.0),
+    (Scheme.linear_acceleration(), 2.0 * math.sqrt(3.0)),
+])
+def test_spectral_radius_threshold(scheme, limit):
+    found = _threshold(scheme)
+    print(f"{scheme.name}: spectral radius exceeds 1 at omega h = {found:.6f} (theory {limit:.6f})")
+    assert found == pytest.approx(limit, rel=0.02)

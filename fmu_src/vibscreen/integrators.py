@@ -264,20 +264,7 @@ class Integrator:
         return ops
 
     def _build_linear_operators(self, h: float):
-        s = self.scheme
-        M, C, K = self.model.M, self.model.C, self.model.K
-        am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
-        S = (1 - am) * M + (1 - af) * g * h * C + (1 - af) * b * h * h * K
-        S_inv = np.linalg.inv(S)
-        I3 = np.eye(3)
-        # a1 = S^-1 (f - am M a0 - C (v0 + (1-af) h (1-g) a0) - K (q0 + (1-af)(h v0 + h^2 (1/2-b) a0)))
-        Aa = -S_inv @ np.hstack((K, C + (1 - af) * h * K,
-                                 am * M + (1 - af) * h * (1 - g) * C + (1 - af) * h * h * (0.5 - b) * K))
-        Ba = S_inv
-        Aq = np.hstack((I3, h * I3, h * h * (0.5 - b) * I3)) + h * h * b * Aa
-        Av = np.hstack((np.zeros((3, 3)), I3, h * (1 - g) * I3)) + h * g * Aa
-        A = np.vstack((Aq, Av, Aa))
-        B = np.vstack((h * h * b * Ba, h * g * Ba, Ba))
+        A, B = recurrence_matrices(self.scheme, self.model.M, self.model.C, self.model.K, h)
         m = self.BLOCK
         powers = [np.eye(9)]
         for _ in range(m):
@@ -405,6 +392,34 @@ class Integrator:
         if not record:
             Z[0, 0:3], Z[0, 3:6], Z[0, 6:9] = q, v, a
         return Z
+
+
+def recurrence_matrices(scheme: Scheme, M, C, K, h: float):
+    """A and B of one step, z1 = A z0 + B f(t0 + (1 - alpha_f) h), z = (q, v, a).
+
+    Any number of degrees of freedom: with M = 1, C = 0, K = omega^2 this is the
+    amplification matrix of one oscillator, as the stability map uses it.
+    """
+    M, C, K = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (M, C, K))
+    n = M.shape[0]
+    am, af, g, b = scheme.alpha_m, scheme.alpha_f, scheme.gamma, scheme.beta
+    S = (1 - am) * M + (1 - af) * g * h * C + (1 - af) * b * h * h * K
+    S_inv = np.linalg.inv(S)
+    I = np.eye(n)
+    # S a1 = f - am M a0 - C (v0 + (1-af) h (1-g) a0) - K (q0 + (1-af)(h v0 + h^2 (1/2-b) a0))
+    Aa = -S_inv @ np.hstack((K, C + (1 - af) * h * K,
+                             am * M + (1 - af) * h * (1 - g) * C + (1 - af) * h * h * (0.5 - b) * K))
+    Aq = np.hstack((I, h * I, h * h * (0.5 - b) * I)) + h * h * b * Aa
+    Av = np.hstack((np.zeros((n, n)), I, h * (1 - g) * I)) + h * g * Aa
+    A = np.vstack((Aq, Av, Aa))
+    B = np.vstack((h * h * b * S_inv, h * g * S_inv, S_inv))
+    return A, B
+
+
+def spectral_radius(scheme: Scheme, omega_h: float, zeta: float = 0.0) -> float:
+    """Largest |eigenvalue| of the amplification matrix of one oscillator at omega h."""
+    A, _ = recurrence_matrices(scheme, 1.0, 2.0 * zeta * omega_h, omega_h ** 2, 1.0)
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
 def _solve3(J, b0, b1, b2):

@@ -195,6 +195,7 @@ class Integrator:
             raise ValueError(f"newton_tol_N = {newton_tol_N!r} is invalid: expected > 0 N")
         self.newton_max_iter = int(newton_max_iter)
         self._linear_cache: dict[float, tuple] = {}
+        self._offsets: dict[float, tuple] = {}
         self.newton_iterations = 0   # total iterations, for benchmarks
 
     # ------------------------------------------------------------------ set-up
@@ -216,10 +217,15 @@ class Integrator:
 
     def step_times(self, t0: float, H: float) -> tuple[float, np.ndarray]:
         """Substep size h and the times t0 + (k + 1 - alpha_f) h at which loads act."""
-        n = substep_count(H, self.h_max)
-        h = H / n
-        k = np.arange(1, n + 1, dtype=float)
-        return h, t0 + (k - self.scheme.alpha_f) * h
+        cached = self._offsets.get(H)
+        if cached is None:
+            n = substep_count(H, self.h_max)
+            h = H / n
+            cached = (h, (np.arange(1, n + 1, dtype=float) - self.scheme.alpha_f) * h)
+            if len(self._offsets) > 16:
+                self._offsets.clear()
+            self._offsets[H] = cached
+        return cached[0], t0 + cached[1]
 
     # ------------------------------------------------------------------ stepping
     def advance(self, state: State, H: float, load: Load, *, record: bool = False):
@@ -233,7 +239,7 @@ class Integrator:
         h, t_load = self.step_times(state.t, H)
         F_t = load.exciter(t_load)
         extra = load.extra(t_load)
-        if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
+        if not math.isfinite(F_t.sum() + extra.sum()):      # one reduction catches NaN and inf
             raise SimulationError(f"the load is not finite in the step from t = {state.t:.9g} s")
         if self.nonlinear:
             Z = self._run_nonlinear(state, h, F_t, extra, t_load, record)
@@ -241,9 +247,11 @@ class Integrator:
             forces = F_t[:, None] * self.model.force_direction + extra
             Z = self._run_linear(state.as_vector(), h, forces, record)
         z_end = Z[-1]
-        if not np.all(np.isfinite(z_end)) or np.max(np.abs(z_end[:3])) > 1e3:
+        x, y, th = z_end[:3].tolist()
+        if not (math.isfinite(z_end.sum()) and max(abs(x), abs(y), abs(th)) <= 1e3):
             raise DivergenceError(state.t + H, "non-finite or beyond 1 km / 1000 rad")
-        new_state = State.from_vector(state.t + H, z_end)
+        z_end = z_end.copy()
+        new_state = State(state.t + H, z_end[0:3], z_end[3:6], z_end[6:9])
         if record:
             times = state.t + h * np.arange(1, Z.shape[0] + 1)
             return new_state, (times, Z)
@@ -280,13 +288,11 @@ class Integrator:
         A, B, P, T = self._linear_operators(h)
         n = forces.shape[0]
         m = self.BLOCK
-        if n < 4:
-            Z = np.empty((n, 9))
-            z = z0
-            for k in range(n):
-                z = A @ z + B @ forces[k]
-                Z[k] = z
-            return Z
+        if n <= m:      # one block: two products, whatever n
+            f = forces.ravel()
+            if not record:
+                return (P[n - 1] @ z0 + T[9 * (n - 1):9 * n, :3 * n] @ f)[None, :]
+            return (P[:n] @ z0 + (T[:9 * n, :3 * n] @ f).reshape(n, 9))
         nb = -(-n // m)
         U = np.zeros((nb * m, 3))
         U[:n] = forces

@@ -61,17 +61,14 @@ class ScreenModel:
         self.C = sum(s.G.T @ np.diag((s.C_x, s.C_y)) @ s.G for s in self.supports)
         self._force_angle = params.alpha + params.beta
         self._exciter_moment_arm = -params.p * math.cos(params.alpha)
+        # Generalised force of a unit exciter force in the linear model.
+        self.force_direction = np.array([math.cos(self._force_angle), math.sin(self._force_angle),
+                                         self._exciter_moment_arm])
         # Plain-float copy of what the nonlinear terms need, in one tuple per support.
         self._support_rows = tuple((s.r_x, s.r_y, s.K_x, s.K_y, s.C_x, s.C_y)
                                    for s in self.supports)
 
     # ----------------------------------------------------------------- linear model
-    @property
-    def force_direction(self) -> np.ndarray:
-        """Generalised force of a unit exciter force in the linear model."""
-        return np.array([math.cos(self._force_angle), math.sin(self._force_angle),
-                         self._exciter_moment_arm])
-
     def natural_frequencies_hz(self) -> np.ndarray:
         """Undamped natural frequencies of the linear model, ascending, Hz."""
         import scipy.linalg

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import enum
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -17,13 +18,20 @@ import numpy as np
 
 from . import orbit
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
-from .integrators import Integrator, Load, Scheme, SimulationError, State
+from .integrators import DivergenceError, Integrator, Load, Scheme, SimulationError, State, substep_count as _substeps
 from .loading import TABLE4_ORE, OreProperties, loaded_screen
 from .model import ScreenModel
 from .parameters import ParameterError, ScreenParameters, reference_empty_screen
 from .steady_state import periodic_steady_state
 
-__all__ = ["OreMode", "ExciterMode", "SimulationConfig", "ScreenSimulation", "Inputs"]
+__all__ = ["OreMode", "ExciterMode", "SimulationConfig", "ScreenSimulation", "Inputs", "Plan",
+           "OUTPUT_NAMES"]
+
+# The order in which ``ScreenSimulation.outputs()`` and ``Plan.rows`` report the outputs;
+# the FMU declares its outputs in this order.
+OUTPUT_NAMES = ("x", "y", "theta", "v_x", "v_y", "v_theta", "a_x", "a_y", "a_theta",
+                "A.x", "A.y", "B.x", "B.y", "A.F_x", "A.F_y", "B.F_x", "B.F_y",
+                "F_ore_x", "F_ore_y", "M_ore_z", "stroke_A", "stroke_B", "stroke_angle_A")
 
 
 class OreMode(enum.IntEnum):
@@ -77,6 +85,121 @@ class SimulationConfig:
         if self.ore_mode == OreMode.WITH_SCREEN:
             return loaded_screen(self.screen, self.ore)
         return self.screen
+
+
+# FMU parameter name -> ScreenParameters field, for the parameters of the EMPTY screen.
+SCREEN_FIELD_OF = {"F": "F", "f": "f", "alpha": "alpha", "beta": "beta",
+                   "M_em": "M", "I_em": "I", "h_em": "h", "a_em": "a", "b_em": "b", "p_em": "p",
+                   "K_ax": "K_ax", "K_bx": "K_bx", "K_ay": "K_ay", "K_by": "K_by",
+                   "C_ax": "C_ax", "C_bx": "C_bx", "C_ay": "C_ay", "C_by": "C_by"}
+
+
+def config_from_parameters(values: dict, dem_table_loader=None) -> SimulationConfig:
+    """A SimulationConfig from the FMU's parameter values (names as the FMU declares them).
+
+    Raises ParameterError naming the FMU variable, its value and what is allowed.
+    ``dem_table_loader(name, scale)`` returns the loaded table for ore_mode 2 (the FMU
+    passes one that looks in its resources).
+    """
+    field_of = {v: k for k, v in SCREEN_FIELD_OF.items()}
+    try:
+        screen = ScreenParameters(**{lib: values[fmu] for fmu, lib in SCREEN_FIELD_OF.items()})
+    except ParameterError as e:
+        raise ParameterError(field_of.get(e.name, e.name), e.value, e.allowed) from None
+
+    def integer(name, allowed_values, meaning):
+        v = values[name]
+        if isinstance(v, bool) or int(v) != v or int(v) not in allowed_values:
+            raise ParameterError(name, v, meaning)
+        return int(v)
+
+    def real(name, ok, meaning):
+        v = values[name]
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v)):
+            raise ParameterError(name, v, meaning)
+        return float(v)
+
+    ore_mode = OreMode(integer("ore_mode", (0, 1, 2, 3),
+                               "0 (empty), 1 (ore with the screen), 2 (DEM table) or 3 (inputs only)"))
+    exciter = ExciterMode(integer("exciter", (0, 1),
+                                  "0 (constant speed f) or 1 (unbalanced mass, speed input)"))
+    for name in ("c", "d"):
+        real(name, lambda v: v >= 0.0, "a distance >= 0 m")
+    for name in ("a_ore", "h_ore"):
+        real(name, lambda v: True, "a finite distance in m")
+    try:
+        ore = OreProperties(M_ore=values["M_ore"], I_ore=values["I_ore"],
+                            a_ore=values["a_ore"], h_ore=values["h_ore"])
+    except ParameterError as e:
+        raise ParameterError(e.name, e.value, e.allowed) from None
+    m_e = real("m_e", lambda v: v >= 0.0,
+               "an unbalance >= 0 kg m (0: derive F / (2 pi f)^2)")
+    h_max = real("h_max", lambda v: 0.0 < v <= 0.1,
+                 "an internal step in (0, 0.1] s")
+    gamma = real("newmark_gamma", lambda v: 0.5 <= v <= 1.0,
+                 "a Newmark gamma in [0.5, 1] (below 1/2 the scheme amplifies)")
+    beta = real("newmark_beta", lambda v: 0.0 <= v <= 0.5, "a Newmark beta in [0, 0.5]")
+    scale = real("dem_scale", lambda v: v > 0.0,
+                 "a scale factor > 0 from the DEM slice to the machine")
+    table = None
+    if ore_mode == OreMode.DEM_TABLE:
+        if dem_table_loader is None:
+            raise ParameterError("dem_table", values["dem_table"],
+                                 "a DEM table, but no table loader is available")
+        table = dem_table_loader(values["dem_table"], scale)
+    return SimulationConfig(
+        screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table,
+        nonlinear=bool(values["nonlinear"]), exciter=exciter,
+        m_e=None if m_e == 0.0 else m_e, h_max=h_max,
+        scheme=Scheme.newmark(gamma, beta), start_steady=bool(values["start_steady"]),
+        t0=float(values.get("start_time", 0.0)))
+
+
+def dem_table_names(tables_dir) -> list:
+    """Names of the DEM tables under ``tables_dir`` (one folder each; 'configs' excluded)."""
+    if tables_dir is None or not os.path.isdir(tables_dir):
+        return []
+    return sorted(d for d in os.listdir(tables_dir)
+                  if d != "configs" and not d.startswith((".", "_"))
+                  and os.path.isdir(os.path.join(tables_dir, d)))
+
+
+def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
+    """The DEM force table for ore_mode 2, as ScreenSimulation uses it.
+
+    ``name_or_path`` is a table name under ``tables_dir`` (the FMU's resources) or a path.
+    Raises ParameterError naming the available tables when it is neither.
+    """
+    names = dem_table_names(tables_dir)
+    path = name_or_path
+    if not os.path.exists(path):
+        if tables_dir is not None and name_or_path in names:
+            path = os.path.join(tables_dir, name_or_path)
+        else:
+            listing = ", ".join(names) if names else "none are shipped in this build"
+            raise ParameterError("dem_table", name_or_path,
+                                 f"the name of a shipped table ({listing}) or a path to a table")
+    try:
+        from . import dem_table as _dem_table
+    except ImportError:
+        raise ParameterError("dem_table", name_or_path,
+                             "a DEM table, but this build has no DEM table reader "
+                             "(vibscreen.dem_table is missing)") from None
+    return _DemTableAdapter(_dem_table.load_table(path), scale)
+
+
+class _DemTableAdapter:
+    """What ScreenSimulation needs from a table: force(phase) (N, 3) and mean_force()."""
+
+    def __init__(self, table, scale: float):
+        self.table = table
+        self.scale = float(scale)
+
+    def force(self, phase):
+        return self.scale * np.asarray(self.table.force(phase), dtype=float)
+
+    def mean_force(self):
+        return self.scale * np.asarray(self.table.mean_force(), dtype=float)
 
 
 class StrokeWindow:
@@ -233,8 +356,136 @@ class ScreenSimulation:
         return {k: float(v) for k, v in out.items()}
 
     def ore_force_now(self) -> np.ndarray:
-        """Ore force applied at the current time (model frame, N, N, N m)."""
-        return self._ore_force(np.array([self.state.t]))[0]
+        """Force applied at the cm now besides the exciter (model frame, N, N, N m).
+
+        It is the DEM table's force (ore_mode 2) plus the external inputs, so in ore_mode 3
+        it is the inputs themselves; zero for the empty screen and Case 1 without inputs.
+        """
+        return self._extra_force(np.array([self.state.t]))[0]
+
+    # ---------------------------------------------------------------- planning ahead
+    def plan(self, H: float, n: int, inputs: Optional[Inputs] = None) -> "Plan":
+        """The next n communication steps of H seconds with the inputs held, in one go.
+
+        The result is what n calls of ``step(H, inputs)`` would give (to round-off: the
+        time grid is t + j H instead of a running sum, and the linear recurrence runs in
+        blocks), but the work is vectorised over all steps. Nothing here changes; apply
+        the first k steps with ``commit(plan, k)``. Raises like ``step`` if the first step
+        fails; a failure later in the plan shortens it (``plan.n``) to the steps before it.
+        """
+        if not (math.isfinite(H) and H > 0):
+            raise ValueError(f"step H = {H!r} is invalid: expected a finite step > 0 s")
+        if n < 1:
+            raise ValueError(f"plan length n = {n!r} is invalid: expected >= 1 steps")
+        inputs = self.inputs if inputs is None else inputs
+        inputs.check()
+        saved_inputs = self.inputs
+        saved_exciter = self.exciter.state() if isinstance(self.exciter, HeldSpeedExciter) else None
+        try:
+            self.inputs = inputs
+            return self._plan(H, n, inputs)
+        finally:
+            self.inputs = saved_inputs
+            if saved_exciter is not None:
+                self.exciter.set_state(saved_exciter)
+
+    def _plan(self, H: float, n: int, inputs: Inputs) -> "Plan":
+        cfg, integ = self.config, self.integrator
+        s0 = self.state
+        t_start = s0.t
+        steps = np.arange(1, n + 1, dtype=float)
+        t_comm = t_start + steps * H                         # end of each step
+        t_comm[0] = t_start + H                              # as step() computes it
+        m = _substeps(H, integ.h_max)
+        h = H / m
+        sub = np.arange(1, m + 1, dtype=float)
+        t_begin = np.concatenate(([t_start], t_comm[:-1]))
+        t_load = (t_begin[:, None] + (sub - integ.scheme.alpha_f) * h).ravel()
+        t_sub = (t_begin[:, None] + sub * h).ravel()           # end of each substep
+        if isinstance(self.exciter, HeldSpeedExciter):
+            # The speed is held over the whole plan, so the phase is linear in t from the
+            # current phase: one begin_step for all n steps.
+            self.exciter.begin_step(t_start, inputs.exciter_speed, 0.0)
+        F_t = self._load.exciter(t_load)
+        extra = self._load.extra(t_load)
+        if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
+            raise SimulationError(f"the load is not finite in the steps from t = {t_start:.9g} s")
+        if cfg.nonlinear:
+            try:
+                Z = integ._run_nonlinear(s0, h, F_t, extra, t_load, True)
+            except SimulationError:
+                if n == 1:
+                    raise
+                # Plan only up to the failing step: the caller reaches it one step at a
+                # time and gets the error with the state before it intact.
+                return self._plan(H, max(1, n // 2), inputs)
+        else:
+            forces = F_t[:, None] * self.model.force_direction + extra
+            Z = integ._run_linear(s0.as_vector(), h, forces, True)
+        Zc = Z[m - 1::m]                                     # state at each step end
+        bad = ~np.all(np.isfinite(Zc), axis=1) | (np.max(np.abs(Zc[:, :3]), axis=1) > 1e3)
+        if bad.any():
+            first_bad = int(np.argmax(bad))
+            if first_bad == 0:
+                raise DivergenceError(t_comm[0], "non-finite or beyond 1 km / 1000 rad")
+            return self._plan(H, first_bad, inputs)
+        nonlinear = cfg.nonlinear
+        motion_sub = self.model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
+        pts_sub = np.hstack((motion_sub["A"][0], motion_sub["B"][0]))
+        phase_sub = np.asarray(self.exciter.phase(t_sub), dtype=float)
+        win_phase = np.concatenate((self.stroke_window.phase, phase_sub))
+        win_points = np.concatenate((self.stroke_window.points, pts_sub))
+        offset = self.stroke_window.phase.size
+        ends = offset + m * np.arange(1, n + 1) - 1
+        strokes, firsts = _window_strokes(win_phase, win_points, ends)
+        q, v, a = Zc[:, 0:3], Zc[:, 3:6], Zc[:, 6:9]
+        motion = self.model.support_motion(q, v, nonlinear)
+        forces_fdn = self.model.support_forces_on_foundation(q, v, nonlinear)
+        ore = self._extra_force(t_comm)
+        cols = np.column_stack((
+            q, v, a, motion["A"][0], motion["B"][0], forces_fdn["A"], forces_fdn["B"],
+            ore, strokes))
+        exciter_end = None
+        if isinstance(self.exciter, HeldSpeedExciter):
+            ex_phase = np.asarray(self.exciter.phase(t_comm), dtype=float)
+            exciter_end = (t_comm, ex_phase, float(inputs.exciter_speed))
+        return Plan(H=H, n=n, inputs=copy.copy(inputs), t=t_comm, Z=Zc, rows=cols.tolist(),
+                    win_phase=win_phase, win_points=win_points, ends=ends, firsts=firsts,
+                    exciter_end=exciter_end)
+
+    def commit(self, plan: "Plan", k: int):
+        """Make the state that after the first k (1 <= k <= plan.n) steps of ``plan``."""
+        if not 1 <= k <= plan.n:
+            raise ValueError(f"commit k = {k!r} is invalid: expected 1 <= k <= {plan.n}")
+        j = k - 1
+        self.state = State.from_vector(float(plan.t[j]), plan.Z[j])
+        self.inputs = copy.copy(plan.inputs)
+        if plan.exciter_end is not None:
+            t_c, ph_c, speed = plan.exciter_end
+            self.exciter.set_state((float(t_c[j]), float(ph_c[j]), speed, 0.0))
+        e, f = int(plan.ends[j]), int(plan.firsts[j])
+        self.stroke_window.phase = plan.win_phase[f:e + 1].copy()
+        self.stroke_window.points = plan.win_points[f:e + 1].copy()
+        self.stroke_window._cache = None
+
+    def snap_time(self, t: float, tolerance_s: float):
+        """Put the current state at time t, which may differ from it by round-off only.
+
+        Importers compute communication points as start + k H or as sums, which drift
+        from this object's own time grid by a few ulps; the state is kept and relabelled.
+        """
+        if not abs(t - self.state.t) <= tolerance_s:
+            raise ValueError(f"time {t!r} s is invalid: expected the current time "
+                             f"{self.state.t!r} s within {tolerance_s:.3g} s")
+        self.state = State(float(t), self.state.q, self.state.v, self.state.a)
+        if isinstance(self.exciter, HeldSpeedExciter):
+            _, ph, w, rate = self.exciter.state()
+            self.exciter.set_state((float(t), ph, w, rate))
+
+    def output_row(self) -> list:
+        """``outputs()`` as a list of floats in the order of OUTPUT_NAMES."""
+        out = self.outputs()
+        return [out[name] for name in OUTPUT_NAMES]
 
     # ---------------------------------------------------------------- FMU state
     def snapshot(self):
@@ -252,3 +503,105 @@ class ScreenSimulation:
         self.stroke_window._cache = None
 
 
+
+
+@dataclass
+class Plan:
+    """Communication steps computed ahead by ``ScreenSimulation.plan``.
+
+    ``t[j]``, ``Z[j]`` (q, v, a) and ``rows[j]`` (the outputs in OUTPUT_NAMES order, plain
+    floats) are the state after step j + 1. The stroke window after step j + 1 is
+    ``win_*[firsts[j]:ends[j] + 1]``.
+    """
+
+    H: float
+    n: int
+    inputs: Inputs
+    t: np.ndarray
+    Z: np.ndarray
+    rows: list
+    win_phase: np.ndarray
+    win_points: np.ndarray
+    ends: np.ndarray
+    firsts: np.ndarray
+    exciter_end: Optional[tuple]
+
+
+_TWO_PI = 2.0 * math.pi
+_WINDOW_CAP = 4096   # StrokeWindow keeps at most this many samples
+
+
+def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
+    """StrokeWindow's strokes after each of several additions, vectorised.
+
+    ``phase`` (P,) and ``points`` (P, 4) are the window before the additions followed by
+    the new samples; ``ends[j]`` is the index of the last sample after addition j. Returns
+    (strokes (n, 3): stroke_A, stroke_B in m and direction at A in rad, zero while the
+    window spans less than one period; firsts (n,): first sample StrokeWindow would keep).
+    Same rules as StrokeWindow.add/full/strokes and orbit.stroke, evaluated at once; the
+    covariance comes from prefix sums and the major axis from the closed form of a 2x2
+    eigenproblem, which agree with orbit.stroke to round-off.
+    """
+    n = ends.size
+    last = phase[ends]
+    thr = np.searchsorted(phase, last - _TWO_PI * (1 + 1e-3), side="left")
+    firsts = np.maximum(np.maximum(thr - 1, 0), ends + 1 - _WINDOW_CAP)
+    full = (ends - firsts + 1 >= 8) & (last - phase[firsts] >= _TWO_PI)
+    out = np.zeros((n, 3))
+    idx_full = np.flatnonzero(full)
+    if idx_full.size == 0:
+        return out, firsts
+    e = ends[idx_full]
+    lo = np.maximum(np.searchsorted(phase, last[idx_full] - _TWO_PI, side="left"),
+                    firsts[idx_full])
+    length = e - lo + 1
+    cnt = length.astype(float)
+    # Prefix sums of x, y, xx, xy, yy for both points, centred on the window's overall
+    # mean first so that the differences do not cancel.
+    centre = points.mean(axis=0)
+    c = points - centre
+    prods = np.column_stack((c, c[:, 0] * c[:, 0], c[:, 0] * c[:, 1], c[:, 1] * c[:, 1],
+                             c[:, 2] * c[:, 2], c[:, 2] * c[:, 3], c[:, 3] * c[:, 3]))
+    pref = np.vstack((np.zeros((1, prods.shape[1])), np.cumsum(prods, axis=0)))
+    sums = pref[e + 1] - pref[lo]
+    mean = sums[:, 0:4] / cnt[:, None]
+    L = int(length.max())
+    rel = np.arange(L)
+    block = max(1, 16384 // L)       # rows per block: keep the (rows, L) arrays in cache
+    for col, (ix, iy, kxx) in enumerate(((0, 1, 4), (2, 3, 7))):
+        mx, my = mean[:, ix], mean[:, iy]
+        sxx = sums[:, kxx] - cnt * mx * mx
+        sxy = sums[:, kxx + 1] - cnt * mx * my
+        syy = sums[:, kxx + 2] - cnt * my * my
+        angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)     # major axis of the scatter
+        ux, uy = np.cos(angle), np.sin(angle)
+        mx_abs, my_abs = mx + centre[ix], my + centre[iy]
+        stroke = np.empty(e.size)
+        for b0 in range(0, e.size, block):
+            b1 = min(b0 + block, e.size)
+            # Indices past a window's end repeat its last sample: a repeated sample changes
+            # neither extreme, and argmax/argmin return the first occurrence.
+            idx = np.minimum(lo[b0:b1, None] + rel, e[b0:b1, None])
+            proj = ((points[idx, ix] - mx_abs[b0:b1, None]) * ux[b0:b1, None]
+                    + (points[idx, iy] - my_abs[b0:b1, None]) * uy[b0:b1, None])
+            stroke[b0:b1] = (_refined_extremes(proj, length[b0:b1], True)
+                             - _refined_extremes(proj, length[b0:b1], False))
+        out[idx_full, col] = stroke
+        if col == 0:
+            out[idx_full, 2] = angle % math.pi
+    return out, firsts
+
+
+def _refined_extremes(y: np.ndarray, length: np.ndarray, maximum: bool):
+    """Per row, orbit.peak_to_peak's parabola-refined maximum (or minimum)."""
+    rows = np.arange(y.shape[0])
+    k = np.argmax(y, axis=1) if maximum else np.argmin(y, axis=1)
+    y0 = y[rows, k]
+    inner = (k > 0) & (k < length - 1)
+    km = np.where(inner, k - 1, k)
+    kp = np.where(inner, k + 1, k)
+    ym, yp = y[rows, km], y[rows, kp]
+    curv = ym - 2.0 * y0 + yp
+    ok = inner & (curv != 0.0)
+    safe = np.where(ok, curv, 1.0)
+    return np.where(ok, y0 - 0.125 * (yp - ym) ** 2 / safe, y0)

@@ -79,9 +79,9 @@ $movers
 fix out_upper all mesh/surface/planar file meshes/out_upper.stl type 2
 fix out_lower all mesh/surface/planar file meshes/out_lower.stl type 2
 fix out_under all mesh/surface/planar file meshes/out_under.stl type 2
-fix flow_upper all massflow/mesh mesh out_upper vec_side 1.0 0.0 0.0 count once file $seg_dir/out_upper.txt screen no delete_atoms yes
-fix flow_lower all massflow/mesh mesh out_lower vec_side 1.0 0.0 0.0 count once file $seg_dir/out_lower.txt screen no delete_atoms yes
-fix flow_under all massflow/mesh mesh out_under vec_side 0.0 -1.0 0.0 count once file $seg_dir/out_under.txt screen no delete_atoms yes
+fix flow_upper all massflow/mesh mesh out_upper vec_side 1.0 0.0 0.0 count once file $seg_dir/out_upper.txt writeTime screen no delete_atoms yes
+fix flow_lower all massflow/mesh mesh out_lower vec_side 1.0 0.0 0.0 count once file $seg_dir/out_lower.txt writeTime screen no delete_atoms yes
+fix flow_under all massflow/mesh mesh out_under vec_side 0.0 -1.0 0.0 count once file $seg_dir/out_under.txt writeTime screen no delete_atoms yes
 
 # feed
 fix pts1 all particletemplate/sphere 15485863 atom_type 1 density constant $rho radius constant $r1

@@ -12,7 +12,6 @@ import json
 import os
 import re
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
@@ -22,8 +21,8 @@ from pathlib import Path
 from .config import DemConfig, load_config
 from .input_deck import render_run
 
-__all__ = ["RunError", "liggghts_executable", "liggghts_version", "run", "restart_step",
-           "progress_line"]
+__all__ = ["RunError", "liggghts_executable", "liggghts_version", "run", "progress_line",
+           "DONE_FILE"]
 
 DONE_FILE = "DONE.json"
 _THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s+([-+0-9.eE]+)\s*$")
@@ -49,21 +48,6 @@ def liggghts_version() -> str:
         return f"LIGGGHTS (Debian package liggghts {out})"
     except (OSError, subprocess.CalledProcessError):
         return "LIGGGHTS (version unknown: dpkg-query failed)"
-
-
-def restart_step(path: Path) -> int:
-    """Time step stored in a LIGGGHTS binary restart file, read from its header.
-
-    The header (LAMMPS format) is: int magic-string length, the string, int flag, int
-    endian check, int format revision, then sections keyed by int; key 0 (VERSION) is a
-    string and the time step follows under key NTIMESTEP. Rather than depend on the
-    numbering of that revision, the step is taken from the log line LIGGGHTS writes when
-    it saves the file (see _restart_steps_from_logs); this function only checks that the
-    file is complete (non-empty and not a temporary name).
-    """
-    if not path.is_file() or path.stat().st_size == 0:
-        raise RunError(f"restart file {path} is missing or empty")
-    return path.stat().st_mtime_ns
 
 
 def _segments(run_dir: Path) -> list[int]:
@@ -124,6 +108,10 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     start_time_s = start_step * cfg.dt_s
     in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s)
     cmd = [exe, "-in", in_path.name, "-log", f"seg{segment:02d}/log.liggghts"]
+    stdbuf = shutil.which("stdbuf")
+    if stdbuf is not None:
+        # LIGGGHTS' stdout into a pipe is block-buffered; line buffering keeps progress live
+        cmd = [stdbuf, "-oL"] + cmd
     if np_procs > 1:
         mpirun = shutil.which("mpirun")
         if mpirun is None:
@@ -152,8 +140,6 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                 elif step > cpu0[0]:
                     echo(progress_line(step, cfg.total_steps, cfg.dt_s, cpu - cpu0[1],
                                        cpu0[0], n_atoms))
-            elif "Restart" in line or "restart" in line and "write" in line.lower():
-                log.flush()
         rc = proc.wait()
     wall_s = time.time() - wall0
     meta.update(return_code=rc, wall_time_s=wall_s, finished_utc=_utc_now())

@@ -1,0 +1,449 @@
+"""From a finished LIGGGHTS run to a force table, Case 1 ore data and partition curves.
+
+Inputs are the run folder's segments (forces.txt, mass.txt, dumps, outlet logs) and
+run_info.json. Outputs (``make_table``): a table folder in the format of
+vibscreen.dem_table, with metadata (checks, Case 1 ore, partition curves) and a PNG of the
+force history and its spectrum in multiples of the running speed.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..dem_table import write_table
+from ..loading import ore_from_particles
+from ..parameters import reference_deck_geometry, reference_empty_screen
+from .config import DemConfig, load_config
+
+__all__ = ["RunData", "read_run", "SteadyWindow", "find_steady_window", "NotSteadyError",
+           "ore_on_decks_mask", "case1_from_dumps", "partition_curves", "spectrum_multiples",
+           "weight_check", "make_table"]
+
+
+class NotSteadyError(RuntimeError):
+    """The ore mass on the decks never levels within the band for long enough."""
+
+
+@dataclass
+class RunData:
+    step: np.ndarray          # output step of each force sample (end of its interval)
+    t_center_s: np.ndarray    # centre of each averaging interval, DEM time
+    fx_dem_n: np.ndarray      # slice, sum of the screen meshes (decks + walls)
+    fy_dem_n: np.ndarray
+    mz_dem_nm: np.ndarray     # about the empty screen's cm
+    fy_by_mesh_n: dict
+    ore_mass_kg: np.ndarray   # on the decks, at the same steps
+    n_particles: np.ndarray
+    dt_s: float
+    nout: int
+    info: dict
+
+
+def _read_segment_table(path: Path) -> np.ndarray:
+    rows = []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("#") or not line.strip():
+                continue
+            rows.append([float(v) for v in line.split()])
+    return np.array(rows) if rows else np.zeros((0, 0))
+
+
+def _join(run_dir: Path, name: str) -> np.ndarray:
+    """Rows of seg*/name joined by step: a later segment replaces steps it repeats."""
+    by_step: dict[int, list[float]] = {}
+    for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
+        path = seg / name
+        if not path.exists():
+            continue
+        arr = _read_segment_table(path)
+        for row in arr:
+            by_step[int(row[0])] = list(row)
+    if not by_step:
+        raise FileNotFoundError(f"no {name} in the segments of {run_dir}")
+    steps = sorted(by_step)
+    return np.array([by_step[s] for s in steps])
+
+
+def read_run(run_dir: str | Path) -> RunData:
+    run_dir = Path(run_dir)
+    info = json.loads((run_dir / "run_info.json").read_text())
+    dt, nout = float(info["dt_s"]), int(info["force_output_every_steps"])
+    f = _join(run_dir, "forces.txt")
+    m = _join(run_dir, "mass.txt")
+    f = f[f[:, 0] > 0]
+    m = m[np.isin(m[:, 0], f[:, 0])]
+    if not np.array_equal(m[:, 0], f[:, 0]):
+        raise ValueError(f"{run_dir}: forces and masses were not written at the same steps")
+    step = f[:, 0].astype(int)
+    if np.any(np.diff(step) != nout):
+        gap = int(np.flatnonzero(np.diff(step) != nout)[0])
+        raise ValueError(f"{run_dir}: force samples jump from step {step[gap]} to "
+                         f"{step[gap + 1]}; expected every {nout}")
+    # ave/time averages the forces of steps N-nout+1 .. N, each evaluated at the end of its
+    # step, so the sample belongs to the centre (N - (nout-1)/2) dt.
+    t_center = (step - 0.5 * (nout - 1)) * dt
+    # columns: step, upper fx fy mz, lower fx fy mz, walls fx fy mz, ref x y
+    fx = f[:, 1] + f[:, 4] + f[:, 7]
+    fy = f[:, 2] + f[:, 5] + f[:, 8]
+    mz = f[:, 3] + f[:, 6] + f[:, 9]
+    return RunData(step=step, t_center_s=t_center, fx_dem_n=fx, fy_dem_n=fy, mz_dem_nm=mz,
+                   fy_by_mesh_n={"upper": f[:, 2], "lower": f[:, 5], "walls": f[:, 8]},
+                   ore_mass_kg=m[:, 1], n_particles=m[:, 2], dt_s=dt, nout=nout, info=info)
+
+
+@dataclass(frozen=True)
+class SteadyWindow:
+    first_sample: int     # index into RunData arrays
+    n_samples: int
+    n_periods: int
+    start_s: float        # DEM time of the window's start (start of its first interval)
+    band: float
+    steady: bool          # False: the pipeline's fallback for runs too short to level
+    mean_mass_kg: float
+    per_period_mass_kg: list
+
+
+def find_steady_window(data: RunData, steps_per_period: int, band: float = 0.03,
+                       min_periods: int = 16, require_steady: bool = True) -> SteadyWindow:
+    """Earliest whole-period window, running to the last whole period, in which the
+    per-period mean ore mass stays within +-band of its mean (and so does its linear trend
+    over the window). Periods start at whole multiples of the period in DEM time.
+    """
+    per = steps_per_period // data.nout
+    if per * data.nout != steps_per_period:
+        raise ValueError(f"steps_per_period {steps_per_period} is not a multiple of the output "
+                         f"interval {data.nout}")
+    # sample k covers steps (step_k - nout, step_k]; a period starts where step_k - nout is
+    # a multiple of steps_per_period
+    starts = np.flatnonzero((data.step - data.nout) % steps_per_period == 0)
+    if starts.size == 0:
+        raise NotSteadyError("no whole excitation period in the data")
+    first = int(starts[0])
+    n_periods_total = (len(data.step) - first) // per
+    if n_periods_total < 1:
+        raise NotSteadyError("no whole excitation period in the data")
+    pm = data.ore_mass_kg[first:first + n_periods_total * per].reshape(n_periods_total, per)
+    pm = pm.mean(axis=1)
+    chosen = None
+    for k in range(0, n_periods_total - min_periods + 1):
+        tail = pm[k:]
+        mean = tail.mean()
+        if mean <= 0:
+            continue
+        x = np.arange(tail.size)
+        slope = np.polyfit(x, tail, 1)[0] if tail.size > 1 else 0.0
+        drift = abs(slope) * (tail.size - 1)
+        if np.max(np.abs(tail - mean)) <= band * mean and drift <= band * mean:
+            chosen = k
+            break
+    steady = chosen is not None
+    if not steady:
+        if require_steady:
+            raise NotSteadyError(
+                f"the ore mass on the decks does not level within +-{band:.0%} over any "
+                f"window of at least {min_periods} periods; per-period means of the last "
+                f"periods: {np.round(pm[-min_periods:], 2).tolist()} kg")
+        chosen = max(0, n_periods_total - min_periods)
+    i0 = first + chosen * per
+    n_per = n_periods_total - chosen
+    start_step = int(data.step[i0]) - data.nout
+    return SteadyWindow(first_sample=i0, n_samples=n_per * per, n_periods=n_per,
+                        start_s=(start_step + 0.5) * data.dt_s, band=band, steady=steady,
+                        mean_mass_kg=float(pm[chosen:].mean()),
+                        per_period_mass_kg=[round(float(v), 4) for v in pm])
+
+
+def ore_on_decks_mask(x_m, y_m, cfg: DemConfig) -> np.ndarray:
+    """Particles counted as ore on the decks: the same region as the run's mass sampling
+    (between the lower deck's underside and a band above the upper deck, x within the deck)."""
+    x = np.asarray(x_m)
+    y = np.asarray(y_m)
+    tb = math.tan(cfg.slope_rad)
+    below = cfg.deck_thickness_m / math.cos(cfg.slope_rad) + 0.005
+    return ((x >= 0.0) & (x <= cfg.upper.discharge_x_m)
+            & (y > cfg.lower.y_feed_m - tb * x - below)
+            & (y < cfg.upper.y_feed_m - tb * x + cfg.band_above_upper_m))
+
+
+def read_dump(path: str | Path) -> dict[str, np.ndarray]:
+    with open(path) as fh:
+        lines = fh.readlines()
+    for k, line in enumerate(lines):
+        if line.startswith("ITEM: ATOMS"):
+            names = line.split()[2:]
+            body = lines[k + 1:]
+            break
+    else:
+        raise ValueError(f"{path}: no 'ITEM: ATOMS' section")
+    arr = np.loadtxt(body, ndmin=2) if body else np.zeros((0, len(names)))
+    return {n: arr[:, i] for i, n in enumerate(names)}
+
+
+def _dump_files(run_dir: Path) -> dict[int, Path]:
+    out: dict[int, Path] = {}
+    for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
+        for p in seg.glob("dump.*.txt"):
+            out[int(p.name.split(".")[1])] = p
+    return out
+
+
+def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:
+    """Equations (1a)-(1f) (vibscreen.loading) on each dump in [t0, t1], full machine,
+    then averaged over the dumps (the paper uses the steady-state averages)."""
+    empty = reference_empty_screen()
+    deck = reference_deck_geometry()
+    rows = []
+    for step, path in sorted(_dump_files(run_dir).items()):
+        t = step * cfg.dt_s
+        if not t0_s <= t <= t1_s:
+            continue
+        d = read_dump(path)
+        if d["x"].size == 0:
+            continue
+        on = ore_on_decks_mask(d["x"], d["y"], cfg)
+        if not on.any():
+            continue
+        ore = ore_from_particles(d["mass"][on], d["radius"][on], d["x"][on], d["y"][on],
+                                 empty, deck, scale=cfg.dem_scale,
+                                 particle_inertia="solid_sphere")
+        rows.append((t, int(on.sum()), ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore))
+    if not rows:
+        raise ValueError(f"no particle dumps with ore on the decks between {t0_s} and {t1_s} s")
+    a = np.array(rows)
+    return dict(
+        n_dumps=len(rows), dump_times_s=[round(float(v), 6) for v in a[:, 0]],
+        particles_mean=float(a[:, 1].mean()), particle_inertia="solid_sphere (2/5 m r^2)",
+        scale=cfg.dem_scale,
+        M_ore_kg=float(a[:, 2].mean()), I_ore_kg_m2=float(a[:, 3].mean()),
+        a_ore_m=float(a[:, 4].mean()), h_ore_m=float(a[:, 5].mean()),
+        M_ore_std_kg=float(a[:, 2].std()), I_ore_std_kg_m2=float(a[:, 3].std()),
+        a_ore_std_m=float(a[:, 4].std()), h_ore_std_m=float(a[:, 5].std()),
+    )
+
+
+def _read_outlet(path: Path) -> np.ndarray:
+    rows = []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("#") or not line.strip():
+                continue
+            rows.append([float(v) for v in line.split()])
+    return np.array(rows) if rows else np.zeros((0, 2))
+
+
+def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
+    """Per size class: particles that left over the upper deck's end, over the lower deck's
+    end and through the lower deck, over the whole run; and the partition numbers
+    (share of the class's feed that reports over each deck's end)."""
+    outlets = {}
+    for name in ("upper", "lower", "under"):
+        arrs = [_read_outlet(seg / f"out_{name}.txt")
+                for seg in sorted(run_dir.glob("seg[0-9][0-9]"))
+                if (seg / f"out_{name}.txt").exists()]
+        arrs = [a for a in arrs if a.size]
+        outlets[name] = np.vstack(arrs) if arrs else np.zeros((0, 2))
+    classes = []
+    for c in cfg.size_classes:
+        counts = {}
+        for name, a in outlets.items():
+            counts[name] = int(np.sum(np.isclose(a[:, 1], c.diameter_m, rtol=1e-4))) if a.size else 0
+        total = sum(counts.values())
+        reached_lower = counts["lower"] + counts["under"]
+        classes.append(dict(
+            diameter_mm=round(c.diameter_m * 1e3, 3), left_over_upper=counts["upper"],
+            left_over_lower=counts["lower"], passed_lower=counts["under"],
+            upper_deck_partition=(counts["upper"] / total) if total else None,
+            lower_deck_partition=(counts["lower"] / reached_lower) if reached_lower else None))
+    return dict(basis="all particles that left the screen during the run", classes=classes,
+                note=("LIGGGHTS requires soft_particles for the paper's 5e5 Pa walls; with them "
+                      "some spheres wider than a slot squeeze through it, so a partition above "
+                      "zero for sizes above the slot width is what the model computes, not a "
+                      "counting error"))
+
+
+def spectrum_multiples(signal: np.ndarray, samples_per_period: int,
+                       orders=(0.5, 1, 1.5, 2, 3, 4)) -> dict:
+    """Single-sided amplitude at multiples of the running speed (window of whole periods,
+    so every integer order sits on a bin; half orders need an even number of periods)."""
+    n = signal.size
+    n_periods = n // samples_per_period
+    spec = np.fft.rfft(signal - signal.mean()) / n
+    amp = 2.0 * np.abs(spec)
+    out = {}
+    for order in orders:
+        k = order * n_periods
+        if abs(k - round(k)) > 1e-9:
+            continue
+        k = int(round(k))
+        if k < amp.size:
+            out[f"{order:g}X"] = float(amp[k])
+    k_max = int(np.argmax(amp[1:]) + 1)
+    out["largest_order"] = k_max / n_periods
+    out["largest_amplitude"] = float(amp[k_max])
+    out["mean"] = float(signal.mean())
+    return out
+
+
+def weight_check(fy_dem_n: np.ndarray, ore_mass_kg: np.ndarray, g: float) -> dict:
+    mean_fy = float(fy_dem_n.mean())
+    weight = float(ore_mass_kg.mean() * g)
+    return dict(mean_Fy_dem_N=mean_fy, ore_weight_N=weight,
+                relative_error=(mean_fy + weight) / weight if weight > 0 else None,
+                max_Fy_dem_N=float(fy_dem_n.max()),
+                max_Fy_over_weight=float(fy_dem_n.max()) / weight if weight > 0 else None)
+
+
+def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 1, figsize=(9, 7))
+    ax[0].plot(t, fy / 1e3, lw=0.6, label="F_y (model frame)")
+    ax[0].plot(t, fx / 1e3, lw=0.6, label="F_x (model frame)")
+    ax[0].set_xlabel("time in the window (s)")
+    ax[0].set_ylabel("force, full machine (kN)")
+    ax[0].legend(loc="upper right")
+    ax[0].set_title(title)
+    n = fy.size
+    n_periods = n // spp
+    amp = 2.0 * np.abs(np.fft.rfft(fy - fy.mean())) / n
+    order = np.arange(amp.size) / n_periods
+    keep = order <= 8.0
+    ax[1].semilogy(order[keep][1:], amp[keep][1:] / 1e3, lw=0.8)
+    ax[1].set_xlabel("frequency / running speed (15.75 Hz = 1X)")
+    ax[1].set_ylabel("|F_y| amplitude (kN)")
+    ax[1].grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
+               min_periods: int = 16, require_steady: bool = True) -> dict:
+    """Post-process a finished run into a table folder; return its metadata."""
+    from .runner import DONE_FILE
+    run_dir = Path(run_dir)
+    if not (run_dir / DONE_FILE).exists():
+        raise RuntimeError(f"{run_dir} has no {DONE_FILE}: the run has not finished")
+    info = json.loads((run_dir / "run_info.json").read_text())
+    cfg = load_config(info["config_path"])
+    data = read_run(run_dir)
+    win = find_steady_window(data, cfg.steps_per_period, band=band, min_periods=min_periods,
+                             require_steady=require_steady)
+    sl = slice(win.first_sample, win.first_sample + win.n_samples)
+    h = data.nout * data.dt_s
+    t_table = (np.arange(win.n_samples) + 0.5) * h
+    fx, fy, mz, mass = (data.fx_dem_n[sl], data.fy_dem_n[sl], data.mz_dem_nm[sl],
+                        data.ore_mass_kg[sl])
+    spp = cfg.steps_per_period // data.nout
+    wc = weight_check(fy, mass, cfg.gravity_m_s2)
+    s = cfg.dem_scale
+    spec = spectrum_multiples(s * fy, spp)
+    t_end = win.start_s + win.n_samples * h
+    case1 = case1_from_dumps(run_dir, cfg, win.start_s, t_end)
+    parts = partition_curves(run_dir, cfg)
+    done = json.loads((run_dir / DONE_FILE).read_text())
+    segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
+    omega = 2.0 * math.pi * cfg.frequency_hz
+    meta = dict(
+        name=Path(out_dir).name,
+        description=(f"Force of the ore on the screen from LIGGGHTS run '{cfg.name}' "
+                     f"({'steady window' if win.steady else 'NOT steady: pipeline test only'})"),
+        dem_scale=s,
+        frames=dict(
+            model="x from support A (discharge) toward B (feed), y up, moments counter-clockwise",
+            dem="x_dem from the feed end toward the discharge end, y up, z across the slice",
+            conversion="Fx = -dem_scale Fx_dem, Fy = dem_scale Fy_dem, M = -dem_scale Mz_dem",
+            moment_reference=dict(x_dem_m=cfg.cm_x_m, y_dem_m=cfg.cm_y_m,
+                                  what="the empty screen's centre of mass"),
+            force_is="sum of contact forces of the particles on all screen meshes (both decks, "
+                     "side walls, back wall), i.e. the force of the ore on the screen"),
+        excitation=dict(
+            frequency_hz=cfg.frequency_hz,
+            exciter_angle_at_t0_rad=(omega * win.start_s) % (2.0 * math.pi),
+            convention=("the model's exciter force is F sin(Omega t + phi); at the table's t = 0 "
+                        "the angle Omega t + phi equals exciter_angle_at_t0_rad, so an FMU whose "
+                        "exciter is F sin(Omega t) reads the table at t - angle/Omega"),
+            basis=("the DEM deck motion is the Case 1 model's steady response to F sin(Omega t) "
+                   "with the same time origin: LIGGGHTS moves u_dem(t) = A cos(Omega t + phase), "
+                   "and the consistent linear model of the loaded screen gives x_dem at 90.4 deg "
+                   "and y at 92.3 deg in that convention (Table 2: 92.0 and 90.0)")),
+        deck_motion=dict(
+            source=cfg.motion_source, frame_method=cfg.motion_frame,
+            formula="u_dem(t) = (peak_to_peak/2) cos(2 pi f t + phase), DEM frame, about the cm",
+            x_peak_to_peak_m=cfg.x_peak_to_peak_m, y_peak_to_peak_m=cfg.y_peak_to_peak_m,
+            theta_peak_to_peak_rad=cfg.theta_peak_to_peak_rad,
+            phase_x_deg=math.degrees(cfg.phase_x_rad), phase_y_deg=math.degrees(cfg.phase_y_rad),
+            phase_theta_deg=math.degrees(cfg.phase_theta_rad),
+            cm_x_dem_m=cfg.cm_x_m, cm_y_dem_m=cfg.cm_y_m),
+        loop=dict(n_periods=win.n_periods, start_in_run_s=win.start_s, end_in_run_s=t_end,
+                  steady=win.steady, band=band,
+                  criterion=(f"per-period mean ore mass on the decks within +-{band:.0%} of its "
+                             f"window mean, and its linear drift over the window too"),
+                  per_period_ore_mass_kg=win.per_period_mass_kg),
+        sampling=dict(interval_s=h, samples_per_period=spp,
+                      what=f"mean over {data.nout} time steps, stamped at the interval centre"),
+        run=dict(config=cfg.name, config_file=os.path.relpath(cfg.source_path,
+                                                              Path(__file__).resolve().parents[3]),
+                 config_values=cfg.raw, liggghts_version=segs[0]["liggghts_version"] if segs else None,
+                 input_sha256=[sg["input_sha256"] for sg in segs],
+                 segments=len(segs), wall_time_s=done.get("wall_time_s"),
+                 np_procs=done.get("np_procs"), dt_s=cfg.dt_s,
+                 steps_per_period=cfg.steps_per_period, total_steps=cfg.total_steps,
+                 simulated_time_s=cfg.total_steps * cfg.dt_s,
+                 particles_in_window_mean=float(data.n_particles[sl].mean()),
+                 particles_max=int(data.n_particles.max()),
+                 size_classes_mm=[c.diameter_m * 1e3 for c in cfg.size_classes],
+                 feed_kg_s=cfg.mass_flow_kg_s, mesh_triangles=info["mesh_triangles"],
+                 upper_open_area=info["upper_open_area"], lower_open_area=info["lower_open_area"]),
+        checks=dict(weight=wc, spectrum_Fy_model_N=spec,
+                    mean_force_model=dict(Fx_N=float(-s * fx.mean()), Fy_N=float(s * fy.mean()),
+                                          M_Nm=float(-s * mz.mean())),
+                    fy_by_mesh_mean_N={k: float(v[sl].mean()) for k, v in data.fy_by_mesh_n.items()}),
+        case1_ore=case1,
+        partition=parts,
+    )
+    out_dir = Path(out_dir)
+    write_table(out_dir, t_table, fx, fy, mz, mass, meta)
+    _plot(out_dir / "force_history_spectrum.png", t_table, s * fy, -s * fx, mass, spp,
+          f"{meta['name']}: ore force on the screen, {win.n_periods} periods "
+          f"({'steady' if win.steady else 'not steady'})")
+    return meta
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+    p = argparse.ArgumentParser(prog="python -m vibscreen.dem.postprocess",
+                                description="turn a finished run into a force table")
+    p.add_argument("run_dir")
+    p.add_argument("out_dir", help="table folder to create, e.g. dem_tables/production")
+    p.add_argument("--band", type=float, default=0.03)
+    p.add_argument("--min-periods", type=int, default=16)
+    p.add_argument("--allow-unsteady", action="store_true",
+                   help="use the last periods even if the mass never levels (smoke runs)")
+    a = p.parse_args(argv)
+    meta = make_table(a.run_dir, a.out_dir, band=a.band, min_periods=a.min_periods,
+                      require_steady=not a.allow_unsteady)
+    print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
+                          checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,322 @@
+"""DEM force tables: the versioned format, a validating loader and a fast replay.
+
+A table is a folder with two files:
+
+``forces.csv``
+    Header row of column names (the unit is the name's suffix), then one row per sample.
+    Samples are uniform in time; each is the mean over its interval, stamped at the
+    interval's centre. Columns (format version 1):
+
+    t_s              time from the start of the steady window (s)
+    Fx_model_N       force of the ore on the screen, model frame, full machine (N)
+    Fy_model_N       "
+    M_model_Nm       moment about the empty screen's cm, model frame, full machine (N m)
+    Fx_dem_N         the same force in the DEM frame, for the simulated slice (N)
+    Fy_dem_N         "
+    Mz_dem_Nm        "  (about the same point, +z of the DEM frame)
+    ore_mass_kg      ore on the decks of the slice (kg)
+
+    Model frame from DEM frame (parameter card): Fx = -s Fx_dem, Fy = s Fy_dem,
+    M = -s Mz_dem with s = dem_scale (12): x is mirrored, the slice is 1/12 of the width.
+
+``metadata.json``
+    format, format_version, units of every column, frames, dem_scale, excitation
+    (frequency and the exciter angle at t = 0), the deck motion, the loop (whole periods),
+    the LIGGGHTS version, the hash of the rendered input, particle counts, time step, wall
+    time, the checks, Case 1 ore properties, partition curves.
+
+The table holds one steady window of whole excitation periods; the replay repeats it
+beyond its end (and before its start), so ``force_at`` is defined for every t.
+
+Alignment: the model's exciter force is F sin(Omega t + phi_0) where the FMU's own
+excitation angle at its t = 0 is phi_0 = 0. The table's ``exciter_angle_at_t0_rad`` is the
+exciter angle at the table's t = 0, so table time tau = t - exciter_angle_at_t0_rad / Omega.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+__all__ = ["TableError", "DemForceTable", "FORMAT_NAME", "FORMAT_VERSION", "COLUMNS",
+           "tables_dir", "available_tables", "load_table", "default_table_path",
+           "write_table"]
+
+FORMAT_NAME = "vibscreen-dem-force-table"
+FORMAT_VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+COLUMNS = {
+    "t_s": "s",
+    "Fx_model_N": "N",
+    "Fy_model_N": "N",
+    "M_model_Nm": "N m",
+    "Fx_dem_N": "N",
+    "Fy_dem_N": "N",
+    "Mz_dem_Nm": "N m",
+    "ore_mass_kg": "kg",
+}
+DEFAULT_TABLE_NAME = "production"
+_DATA_FILE = "forces.csv"
+_META_FILE = "metadata.json"
+
+
+class TableError(ValueError):
+    """A DEM force table is malformed; the message names the file and what is wrong."""
+
+
+def tables_dir() -> Path:
+    """The repository's dem_tables/ folder (overridable with VIBSCREEN_DEM_TABLES)."""
+    env = os.environ.get("VIBSCREEN_DEM_TABLES")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "dem_tables"
+
+
+def available_tables(folder: str | Path | None = None) -> list[str]:
+    """Names of the table folders (those holding both data and metadata files)."""
+    root = Path(folder) if folder is not None else tables_dir()
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir()
+                  if (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file())
+
+
+def default_table_path() -> Path | None:
+    """Folder of the shipped production table, or None if it is not there."""
+    p = tables_dir() / DEFAULT_TABLE_NAME
+    return p if (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file() else None
+
+
+def load_table(name_or_path: str | Path) -> "DemForceTable":
+    """Load a table by name (a folder of dem_tables/) or by path to its folder."""
+    p = Path(name_or_path)
+    if not p.is_dir():
+        candidate = tables_dir() / str(name_or_path)
+        if candidate.is_dir():
+            p = candidate
+        else:
+            names = available_tables()
+            raise TableError(f"no DEM force table {str(name_or_path)!r}: it is neither a folder "
+                             f"nor one of the tables in {tables_dir()}: "
+                             f"{', '.join(names) if names else '(none)'}")
+    return DemForceTable.from_folder(p)
+
+
+class DemForceTable:
+    """Replay of a validated table: ``force_at(t) -> (F_x, F_y, M)`` in the model frame.
+
+    Linear interpolation on the uniform sample grid, periodic over the table. Plain Python
+    floats and lists: a scalar call costs one modulo, one floor and six multiply-adds, with
+    no numpy dispatch (it runs at every integrator substep).
+    """
+
+    def __init__(self, t_s, fx_n, fy_n, m_nm, metadata: dict, source: str = "<memory>"):
+        self.source = source
+        self.metadata = metadata
+        n = len(t_s)
+        if n < 2:
+            raise TableError(f"{source}: {n} samples; a table needs at least 2")
+        self._n = n
+        self._h = (t_s[-1] - t_s[0]) / (n - 1)
+        self._t0 = float(t_s[0])
+        self.period_total_s = n * self._h
+        self._fx = [float(v) for v in fx_n]
+        self._fy = [float(v) for v in fy_n]
+        self._m = [float(v) for v in m_nm]
+        exc = metadata["excitation"]
+        self.frequency_hz = float(exc["frequency_hz"])
+        self.exciter_angle_at_t0_rad = float(exc["exciter_angle_at_t0_rad"])
+        self._shift_s = self.exciter_angle_at_t0_rad / (2.0 * math.pi * self.frequency_hz)
+        # the first sample sits half an interval after the window start
+        self._offset = self._t0 + self._shift_s
+        self._inv_h = 1.0 / self._h
+
+    # ---- replay ----
+    def force_at(self, t: float) -> tuple[float, float, float]:
+        """(F_x N, F_y N, M N m) on the screen at the FMU's time t, model frame, full machine."""
+        u = (t - self._offset) * self._inv_h
+        n = self._n
+        i = math.floor(u)
+        w = u - i
+        i %= n
+        j = i + 1
+        if j == n:
+            j = 0
+        fx, fy, m = self._fx, self._fy, self._m
+        return (fx[i] + w * (fx[j] - fx[i]), fy[i] + w * (fy[j] - fy[i]),
+                m[i] + w * (m[j] - m[i]))
+
+    @property
+    def sample_interval_s(self) -> float:
+        return self._h
+
+    @property
+    def n_periods(self) -> int:
+        return int(round(self.period_total_s * self.frequency_hz))
+
+    def mean_force(self) -> tuple[float, float, float]:
+        n = self._n
+        return (sum(self._fx) / n, sum(self._fy) / n, sum(self._m) / n)
+
+    @classmethod
+    def from_folder(cls, folder: str | Path) -> "DemForceTable":
+        folder = Path(folder)
+        meta = _read_metadata(folder / _META_FILE)
+        cols = _read_columns(folder / _DATA_FILE, meta)
+        _check_table(folder, cols, meta)
+        return cls(cols["t_s"], cols["Fx_model_N"], cols["Fy_model_N"], cols["M_model_Nm"],
+                   meta, source=str(folder))
+
+
+def _read_metadata(path: Path) -> dict:
+    if not path.is_file():
+        raise TableError(f"{path}: metadata file is missing")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise TableError(f"{path}: not valid JSON ({exc})") from None
+    if meta.get("format") != FORMAT_NAME:
+        raise TableError(f"{path}: format {meta.get('format')!r}; expected {FORMAT_NAME!r}")
+    version = meta.get("format_version")
+    if version not in SUPPORTED_VERSIONS:
+        raise TableError(f"{path}: unknown format_version {version!r}; this loader reads "
+                         f"{list(SUPPORTED_VERSIONS)}")
+    for key in ("units", "excitation", "dem_scale", "loop"):
+        if key not in meta:
+            raise TableError(f"{path}: metadata has no '{key}'")
+    units = meta["units"]
+    for col, unit in COLUMNS.items():
+        if col not in units:
+            raise TableError(f"{path}: units has no entry for column '{col}' (expected "
+                             f"'{unit}')")
+        if units[col] != unit:
+            raise TableError(f"{path}: column '{col}' is in '{units[col]}'; expected '{unit}'")
+    exc = meta["excitation"]
+    for key in ("frequency_hz", "exciter_angle_at_t0_rad"):
+        v = exc.get(key)
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise TableError(f"{path}: excitation.{key} = {v!r}; expected a finite number")
+    if not exc["frequency_hz"] > 0:
+        raise TableError(f"{path}: excitation.frequency_hz = {exc['frequency_hz']}; expected > 0")
+    s = meta["dem_scale"]
+    if not isinstance(s, (int, float)) or not s > 0:
+        raise TableError(f"{path}: dem_scale = {s!r}; expected a positive number")
+    return meta
+
+
+def _read_columns(path: Path, meta: dict) -> dict[str, list[float]]:
+    if not path.is_file():
+        raise TableError(f"{path}: data file is missing")
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise TableError(f"{path}: file is empty") from None
+        header = [h.strip() for h in header]
+        missing = [c for c in COLUMNS if c not in header]
+        if missing:
+            raise TableError(f"{path}: missing column(s) {missing}; the header is {header}")
+        idx = {c: header.index(c) for c in COLUMNS}
+        cols: dict[str, list[float]] = {c: [] for c in COLUMNS}
+        for row_no, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise TableError(f"{path}: line {row_no} has {len(row)} fields; the header has "
+                                 f"{len(header)}")
+            for c, k in idx.items():
+                try:
+                    v = float(row[k])
+                except ValueError:
+                    raise TableError(f"{path}: line {row_no}, column '{c}': {row[k]!r} is not "
+                                     "a number") from None
+                if not math.isfinite(v):
+                    raise TableError(f"{path}: line {row_no}, column '{c}': non-finite value "
+                                     f"{row[k]!r}")
+                cols[c].append(v)
+    return cols
+
+
+def _check_table(folder: Path, cols: dict, meta: dict) -> None:
+    t = cols["t_s"]
+    n = len(t)
+    if n < 2:
+        raise TableError(f"{folder}: {n} samples; a table needs at least 2")
+    for k in range(1, n):
+        if not t[k] > t[k - 1]:
+            raise TableError(f"{folder}: time is not increasing at row {k + 1} "
+                             f"(t = {t[k - 1]} then {t[k]} s)")
+    h = (t[-1] - t[0]) / (n - 1)
+    for k in range(n):
+        if abs(t[k] - (t[0] + k * h)) > 1e-6 * h:
+            raise TableError(f"{folder}: samples are not uniform in time: row {k + 2} has "
+                             f"t = {t[k]} s, expected {t[0] + k * h} s (interval {h} s)")
+    if abs(t[0] - 0.5 * h) > 1e-6 * h:
+        raise TableError(f"{folder}: the first sample is at t = {t[0]} s; expected half an "
+                         f"interval ({0.5 * h} s) after the window start")
+    f = meta["excitation"]["frequency_hz"]
+    periods = n * h * f
+    if abs(periods - round(periods)) > 1e-6 * max(1.0, periods) or round(periods) < 1:
+        raise TableError(f"{folder}: the table spans {periods:.6f} excitation periods; a looped "
+                         "window must hold a whole number of them")
+    loop = meta["loop"]
+    if loop.get("n_periods") != int(round(periods)):
+        raise TableError(f"{folder}: loop.n_periods = {loop.get('n_periods')!r} but the data "
+                         f"span {int(round(periods))} periods")
+    s = float(meta["dem_scale"])
+    # the model-frame columns must be the DEM-frame columns converted (catches sign slips)
+    for name, dem, sign in (("Fx_model_N", "Fx_dem_N", -1.0), ("Fy_model_N", "Fy_dem_N", 1.0),
+                            ("M_model_Nm", "Mz_dem_Nm", -1.0)):
+        ref = max(1.0, max(abs(v) for v in cols[dem]) * s)
+        for k in range(n):
+            if abs(cols[name][k] - sign * s * cols[dem][k]) > 1e-6 * ref:
+                raise TableError(f"{folder}: row {k + 2}: {name} = {cols[name][k]} is not "
+                                 f"{'-' if sign < 0 else ''}{s} x {dem} = "
+                                 f"{sign * s * cols[dem][k]}")
+
+
+def write_table(folder: str | Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg,
+                metadata: dict) -> Path:
+    """Write a table (DEM-frame slice data in; model-frame columns derived) atomically.
+
+    The folder is written as a temporary sibling and renamed, so no half-written table is
+    ever visible; an existing folder is not overwritten.
+    """
+    folder = Path(folder)
+    if folder.exists():
+        raise TableError(f"{folder} exists; refusing to overwrite a table")
+    s = float(metadata["dem_scale"])
+    meta = dict(metadata)
+    meta["format"] = FORMAT_NAME
+    meta["format_version"] = FORMAT_VERSION
+    meta["units"] = dict(COLUMNS)
+    tmp = folder.with_name(f".tmp_{folder.name}")
+    if tmp.exists():
+        raise TableError(f"{tmp} exists (a crashed earlier write?); remove it first")
+    tmp.mkdir(parents=True)
+    try:
+        _write_files(tmp, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg, meta, s)
+        DemForceTable.from_folder(tmp)  # never ship a table the loader would reject
+    except BaseException:
+        shutil.rmtree(tmp)
+        raise
+    os.replace(tmp, folder)
+    return folder
+
+
+def _write_files(tmp: Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg, meta: dict,
+                 s: float) -> None:
+    with open(tmp / _DATA_FILE, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(COLUMNS))
+        for row in zip(t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg):
+            dem = [repr(float(row[0]))] + [f"{float(v):.9g}" for v in row[1:]]
+            # the model columns are derived from the DEM columns exactly as written
+            fx, fy, mz = (float(v) for v in dem[1:4])
+            w.writerow([dem[0], repr(-s * fx), repr(s * fy), repr(-s * mz)] + dem[1:])
+    (tmp / _META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+

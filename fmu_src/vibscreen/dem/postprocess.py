@@ -230,13 +230,20 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
 
 
 def _read_outlet(path: Path) -> np.ndarray:
-    rows = []
+    """Diameters (m) of the particles logged by one fix massflow/mesh file.
+
+    The header names the columns ('# ID diameter x ...', with 'time' after ID when the
+    writeTime keyword is set), so the diameter column is found by name.
+    """
     with open(path) as fh:
-        for line in fh:
-            if line.startswith("#") or not line.strip():
-                continue
-            rows.append([float(v) for v in line.split()])
-    return np.array(rows) if rows else np.zeros((0, 2))
+        header = fh.readline()
+        names = header.lstrip("#").split("(")[0].split()
+        if "diameter" not in names:
+            raise ValueError(f"{path}: header {header.strip()!r} has no 'diameter' column")
+        k = names.index("diameter")
+        diameters = [float(line.split()[k]) for line in fh
+                     if line.strip() and not line.startswith("#")]
+    return np.array(diameters)
 
 
 def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
@@ -249,12 +256,13 @@ def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
                 for seg in sorted(run_dir.glob("seg[0-9][0-9]"))
                 if (seg / f"out_{name}.txt").exists()]
         arrs = [a for a in arrs if a.size]
-        outlets[name] = np.vstack(arrs) if arrs else np.zeros((0, 2))
+        outlets[name] = np.concatenate(arrs) if arrs else np.zeros(0)
     classes = []
     for c in cfg.size_classes:
         counts = {}
         for name, a in outlets.items():
-            counts[name] = int(np.sum(np.isclose(a[:, 1], c.diameter_m, rtol=1e-4))) if a.size else 0
+            # the files print 4 significant digits; classes differ by far more than that
+            counts[name] = int(np.sum(np.isclose(a, c.diameter_m, rtol=1e-3)))
         total = sum(counts.values())
         reached_lower = counts["lower"] + counts["under"]
         classes.append(dict(

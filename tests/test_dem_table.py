@@ -1,0 +1,180 @@
+"""The DEM force table format: loader errors, frame conversion, phase alignment, looping."""
+import csv
+import json
+import math
+import shutil
+
+import pytest
+
+from vibscreen.dem_table import (COLUMNS, DemForceTable, TableError, available_tables,
+                                 load_table, write_table)
+
+F_HZ = 15.75
+SPP = 8  # samples per period in these synthetic tables
+
+
+def _meta(angle=0.0, n_periods=2, scale=12.0):
+    return dict(dem_scale=scale, loop=dict(n_periods=n_periods),
+                excitation=dict(frequency_hz=F_HZ, exciter_angle_at_t0_rad=angle))
+
+
+def _synthetic(tmp_path, name="t", angle=0.0, n_periods=2):
+    """DEM-frame samples: Fx_dem = 1 + k, Fy_dem = -100 - k, Mz_dem = 10 k (k = sample)."""
+    n = SPP * n_periods
+    h = 1.0 / F_HZ / SPP
+    t = [(k + 0.5) * h for k in range(n)]
+    fx = [1.0 + k for k in range(n)]
+    fy = [-100.0 - k for k in range(n)]
+    mz = [10.0 * k for k in range(n)]
+    m = [5.0] * n
+    return write_table(tmp_path / name, t, fx, fy, mz, m, _meta(angle, n_periods)), h
+
+
+def test_conversion_to_model_frame_and_scale(tmp_path):
+    folder, h = _synthetic(tmp_path)
+    table = load_table(folder)
+    # at a sample centre the replay returns that sample exactly: Fx = -12 Fx_dem,
+    # Fy = 12 Fy_dem, M = -12 Mz_dem
+    for k in (0, 3, 11):
+        fx, fy, m = table.force_at((k + 0.5) * h)
+        assert fx == pytest.approx(-12.0 * (1.0 + k), abs=1e-9)
+        assert fy == pytest.approx(12.0 * (-100.0 - k), abs=1e-9)
+        assert m == pytest.approx(-12.0 * 10.0 * k, abs=1e-9)
+
+
+def test_interpolation_is_linear_between_samples(tmp_path):
+    folder, h = _synthetic(tmp_path)
+    table = load_table(folder)
+    fx, fy, m = table.force_at((2 + 0.5 + 0.25) * h)
+    assert fx == pytest.approx(-12.0 * (1.0 + 2.25), abs=1e-9)
+    assert m == pytest.approx(-12.0 * 22.5, abs=1e-9)
+
+
+def test_loops_whole_periods(tmp_path):
+    folder, h = _synthetic(tmp_path, n_periods=2)
+    table = load_table(folder)
+    period = 1.0 / F_HZ
+    assert table.n_periods == 2
+    assert table.period_total_s == pytest.approx(2 * period, rel=1e-12)
+    for t in (0.001, 0.0123, 0.05):
+        a = table.force_at(t)
+        for shift in (2 * period, 6 * period, -2 * period):
+            b = table.force_at(t + shift)
+            assert b == pytest.approx(a, abs=1e-6)
+    # across the wrap the replay interpolates from the last sample back to the first
+    last, first = 2 * SPP - 1, 0
+    fx_mid = table.force_at((last + 0.5 + 0.5) * h)[0]
+    assert fx_mid == pytest.approx(-12.0 * 0.5 * ((1.0 + last) + (1.0 + first)), abs=1e-9)
+
+
+def test_exciter_angle_shifts_the_time_axis(tmp_path):
+    angle = 0.7  # rad: the exciter angle at the table's t = 0
+    folder, h = _synthetic(tmp_path, angle=angle)
+    table = load_table(folder)
+    shift = angle / (2 * math.pi * F_HZ)
+    # FMU time t has exciter angle Omega t; it matches table time t - angle/Omega
+    assert table.force_at(shift + 3.5 * h) == pytest.approx((-12.0 * 4.0, 12.0 * -103.0,
+                                                             -12.0 * 30.0), abs=1e-9)
+
+
+def _copy(tmp_path, folder, name):
+    dst = tmp_path / name
+    shutil.copytree(folder, dst)
+    return dst
+
+
+def _rewrite_csv(path, edit):
+    rows = list(csv.reader(open(path, newline="")))
+    rows = edit(rows)
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+
+
+def test_missing_column_is_named(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+    _rewrite_csv(bad / "forces.csv", lambda rows: [r[:3] + r[4:] for r in rows])
+    with pytest.raises(TableError, match=r"missing column\(s\) \['M_model_Nm'\]"):
+        DemForceTable.from_folder(bad)
+
+
+def test_non_monotonic_time_is_named(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+
+    def swap(rows):
+        rows[3][0], rows[4][0] = rows[4][0], rows[3][0]
+        return rows
+    _rewrite_csv(bad / "forces.csv", swap)
+    with pytest.raises(TableError, match="time is not increasing at row 4"):
+        DemForceTable.from_folder(bad)
+
+
+def test_non_finite_value_is_named(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+
+    def nan(rows):
+        rows[5][2] = "nan"
+        return rows
+    _rewrite_csv(bad / "forces.csv", nan)
+    with pytest.raises(TableError, match="line 6, column 'Fy_model_N': non-finite value"):
+        DemForceTable.from_folder(bad)
+
+
+def test_unknown_version_and_wrong_units_are_named(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+    meta = json.loads((bad / "metadata.json").read_text())
+    meta["format_version"] = 99
+    (bad / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(TableError, match=r"unknown format_version 99; this loader reads \[1\]"):
+        DemForceTable.from_folder(bad)
+    meta["format_version"] = 1
+    meta["units"]["Fy_model_N"] = "kN"
+    (bad / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(TableError, match="column 'Fy_model_N' is in 'kN'; expected 'N'"):
+        DemForceTable.from_folder(bad)
+
+
+def test_model_columns_must_match_dem_columns(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+
+    def flip(rows):
+        rows[2][1] = str(-float(rows[2][1]))  # Fx_model with the mirror forgotten
+        return rows
+    _rewrite_csv(bad / "forces.csv", flip)
+    with pytest.raises(TableError, match="Fx_model_N .* is not -12.0 x Fx_dem_N"):
+        DemForceTable.from_folder(bad)
+
+
+def test_partial_periods_are_rejected(tmp_path):
+    n = 13  # not a whole number of periods of 8 samples
+    h = 1.0 / F_HZ / SPP
+    with pytest.raises(TableError, match="spans 1.625000 excitation periods"):
+        write_table(tmp_path / "p", [(k + 0.5) * h for k in range(n)], [0.0] * n, [-1.0] * n,
+                    [0.0] * n, [1.0] * n, _meta(n_periods=2))
+    assert not (tmp_path / "p").exists() and not (tmp_path / ".tmp_p").exists()
+
+
+def test_unknown_name_lists_available_tables(tmp_path, monkeypatch):
+    _synthetic(tmp_path, name="alpha")
+    _synthetic(tmp_path, name="beta")
+    monkeypatch.setenv("VIBSCREEN_DEM_TABLES", str(tmp_path))
+    assert available_tables() == ["alpha", "beta"]
+    with pytest.raises(TableError, match="one of the tables in .*: alpha, beta"):
+        load_table("gamma")
+    assert load_table("beta").n_periods == 2
+
+
+def test_refuses_to_overwrite(tmp_path):
+    folder, _ = _synthetic(tmp_path)
+    with pytest.raises(TableError, match="refusing to overwrite"):
+        _synthetic(tmp_path)
+
+
+def test_columns_carry_units_in_their_names():
+    for name, unit in COLUMNS.items():
+        suffix = name.rsplit("_", 1)[1]
+        assert suffix.replace("Nm", "N m") == unit or (suffix == "s" and unit == "s")

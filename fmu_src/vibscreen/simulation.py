@@ -87,6 +87,56 @@ class SimulationConfig:
         return self.screen
 
 
+class _SingleThreadedBlas:
+    """Run OpenBLAS on the calling thread only, for the duration of a ``with`` block.
+
+    The plan's matrix products are small (at most a few hundred by a few hundred); with
+    OpenBLAS's worker threads they ran 20 times slower inside an FMU (the threads spin and
+    compete with the importer's and pythonfmu's threads on a 2-core machine: 5.7 ms instead
+    of 0.25 ms for 2048 substeps). The previous thread count is restored on exit, so the
+    host's own numpy work is unaffected outside the block. Where numpy's OpenBLAS cannot be
+    found (another BLAS, another platform) this does nothing.
+    """
+
+    _get = _set = None
+    _looked = False
+
+    @classmethod
+    def _find(cls):
+        cls._looked = True
+        try:
+            import ctypes
+            with open("/proc/self/maps") as maps:
+                paths = {line.split()[-1] for line in maps
+                         if "openblas" in line and line.rstrip().endswith(".so")}
+            for path in sorted(paths):
+                lib = ctypes.CDLL(path)
+                for prefix in ("scipy_openblas", "openblas"):
+                    for suffix in ("64_", ""):
+                        get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                        set_ = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                        if get is not None and set_ is not None:
+                            get.restype = ctypes.c_int
+                            set_.argtypes = [ctypes.c_int]
+                            cls._get, cls._set = get, set_
+                            return
+        except OSError:
+            pass
+
+    def __enter__(self):
+        if not self._looked:
+            self._find()
+        self._previous = self._get() if self._get is not None else None
+        if self._previous is not None and self._previous != 1:
+            self._set(1)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None and self._previous != 1:
+            self._set(self._previous)
+        return False
+
+
 # FMU parameter name -> ScreenParameters field, for the parameters of the EMPTY screen.
 SCREEN_FIELD_OF = {"F": "F", "f": "f", "alpha": "alpha", "beta": "beta",
                    "M_em": "M", "I_em": "I", "h_em": "h", "a_em": "a", "b_em": "b", "p_em": "p",
@@ -383,7 +433,8 @@ class ScreenSimulation:
         saved_exciter = self.exciter.state() if isinstance(self.exciter, HeldSpeedExciter) else None
         try:
             self.inputs = inputs
-            return self._plan(H, n, inputs)
+            with _SingleThreadedBlas():
+                return self._plan(H, n, inputs)
         finally:
             self.inputs = saved_inputs
             if saved_exciter is not None:
@@ -566,7 +617,14 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
     sums = pref[e + 1] - pref[lo]
     mean = sums[:, 0:4] / cnt[:, None]
     L = int(length.max())
-    rel = np.arange(L)
+    # Windows as rows of a sliding view ending at each window's last sample; a row's
+    # first L - length entries lie before its window and are overwritten with the
+    # window's first projection (a repeated sample changes neither extreme; indices
+    # found there are moved to the window's first sample, an edge, as orbit.stroke has it).
+    pad = max(0, L - 1 - int(e.min()))
+    start = e - L + 1 + pad
+    skip = L - length
+    any_skip = bool(skip.any())
     block = max(1, 16384 // L)       # rows per block: keep the (rows, L) arrays in cache
     for col, (ix, iy, kxx) in enumerate(((0, 1, 4), (2, 3, 7))):
         mx, my = mean[:, ix], mean[:, iy]
@@ -575,29 +633,42 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
         syy = sums[:, kxx + 2] - cnt * my * my
         angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)     # major axis of the scatter
         ux, uy = np.cos(angle), np.sin(angle)
-        mx_abs, my_abs = mx + centre[ix], my + centre[iy]
+        # The projection is taken about the whole record's centre instead of each
+        # window's mean: extremes and their parabolas shift together, max - min does not.
+        xs = np.ascontiguousarray(c[:, ix])
+        ys = np.ascontiguousarray(c[:, iy])
+        if pad:
+            xs = np.concatenate((np.zeros(pad), xs))
+            ys = np.concatenate((np.zeros(pad), ys))
+        swx = np.lib.stride_tricks.sliding_window_view(xs, L)
+        swy = np.lib.stride_tricks.sliding_window_view(ys, L)
         stroke = np.empty(e.size)
         for b0 in range(0, e.size, block):
             b1 = min(b0 + block, e.size)
-            # Indices past a window's end repeat its last sample: a repeated sample changes
-            # neither extreme, and argmax/argmin return the first occurrence.
-            idx = np.minimum(lo[b0:b1, None] + rel, e[b0:b1, None])
-            proj = ((points[idx, ix] - mx_abs[b0:b1, None]) * ux[b0:b1, None]
-                    + (points[idx, iy] - my_abs[b0:b1, None]) * uy[b0:b1, None])
-            stroke[b0:b1] = (_refined_extremes(proj, length[b0:b1], True)
-                             - _refined_extremes(proj, length[b0:b1], False))
+            st = start[b0:b1]
+            proj = swx[st] * ux[b0:b1, None]
+            proj += swy[st] * uy[b0:b1, None]
+            sk = skip[b0:b1]
+            if any_skip and sk.any():
+                rows = np.arange(b1 - b0)
+                first = proj[rows, sk]
+                proj = np.where(np.arange(L) < sk[:, None], first[:, None], proj)
+            stroke[b0:b1] = (_refined_extremes(proj, sk, True)
+                             - _refined_extremes(proj, sk, False))
         out[idx_full, col] = stroke
         if col == 0:
             out[idx_full, 2] = angle % math.pi
     return out, firsts
 
 
-def _refined_extremes(y: np.ndarray, length: np.ndarray, maximum: bool):
-    """Per row, orbit.peak_to_peak's parabola-refined maximum (or minimum)."""
+def _refined_extremes(y: np.ndarray, skip: np.ndarray, maximum: bool):
+    """Per row, orbit.peak_to_peak's parabola-refined maximum (or minimum) of the row's
+    window, which starts at column skip (earlier columns repeat its first value)."""
     rows = np.arange(y.shape[0])
     k = np.argmax(y, axis=1) if maximum else np.argmin(y, axis=1)
+    k = np.maximum(k, skip)
     y0 = y[rows, k]
-    inner = (k > 0) & (k < length - 1)
+    inner = (k > skip) & (k < y.shape[1] - 1)
     km = np.where(inner, k - 1, k)
     kp = np.where(inner, k + 1, k)
     ym, yp = y[rows, km], y[rows, kp]

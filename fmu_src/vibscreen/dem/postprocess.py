@@ -229,34 +229,54 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
     )
 
 
-def _read_outlet(path: Path) -> np.ndarray:
-    """Diameters (m) of the particles logged by one fix massflow/mesh file.
+def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """(diameters m, times s or None) of the particles logged by one fix massflow/mesh file.
 
     The header names the columns ('# ID diameter x ...', with 'time' after ID when the
-    writeTime keyword is set), so the diameter column is found by name.
+    writeTime keyword is set), so the columns are found by name.
     """
     with open(path) as fh:
         header = fh.readline()
         names = header.lstrip("#").split("(")[0].split()
         if "diameter" not in names:
             raise ValueError(f"{path}: header {header.strip()!r} has no 'diameter' column")
-        k = names.index("diameter")
-        diameters = [float(line.split()[k]) for line in fh
-                     if line.strip() and not line.startswith("#")]
-    return np.array(diameters)
+        kd = names.index("diameter")
+        kt = names.index("time") if "time" in names else None
+        rows = [line.split() for line in fh if line.strip() and not line.startswith("#")]
+    d = np.array([float(r[kd]) for r in rows])
+    t = np.array([float(r[kt]) for r in rows]) if kt is not None else None
+    return d, t
+
+
+def _segment_outlets(run_dir: Path, name: str, dt_s: float) -> np.ndarray:
+    """Diameters of particles through one outlet over all segments, without counting twice
+    the ones a resumed segment simulates again (after its restart step)."""
+    segs = sorted(run_dir.glob("seg[0-9][0-9]"))
+    starts = []
+    for seg in segs:
+        meta = seg / "segment.json"
+        starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
+    out = []
+    for k, seg in enumerate(segs):
+        path = seg / f"out_{name}.txt"
+        if not path.exists():
+            continue
+        d, t = _read_outlet(path)
+        if k + 1 < len(segs):
+            if t is None:
+                raise ValueError(f"{path} has no time column, so the particles it shares with "
+                                 "the resumed segment cannot be told apart")
+            d = d[t <= starts[k + 1]]
+        out.append(d)
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
     (share of the class's feed that reports over each deck's end)."""
-    outlets = {}
-    for name in ("upper", "lower", "under"):
-        arrs = [_read_outlet(seg / f"out_{name}.txt")
-                for seg in sorted(run_dir.glob("seg[0-9][0-9]"))
-                if (seg / f"out_{name}.txt").exists()]
-        arrs = [a for a in arrs if a.size]
-        outlets[name] = np.concatenate(arrs) if arrs else np.zeros(0)
+    outlets = {name: _segment_outlets(run_dir, name, cfg.dt_s)
+               for name in ("upper", "lower", "under")}
     classes = []
     for c in cfg.size_classes:
         counts = {}

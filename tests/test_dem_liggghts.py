@@ -1,0 +1,170 @@
+"""End-to-end tests that run LIGGGHTS (skipped, with the reason, when it is not installed).
+
+- a single particle resting on a deck and pushed against a wall: the x mirror, the 12x
+  scale and the moment's reference point, checked by hand through the real output path
+  (fix mesh/surface/stress -> fix ave/time -> read_run -> write_table -> replay);
+- the smoke configuration through the runner (interrupted and resumed), post-processing
+  and the table loader.
+"""
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibscreen.dem import geometry as g
+from vibscreen.dem.postprocess import make_table, read_run
+from vibscreen.dem.runner import RunError, run
+from vibscreen.dem_table import DemForceTable, load_table, write_table
+
+REPO = Path(__file__).resolve().parents[1]
+needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
+                                    reason="LIGGGHTS is not on PATH (apt-get install -y "
+                                           "--no-install-recommends liggghts); CI installs it")
+
+SINGLE = """\
+atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+soft_particles yes
+region d block -0.1 1.0 0.5 1.5 0.0 0.305 units box
+create_box 2 d
+neighbor 0.004 bin
+neigh_modify delay 0
+fix m1 all property/global youngsModulus peratomtype 2.3e7 5e5
+fix m2 all property/global poissonsRatio peratomtype 0.3 0.3
+fix m3 all property/global coefficientRestitution peratomtypepair 2 0.1 0.2 0.2 0.2
+fix m4 all property/global coefficientFriction peratomtypepair 2 0.0 0.0 0.0 0.0
+fix m5 all property/global coefficientRollingFriction peratomtypepair 2 0.0 0.0 0.0 0.0
+pair_style gran model hertz tangential history rolling_friction cdt
+pair_coeff * *
+timestep 2e-5
+fix gravi all gravity 9.81 vector 0.0 -1.0 0.0
+fix upper all mesh/surface/stress file upper.stl type 2 reference_point {cx} {cy} 0.0
+fix lower all mesh/surface/stress file lower.stl type 2 reference_point {cx} {cy} 0.0
+fix walls all mesh/surface/stress file walls.stl type 2 reference_point {cx} {cy} 0.0
+fix screen all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 3 meshes upper lower walls
+create_atoms 1 single {x0} {y0} 0.15 units box
+set atom 1 diameter {d} density 2700
+fix push all addforce {push} 0.0 0.0
+fix integr all nve/sphere
+fix forces all ave/time 1 10 10 f_upper[1] f_upper[2] f_upper[6] f_lower[1] f_lower[2] f_lower[6] f_walls[1] f_walls[2] f_walls[6] f_upper[7] f_upper[8] file seg00/forces.txt
+variable m equal mass[1]
+variable n equal atoms
+fix masses all ave/time 10 1 10 v_m v_n file seg00/mass.txt
+variable px equal x[1]
+variable py equal y[1]
+fix pos all ave/time 10 1 10 v_px v_py file seg00/position.txt
+run 40000
+"""
+
+
+@needs_liggghts
+def test_single_particle_mirror_scale_and_moment_reference(tmp_path):
+    cx, cy = 4.942, 1.463          # the empty screen's cm, DEM frame
+    d, rho, push = 0.045, 2700.0, 0.5
+    mass = rho * math.pi / 6 * d ** 3
+    y_deck, x_wall = 1.0, 0.6
+    w = 0.305
+    # a horizontal deck at y = 1, a wall at x = 0.6 facing -x, a far-away third mesh
+    g.write_ascii_stl(str(tmp_path / "upper.stl"), "upper", g.rectangle_triangles(
+        (0.0, y_deck, 0.0), (0.0, y_deck, w), (0.9, y_deck, w), (0.9, y_deck, 0.0)))
+    g.write_ascii_stl(str(tmp_path / "walls.stl"), "walls", g.rectangle_triangles(
+        (x_wall, 0.9, 0.0), (x_wall, 0.9, w), (x_wall, 1.4, w), (x_wall, 1.4, 0.0)))
+    g.write_ascii_stl(str(tmp_path / "lower.stl"), "lower", g.rectangle_triangles(
+        (0.0, 0.6, 0.0), (0.0, 0.6, w), (0.2, 0.6, w), (0.2, 0.6, 0.0)))
+    (tmp_path / "seg00").mkdir()
+    (tmp_path / "in.single").write_text(SINGLE.format(cx=cx, cy=cy, x0=x_wall - d / 2 - 5e-4,
+                                                      y0=y_deck + d / 2 + 5e-4, d=d,
+                                                      push=push))
+    (tmp_path / "run_info.json").write_text(json.dumps(dict(dt_s=2e-5,
+                                                            force_output_every_steps=10)))
+    out = subprocess.run(["liggghts", "-in", "in.single"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stdout[-2000:]
+    data = read_run(tmp_path)
+    pos = np.loadtxt(tmp_path / "seg00" / "position.txt")
+    last = slice(-200, None)                       # the particle is at rest by then
+    xp, yp = pos[last, 1].mean(), pos[last, 2].mean()
+    fx, fy, mz = (data.fx_dem_n[last].mean(), data.fy_dem_n[last].mean(),
+                  data.mz_dem_nm[last].mean())
+    mg = mass * 9.81
+    # DEM frame, by hand: the particle pushes the wall with +P and the deck with -mg;
+    # frictionless, so the deck's force acts at x_p and the wall's at y_p
+    assert fx == pytest.approx(push, rel=1e-3)
+    assert fy == pytest.approx(-mg, rel=1e-3)
+    mz_hand = (xp - cx) * (-mg) - (yp - cy) * push
+    assert mz == pytest.approx(mz_hand, rel=1e-3)
+    # the table turns that into the model frame, full machine
+    h = 1.0 / 15.75 / 4
+    n = 4
+    meta = dict(dem_scale=12.0, loop=dict(n_periods=1),
+                excitation=dict(frequency_hz=15.75, exciter_angle_at_t0_rad=0.0))
+    table = load_table(write_table(tmp_path / "table", [(k + 0.5) * h for k in range(n)],
+                                   [fx] * n, [fy] * n, [mz] * n, [mass] * n, meta))
+    Fx, Fy, M = table.force_at(0.01)
+    assert Fx == pytest.approx(-12.0 * push, rel=1e-3)        # x mirrored: toward support B
+    assert Fy == pytest.approx(-12.0 * mg, rel=1e-3)
+    # in the model frame the particle sits (cx - xp) ahead of the cm toward B and the
+    # weight pulls it down: a clockwise-negative moment -(cx - xp) 12 mg ... plus the push
+    x_model, y_model = -(xp - cx), yp - cy
+    assert M == pytest.approx(x_model * Fy - y_model * Fx, rel=1e-3)
+    assert M == pytest.approx(-12.0 * mz_hand, rel=1e-3)
+
+
+def _wait_for(predicate, timeout_s):
+    t0 = time.time()
+    while time.time() - t0 < timeout_s:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+@needs_liggghts
+def test_smoke_run_interrupt_resume_postprocess_and_load(tmp_path):
+    cfg = REPO / "dem_tables" / "configs" / "smoke.toml"
+    run_dir = tmp_path / "smoke"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO / "fmu_src") + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.Popen([sys.executable, "-m", "vibscreen.dem.run", str(cfg), str(run_dir)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    # interrupt once the second restart file exists (1.0 s simulated)
+    ok = _wait_for(lambda: (run_dir / "restart" / "b.restart").exists(), 90)
+    os.killpg(proc.pid, signal.SIGTERM)
+    proc.wait(timeout=30)
+    assert ok, "no restart file within 90 s"
+    assert not (run_dir / "DONE.json").exists()
+    run(cfg, run_dir, echo=lambda s: None)               # resumes from the restart file
+    segs = sorted(p.name for p in run_dir.glob("seg[0-9][0-9]"))
+    assert segs == ["seg00", "seg01"]
+    start = json.loads((run_dir / "seg01" / "segment.json").read_text())["start_step"]
+    assert start > 0
+    with pytest.raises(RunError, match="refusing to overwrite"):
+        run(cfg, run_dir, echo=lambda s: None)
+    data = read_run(run_dir)                              # continuous across the resume
+    assert np.all(np.diff(data.step) == data.nout)
+    assert data.step[-1] >= 60000
+    meta = make_table(run_dir, tmp_path / "smoke_table", require_steady=False)
+    table = load_table(tmp_path / "smoke_table")
+    assert isinstance(table, DemForceTable)
+    assert table.n_periods == meta["loop"]["n_periods"] >= 16
+    fx, fy, m = table.force_at(1.234)
+    assert all(math.isfinite(v) for v in (fx, fy, m))
+    assert table.mean_force()[1] < 0.0                   # the ore pushes the screen down
+    assert meta["case1_ore"]["n_dumps"] >= 1 and meta["case1_ore"]["M_ore_kg"] > 0
+    left = sum(c["left_over_upper"] + c["left_over_lower"] + c["passed_lower"]
+               for c in meta["partition"]["classes"])
+    assert left > 0
+    assert (tmp_path / "smoke_table" / "force_history_spectrum.png").stat().st_size > 10000

@@ -1,0 +1,166 @@
+"""Post-processing on synthetic data: Case 1 ore by hand, steady window, spectrum, geometry."""
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibscreen.dem import geometry as g
+from vibscreen.dem.config import load_config
+from vibscreen.dem.postprocess import (RunData, case1_from_dumps, find_steady_window,
+                                       NotSteadyError, ore_on_decks_mask, spectrum_multiples,
+                                       weight_check)
+
+CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
+
+
+@pytest.fixture(scope="module")
+def production():
+    return load_config(CONFIGS / "production.toml")
+
+
+def _write_dump(path, step, rows):
+    """A LIGGGHTS 'dump custom' file with the columns the run writes."""
+    lines = ["ITEM: TIMESTEP", str(step), "ITEM: NUMBER OF ATOMS", str(len(rows)),
+             "ITEM: BOX BOUNDS ff ff ff", "0 9", "0 3", "0 0.305",
+             "ITEM: ATOMS id type x y z vx vy vz radius mass"]
+    for k, (x, y, r, m) in enumerate(rows, start=1):
+        lines.append(f"{k} 1 {x!r} {y!r} 0.15 0 0 0 {r!r} {m!r}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_case1_from_dumps_matches_equations_by_hand(tmp_path, production):
+    cfg = production
+    # three particles on the upper deck near its feed end, one in the chute (not ore)
+    rows = [(1.0, 1.80, 0.02, 2.0), (2.0, 1.75, 0.01, 1.0), (3.0, 1.65, 0.03, 3.0),
+            (0.3, 2.50, 0.02, 5.0)]
+    seg = tmp_path / "seg00"
+    seg.mkdir()
+    step = 1000
+    _write_dump(seg / f"dump.{step:010d}.txt", step, rows)
+    t = step * cfg.dt_s
+    got = case1_from_dumps(tmp_path, cfg, t - 1e-9, t + 1e-9)
+    # by hand, eqs (1a)-(1f) for the first three, times 12, solid spheres (2/5 m r^2)
+    M = 2.0 + 1.0 + 3.0                                         # 6 kg
+    x_cm = (2.0 * 1.0 + 1.0 * 2.0 + 3.0 * 3.0) / M             # 13/6 m
+    y_cm = (2.0 * 1.80 + 1.0 * 1.75 + 3.0 * 1.65) / M          # 10.3/6 m
+    I_own = 0.4 * (2.0 * 0.02 ** 2 + 1.0 * 0.01 ** 2 + 3.0 * 0.03 ** 2)
+    I_par = (2.0 * ((1.0 - x_cm) ** 2 + (1.80 - y_cm) ** 2)
+             + 1.0 * ((2.0 - x_cm) ** 2 + (1.75 - y_cm) ** 2)
+             + 3.0 * ((3.0 - x_cm) ** 2 + (1.65 - y_cm) ** 2))
+    beta = math.radians(5.0)
+    a_em, b_em, c, h_em, h_low = 2.054, 3.896, 1.065, 0.298, 0.932   # parameter card
+    a_ore = a_em + b_em + c - x_cm / math.cos(beta)
+    y_low = 0.960 - x_cm * math.tan(beta)        # lower deck under the ore's cm
+    h_ore = (y_cm - y_low) / math.cos(beta) - (h_low - h_em)
+    assert got["n_dumps"] == 1 and got["particles_mean"] == 3
+    assert got["M_ore_kg"] == pytest.approx(12.0 * M, rel=1e-12)
+    assert got["I_ore_kg_m2"] == pytest.approx(12.0 * (I_own + I_par), rel=1e-12)
+    assert got["a_ore_m"] == pytest.approx(a_ore, abs=1e-12)
+    assert got["h_ore_m"] == pytest.approx(h_ore, abs=1e-12)
+
+
+def test_ore_region_excludes_chute_and_leavers(production):
+    cfg = production
+    x = np.array([1.0, 0.3, 8.5, 4.0, 4.0])
+    y = np.array([1.80, 2.50, 1.0, 0.96 - 4.0 * math.tan(cfg.slope_rad) + 0.02, 0.2])
+    assert ore_on_decks_mask(x, y, cfg).tolist() == [True, False, False, True, False]
+
+
+def _run_data(mass, nout=10, spp_steps=640, fy=None):
+    n = mass.size
+    step = (np.arange(n) + 1) * nout
+    fy = -9.81 * mass if fy is None else fy
+    z = np.zeros(n)
+    return RunData(step=step, t_center_s=step * 1e-4, fx_dem_n=z, fy_dem_n=fy, mz_dem_nm=z,
+                   fy_by_mesh_n={}, ore_mass_kg=mass, n_particles=z, dt_s=1e-4, nout=nout,
+                   info={})
+
+
+def test_steady_window_starts_after_the_ramp_on_whole_periods():
+    per = 64                            # samples per period (640 steps / 10)
+    ramp = np.linspace(0.0, 100.0, 40 * per)
+    rng = np.random.default_rng(1)
+    level = 100.0 + rng.normal(0.0, 0.5, 30 * per)   # +-0.5 % noise per sample
+    win = find_steady_window(_run_data(np.concatenate([ramp, level])), 640, band=0.03,
+                             min_periods=16)
+    assert win.steady
+    # 3 % below 100 kg is reached at period 38.8 of the ramp: the window starts there
+    assert 38 <= win.first_sample // per <= 40
+    assert win.first_sample % per == 0 and win.n_samples == win.n_periods * per
+    assert win.first_sample + win.n_samples == 70 * per
+
+
+def test_no_steady_window_is_an_error_unless_allowed():
+    mass = np.linspace(0.0, 100.0, 50 * 64)
+    with pytest.raises(NotSteadyError, match="does not level within"):
+        find_steady_window(_run_data(mass), 640, band=0.03, min_periods=16)
+    win = find_steady_window(_run_data(mass), 640, band=0.03, min_periods=16,
+                             require_steady=False)
+    assert not win.steady and win.n_periods == 16
+
+
+def test_spectrum_amplitudes_at_multiples_of_running_speed():
+    spp, n_periods = 64, 10
+    k = np.arange(spp * n_periods)
+    phase = 2 * np.pi * k / spp
+    sig = -2000.0 + 300.0 * np.sin(phase) + 50.0 * np.cos(2 * phase + 0.3) + 7.0 * np.sin(1.5 * phase)
+    s = spectrum_multiples(sig, spp)
+    assert s["mean"] == pytest.approx(-2000.0, abs=1e-9)
+    assert s["1X"] == pytest.approx(300.0, rel=1e-9)
+    assert s["2X"] == pytest.approx(50.0, rel=1e-9)
+    assert s["1.5X"] == pytest.approx(7.0, rel=1e-9)
+    assert s["3X"] == pytest.approx(0.0, abs=1e-9)
+    assert s["largest_order"] == 1.0
+
+
+def test_weight_check_numbers():
+    mass = np.full(100, 10.0)
+    wc = weight_check(-9.81 * mass * 1.02, mass, 9.81)
+    assert wc["relative_error"] == pytest.approx(-0.02, abs=1e-12)
+    assert wc["max_Fy_over_weight"] == pytest.approx(-1.02, abs=1e-12)
+
+
+def test_slot_patterns_match_the_paper(production):
+    up, low = production.upper.pattern, production.lower.pattern
+    # integer slots per 305 mm module: as close to 30 % and 36 % as counts allow
+    assert up.open_area_fraction == pytest.approx(0.30, abs=0.012)
+    assert low.open_area_fraction == pytest.approx(0.36, abs=0.012)
+    assert (up.slot_length_m, up.slot_width_m) == (0.060, 0.020)
+    assert (low.slot_length_m, low.slot_width_m) == (0.047, 0.011)
+    # slots are long in the flow direction and leave bars between them
+    for p in (up, low):
+        assert p.module_length_m / p.rows_along_flow > p.slot_length_m
+        assert p.module_width_m / p.columns_across > p.slot_width_m
+
+
+def test_deck_mesh_is_conforming_and_at_the_card_heights(production):
+    deck = g.DeckSpec("upper", 1.875, production.slope_rad, 0.065, 2, production.upper.pattern)
+    tris = g.deck_triangles(deck)
+    edges = {}
+    for t in tris:
+        for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            key = tuple(sorted((tuple(round(v, 9) for v in a), tuple(round(v, 9) for v in b))))
+            edges[key] = edges.get(key, 0) + 1
+    # every edge is shared by at most two triangles (no T-junction double contacts)
+    assert max(edges.values()) <= 2
+    # top-surface vertices lie on y = 1.875 - x tan(beta)
+    tb = math.tan(production.slope_rad)
+    top = [v for t in tris for v in t
+           if abs(v[1] - (1.875 - v[0] * tb)) < 1e-9]
+    assert len(top) > 0
+    # the upper deck passes 0.020 m below the empty screen's cm (h_m,sup of the card)
+    y_at_cm = g.deck_top_height_m(1.875, production.slope_rad, 4.942)
+    assert (1.463 - y_at_cm) * math.cos(production.slope_rad) == pytest.approx(0.020, abs=5e-4)
+    # open area of the generated top surface
+    area = 0.0
+    for t in tris:
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = t
+        u = np.array([bx - ax, by - ay, bz - az])
+        v = np.array([cx - ax, cy - ay, cz - az])
+        nrm = np.cross(u, v)
+        if abs(nrm[1]) > 0.99 * np.linalg.norm(nrm):      # top surface, not slot walls
+            area += 0.5 * np.linalg.norm(nrm)
+    full = 2 * 0.305 * 0.305
+    assert 1.0 - area / full == pytest.approx(production.upper.pattern.open_area_fraction,
+                                              abs=1e-9)

@@ -206,50 +206,67 @@ def config_from_parameters(values: dict, dem_table_loader=None) -> SimulationCon
 
 
 def dem_table_names(tables_dir) -> list:
-    """Names of the DEM tables under ``tables_dir`` (one folder each; 'configs' excluded)."""
+    """Names of the DEM tables under ``tables_dir`` (folders with data and metadata)."""
     if tables_dir is None or not os.path.isdir(tables_dir):
         return []
-    return sorted(d for d in os.listdir(tables_dir)
-                  if d != "configs" and not d.startswith((".", "_"))
-                  and os.path.isdir(os.path.join(tables_dir, d)))
+    from .dem_table import available_tables
+    return available_tables(tables_dir)
 
 
 def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
     """The DEM force table for ore_mode 2, as ScreenSimulation uses it.
 
-    ``name_or_path`` is a table name under ``tables_dir`` (the FMU's resources) or a path.
-    Raises ParameterError naming the available tables when it is neither.
+    ``name_or_path`` is a table name under ``tables_dir`` (the FMU's resources/dem_tables)
+    or a path to a table folder. ``scale`` is the FMU's dem_scale: the table's forces are
+    stored for the machine at the table's own dem_scale and are rescaled by the ratio.
+    Raises ParameterError naming the available tables when the table is not found, and
+    quoting the reader's message when it is malformed.
     """
+    from .dem_table import TableError, load_table
     names = dem_table_names(tables_dir)
     path = name_or_path
-    if not os.path.exists(path):
+    if not os.path.isdir(path):
         if tables_dir is not None and name_or_path in names:
             path = os.path.join(tables_dir, name_or_path)
         else:
             listing = ", ".join(names) if names else "none are shipped in this build"
             raise ParameterError("dem_table", name_or_path,
-                                 f"the name of a shipped table ({listing}) or a path to a table")
+                                 f"the name of a shipped table ({listing}) or a path to a "
+                                 "table folder")
     try:
-        from . import dem_table as _dem_table
-    except ImportError:
-        raise ParameterError("dem_table", name_or_path,
-                             "a DEM table, but this build has no DEM table reader "
-                             "(vibscreen.dem_table is missing)") from None
-    return _DemTableAdapter(_dem_table.load_table(path), scale)
+        table = load_table(path)
+    except (TableError, OSError) as e:
+        raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
+    return DemTableReplay(table, scale)
 
 
-class _DemTableAdapter:
-    """What ScreenSimulation needs from a table: force(phase) (N, 3) and mean_force()."""
+class DemTableReplay:
+    """What ScreenSimulation needs from a table: force(phase) (N, 3) and mean_force().
+
+    The table is replayed by exciter phase, so that a run-up or another speed meets the
+    ore's force at the same point of the exciter's turn: the table's own time is
+    phase / Omega_table, with Omega_table = 2 pi f of the table's excitation (the table's
+    force_at applies its exciter angle at t = 0). Forces are rescaled from the table's
+    dem_scale to the FMU's.
+    """
 
     def __init__(self, table, scale: float):
         self.table = table
-        self.scale = float(scale)
+        table_scale = float(table.metadata["dem_scale"])
+        self.factor = float(scale) / table_scale
+        self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
 
-    def force(self, phase):
-        return self.scale * np.asarray(self.table.force(phase), dtype=float)
+    def force(self, phase) -> np.ndarray:
+        ph = np.atleast_1d(np.asarray(phase, dtype=float))
+        force_at = self.table.force_at
+        inv_w = 1.0 / self.omega_table
+        out = np.array([force_at(p * inv_w) for p in ph.tolist()], dtype=float).reshape(-1, 3)
+        if self.factor != 1.0:
+            out *= self.factor
+        return out
 
-    def mean_force(self):
-        return self.scale * np.asarray(self.table.mean_force(), dtype=float)
+    def mean_force(self) -> np.ndarray:
+        return self.factor * np.asarray(self.table.mean_force(), dtype=float)
 
 
 class StrokeWindow:

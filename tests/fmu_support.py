@@ -1,0 +1,115 @@
+"""Shared by the FMU tests: one build per test session, and small fmpy helpers."""
+from __future__ import annotations
+
+import atexit
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+_BUILT: dict = {}
+
+
+def built_fmu() -> Path:
+    """Build VibratingScreen.fmu once per process (into a temporary folder) and return it."""
+    if "path" not in _BUILT:
+        sys.path.insert(0, str(ROOT))
+        import build_fmu
+        tmp = Path(tempfile.mkdtemp(prefix="vibscreen_test_fmu_"))
+        atexit.register(shutil.rmtree, tmp, True)
+        _BUILT["path"] = build_fmu.build(tmp / "dist")
+        _BUILT["unzipped"] = {}
+    return _BUILT["path"]
+
+
+def unzipped_fmu() -> tuple[str, object]:
+    """(unzip dir, model description) of the session's FMU, extracted once."""
+    from fmpy import extract, read_model_description
+    path = built_fmu()
+    if "dir" not in _BUILT:
+        d = extract(str(path))
+        atexit.register(shutil.rmtree, d, True)
+        _BUILT["dir"] = d
+        _BUILT["md"] = read_model_description(str(path))
+    return _BUILT["dir"], _BUILT["md"]
+
+
+class Instance:
+    """One FMU instance driven call by call through fmpy's FMU2Slave, with its log."""
+
+    def __init__(self, name="screen", start_values=None, start_time=0.0, initialise=True):
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
+                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        from fmpy.simulation import calloc, free
+        self.unzipdir, self.md = unzipped_fmu()
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.type = {v.name: v.type for v in self.md.modelVariables}
+        self.messages: list[tuple[int, str]] = []
+
+        def logger(component, instance, status, category, message):
+            self.messages.append((int(status), message.decode("utf-8", "replace")))
+
+        # Our own callbacks, without fmpy's logger proxy: the proxy keeps one logger per
+        # process, so with two instances every message would reach the last one's logger.
+        # (The FMU's messages have no printf arguments, so the proxy's formatting is not
+        # needed.)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.t = start_time
+        if initialise:
+            self.initialise(start_values or {}, start_time)
+
+    def set(self, values: dict):
+        for name, value in values.items():
+            kind = self.type[name]
+            vr = [self.vr[name]]
+            if kind == "Real":
+                self.fmu.setReal(vr, [float(value)])
+            elif kind == "Integer":
+                self.fmu.setInteger(vr, [int(value)])
+            elif kind == "Boolean":
+                self.fmu.setBoolean(vr, [bool(value)])
+            else:
+                self.fmu.setString(vr, [str(value)])
+
+    def initialise(self, start_values: dict, start_time: float = 0.0):
+        self.fmu.setupExperiment(startTime=start_time)
+        self.set(start_values)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.t = start_time
+
+    def get(self, names) -> np.ndarray:
+        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
+
+    def step(self, H: float):
+        """doStep; returns the fmi2Status (0 ok, 2 discard, ...) instead of raising."""
+        from fmpy.fmi1 import FMICallException
+        try:
+            self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=H)
+        except FMICallException as e:
+            return e.status
+        self.t += H
+        return 0
+
+    def free(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def simulate(start_values=None, stop_time=1.0, step=1e-3, input=None, output=None):
+    """fmpy.simulate_fmu on the session's FMU, always with output_interval = step."""
+    from fmpy import simulate_fmu
+    unzipdir, md = unzipped_fmu()
+    return simulate_fmu(unzipdir, model_description=md, start_values=start_values or {},
+                        stop_time=stop_time, output_interval=step, input=input, output=output)

@@ -1,0 +1,377 @@
+"""VibratingScreen.fmu under fmpy: validity, results against the library and the reference
+traces, FMU state, errors, instances, reset, variable steps (issue 4)."""
+from __future__ import annotations
+
+import math
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu_src"))
+
+from fmu_support import Instance, built_fmu, simulate  # noqa: E402
+from vibscreen.simulation import (OUTPUT_NAMES, Inputs, ScreenSimulation,  # noqa: E402
+                                  config_from_parameters, load_dem_table)
+
+import VibratingScreen as slave  # noqa: E402  (the INTERFACE table: defaults of the FMU)
+
+DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
+STATE_COLS = ["x", "y", "theta", "v_x", "v_y", "v_theta", "A.x", "A.y", "B.x", "B.y"]
+
+
+@pytest.fixture(scope="module")
+def fmu():
+    return built_fmu()
+
+
+def library_run(params: dict, n_steps: int, H: float, inputs_per_step=None, tables_dir=None):
+    """The library, stepped one communication step at a time: rows of OUTPUT_NAMES."""
+    values = {**DEFAULTS, **params}
+    cfg = config_from_parameters(values, lambda name, scale: load_dem_table(name, scale, tables_dir))
+    sim = ScreenSimulation(cfg)
+    rows = [sim.output_row()]
+    for k in range(n_steps):
+        sim.step(H, inputs_per_step(k, sim.t) if inputs_per_step else None)
+        rows.append(sim.output_row())
+    return np.array(rows)
+
+
+def columns(result, names=OUTPUT_NAMES):
+    return np.column_stack([result[n] for n in names])
+
+
+def rel_err(a, b):
+    """Largest difference per column relative to that column's largest magnitude."""
+    scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
+    return (np.abs(a - b) / scale).max(axis=0)
+
+
+# ---------------------------------------------------------------------------- validity
+def test_model_description_is_valid_and_complete(fmu):
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(fmu)) == []
+    root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    assert cs.get("canHandleVariableCommunicationStepSize") == "true"
+    de = root.find("DefaultExperiment")
+    assert (float(de.get("startTime")), float(de.get("stopTime")), float(de.get("stepSize"))) \
+        == (0.0, 10.0, 1e-3)
+    units = {u.get("name"): u for u in root.find("UnitDefinitions")}
+    displays = {d.get("name") for u in units.values() for d in u.findall("DisplayUnit")}
+    assert {"mm", "deg", "kN", "Hz"} <= displays
+    assert float(units["m"].find("DisplayUnit").get("factor")) == 1000.0
+    svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
+    assert set(svs) == {s["name"] for s in slave.INTERFACE}
+    for name, sv in svs.items():
+        assert sv.get("description"), name
+        if sv[0].tag in ("Integer", "Boolean", "String"):
+            assert sv.get("variability") == "fixed", name
+    # names exactly as the issue writes them
+    for name in ("F", "f", "alpha", "beta", "M_em", "I_em", "h_em", "a_em", "b_em", "p_em", "c",
+                 "d", "K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by", "M_ore",
+                 "I_ore", "a_ore", "h_ore", "nonlinear", "ore_mode", "dem_table", "dem_scale",
+                 "exciter", "m_e", "h_max", "newmark_gamma", "newmark_beta", "start_steady",
+                 "F_x_ext", "F_y_ext", "M_ext", "exciter_speed") + OUTPUT_NAMES:
+        assert name in svs, name
+    assert svs["alpha"][0].get("unit") == "rad" and svs["alpha"][0].get("displayUnit") == "deg"
+    assert svs["stroke_A"][0].get("displayUnit") == "mm" and svs["stroke_A"][0].get("min") == "0.0"
+    assert svs["ore_mode"][0].get("min") == "0" and svs["ore_mode"][0].get("max") == "3"
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(root.find("ModelVariables"))}
+    structure = root.find("ModelStructure")
+    outs = {int(u.get("index")) for u in structure.find("Outputs")}
+    initial = {int(u.get("index")) for u in structure.find("InitialUnknowns")}
+    assert outs == initial == {index[n] for n in OUTPUT_NAMES}
+
+
+# ---------------------------------------------------------------------------- results
+@pytest.mark.parametrize("case,params,ref", [
+    ("empty", dict(ore_mode=0, start_steady=False), "empty_linear"),
+    ("case1", dict(ore_mode=1, start_steady=False), "case1_linear"),
+])
+def test_linear_runs_match_library_and_reference(fmu, reference, case, params, ref):
+    res = simulate(params, stop_time=1.0, step=1e-3)
+    fmu_rows = columns(res)
+    lib = library_run(params, 1000, 1e-3)
+    # Same computation done in blocks ahead (the FMU's plans) and step by step: only
+    # round-off separates them; 1e-10 of each output's range leaves 6 digits of margin
+    # over the 1e-13..1e-14 seen.
+    assert rel_err(fmu_rows, lib).max() < 1e-10
+    data, header = reference(ref)
+    assert np.allclose(res["time"], data["t"], atol=1e-12)
+    err = rel_err(columns(res, STATE_COLS), np.column_stack([data[c] for c in STATE_COLS]))
+    # Newmark's average acceleration at h = 0.5 ms against solve_ivp at rtol 1e-12: its
+    # phase error is (omega h)^2 / 12 = 2.0e-4 per radian at 15.75 Hz, so after the
+    # 99 radians of this 1 s run about 2e-3 of the amplitude; the bound is 1.5 times that
+    # estimate. test_second_order_convergence shows the error is Newmark's own.
+    assert err.max() < 3e-3, dict(zip(STATE_COLS, err))
+
+
+def test_second_order_convergence_to_reference(reference):
+    """Halving h_max cuts the FMU's error against the reference by about 4."""
+    data, _ = reference("case1_linear")
+    ref = np.column_stack([data[c] for c in STATE_COLS])[:301]
+    errs = []
+    for h in (1e-3, 5e-4, 2.5e-4):
+        res = simulate(dict(ore_mode=1, start_steady=False, h_max=h), stop_time=0.3)
+        errs.append(np.abs(columns(res, STATE_COLS) - ref).max())
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(3.5 < r < 4.5 for r in ratios), (errs, ratios)
+
+
+def test_nonlinear_start_up_with_speed_input(reference):
+    """Case 1, nonlinear, unbalanced mass run up by the exciter_speed input (a table)."""
+    data, header = reference("case1_nonlinear_startup")
+    H = 1e-3
+    t_end = float(data["t"][-1])
+    n = int(round(t_end / H))
+    omega = 2 * math.pi * 15.75
+    ramp_s = 4.0
+
+    def speed(t):
+        return omega * np.minimum(np.asarray(t) / ramp_s, 1.0)
+
+    # The FMU holds an input over each step (zero-order hold at the step's start). The
+    # input table gives at each step start the speed of the step's midpoint, so the held
+    # speed advances the phase exactly for a linear ramp; what remains is the O(H^2) error
+    # of holding the force amplitude m_e Omega^2 over a step.
+    t_grid = np.arange(n + 1) * H
+    inp = np.array(list(zip(t_grid, speed(t_grid + H / 2))),
+                   dtype=[("time", float), ("exciter_speed", float)])
+    params = dict(ore_mode=1, nonlinear=True, exciter=1, start_steady=False)
+    res = simulate(params, stop_time=t_end, step=H, input=inp)
+    lib = library_run(params, n, H,
+                      inputs_per_step=lambda k, t: Inputs(exciter_speed=float(speed(k * H + H / 2))))
+    # Inputs change every step, so the FMU plans one step at a time: same as the library
+    # to round-off (Newton converged to 1e-10 of the forces in both).
+    assert rel_err(columns(res), lib).max() < 1e-9
+    err = rel_err(columns(res, STATE_COLS), np.column_stack([data[c] for c in STATE_COLS]))
+    # Newmark at h = 0.5 ms over 5 s: about 480 radians of excitation at the end, (omega h)^2
+    # / 12 per radian gives 1e-2 of the final amplitude; the run-up passes the support
+    # resonances (2-4 Hz) where the error is smaller. Bound: that estimate.
+    assert err.max() < 1e-2, dict(zip(STATE_COLS, err))
+    # the stroke reported at the end is that of the run-up's final whole period
+    assert res["stroke_A"][-1] > 5e-3 and res["stroke_A"][0] == 0.0
+
+
+def test_nonlinear_constant_speed_matches_library():
+    params = dict(ore_mode=1, nonlinear=True, start_steady=True)
+    res = simulate(params, stop_time=0.5)
+    lib = library_run(params, 500, 1e-3)
+    assert rel_err(columns(res), lib).max() < 1e-9
+
+
+def _write_test_table(folder: Path):
+    """A DEM table of a 1.2 t load with a 1st and 2nd harmonic (a synthetic stand-in)."""
+    from vibscreen.dem_table import write_table
+    f_hz, spp, periods = 15.75, 64, 4
+    n = spp * periods
+    h = 1.0 / f_hz / spp
+    t = [(k + 0.5) * h for k in range(n)]
+    ph = [2 * math.pi * f_hz * tk for tk in t]
+    mass = 100.0                                         # kg on the slice
+    fx = [30.0 * math.sin(p) for p in ph]
+    fy = [-mass * 9.81 + 300.0 * math.sin(p + 0.3) + 80.0 * math.sin(2 * p) for p in ph]
+    mz = [40.0 * math.cos(p) for p in ph]
+    meta = dict(dem_scale=12.0, loop=dict(n_periods=periods),
+                excitation=dict(frequency_hz=f_hz, exciter_angle_at_t0_rad=0.7))
+    return write_table(folder, t, fx, fy, mz, [mass] * n, meta)
+
+
+def test_case2_dem_table(tmp_path):
+    from vibscreen.dem_table import available_tables
+    shipped = [n for n in available_tables(Path(__file__).resolve().parents[1] / "dem_tables")]
+    if shipped:
+        table = shipped[0]
+        tables_dir = str(Path(__file__).resolve().parents[1] / "dem_tables")
+    else:
+        # No table is shipped yet: a synthetic one, by path, exercises the same replay.
+        table = str(_write_test_table(tmp_path / "synthetic"))
+        tables_dir = None
+    params = dict(ore_mode=2, dem_table=table, start_steady=True)
+    res = simulate(params, stop_time=0.5)
+    lib = library_run(params, 500, 1e-3, tables_dir=tables_dir)
+    assert rel_err(columns(res), lib).max() < 1e-10
+    # The ore's weight shifts the screen by the static deflection K^-1 f_mean (about
+    # M_ore g / (K_ay + K_by) in y, plus the tilt the unequal lever arms give). Averaged
+    # over 7 whole periods (7 x 63.49 ms = 444 samples) the oscillation cancels to within
+    # a fraction of a sample (< 1e-2 of its amplitude); 2 % bounds that relative to the
+    # 1.2 mm offset.
+    from vibscreen import ScreenModel, reference_empty_screen
+    n_avg = int(round(7 / 15.75 / 1e-3))
+    f_mean = np.array([np.mean(res[k][-n_avg:]) for k in ("F_ore_x", "F_ore_y", "M_ore_z")])
+    assert f_mean[1] < 0
+    q_static = np.linalg.solve(ScreenModel(reference_empty_screen()).K, f_mean)
+    for i, name in enumerate(("x", "y")):
+        assert np.mean(res[name][-n_avg:]) == pytest.approx(q_static[i], rel=2e-2,
+                                                            abs=2e-2 * abs(q_static[1]))
+
+
+# ---------------------------------------------------------------------------- state
+@pytest.mark.parametrize("params", [dict(), dict(nonlinear=True, exciter=1, start_steady=False)])
+def test_get_set_and_serialize_state_reproduce_exactly(params):
+    names = list(OUTPUT_NAMES)
+    a = Instance("a", params)
+    if params.get("exciter") == 1:
+        a.set({"exciter_speed": 90.0})
+    for _ in range(137):
+        assert a.step(1e-3) == 0
+    state = a.fmu.getFMUstate()
+    blob = a.fmu.serializeFMUstate(state)
+    t_saved = a.t
+    first = []
+    for k in range(300):
+        if k == 150:
+            a.set({"F_y_ext": -2000.0})
+        assert a.step(1e-3) == 0
+        first.append(a.get(names))
+    a.fmu.setFMUstate(state)
+    a.t = t_saved
+    again = []
+    for k in range(300):
+        if k == 150:
+            a.set({"F_y_ext": -2000.0})
+        assert a.step(1e-3) == 0
+        again.append(a.get(names))
+    assert np.array_equal(np.array(first), np.array(again))
+    # a second instance restored from the serialised bytes continues identically
+    b = Instance("b", params)
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    b.t = t_saved
+    third = []
+    for k in range(300):
+        if k == 150:
+            b.set({"F_y_ext": -2000.0})
+        assert b.step(1e-3) == 0
+        third.append(b.get(names))
+    assert np.array_equal(np.array(first), np.array(third))
+    a.fmu.freeFMUstate(state)
+    a.free()
+    b.free()
+
+
+# ---------------------------------------------------------------------------- errors
+@pytest.mark.parametrize("name,value,expect", [
+    ("K_ax", -1.0, ["K_ax", "-1", "(0, inf)"]),
+    ("alpha", 4.0, ["alpha", "4", "(0, 3.14159)"]),
+    ("ore_mode", 7, ["ore_mode", "7", "0 (empty)"]),
+    ("newmark_gamma", 0.3, ["newmark_gamma", "0.3", "[0.5, 1]"]),
+    ("h_max", 0.0, ["h_max", "0", "(0, 0.1]"]),
+])
+def test_invalid_parameter_fails_initialisation_with_message(name, value, expect):
+    from fmpy.fmi1 import FMICallException
+    inst = Instance("bad", initialise=False)
+    with pytest.raises(FMICallException) as info:
+        inst.initialise({name: value})
+    # pythonfmu 0.7 can only stop exitInitializationMode by an exception: fmi2Fatal (4)
+    assert info.value.status == 4
+    errors = [m for s, m in inst.messages if s == 3]
+    assert errors and all(word in errors[0] for word in expect), inst.messages
+
+
+def test_unknown_dem_table_lists_available():
+    from fmpy.fmi1 import FMICallException
+    inst = Instance("bad", initialise=False)
+    with pytest.raises(FMICallException):
+        inst.initialise({"ore_mode": 2, "dem_table": "no_such_table"})
+    errors = [m for s, m in inst.messages if s == 3]
+    assert "dem_table" in errors[0] and "no_such_table" in errors[0]
+    assert "shipped table" in errors[0]
+
+
+def test_non_finite_input_is_discarded_and_state_kept():
+    names = list(OUTPUT_NAMES)
+    a, b = Instance("a"), Instance("b")
+    for _ in range(50):
+        a.step(1e-3)
+        b.step(1e-3)
+    before = a.get(names)
+    for bad in (math.nan, math.inf):
+        a.set({"F_x_ext": bad})
+        assert a.step(1e-3) == 2                         # fmi2Discard
+        assert np.array_equal(a.get(names), before)      # the last good state
+        assert any("F_x_ext" in m and "finite" in m for s, m in a.messages if s == 3)
+    a.set({"F_x_ext": 0.0})
+    for _ in range(20):
+        assert a.step(1e-3) == 0
+        b.step(1e-3)
+    assert np.allclose(a.get(names), b.get(names), rtol=1e-12, atol=0)
+
+
+def test_bad_step_sizes_and_times_are_rejected():
+    a = Instance("a")
+    assert a.step(1e-3) == 0
+    before = a.get(["x", "v_x"])
+    for H in (0.0, -1e-3, math.nan):
+        assert a.step(H) == 2
+        assert any("step size" in m for s, m in a.messages if s == 3)
+    assert np.array_equal(a.get(["x", "v_x"]), before)
+    a.t += 0.5                                           # a step not starting where the last ended
+    assert a.step(1e-3) == 2
+    assert any("must start where the last one ended" in m for s, m in a.messages if s == 3)
+    a.t -= 0.5
+    assert a.step(1e-3) == 0
+
+
+def test_calls_in_the_wrong_state_are_rejected():
+    from fmpy.fmi1 import FMICallException
+    a = Instance("a", initialise=False)
+    assert a.step(1e-3) == 2                             # doStep before initialisation
+    assert any("not initialised" in m for s, m in a.messages if s == 3)
+    b = Instance("b")
+    with pytest.raises(FMICallException):
+        b.set({"K_ax": 1e6})                              # a fixed parameter while stepping
+    assert any("K_ax" in m and "fixed" in m for s, m in b.messages if s == 3)
+
+
+# ---------------------------------------------------------------------------- instances
+def test_two_instances_are_independent_and_reset_works():
+    names = list(OUTPUT_NAMES)
+    soft = dict(K_ay=0.8 * 4992000.0, K_by=0.8 * 4992000.0)
+    a, b = Instance("a"), Instance("b", soft)
+    rows_a, rows_b = [], []
+    for _ in range(200):
+        a.step(1e-3)
+        b.step(2e-3 if len(rows_b) % 2 else 1e-3)          # different step sizes too
+        rows_a.append(a.get(names))
+        rows_b.append(b.get(names))
+    alone = simulate({}, stop_time=0.2)
+    assert rel_err(np.array(rows_a), columns(alone)[1:]).max() < 1e-10
+    assert np.abs(np.array(rows_a) - np.array(rows_b)).max() > 1e-4
+    # reset and initialise again with other parameters: as a fresh instance
+    a.fmu.reset()
+    a.initialise(soft)
+    rows_again = []
+    for k in range(200):
+        a.step(2e-3 if k % 2 else 1e-3)
+        rows_again.append(a.get(names))
+    assert rel_err(np.array(rows_again), np.array(rows_b)).max() < 1e-10
+
+
+def test_variable_step_sizes_match_library():
+    steps = [1e-3, 2.5e-3, 1e-4, 7e-4, 1e-3, 1e-3, 3e-3] * 20
+    a = Instance("a", dict(nonlinear=True))
+    rows = []
+    for H in steps:
+        assert a.step(H) == 0
+        rows.append(a.get(list(OUTPUT_NAMES)))
+    values = {**DEFAULTS, "nonlinear": True}
+    sim = ScreenSimulation(config_from_parameters(values))
+    lib = []
+    for H in steps:
+        sim.step(H)
+        lib.append(sim.output_row())
+    assert rel_err(np.array(rows), np.array(lib)).max() < 1e-10
+
+
+def test_fmu_plans_equal_step_by_step_library():
+    """The FMU's plans ahead (up to 1024 steps) equal the library's single steps."""
+    res = simulate({}, stop_time=3.0)
+    lib = library_run({}, 3000, 1e-3)
+    err = rel_err(columns(res), lib)
+    assert err.max() < 1e-10, dict(zip(OUTPUT_NAMES, err))

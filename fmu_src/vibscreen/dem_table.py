@@ -154,6 +154,11 @@ class DemForceTable:
         return self._h
 
     @property
+    def steady(self) -> bool:
+        """False for tables of runs too short to level (the smoke run): pipeline tests only."""
+        return bool(self.metadata["loop"].get("steady", False))
+
+    @property
     def n_periods(self) -> int:
         return int(round(self.period_total_s * self.frequency_hz))
 

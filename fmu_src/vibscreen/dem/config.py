@@ -124,7 +124,8 @@ class DemConfig:
 
     @property
     def size_classes(self) -> tuple[SizeClass, ...]:
-        return tuple(c for c in self.size_classes_full if c.diameter_m >= self.min_diameter_m)
+        return tuple(c for c in self.size_classes_full
+                     if c.diameter_m >= self.min_diameter_m and c.mass_fraction > 0)
 
     @property
     def kept_mass_fraction(self) -> float:

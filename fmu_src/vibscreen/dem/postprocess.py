@@ -362,11 +362,17 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
 
 
 def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
-               min_periods: int = 16, require_steady: bool = True) -> dict:
-    """Post-process a finished run into a table folder; return its metadata."""
+               min_periods: int = 16, require_steady: bool = True,
+               allow_unfinished: bool = False) -> dict:
+    """Post-process a run into a table folder; return its metadata.
+
+    ``allow_unfinished`` takes a run that was stopped before its configured end (its data
+    as far as they go); the metadata then says so (run.finished = false).
+    """
     from .runner import DONE_FILE
     run_dir = Path(run_dir)
-    if not (run_dir / DONE_FILE).exists():
+    finished = (run_dir / DONE_FILE).exists()
+    if not finished and not allow_unfinished:
         raise RuntimeError(f"{run_dir} has no {DONE_FILE}: the run has not finished")
     info = json.loads((run_dir / "run_info.json").read_text())
     cfg = load_config(info["config_path"])
@@ -385,7 +391,11 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     t_end = win.start_s + win.n_samples * h
     case1 = case1_from_dumps(run_dir, cfg, win.start_s, t_end)
     parts = partition_curves(run_dir, cfg)
-    done = json.loads((run_dir / DONE_FILE).read_text())
+    done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(
+        wall_time_s=sum(sg.get("wall_time_s", 0.0) for sg in
+                        (json.loads(p.read_text())
+                         for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json")))),
+        np_procs=None)
     segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
     omega = 2.0 * math.pi * cfg.frequency_hz
     meta = dict(
@@ -426,7 +436,9 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                   per_period_ore_mass_kg=win.per_period_mass_kg),
         sampling=dict(interval_s=h, samples_per_period=spp,
                       what=f"mean over {data.nout} time steps, stamped at the interval centre"),
-        run=dict(config=cfg.name, config_file=os.path.relpath(cfg.source_path,
+        run=dict(finished=finished, last_step=int(data.step[-1]),
+                 reached_time_s=float(data.step[-1] * data.dt_s),
+                 config=cfg.name, config_file=os.path.relpath(cfg.source_path,
                                                               Path(__file__).resolve().parents[3]),
                  config_values=cfg.raw, liggghts_version=segs[0]["liggghts_version"] if segs else None,
                  input_sha256=[sg["input_sha256"] for sg in segs],
@@ -465,9 +477,12 @@ def main(argv=None) -> int:
     p.add_argument("--min-periods", type=int, default=16)
     p.add_argument("--allow-unsteady", action="store_true",
                    help="use the last periods even if the mass never levels (smoke runs)")
+    p.add_argument("--allow-unfinished", action="store_true",
+                   help="take a run stopped before its configured end, as far as it got")
     a = p.parse_args(argv)
     meta = make_table(a.run_dir, a.out_dir, band=a.band, min_periods=a.min_periods,
-                      require_steady=not a.allow_unsteady)
+                      require_steady=not a.allow_unsteady,
+                      allow_unfinished=a.allow_unfinished)
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
                           checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
     return 0

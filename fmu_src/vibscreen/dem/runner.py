@@ -67,16 +67,17 @@ def _last_step_of_segment(run_dir: Path, segment: int) -> int:
     return last
 
 
-def progress_line(step: int, total_steps: int, dt_s: float, cpu_s: float, start_step: int,
-                  n_atoms: int) -> str:
+def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
+                  recent_cpu_s: float, n_atoms: int) -> str:
+    """One progress line. The rate and the ETA use the recent steps only: the cost per
+    step grows with the particle count while the decks fill, so an average since the start
+    would promise too early an end."""
     sim_t = step * dt_s
-    done_steps = step - start_step
-    rate = done_steps / cpu_s if cpu_s > 0 else float("nan")
+    rate = recent_steps / recent_cpu_s if recent_cpu_s > 0 else float("nan")
     eta_s = (total_steps - step) / rate if rate > 0 else float("nan")
-    sim_per_wall = rate * dt_s
     return (f"t_sim {sim_t:8.3f} s of {total_steps * dt_s:.3f} s | {n_atoms:6d} particles | "
-            f"{rate:7.1f} steps/s = {sim_per_wall * 3600:6.2f} s_sim per hour | "
-            f"ETA {eta_s / 60:6.1f} min")
+            f"{rate:7.1f} steps/s = {rate * dt_s * 3600:6.2f} s_sim per hour | "
+            f"ETA at this rate {eta_s / 60:6.1f} min")
 
 
 def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
@@ -129,17 +130,16 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1)
         assert proc.stdout is not None
-        cpu0 = None
+        recent: list[tuple[int, float]] = []
         for line in proc.stdout:
             log.write(line)
             m = _THERMO.match(line)
             if m:
                 step, n_atoms, cpu = int(m.group(1)), int(m.group(2)), float(m.group(4))
-                if cpu0 is None:
-                    cpu0 = (step, cpu)
-                elif step > cpu0[0]:
-                    echo(progress_line(step, cfg.total_steps, cfg.dt_s, cpu - cpu0[1],
-                                       cpu0[0], n_atoms))
+                recent = (recent + [(step, cpu)])[-6:]
+                if len(recent) > 1 and step > recent[0][0]:
+                    echo(progress_line(step, cfg.total_steps, cfg.dt_s, step - recent[0][0],
+                                       cpu - recent[0][1], n_atoms))
         rc = proc.wait()
     wall_s = time.time() - wall0
     meta.update(return_code=rc, wall_time_s=wall_s, finished_utc=_utc_now())

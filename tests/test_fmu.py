@@ -375,3 +375,20 @@ def test_fmu_plans_equal_step_by_step_library():
     lib = library_run({}, 3000, 1e-3)
     err = rel_err(columns(res), lib)
     assert err.max() < 1e-10, dict(zip(OUTPUT_NAMES, err))
+
+
+def test_diverging_state_is_discarded_with_message():
+    # Central difference (beta = 0) on supports 200 times stiffer: omega h = 2.8 > 2 at
+    # h = 10 ms, beyond its stability limit; the state grows until the step that crosses
+    # 1 km is rejected and the state before it stays.
+    stiff = dict(newmark_beta=0.0, h_max=0.01, K_ay=1e9, K_by=1e9, start_steady=False)
+    a = Instance("a", stiff)
+    status, k = 0, 0
+    while status == 0 and k < 2000:
+        last_good = a.get(["x", "y", "theta"])
+        status = a.step(0.01)
+        k += 1
+    assert status == 2, "the unstable scheme did not diverge"
+    assert any("diverged" in m for s, m in a.messages if s == 3), a.messages
+    assert np.array_equal(a.get(["x", "y", "theta"]), last_good)
+    assert np.all(np.isfinite(last_good))

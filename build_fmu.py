@@ -173,11 +173,43 @@ def build(dest: Path = ROOT / "dist") -> Path:
     return out
 
 
+def interface_markdown() -> str:
+    """The FMU's variables as a Markdown table (for docs/fmu.md), from INTERFACE."""
+    sys.path.insert(0, str(SRC))
+    import VibratingScreen
+
+    def num(x):
+        if x is None or (isinstance(x, float) and math.isinf(x)):
+            return ""
+        if isinstance(x, bool):
+            return str(x).lower()
+        if isinstance(x, float):
+            return f"{x:.6g}"
+        return str(x)
+
+    lines = ["| name | causality | type | unit (display) | start | min | max | description |",
+             "|---|---|---|---|---|---|---|---|"]
+    for s in VibratingScreen.INTERFACE:
+        unit = _fmu_unit(s.get("unit")) or ""
+        if s.get("display"):
+            unit += f" ({s['display']})"
+        start = s.get("start", "") if s["causality"] != "output" else ""
+        start = f'"{start}"' if isinstance(start, str) and start else num(start)
+        lines.append(f"| `{s['name']}` | {s['causality']} | {s['type']} | {unit} | {start} | "
+                     f"{num(s.get('min'))} | {num(s.get('max'))} | {s['description']} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dest", type=Path, default=ROOT / "dist",
                         help="folder for VibratingScreen.fmu (default: dist/)")
+    parser.add_argument("--interface-md", action="store_true",
+                        help="print the variable table as Markdown instead of building")
     args = parser.parse_args(argv)
+    if args.interface_md:
+        print(interface_markdown(), end="")
+        return
     path = build(args.dest)
     print(f"built {path} ({path.stat().st_size / 1e3:.0f} kB); fmpy validate_fmu: no problems")
 

@@ -67,8 +67,8 @@ def _param(name, type_, start, description, unit=None, min=None, max=None, displ
 # Every variable of the FMU, in value-reference order. unit / display refer to the
 # UnitDefinitions that build_fmu.py writes; min / max only where physics bounds a value.
 INTERFACE = (
-    [_screen("F", "exciter: "),
-     _screen("f", "exciter: ", display=None),
+    [_screen("F", ""),
+     _screen("f", ""),
      _screen("alpha", "", display="deg"),
      _screen("beta", "", display="deg"),
      _screen("M_em", "empty screen: "),
@@ -236,7 +236,19 @@ class VibratingScreen(Fmi2Slave):
         self._k = 0              # steps of it already taken
         self._next_n = 1         # length of the next plan if the assumption holds
         self._inputs_dirty = True
+        self._fast = False       # the fast path of do_step may be taken
         self._t = self._start_time
+
+    def _use_plan(self, plan, k):
+        """Hand out ``plan`` from its step k on (k steps already taken)."""
+        plan.t_list = plan.t.tolist()
+        self._plan = plan
+        self._k = k
+        self._rows = iter(plan.rows[k:])
+        self._H = plan.H
+        self._H_tol = _H_REL_TOL * plan.H
+        self._t_tol = _H_REL_TOL * plan.H + 4.0 * math.ulp(abs(plan.t_list[-1]))
+        self._fast = not self._inputs_dirty
 
     def _set(self, vr, value):
         kind = self._kind[vr]
@@ -250,6 +262,7 @@ class VibratingScreen(Fmi2Slave):
             if value != self._values[vr]:
                 self._values[vr] = value
                 self._inputs_dirty = True
+                self._fast = False
         else:
             self.log(f"output {INTERFACE[vr]['name']} cannot be set", Fmi2Status.error)
             raise RuntimeError("output set")
@@ -317,17 +330,19 @@ class VibratingScreen(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         # Fast path: the next row of the plan, if nothing it assumed has changed.
-        plan = self._plan
-        if (plan is not None and not self._inputs_dirty and self._k < plan.n
-                and abs(step_size - plan.H) <= _H_REL_TOL * plan.H
+        # (_fast is cleared when an input changes or the plan is dropped.)
+        if (self._fast and abs(step_size - self._H) <= self._H_tol
                 and abs(current_time - self._t) <= self._t_tol):
-            self._values[self._out0:self._out1] = plan.rows[self._k]
-            self._k += 1
-            self._t = current_time + step_size
-            return True
+            row = next(self._rows, None)
+            if row is not None:
+                self._values[self._out0:self._out1] = row
+                self._k += 1
+                self._t = current_time + step_size
+                return True
         return self._slow_step(current_time, step_size)
 
     def _slow_step(self, current_time, H):
+        H_importer = H
         if self._phase != _RUNNING:
             self._fail(f"doStep at t = {current_time!r} s rejected: the FMU is "
                        f"{self._phase}, not initialised and running")
@@ -353,29 +368,30 @@ class VibratingScreen(Fmi2Slave):
                 return False
         sim = self._sim
         old = self._plan
-        same = (old is not None and self._k == old.n and abs(H - old.H) <= _H_REL_TOL * old.H
-                and old.inputs == inputs)
+        if old is not None and abs(H - old.H) <= _H_REL_TOL * old.H:
+            # Treat a step differing by round-off as the same step: same substep size,
+            # same cached recurrence in the integrator.
+            H = old.H
+        same = old is not None and self._k == old.n and H == old.H and old.inputs == inputs
         if old is not None and self._k > 0:
             sim.commit(old, self._k)
         # Relabel the state with the importer's time (they differ by round-off at most).
         sim.snap_time(current_time, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
         n = min(2 * self._next_n, _MAX_PLAN) if same else 1
+        self._plan = None
+        self._fast = False
         try:
             plan = sim.plan(H, n, inputs)
         except Exception as e:   # noqa: BLE001 - SimulationError, ValueError: say it, keep state
-            self._plan = None
             self._k = 0
             self._next_n = 1
             self._fail(f"doStep from t = {current_time!r} s with step {H!r} s failed: {e}; "
                        "the state is kept at the last good step")
             return False
-        plan.t_list = plan.t.tolist()
-        self._plan = plan
         self._next_n = plan.n
         self._inputs_dirty = False
-        self._t_tol = _H_REL_TOL * H + 4.0 * math.ulp(abs(plan.t_list[-1]))
-        self._k = 1
-        self._t = current_time + H
+        self._use_plan(plan, 1)
+        self._t = current_time + H_importer
         values[self._out0:self._out1] = plan.rows[0]
         return True
 
@@ -410,16 +426,14 @@ class VibratingScreen(Fmi2Slave):
                 # parameters the state carries, then put its dynamic state back.
                 self._sim = self._build_simulation()
             self._sim.restore(state["sim"])
-            if state["plan"] is not None:
-                H, n, inputs = state["plan"]
-                plan = self._sim.plan(H, n, inputs)
-                plan.t_list = plan.t.tolist()
-                self._plan = plan
-                self._t_tol = _H_REL_TOL * H + 4.0 * math.ulp(abs(plan.t_list[-1]))
         self._k = state["k"]
         self._next_n = state["next_n"]
         self._t = state["t"]
         self._inputs_dirty = state["inputs_dirty"]
+        self._fast = False
+        if self._sim is not None and state["plan"] is not None:
+            H, n, inputs = state["plan"]
+            self._use_plan(self._sim.plan(H, n, inputs), state["k"])
 
     @staticmethod
     def _fmu_state_to_bytes(state):

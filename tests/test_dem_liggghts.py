@@ -168,3 +168,90 @@ def test_smoke_run_interrupt_resume_postprocess_and_load(tmp_path):
                for c in meta["partition"]["classes"])
     assert left > 0
     assert (tmp_path / "smoke_table" / "force_history_spectrum.png").stat().st_size > 10000
+
+
+FRAME_TEST = """\
+atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+soft_particles yes
+region d block -0.5 1.5 0.5 1.5 0 0.305 units box
+create_box 2 d
+neighbor 0.004 bin
+neigh_modify delay 0
+fix m1 all property/global youngsModulus peratomtype 2.3e7 5e5
+fix m2 all property/global poissonsRatio peratomtype 0.3 0.3
+fix m3 all property/global coefficientRestitution peratomtypepair 2 0.1 0.2 0.2 0.2
+fix m4 all property/global coefficientFriction peratomtypepair 2 0.5 0.545 0.545 0.545
+fix m5 all property/global coefficientRollingFriction peratomtypepair 2 0.01 0.01 0.01 0.01
+pair_style gran model hertz tangential history rolling_friction cdt
+pair_coeff * *
+timestep {dt}
+{gravity}
+fix upper all mesh/surface/stress file upper.stl type 2 reference_point {cx} {cy} 0.0
+fix lower all mesh/surface/stress file lower.stl type 2 reference_point {cx} {cy} 0.0
+fix walls all mesh/surface/stress file walls.stl type 2 reference_point {cx} {cy} 0.0
+fix screen all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 3 meshes upper lower walls
+{movers}
+create_atoms 1 single 0.5 1.0224 0.15 units box
+set atom 1 diameter 0.045 density 2700
+fix integr all nve/sphere
+fix f all ave/time 1 10 10 f_upper[1] f_upper[2] f_upper[6] file forces.txt
+run {steps}
+"""
+
+
+@needs_liggghts
+def test_deck_frame_equals_moving_meshes_for_a_resting_particle(tmp_path):
+    """The production runs the decks at rest with the frame's inertial forces instead of
+    moving 38 000 triangles; for a particle that stays in contact the two must give the
+    same force and moment on the deck (motion scaled down so that it never lifts off)."""
+    import dataclasses
+    from vibscreen.dem.config import load_config
+    from vibscreen.dem.input_deck import deck_frame_commands, moving_mesh_commands
+    cfg = load_config(REPO / "dem_tables" / "configs" / "smoke.toml")
+    cfg = dataclasses.replace(cfg, x_peak_to_peak_m=cfg.x_peak_to_peak_m / 8,
+                              y_peak_to_peak_m=cfg.y_peak_to_peak_m / 8,
+                              theta_peak_to_peak_rad=cfg.theta_peak_to_peak_rad * 5 / 8)
+    g.write_ascii_stl(str(tmp_path / "upper.stl"), "upper", g.rectangle_triangles(
+        (0.0, 1.0, 0.0), (0.0, 1.0, 0.3), (1.0, 1.0, 0.3), (1.0, 1.0, 0.0)))
+    g.write_ascii_stl(str(tmp_path / "lower.stl"), "lower", g.rectangle_triangles(
+        (0.0, 0.7, 0.0), (0.0, 0.7, 0.3), (0.2, 0.7, 0.3), (0.2, 0.7, 0.0)))
+    g.write_ascii_stl(str(tmp_path / "walls.stl"), "walls", g.rectangle_triangles(
+        (0.9, 1.1, 0.0), (0.9, 1.1, 0.3), (0.9, 1.3, 0.3), (0.9, 1.3, 0.0)))
+    spp_out = cfg.steps_per_period // 10
+    results = {}
+    for mode in ("moving_mesh", "deck"):
+        c = dataclasses.replace(cfg, motion_frame=mode)
+        text = FRAME_TEST.format(
+            dt=repr(c.dt_s), cx=c.cm_x_m, cy=c.cm_y_m, steps=20 * c.steps_per_period,
+            gravity=("fix gravi all gravity 9.81 vector 0.0 -1.0 0.0" if mode == "moving_mesh"
+                     else deck_frame_commands(c)),
+            movers=moving_mesh_commands(c) if mode == "moving_mesh" else "")
+        d = tmp_path / mode
+        d.mkdir()
+        (d / "in.frame").write_text(text)
+        for name in ("upper", "lower", "walls"):
+            shutil.copy(tmp_path / f"{name}.stl", d / f"{name}.stl")
+        out = subprocess.run(["liggghts", "-in", "in.frame"], cwd=d, capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stdout[-1500:]
+        a = np.loadtxt(d / "forces.txt")[-10 * spp_out:]     # the last 10 periods
+        res = {}
+        for col, name in ((1, "fx"), (2, "fy"), (3, "mz")):
+            k = np.fft.rfft(a[:, col] - a[:, col].mean())[10]
+            res[name] = (a[:, col].mean(), 2 * abs(k) / len(a), np.angle(k))
+        results[mode] = res
+    mm, dk = results["moving_mesh"], results["deck"]
+    mass = 2700 * math.pi / 6 * 0.045 ** 3
+    assert dk["fy"][0] == pytest.approx(-mass * 9.81, rel=1e-3)
+    for name in ("fx", "fy", "mz"):
+        # the terms the deck frame leaves out are below 0.1 % of g; the resting contact
+        # on a soft wall is a resonator, so allow 2 % on the 1X amplitude and 1 degree
+        assert dk[name][1] == pytest.approx(mm[name][1], rel=0.02), name
+        assert abs(dk[name][2] - mm[name][2]) < math.radians(1.0), name
+    # and the vibration is really there: its 1X is a sizeable part of the weight
+    assert mm["fy"][1] > 0.2 * mass * 9.81

@@ -25,7 +25,8 @@ from string import Template
 from . import geometry as g
 from .config import DemConfig
 
-__all__ = ["render_run", "outlet_layout", "RUN_INFO_VERSION"]
+__all__ = ["render_run", "outlet_layout", "RUN_INFO_VERSION", "deck_frame_commands",
+           "moving_mesh_commands"]
 
 RUN_INFO_VERSION = 1
 MESH_NAMES = ("upper", "lower", "walls")  # the meshes bolted to the screen; forces summed
@@ -114,7 +115,7 @@ write_restart   restart/final.restart
 """)
 
 
-def _deck_frame_lines(cfg: DemConfig) -> str:
+def deck_frame_commands(cfg: DemConfig) -> str:
     """Gravity plus the frame's inertial forces, for meshes at rest in the deck frame.
 
     In the frame of the screen (translation a_C(t) of its cm, rotation theta(t) about it)
@@ -141,7 +142,7 @@ def _deck_frame_lines(cfg: DemConfig) -> str:
     ]) + "\n"
 
 
-def _mover_lines(cfg: DemConfig) -> str:
+def moving_mesh_commands(cfg: DemConfig) -> str:
     om_period = cfg.period_s
     lines = []
     for mesh in MESH_NAMES:
@@ -257,9 +258,9 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
         mu_pp=f"{cfg.friction_pp:.9g}", mu_pw=f"{cfg.friction_pw:.9g}",
         mur=f"{cfg.rolling_friction:.9g}", dt=f"{cfg.dt_s:.12g}", g=f"{cfg.gravity_m_s2:.9g}",
         cmx=f"{cfg.cm_x_m:.9g}", cmy=f"{cfg.cm_y_m:.9g}",
-        movers=_mover_lines(cfg) if cfg.motion_frame == "moving_mesh" else "",
+        movers=moving_mesh_commands(cfg) if cfg.motion_frame == "moving_mesh" else "",
         gravity=(f"fix gravi all gravity {cfg.gravity_m_s2:.9g} vector 0.0 -1.0 0.0"
-                 if cfg.motion_frame == "moving_mesh" else _deck_frame_lines(cfg)),
+                 if cfg.motion_frame == "moving_mesh" else deck_frame_commands(cfg)),
         seg_dir=seg_dir, rho=f"{cfg.density_kg_m3:.9g}", r1=f"{0.5 * classes[0].diameter_m:.9g}",
         templates="\n".join(templates), seed_dist=_PRIMES[-1],
         n_classes=len(classes), dist_pairs=" ".join(pairs),

@@ -354,6 +354,7 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=110)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; the figure is for everyone
         os.replace(tmp, path)
     finally:
         plt.close(fig)

@@ -7,7 +7,8 @@ with pythonfmu's stock getters and a do_step that only returns True: what any py
 FMU of this interface costs under fmpy. A second null FMU, "null-fast", uses the same
 value table and get_real as VibratingScreen, so that ratio isolates the cost of the
 physics and the planning. Each case is simulate_fmu over 10 s at 1 ms communication
-steps (10 000 doSteps, all outputs recorded), repeated; medians are printed. Cold start
+steps (10 000 doSteps, all outputs recorded), repeated in interleaved rounds; medians are
+printed. Pin it to one core (taskset -c 1) for steadier numbers. Cold start
 is a fresh Python process running simulate_fmu on the .fmu file for 1 ms (one step),
 minus nothing: both FMUs are timed the same way.
 
@@ -133,8 +134,14 @@ def main(argv=None):
                  ("VibratingScreen nonlinear", fmu, {"nonlinear": True})]
         medians = {}
         n_steps = int(round(STOP_S / STEP_S))
+        # Rounds interleave the cases (one fresh process per case and round: a warm-up run,
+        # then the timed one), so that a change of load on the machine hits all alike.
+        samples = {label: [] for label, _, _ in cases}
+        for _ in range(args.runs):
+            for label, path, sv in cases:
+                samples[label] += time_runs(path, sv, 1)
         for label, path, sv in cases:
-            times = time_runs(path, sv, args.runs)
+            times = samples[label]
             medians[label] = statistics.median(times)
             print(f"{label:42s} median {medians[label]:.3f} s over {args.runs} runs "
                   f"= {medians[label] / n_steps * 1e6:.2f} us per doStep "

@@ -166,8 +166,9 @@ def test_nonlinear_constant_speed_matches_library():
     assert rel_err(columns(res), lib).max() < 1e-9
 
 
-def _write_test_table(folder: Path):
-    """A DEM table of a 1.2 t load with a 1st and 2nd harmonic (a synthetic stand-in)."""
+def _write_test_table(folder: Path, harmonics: bool = True):
+    """A synthetic DEM table: the weight of 100 kg on the slice (1.2 t on the machine) plus,
+    with ``harmonics``, a 1st and 2nd harmonic of the excitation."""
     from vibscreen.dem_table import write_table
     f_hz, spp, periods = 15.75, 64, 4
     n = spp * periods
@@ -175,41 +176,65 @@ def _write_test_table(folder: Path):
     t = [(k + 0.5) * h for k in range(n)]
     ph = [2 * math.pi * f_hz * tk for tk in t]
     mass = 100.0                                         # kg on the slice
-    fx = [30.0 * math.sin(p) for p in ph]
-    fy = [-mass * 9.81 + 300.0 * math.sin(p + 0.3) + 80.0 * math.sin(2 * p) for p in ph]
-    mz = [40.0 * math.cos(p) for p in ph]
+    a = 1.0 if harmonics else 0.0
+    fx = [a * 30.0 * math.sin(p) for p in ph]
+    fy = [-mass * 9.81 + a * (300.0 * math.sin(p + 0.3) + 80.0 * math.sin(2 * p)) for p in ph]
+    mz = [a * 40.0 * math.cos(p) for p in ph]
     meta = dict(dem_scale=12.0, loop=dict(n_periods=periods),
                 excitation=dict(frequency_hz=f_hz, exciter_angle_at_t0_rad=0.7))
     return write_table(folder, t, fx, fy, mz, [mass] * n, meta)
 
 
-def test_case2_dem_table(tmp_path):
+REPO_TABLES = Path(__file__).resolve().parents[1] / "dem_tables"
+
+
+def _case2_tables():
     from vibscreen.dem_table import available_tables
-    shipped = [n for n in available_tables(Path(__file__).resolve().parents[1] / "dem_tables")]
-    if shipped:
-        table = shipped[0]
-        tables_dir = str(Path(__file__).resolve().parents[1] / "dem_tables")
+    return ["synthetic"] + available_tables(REPO_TABLES)
+
+
+@pytest.mark.parametrize("table", _case2_tables())
+def test_case2_dem_table(tmp_path, table):
+    """ore_mode 2 on every table in dem_tables/ (shipped in the FMU by name) and on a
+    synthetic one given by path: the FMU equals the library, and the force it applies is
+    the table's replay by exciter phase at the FMU's dem_scale."""
+    if table == "synthetic":
+        name, tables_dir = str(_write_test_table(tmp_path / "synthetic")), None
     else:
-        # No table is shipped yet: a synthetic one, by path, exercises the same replay.
-        table = str(_write_test_table(tmp_path / "synthetic"))
-        tables_dir = None
-    params = dict(ore_mode=2, dem_table=table, start_steady=True)
+        name, tables_dir = table, str(REPO_TABLES)
+    params = dict(ore_mode=2, dem_table=name, dem_scale=10.0, start_steady=True)
     res = simulate(params, stop_time=0.5)
     lib = library_run(params, 500, 1e-3, tables_dir=tables_dir)
     assert rel_err(columns(res), lib).max() < 1e-10
-    # The ore's weight shifts the screen by the static deflection K^-1 f_mean (about
-    # M_ore g / (K_ay + K_by) in y, plus the tilt the unequal lever arms give). Averaged
-    # over 7 whole periods (7 x 63.49 ms = 444 samples) the oscillation cancels to within
-    # a fraction of a sample (< 1e-2 of its amplitude); 2 % bounds that relative to the
-    # 1.2 mm offset.
+    replay = load_dem_table(name, 10.0, tables_dir)
+    want = replay.force(2 * math.pi * 15.75 * res["time"])
+    got = np.column_stack([res[k] for k in ("F_ore_x", "F_ore_y", "M_ore_z")])
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
+    # the table's own replay by time agrees (its exciter angle at t = 0 applied)
+    by_time = np.array([replay.table.force_at(t) for t in res["time"]]) * (10.0 / 12.0)
+    assert np.allclose(got, by_time, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+
+
+def test_case2_static_offset_of_the_ore_weight(tmp_path):
+    """The ore's weight alone moves the screen to K^-1 f (about M_ore g / (K_ay + K_by)
+    down, plus the tilt of the unequal lever arms), model.md's Case 2 statement."""
     from vibscreen import ScreenModel, reference_empty_screen
-    n_avg = int(round(7 / 15.75 / 1e-3))
-    f_mean = np.array([np.mean(res[k][-n_avg:]) for k in ("F_ore_x", "F_ore_y", "M_ore_z")])
-    assert f_mean[1] < 0
-    q_static = np.linalg.solve(ScreenModel(reference_empty_screen()).K, f_mean)
-    for i, name in enumerate(("x", "y")):
-        assert np.mean(res[name][-n_avg:]) == pytest.approx(q_static[i], rel=2e-2,
-                                                            abs=2e-2 * abs(q_static[1]))
+    name = str(_write_test_table(tmp_path / "weight", harmonics=False))
+    res = simulate(dict(ore_mode=2, dem_table=name, start_steady=True), stop_time=0.5)
+    f = np.array([0.0, -12 * 100.0 * 9.81, 0.0])
+    assert np.allclose(res["F_ore_y"], f[1], rtol=1e-12)
+    q_static = np.linalg.solve(ScreenModel(reference_empty_screen()).K, f)
+    assert q_static[1] == pytest.approx(f[1] / (2 * 4992000.0), rel=0.15)
+    # start_steady starts on the exact steady orbit about q_static; fit offset + first
+    # harmonic. Newmark's discrete steady orbit differs from the exact one by (omega h)^2
+    # / 12 = 2e-4 of the 3.7 mm amplitude: a transient of about 8e-7 m (and 8e-8 rad) in
+    # the support modes that a 0.5 s fit does not remove. The bounds are those sizes.
+    omega = 2 * math.pi * 15.75
+    t = res["time"]
+    basis = np.column_stack((np.ones_like(t), np.sin(omega * t), np.cos(omega * t)))
+    for i, (name, tol) in enumerate((("x", 8e-7), ("y", 8e-7), ("theta", 8e-8))):
+        offset = np.linalg.lstsq(basis, res[name], rcond=None)[0][0]
+        assert offset == pytest.approx(q_static[i], abs=tol), (name, offset, q_static[i])
 
 
 # ---------------------------------------------------------------------------- state

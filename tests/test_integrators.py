@@ -224,3 +224,17 @@ def test_spectral_radius_threshold(scheme, limit):
     found = _threshold(scheme)
     print(f"{scheme.name}: spectral radius exceeds 1 at omega h = {found:.6f} (theory {limit:.6f})")
     assert found == pytest.approx(limit, rel=0.02)
+
+
+def test_a_screen_thrown_off_its_supports_is_reported():
+    """1000x the unbalance would throw the screen a metre: an error, not a trajectory."""
+    from vibscreen.excitation import SpeedProfile, UnbalancedMassExciter
+    model = ScreenModel(LOADED)
+    ex = UnbalancedMassExciter(1000 * LOADED.unbalance_kg_m, SpeedProfile.ramp(0.0, 4.0, LOADED.omega))
+    integ = Integrator(model, Scheme.average_acceleration(), 1e-3, nonlinear=True)
+    state = integ.initial_state(0.0, np.zeros(3), np.zeros(3), Load(ex.force))
+    with pytest.raises(DivergenceError, match="left its supports") as err:
+        for _ in range(1000):
+            state = integ.advance(state, 0.01, Load(ex.force))
+    assert 0.3 < err.value.t < 0.4
+    assert abs(state.q[0]) < 1.0          # the last good state is what the caller holds

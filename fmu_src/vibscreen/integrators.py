@@ -177,7 +177,8 @@ class Integrator:
 
     def __init__(self, model: ScreenModel, scheme: Scheme, h_max: float, *,
                  nonlinear: bool = False, newton_tol_N: Optional[float] = None,
-                 newton_max_iter: int = 25):
+                 newton_max_iter: int = 25, max_displacement_m: float = 1.0,
+                 max_rotation_rad: float = 0.5):
         if not (math.isfinite(h_max) and h_max > 0):
             raise ValueError(f"h_max = {h_max!r} is invalid: expected a step > 0 s")
         if newton_max_iter < 1:
@@ -194,6 +195,14 @@ class Integrator:
         if not (math.isfinite(self.newton_tol_N) and self.newton_tol_N > 0):
             raise ValueError(f"newton_tol_N = {newton_tol_N!r} is invalid: expected > 0 N")
         self.newton_max_iter = int(newton_max_iter)
+        # A screen whose cm moves a metre or turns by 0.5 rad (29 deg) has left its
+        # supports: its strokes are ~1e-2 m and its rotation ~1e-4 rad. Beyond these the
+        # equations still have solutions, but they describe no machine.
+        for name, value in (("max_displacement_m", max_displacement_m), ("max_rotation_rad", max_rotation_rad)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} = {value!r} is invalid: expected a positive bound")
+        self.max_displacement_m = float(max_displacement_m)
+        self.max_rotation_rad = float(max_rotation_rad)
         self._linear_cache: dict[float, tuple] = {}
         self._offsets: dict[float, tuple] = {}
         self.newton_iterations = 0   # total iterations, for benchmarks
@@ -248,8 +257,12 @@ class Integrator:
             Z = self._run_linear(state.as_vector(), h, forces, record)
         z_end = Z[-1]
         x, y, th = z_end[:3].tolist()
-        if not (math.isfinite(z_end.sum()) and max(abs(x), abs(y), abs(th)) <= 1e3):
-            raise DivergenceError(state.t + H, "non-finite or beyond 1 km / 1000 rad")
+        if not math.isfinite(z_end.sum()):
+            raise DivergenceError(state.t + H, "non-finite state")
+        if max(abs(x), abs(y)) > self.max_displacement_m or abs(th) > self.max_rotation_rad:
+            raise DivergenceError(
+                state.t + H, f"x = {x:.4g} m, y = {y:.4g} m, theta = {th:.4g} rad: beyond "
+                f"{self.max_displacement_m:g} m or {self.max_rotation_rad:g} rad, the screen has left its supports")
         z_end = z_end.copy()
         new_state = State(state.t + H, z_end[0:3], z_end[3:6], z_end[6:9])
         if record:
@@ -285,6 +298,11 @@ class Integrator:
         return A, B, P, T.reshape(9 * m, 3 * m)
 
     def _run_linear(self, z0: np.ndarray, h: float, forces: np.ndarray, record: bool):
+        # An unstable scheme overflows here; advance() turns that into a DivergenceError.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._run_linear_blocks(z0, h, forces, record)
+
+    def _run_linear_blocks(self, z0: np.ndarray, h: float, forces: np.ndarray, record: bool):
         A, B, P, T = self._linear_operators(h)
         n = forces.shape[0]
         m = self.BLOCK

@@ -491,11 +491,18 @@ class ScreenSimulation:
             forces = F_t[:, None] * self.model.force_direction + extra
             Z = integ._run_linear(s0.as_vector(), h, forces, True)
         Zc = Z[m - 1::m]                                     # state at each step end
-        bad = ~np.all(np.isfinite(Zc), axis=1) | (np.max(np.abs(Zc[:, :3]), axis=1) > 1e3)
+        # The integrator's own criterion (Integrator.advance): non-finite, or the screen
+        # beyond max_displacement_m / max_rotation_rad, i.e. off its supports.
+        with np.errstate(invalid="ignore"):
+            bad = (~np.all(np.isfinite(Zc), axis=1)
+                   | (np.max(np.abs(Zc[:, :2]), axis=1) > integ.max_displacement_m)
+                   | (np.abs(Zc[:, 2]) > integ.max_rotation_rad))
         if bad.any():
             first_bad = int(np.argmax(bad))
             if first_bad == 0:
-                raise DivergenceError(t_comm[0], "non-finite or beyond 1 km / 1000 rad")
+                # one ordinary step raises the integrator's own DivergenceError
+                self.integrator.advance(s0, H, self._load)
+                raise DivergenceError(t_comm[0], "non-finite or off the supports")
             return self._plan(H, first_bad, inputs)
         nonlinear = cfg.nonlinear
         motion_sub = self.model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)

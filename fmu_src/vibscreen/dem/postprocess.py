@@ -173,6 +173,30 @@ def ore_on_decks_mask(x_m, y_m, cfg: DemConfig) -> np.ndarray:
             & (y < cfg.upper.y_feed_m - tb * x + cfg.band_above_upper_m))
 
 
+def in_slots_mask(x_m, y_m, radius_m, cfg: DemConfig) -> np.ndarray:
+    """Particles sitting in a slot: centre lower than half a radius above a deck's top
+    surface (a sphere resting on the flat deck sits a radius above it; a 21 mm sphere
+    wedged between the edges of a 20 mm slot 3.2 mm above it), down through the plate.
+    Wedged (pegged) spheres move with the deck, so they load it like part of its mass."""
+    x = np.asarray(x_m)
+    y = np.asarray(y_m)
+    r = np.asarray(radius_m)
+    tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    on_x = (x >= 0.0) & (x <= cfg.upper.discharge_x_m)
+    out = np.zeros(x.shape, dtype=bool)
+    for deck in (cfg.upper, cfg.lower):
+        depth = (y - (deck.y_feed_m - x * tb)) * cb      # along the deck's normal
+        out |= on_x & (depth < 0.5 * r) & (depth > -cfg.deck_thickness_m)
+    return out
+
+
+def peak_deck_acceleration_m_s2(cfg: DemConfig) -> float:
+    """Largest vertical acceleration amplitude of any deck point (translation + rotation)."""
+    om2 = (2.0 * math.pi * cfg.frequency_hz) ** 2
+    lever = max(abs(cfg.cm_x_m), abs(cfg.upper.discharge_x_m - cfg.cm_x_m))
+    return om2 * (0.5 * cfg.y_peak_to_peak_m + 0.5 * cfg.theta_peak_to_peak_rad * lever)
+
+
 def read_dump(path: str | Path) -> dict[str, np.ndarray]:
     with open(path) as fh:
         lines = fh.readlines()
@@ -214,7 +238,9 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
         ore = ore_from_particles(d["mass"][on], d["radius"][on], d["x"][on], d["y"][on],
                                  empty, deck, scale=cfg.dem_scale,
                                  particle_inertia="solid_sphere")
-        rows.append((t, int(on.sum()), ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore))
+        pegged = in_slots_mask(d["x"], d["y"], d["radius"], cfg)
+        rows.append((t, int(on.sum()), ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore,
+                     float(d["mass"][pegged].sum()), int(pegged.sum())))
     if not rows:
         raise ValueError(f"no particle dumps with ore on the decks between {t0_s} and {t1_s} s")
     a = np.array(rows)
@@ -226,6 +252,9 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
         a_ore_m=float(a[:, 4].mean()), h_ore_m=float(a[:, 5].mean()),
         M_ore_std_kg=float(a[:, 2].std()), I_ore_std_kg_m2=float(a[:, 3].std()),
         a_ore_std_m=float(a[:, 4].std()), h_ore_std_m=float(a[:, 5].std()),
+        in_slots_mass_slice_kg_mean=float(a[:, 6].mean()),
+        in_slots_mass_slice_kg_max=float(a[:, 6].max()),
+        in_slots_count_mean=float(a[:, 7].mean()),
     )
 
 
@@ -391,6 +420,13 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     spec = spectrum_multiples(s * fy, spp)
     t_end = win.start_s + win.n_samples * h
     case1 = case1_from_dumps(run_dir, cfg, win.start_s, t_end)
+    # Spheres wedged in slots move with the deck: when the deck accelerates downwards
+    # faster than g they pull it up, by at most m_wedged (a_peak - g). That is the stated
+    # bound on the upward force (the rest of the ore can only push or rub).
+    a_peak = peak_deck_acceleration_m_s2(cfg)
+    wc["wedged_pull_up_bound_N"] = case1["in_slots_mass_slice_kg_max"] * max(
+        a_peak - cfg.gravity_m_s2, 0.0)
+    wc["peak_deck_acceleration_m_s2"] = a_peak
     parts = partition_curves(run_dir, cfg)
     done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(
         wall_time_s=sum(sg.get("wall_time_s", 0.0) for sg in

@@ -105,11 +105,13 @@ def test_linear_runs_match_library_and_reference(fmu, reference, case, params, r
     data, header = reference(ref)
     assert np.allclose(res["time"], data["t"], atol=1e-12)
     err = rel_err(columns(res, STATE_COLS), np.column_stack([data[c] for c in STATE_COLS]))
-    # Newmark's average acceleration at h = 0.5 ms against solve_ivp at rtol 1e-12: its
-    # phase error is (omega h)^2 / 12 = 2.0e-4 per radian at 15.75 Hz, so after the
-    # 99 radians of this 1 s run about 2e-3 of the amplitude; the bound is 1.5 times that
-    # estimate. test_second_order_convergence shows the error is Newmark's own.
-    assert err.max() < 3e-3, dict(zip(STATE_COLS, err))
+    # Newmark's average acceleration at h = 0.5 ms against solve_ivp at rtol 1e-12: the
+    # forced response at 15.75 Hz is off by about (omega h)^2 / 12 = 2.0e-4 of its
+    # amplitude (the frequency warp of the trapezoidal rule; it does not accumulate, the
+    # forcing sets the phase), the 1.8-3.1 Hz start-up transient by 20 times less.
+    # Measured 2.7e-4; the bound is 3 (omega h)^2 / 12. test_second_order_convergence
+    # shows that the difference is Newmark's own error.
+    assert err.max() < 6e-4, dict(zip(STATE_COLS, err))
 
 
 def test_second_order_convergence_to_reference(reference):
@@ -141,8 +143,10 @@ def test_nonlinear_start_up_with_speed_input(reference):
     # speed advances the phase exactly for a linear ramp; what remains is the O(H^2) error
     # of holding the force amplitude m_e Omega^2 over a step.
     t_grid = np.arange(n + 1) * H
-    inp = np.array(list(zip(t_grid, speed(t_grid + H / 2))),
-                   dtype=[("time", float), ("exciter_speed", float)])
+    zeros = np.zeros_like(t_grid)
+    inp = np.array(list(zip(t_grid, speed(t_grid + H / 2), zeros, zeros, zeros)),
+                   dtype=[("time", float), ("exciter_speed", float), ("F_x_ext", float),
+                          ("F_y_ext", float), ("M_ext", float)])
     params = dict(ore_mode=1, nonlinear=True, exciter=1, start_steady=False)
     res = simulate(params, stop_time=t_end, step=H, input=inp)
     lib = library_run(params, n, H,
@@ -151,10 +155,11 @@ def test_nonlinear_start_up_with_speed_input(reference):
     # to round-off (Newton converged to 1e-10 of the forces in both).
     assert rel_err(columns(res), lib).max() < 1e-9
     err = rel_err(columns(res, STATE_COLS), np.column_stack([data[c] for c in STATE_COLS]))
-    # Newmark at h = 0.5 ms over 5 s: about 480 radians of excitation at the end, (omega h)^2
-    # / 12 per radian gives 1e-2 of the final amplitude; the run-up passes the support
-    # resonances (2-4 Hz) where the error is smaller. Bound: that estimate.
-    assert err.max() < 1e-2, dict(zip(STATE_COLS, err))
+    # Newmark at h = 0.5 ms: (omega h)^2 / 12 = 2e-4 of the forced response at full speed,
+    # as in the linear runs; during the run-up the exciter's frequency sweeps through the
+    # 1.8-3.1 Hz support resonances, where the response is most sensitive to the small
+    # frequency warp. Measured 8.4e-4; bound 2e-3 (10 (omega h)^2 / 12).
+    assert err.max() < 2e-3, dict(zip(STATE_COLS, err))
     # the stroke reported at the end is that of the run-up's final whole period
     assert res["stroke_A"][-1] > 5e-3 and res["stroke_A"][0] == 0.0
 

@@ -89,7 +89,8 @@ def test_printed_variant_is_not_symmetric():
 def test_nonlinear_jacobians_at_rest_are_K_and_C(params):
     model = ScreenModel(params)
     f, K_t, C_t = model.internal_force((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    assert np.max(np.abs(f)) == 0.0
+    # sums of terms ~1e7 N m cancel at rest: round-off ~1e-9 N m remains
+    assert np.max(np.abs(f)) < 1e-6
     np.testing.assert_allclose(K_t, model.K, rtol=1e-8, atol=1e-8 * np.abs(model.K).max())
     np.testing.assert_allclose(C_t, model.C, rtol=1e-8, atol=1e-8 * np.abs(model.C).max())
 
@@ -132,3 +133,23 @@ def test_table2_motion_of_the_loaded_screen():
     _, angle = stroke(q[:, :2])
     table2_angle = 180.0 - math.degrees(math.atan2(6.5003, 7.5732))
     assert math.degrees(angle) == pytest.approx(table2_angle, abs=0.5)
+
+
+def test_nonlinear_forces_equal_a_direct_sum_over_the_supports():
+    """The model sums the supports through precomputed moments; sum them one by one here."""
+    model = ScreenModel(LOADED.replace(K_ay=0.6 * LOADED.K_ay, C_bx=3e4))
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = rng.normal(size=3) * (5e-3, 5e-3, 0.3)
+        v = rng.normal(size=3) * (0.5, 0.5, 2.0)
+        c, s = math.cos(q[2]), math.sin(q[2])
+        total = np.zeros(3)
+        for sp in model.supports:
+            lever = np.array([c * sp.r_x - s * sp.r_y, s * sp.r_x + c * sp.r_y])
+            u = q[:2] + lever - (sp.r_x, sp.r_y)
+            w = v[:2] + v[2] * np.array([-lever[1], lever[0]])
+            f = -np.array([sp.K_x, sp.K_y]) * u - np.array([sp.C_x, sp.C_y]) * w
+            total += (f[0], f[1], lever[0] * f[1] - lever[1] * f[0])
+        scale = np.abs(total).max()
+        np.testing.assert_allclose(model.internal_force(q, v)[0], -total, rtol=0, atol=1e-12 * scale + 1e-6)
+        np.testing.assert_allclose(model.internal_force_only(q, v), -total, rtol=0, atol=1e-12 * scale + 1e-6)

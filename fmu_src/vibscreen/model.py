@@ -41,6 +41,47 @@ class Support:
         return np.array([[1.0, 0.0, -self.r_y], [0.0, 1.0, self.r_x]])
 
 
+_MOMENT_NAMES = tuple("Kx, Ky, Cx, Cy, A1, A2, D1, D2, B1, B2, E1, E2, G1, G2, H1, H2, H3, H4, P1, P2, P3".split(", "))
+
+
+class _SupportMoments:
+    """Sums over the supports that make the nonlinear forces a trigonometric polynomial.
+
+    With the rotated lever arm (s_x, s_y) = (c r_x - s r_y, s r_x + c r_y), every sum over
+    the supports in the forces, the moment and their tangents is a combination of cos and
+    sin of theta with these constant coefficients, so a Newton iteration costs the same
+    few dozen flops whatever the number of supports.
+    """
+
+    def __init__(self, supports):
+        def total(fn):
+            return float(sum(fn(sp) for sp in supports))
+        self.Kx = total(lambda sp: sp.K_x)
+        self.Ky = total(lambda sp: sp.K_y)
+        self.Cx = total(lambda sp: sp.C_x)
+        self.Cy = total(lambda sp: sp.C_y)
+        self.A1 = total(lambda sp: sp.K_x * sp.r_x)
+        self.A2 = total(lambda sp: sp.K_x * sp.r_y)
+        self.D1 = total(lambda sp: sp.K_y * sp.r_x)
+        self.D2 = total(lambda sp: sp.K_y * sp.r_y)
+        self.B1 = total(lambda sp: sp.C_x * sp.r_x)
+        self.B2 = total(lambda sp: sp.C_x * sp.r_y)
+        self.E1 = total(lambda sp: sp.C_y * sp.r_x)
+        self.E2 = total(lambda sp: sp.C_y * sp.r_y)
+        # sum (K_x - K_y) s_x s_y = cs G1 + (c^2 - s^2) G2
+        self.G1 = total(lambda sp: (sp.K_x - sp.K_y) * (sp.r_x ** 2 - sp.r_y ** 2))
+        self.G2 = total(lambda sp: (sp.K_x - sp.K_y) * sp.r_x * sp.r_y)
+        # sum K_y s_x r_y = c H1 - s H2;  sum K_x s_y r_x = s H3 + c H4
+        self.H1 = total(lambda sp: sp.K_y * sp.r_x * sp.r_y)
+        self.H2 = total(lambda sp: sp.K_y * sp.r_y ** 2)
+        self.H3 = total(lambda sp: sp.K_x * sp.r_x ** 2)
+        self.H4 = total(lambda sp: sp.K_x * sp.r_x * sp.r_y)
+        # sum (C_y s_x^2 + C_x s_y^2) = c^2 P1 + s^2 P2 + 2 cs P3
+        self.P1 = total(lambda sp: sp.C_y * sp.r_x ** 2 + sp.C_x * sp.r_y ** 2)
+        self.P2 = total(lambda sp: sp.C_y * sp.r_y ** 2 + sp.C_x * sp.r_x ** 2)
+        self.P3 = total(lambda sp: (sp.C_x - sp.C_y) * sp.r_x * sp.r_y)
+
+
 class ScreenModel:
     """The 3-DOF screen: mass matrix, linear K and C, nonlinear forces and tangents."""
 
@@ -64,9 +105,9 @@ class ScreenModel:
         # Generalised force of a unit exciter force in the linear model.
         self.force_direction = np.array([math.cos(self._force_angle), math.sin(self._force_angle),
                                          self._exciter_moment_arm])
-        # Plain-float copy of what the nonlinear terms need, in one tuple per support.
-        self._support_rows = tuple((s.r_x, s.r_y, s.K_x, s.K_y, s.C_x, s.C_y)
-                                   for s in self.supports)
+        mo = _SupportMoments(self.supports)
+        # one tuple unpacked into locals: cheaper than 40 attribute look-ups per call
+        self._moments = tuple(getattr(mo, k) for k in _MOMENT_NAMES)
 
     # ----------------------------------------------------------------- linear model
     def natural_frequencies_hz(self) -> np.ndarray:
@@ -105,59 +146,50 @@ class ScreenModel:
         """f_int(q, v) = -(sum of support forces, their moment) and its tangents.
 
         Returns (f_int, K_t, C_t): f_int a 3-tuple (N, N, N m); K_t = d f_int / d q and
-        C_t = d f_int / d v as 3x3 nested lists.
+        C_t = d f_int / d v as 3x3 nested tuples.
         """
         x, y, th = q
-        vx, vy, vth = v
+        vx, vy, w = v
         c, s = math.cos(th), math.sin(th)
-        fx = fy = mz = 0.0
-        k00 = k11 = k02 = k12 = k20 = k21 = k22 = 0.0
-        c00 = c11 = c02 = c12 = c22 = 0.0
-        for rx, ry, kx, ky, cx, cy in self._support_rows:
-            sx = c * rx - s * ry            # R r: current lever arm
-            sy = s * rx + c * ry
-            ux = x + sx - rx
-            uy = y + sy - ry
-            wx = vx - vth * sy              # w = v + theta' J R r
-            wy = vy + vth * sx
-            fix = -kx * ux - cx * wx        # force of the support on the body
-            fiy = -ky * uy - cy * wy
-            fx += fix
-            fy += fiy
-            mz += sx * fiy - sy * fix
-            dfix_dth = kx * sy + cx * vth * sx
-            dfiy_dth = -ky * sx + cy * vth * sy
-            k00 += kx
-            k11 += ky
-            k02 -= dfix_dth
-            k12 -= dfiy_dth
-            k20 -= kx * sy
-            k21 += ky * sx
-            k22 -= -sy * fiy - sx * fix + sx * dfiy_dth - sy * dfix_dth
-            c00 += cx
-            c11 += cy
-            c02 -= cx * sy
-            c12 += cy * sx
-            c22 += cy * sx * sx + cx * sy * sy
-        K_t = [[k00, 0.0, k02], [0.0, k11, k12], [k20, k21, k22]]
-        C_t = [[c00, 0.0, c02], [0.0, c11, c12], [c02, c12, c22]]
-        return (-fx, -fy, -mz), K_t, C_t
+        Kx, Ky, Cx, Cy, A1, A2, D1, D2, B1, B2, E1, E2, G1, G2, H1, H2, H3, H4, P1, P2, P3 = self._moments
+        cc, ss, cs = c * c, s * s, c * s
+        d2 = cc - ss
+        # sums over the supports of stiffness or damping times the rotated lever arms
+        kx_sx, kx_sy = c * A1 - s * A2, s * A1 + c * A2
+        ky_sx, ky_sy = c * D1 - s * D2, s * D1 + c * D2
+        cx_sx, cx_sy = c * B1 - s * B2, s * B1 + c * B2
+        cy_sx, cy_sy = c * E1 - s * E2, s * E1 + c * E2
+        c_rot = cc * P1 + ss * P2 + 2.0 * cs * P3
+        Fx = -Kx * x - kx_sx + A1 - Cx * vx + w * cx_sy
+        Fy = -Ky * y - ky_sy + D2 - Cy * vy - w * cy_sx
+        Mz = (-y * ky_sx + x * kx_sy + cs * G1 + d2 * G2 + c * H1 - s * H2
+              - s * H3 - c * H4 - vy * cy_sx + vx * cx_sy - w * c_rot)
+        dFx_dth = kx_sy + w * cx_sx
+        dFy_dth = -ky_sx + w * cy_sy
+        dMz_dth = (y * ky_sy + x * kx_sx + d2 * G1 - 4.0 * cs * G2 - s * H1 - c * H2
+                   - c * H3 + s * H4 + vy * cy_sy + vx * cx_sx
+                   - w * (2.0 * cs * (P2 - P1) + 2.0 * d2 * P3))
+        K_t = ((Kx, 0.0, -dFx_dth), (0.0, Ky, -dFy_dth), (-kx_sy, ky_sx, -dMz_dth))
+        C_t = ((Cx, 0.0, -cx_sy), (0.0, Cy, cy_sx), (-cx_sy, cy_sx, c_rot))
+        return (-Fx, -Fy, -Mz), K_t, C_t
 
     def internal_force_only(self, q, v) -> tuple[float, float, float]:
         """f_int(q, v) without tangents: the cheap check of a converged Newton iterate."""
         x, y, th = q
-        vx, vy, vth = v
+        vx, vy, w = v
         c, s = math.cos(th), math.sin(th)
-        fx = fy = mz = 0.0
-        for rx, ry, kx, ky, cx, cy in self._support_rows:
-            sx = c * rx - s * ry
-            sy = s * rx + c * ry
-            fix = -kx * (x + sx - rx) - cx * (vx - vth * sy)
-            fiy = -ky * (y + sy - ry) - cy * (vy + vth * sx)
-            fx += fix
-            fy += fiy
-            mz += sx * fiy - sy * fix
-        return (-fx, -fy, -mz)
+        Kx, Ky, Cx, Cy, A1, A2, D1, D2, B1, B2, E1, E2, G1, G2, H1, H2, H3, H4, P1, P2, P3 = self._moments
+        cs = c * s
+        kx_sy = s * A1 + c * A2
+        ky_sx = c * D1 - s * D2
+        cx_sy = s * B1 + c * B2
+        cy_sx = c * E1 - s * E2
+        c_rot = c * c * P1 + s * s * P2 + 2.0 * cs * P3
+        Fx = -Kx * x - (c * A1 - s * A2) + A1 - Cx * vx + w * cx_sy
+        Fy = -Ky * y - (s * D1 + c * D2) + D2 - Cy * vy - w * cy_sx
+        Mz = (-y * ky_sx + x * kx_sy + cs * G1 + (c * c - s * s) * G2 + c * H1 - s * H2
+              - s * H3 - c * H4 - vy * cy_sx + vx * cx_sy - w * c_rot)
+        return (-Fx, -Fy, -Mz)
 
     def exciter_tangent(self, theta: float, F_t: float) -> tuple[float, float]:
         """d(exciter load)/d theta for the x and y rows (the moment row does not turn)."""

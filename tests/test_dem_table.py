@@ -178,3 +178,14 @@ def test_columns_carry_units_in_their_names():
     for name, unit in COLUMNS.items():
         suffix = name.rsplit("_", 1)[1]
         assert suffix.replace("Nm", "N m") == unit or (suffix == "s" and unit == "s")
+
+
+def test_case1_ore_from_metadata(tmp_path):
+    n = 2 * SPP
+    h = 1.0 / F_HZ / SPP
+    meta = _meta()
+    meta["case1_ore"] = dict(M_ore_kg=3000.0, I_ore_kg_m2=20000.0, a_ore_m=3.0, h_ore_m=-0.2)
+    folder = write_table(tmp_path / "c1", [(k + 0.5) * h for k in range(n)], [0.0] * n,
+                         [-1.0] * n, [0.0] * n, [1.0] * n, meta)
+    ore = load_table(folder).case1_ore()
+    assert (ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore) == (3000.0, 20000.0, 3.0, -0.2)

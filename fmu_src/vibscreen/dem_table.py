@@ -109,7 +109,8 @@ class DemForceTable:
     """Replay of a validated table: ``force_at(t) -> (F_x, F_y, M)`` in the model frame.
 
     Linear interpolation on the uniform sample grid, periodic over the table. Plain Python
-    floats and lists: a scalar call costs one modulo, one floor and six multiply-adds, with
+    floats and lists: a scalar call costs one floor, one modulo and three multiply-adds on
+    precomputed slopes, with
     no numpy dispatch (it runs at every integrator substep).
     """
 
@@ -133,21 +134,20 @@ class DemForceTable:
         # the first sample sits half an interval after the window start
         self._offset = self._t0 + self._shift_s
         self._inv_h = 1.0 / self._h
+        # slopes to the next sample, the last one wrapping to the first (periodic table)
+        self._dfx = [self._fx[(k + 1) % n] - self._fx[k] for k in range(n)]
+        self._dfy = [self._fy[(k + 1) % n] - self._fy[k] for k in range(n)]
+        self._dm = [self._m[(k + 1) % n] - self._m[k] for k in range(n)]
 
     # ---- replay ----
     def force_at(self, t: float) -> tuple[float, float, float]:
         """(F_x N, F_y N, M N m) on the screen at the FMU's time t, model frame, full machine."""
         u = (t - self._offset) * self._inv_h
-        n = self._n
         i = math.floor(u)
         w = u - i
-        i %= n
-        j = i + 1
-        if j == n:
-            j = 0
-        fx, fy, m = self._fx, self._fy, self._m
-        return (fx[i] + w * (fx[j] - fx[i]), fy[i] + w * (fy[j] - fy[i]),
-                m[i] + w * (m[j] - m[i]))
+        i %= self._n
+        return (self._fx[i] + w * self._dfx[i], self._fy[i] + w * self._dfy[i],
+                self._m[i] + w * self._dm[i])
 
     @property
     def sample_interval_s(self) -> float:
@@ -161,6 +161,16 @@ class DemForceTable:
     @property
     def n_periods(self) -> int:
         return int(round(self.period_total_s * self.frequency_hz))
+
+    def case1_ore(self):
+        """The Case 1 ore of the same run (equations 1a-1f on the window's dumps, full
+        machine), as vibscreen.loading.OreProperties: the alternative to Table 4's."""
+        from .loading import OreProperties
+        c = self.metadata.get("case1_ore")
+        if not c:
+            raise TableError(f"{self.source}: metadata has no case1_ore")
+        return OreProperties(M_ore=c["M_ore_kg"], I_ore=c["I_ore_kg_m2"], a_ore=c["a_ore_m"],
+                             h_ore=c["h_ore_m"])
 
     def mean_force(self) -> tuple[float, float, float]:
         n = self._n

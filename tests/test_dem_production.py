@@ -1,0 +1,95 @@
+"""Physics checks on the committed production DEM table (dem_tables/production).
+
+Each check recomputes its number from the table's columns, not from the metadata's
+summary, except where it says so.
+"""
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from vibscreen.dem_table import default_table_path, load_table
+
+PATH = default_table_path()
+pytestmark = pytest.mark.skipif(PATH is None, reason="dem_tables/production is not committed "
+                                                     "(the production run has not produced it)")
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def table():
+    return load_table(PATH)
+
+
+@pytest.fixture(scope="module")
+def cols():
+    with open(PATH / "forces.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    names = rows[0]
+    data = np.array(rows[1:], dtype=float)
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def test_window_is_steady_and_whole_periods(table, cols):
+    assert table.steady
+    assert table.n_periods >= 16
+    spp = table.metadata["sampling"]["samples_per_period"]
+    assert cols["t_s"].size == table.n_periods * spp
+    # per-period ore mass stays within the stated band of its mean
+    m = cols["ore_mass_kg"].reshape(table.n_periods, spp).mean(axis=1)
+    band = table.metadata["loop"]["band"]
+    assert np.max(np.abs(m / m.mean() - 1.0)) <= band
+
+
+def test_mean_vertical_force_is_the_ore_weight(cols):
+    weight = G * cols["ore_mass_kg"].mean()
+    mean_fy = cols["Fy_dem_N"].mean()
+    # the issue's 5 %; the feed landing (its momentum flux, ~2 %) is inside it
+    assert -mean_fy == pytest.approx(weight, rel=0.05)
+    assert cols["Fy_model_N"].mean() == pytest.approx(12.0 * mean_fy, rel=1e-9)
+
+
+def test_upward_force_stays_within_the_wedged_sphere_bound(table, cols):
+    """Free ore can only push on the decks (contacts are repulsive) or rub on the walls.
+    The upward force comes from spheres wedged in slots, which move with the deck and pull
+    it up when it accelerates downwards faster than g: at most m_wedged (a_peak - g) for a
+    rigid attachment; their soft contacts (E_wall = 5e5 Pa) resonate near the running speed,
+    so the stated bound is twice that, plus 2 % of the ore weight for the walls' friction."""
+    w = table.metadata["checks"]["weight"]
+    bound = 2.0 * w["wedged_pull_up_bound_N"] + 0.02 * G * cols["ore_mass_kg"].mean()
+    assert cols["Fy_dem_N"].max() <= bound
+
+
+def test_spectrum_peaks_at_running_speed_with_harmonics(table, cols):
+    fy = cols["Fy_model_N"]
+    n_periods = table.n_periods
+    amp = 2.0 * np.abs(np.fft.rfft(fy - fy.mean())) / fy.size
+    orders = np.arange(amp.size) / n_periods
+    k1 = n_periods
+    assert int(np.argmax(amp[1:]) + 1) == k1           # the largest oscillation is 1X
+    harmonic = np.isclose(orders % 1.0, 0.0) & (orders > 0)
+    floor = np.median(amp[1:][~harmonic[1:]])          # the non-synchronous grass
+    for order in (2, 3):
+        assert amp[order * n_periods] > 5.0 * floor, order
+
+
+def test_replay_repeats_whole_periods(table):
+    period = table.period_total_s
+    assert period * table.frequency_hz == pytest.approx(table.n_periods, abs=1e-9)
+    for t in (0.0137, 0.5, 1.234):
+        a = table.force_at(t)
+        b = table.force_at(t + period)
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-6)
+
+
+def test_case1_ore_from_the_same_window(table, cols):
+    c1 = table.metadata["case1_ore"]
+    assert c1["n_dumps"] >= 4
+    # the dumps and the sampled mass use the same "on the decks" region
+    assert c1["M_ore_kg"] == pytest.approx(12.0 * cols["ore_mass_kg"].mean(), rel=0.05)
+    for key in ("I_ore_kg_m2", "a_ore_m", "h_ore_m"):
+        assert math.isfinite(c1[key])
+    # the ore's cm lies on the screen between the supports' ends, above the lower deck
+    assert 0.0 < c1["a_ore_m"] < 2.054 + 3.896 + 1.065 + 1.220
+    assert c1["I_ore_kg_m2"] > 0.0

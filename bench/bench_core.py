@@ -43,28 +43,31 @@ def newmark(h, nonlinear, reference=None):
     integ = Integrator(MODEL, Scheme.average_acceleration(), h, nonlinear=nonlinear)
     state = integ.initial_state(0.0, SS.q(0.0), SS.v(0.0), LOAD)
     start = time.process_time()
-    _, (t, Z) = integ.advance(state, T_END, LOAD, record=True)
+    # run to the last period without keeping the states, then record that period
+    state = integ.advance(state, T_END - T, LOAD)
+    _, (t, Z) = integ.advance(state, T, LOAD, record=True)
     cpu = time.process_time() - start
-    sel = orbit.last_whole_periods(t, T)
-    s = orbit.stroke(MODEL.support_motion(Z[sel, 0:3], Z[sel, 3:6], nonlinear)["A"][0])[0]
-    return cpu, abs(s / (reference or STROKE) - 1), t.size
+    s = orbit.stroke(MODEL.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)["A"][0])[0]
+    steps = int(round(T_END / integ.step_times(0.0, T)[0]))
+    return cpu, abs(s / (reference or STROKE) - 1), steps
 
 
-def newmark_stroke(h):
-    integ = Integrator(MODEL, Scheme.average_acceleration(), h, nonlinear=True)
-    state = integ.initial_state(0.0, SS.q(0.0), SS.v(0.0), LOAD)
-    _, (t, Z) = integ.advance(state, T_END, LOAD, record=True)
-    sel = orbit.last_whole_periods(t, T)
-    return orbit.stroke(MODEL.support_motion(Z[sel, 0:3], Z[sel, 3:6], True)["A"][0])[0]
 
 
-def dop853(rtol):
+def dop853_run(rtol, nonlinear=False):
+    """(CPU s, stroke at A over the last period in m, steps) of one solve_ivp call."""
     Minv = 1.0 / np.array(MODEL.mass_diagonal)
     K, C, e = MODEL.K, MODEL.C, MODEL.force_direction
 
-    def rhs(t, z):
-        q, v = z[:3], z[3:]
-        return np.concatenate((v, Minv * (P.F * math.sin(P.omega * t) * e - C @ v - K @ q)))
+    if nonlinear:
+        def rhs(t, z):
+            f_int = MODEL.internal_force_only(z[:3], z[3:])
+            f_ext = MODEL.exciter_load(z[2], P.F * math.sin(P.omega * t))
+            return np.concatenate((z[3:], Minv * (np.array(f_ext) - np.array(f_int))))
+    else:
+        def rhs(t, z):
+            q, v = z[:3], z[3:]
+            return np.concatenate((v, Minv * (P.F * math.sin(P.omega * t) * e - C @ v - K @ q)))
 
     t_eval = np.linspace(T_END - T, T_END, 257)
     z0 = np.concatenate((SS.q(0.0), SS.v(0.0)))
@@ -72,8 +75,13 @@ def dop853(rtol):
     sol = solve_ivp(rhs, (0.0, T_END), z0, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
     cpu = time.process_time() - start
     q, v = sol.y[:3].T, sol.y[3:].T
-    s = orbit.stroke(MODEL.support_motion(q, v, False)["A"][0])[0]
-    return cpu, abs(s / STROKE - 1), sol.t.size if sol.nfev is None else sol.nfev // 12
+    s = orbit.stroke(MODEL.support_motion(q, v, nonlinear)["A"][0])[0]
+    return cpu, s, sol.nfev // 12      # DOP853 takes 12 evaluations per step
+
+
+def dop853(rtol, nonlinear=False, reference=None):
+    cpu, s, steps = dop853_run(rtol, nonlinear)
+    return cpu, abs(s / (reference or STROKE) - 1), steps
 
 
 def cheapest(run, settings):
@@ -93,21 +101,21 @@ def main():
     periods = [64, 96, 128, 181, 256, 362, 512]
     rows = []
     # The nonlinear model's stroke differs from the linear closed form by ~2e-4 (the
-    # exciter turns with the body), so its reference is its own run at h = T/4096, whose
-    # error is ~ (64)^-2 of the h = T/512 error, i.e. below 1e-8.
-    nl_stroke = newmark_stroke(T / 4096)
-    for name, fn in (("Newmark avg. acc., linear", lambda n: newmark(T / n, False)),
-                     ("Newmark avg. acc., nonlinear", lambda n: newmark(T / n, True, nl_stroke))):
+    # exciter turns with the body); its reference is DOP853 at rtol 1e-12 on its equations.
+    nl_stroke = dop853_run(1e-12, nonlinear=True)[1]
+    rtols = [10.0 ** -k for k in range(3, 13)]
+    for name, fn, base_fn in (
+            ("linear", lambda n: newmark(T / n, False), lambda r: dop853(r)),
+            ("nonlinear", lambda n: newmark(T / n, True, nl_stroke), lambda r: dop853(r, True, nl_stroke))):
         n, err, cpu, steps = cheapest(fn, periods)
-        rows.append((name, f"h = T/{n}", err, cpu, steps))
-    rtol, err, cpu, steps = cheapest(dop853, [10.0 ** -k for k in range(3, 13)])
-    rows.append(("scipy DOP853 (linear)", f"rtol = {rtol:g}", err, cpu, steps))
-    base = rows[-1][3]
+        rtol, err_b, cpu_b, steps_b = cheapest(base_fn, rtols)
+        rows.append((f"Newmark avg. acc., {name}", f"h = T/{n}", err, cpu, steps, cpu_b))
+        rows.append((f"scipy DOP853, {name}", f"rtol = {rtol:g}", err_b, cpu_b, steps_b, cpu_b))
     print(f"stroke at A (closed form): {STROKE * 1e3:.6f} mm; target relative error {TARGET:g}; "
           f"{T_END:g} s simulated; median of {REPEATS} runs (CPU time)")
     print(f"{'method':32s} {'setting':14s} {'stroke err':>11s} {'CPU s':>9s} {'steps':>7s} "
           f"{'us/step':>9s} {'DOP853 / this':>14s}")
-    for name, setting, err, cpu, steps in rows:
+    for name, setting, err, cpu, steps, base in rows:
         print(f"{name:32s} {setting:14s} {err:11.2e} {cpu:9.4f} {steps:7d} {cpu / steps * 1e6:9.3f} "
               f"{base / cpu:14.1f}")
 

@@ -238,3 +238,15 @@ def test_a_screen_thrown_off_its_supports_is_reported():
             state = integ.advance(state, 0.01, Load(ex.force))
     assert 0.3 < err.value.t < 0.4
     assert abs(state.q[0]) < 1.0          # the last good state is what the caller holds
+
+
+@pytest.mark.parametrize("n_steps", [31, 32, 33, 64 * 32 + 5, 3 * 64 * 32])
+def test_linear_long_runs_equal_recorded_runs(n_steps):
+    """The end-only path (grouped block chain) equals the recorded path's last state."""
+    model = ScreenModel(LOADED)
+    integ = Integrator(model, Scheme.average_acceleration(), 1e-4)
+    load = exciter_load(LOADED)
+    s0 = integ.initial_state(0.0, np.zeros(3), np.zeros(3), load)
+    end = integ.advance(s0, n_steps * 1e-4, load)
+    _, (_, Z) = integ.advance(s0, n_steps * 1e-4, load, record=True)
+    np.testing.assert_allclose(end.as_vector(), Z[-1], rtol=1e-9, atol=1e-12 * np.abs(Z[-1]).max())

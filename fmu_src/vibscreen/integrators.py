@@ -291,10 +291,10 @@ class Integrator:
         for _ in range(m):
             powers.append(A @ powers[-1])
         P = np.stack(powers[1:])                        # (m, 9, 9): A^1 .. A^m
-        T = np.zeros((m, 9, m, 3))                      # T[i, :, j, :] = A^(i-j) B
-        for i in range(m):
-            for j in range(i + 1):
-                T[i, :, j, :] = powers[i - j] @ B
+        PB = np.stack(powers[:m]) @ B                   # (m, 9, 3): A^k B
+        i, j = np.indices((m, m))
+        T = np.where((i >= j)[:, :, None, None], PB[np.maximum(i - j, 0)], 0.0)   # (m, m, 9, 3)
+        T = T.transpose(0, 2, 1, 3)                     # T[i, :, j, :] = A^(i-j) B
         return A, B, P, T.reshape(9 * m, 3 * m)
 
     def _run_linear(self, z0: np.ndarray, h: float, forces: np.ndarray, record: bool):
@@ -314,18 +314,48 @@ class Integrator:
         nb = -(-n // m)
         U = np.zeros((nb * m, 3))
         U[:n] = forces
-        Y = (U.reshape(nb, 3 * m) @ T.T).reshape(nb, m, 9)   # forced part of each block
+        U = U.reshape(nb, 3 * m)
         Am = P[-1]
+        if not record:
+            # Only block ends are needed: the last 9 rows of T, then the partial last block.
+            ends = U[:-1] @ T[-9:].T
+            z = self._chain(h, z0, ends)
+            last = n - (nb - 1) * m - 1
+            return (P[last] @ z + T[9 * last:9 * last + 9] @ U[-1])[None, :]
+        Y = (U @ T.T).reshape(nb, m, 9)          # forced part of each block
         starts = np.empty((nb, 9))
         z = z0
         for k in range(nb):
             starts[k] = z
             z = Am @ z + Y[k, -1]
-        if not record:
-            last = n - (nb - 1) * m - 1
-            return (P[last] @ starts[-1] + Y[-1, last])[None, :]
         Z = Y + np.einsum("mij,bj->bmi", P, starts)
         return Z.reshape(nb * m, 9)[:n]
+
+    GROUP = 64
+
+    def _chain(self, h: float, z: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """z after len(ends) blocks: z <- A^m z + ends[k], in groups of GROUP blocks."""
+        key = ("chain", h)
+        R = self._linear_cache.get(key)
+        if R is None:
+            Am = self._linear_operators(h)[2][-1]
+            powers = [np.eye(9)]
+            for _ in range(self.GROUP):
+                powers.append(Am @ powers[-1])
+            R = np.stack(powers)                       # R[j] = (A^m)^j, j = 0 .. GROUP
+            self._linear_cache[key] = R
+        L = self.GROUP
+        nb = ends.shape[0]
+        ng, r = divmod(nb, L)
+        if ng:
+            # S[g] = sum_j R[L-1-j] ends[g L + j]
+            S = np.einsum("jab,gjb->ga", R[L - 1::-1], ends[:ng * L].reshape(ng, L, 9))
+            RL = R[L]
+            for g in range(ng):
+                z = RL @ z + S[g]
+        if r:
+            z = R[r] @ z + np.einsum("jab,jb->a", R[r - 1::-1], ends[ng * L:])
+        return z
 
     # ------------------------------------------------------------------ nonlinear
     def _run_nonlinear(self, state: State, h: float, F_t: np.ndarray, extra: np.ndarray,

@@ -111,6 +111,9 @@ thermo_style    custom step atoms ke cpu
 thermo          $thermo
 thermo_modify   lost ignore norm no
 run             $total_steps upto
+# the feed's state makes LIGGGHTS 3.8 refuse write_restart after a resumed run; the final
+# state is for analysis and extensions start from the a/b files, so drop the feed first
+unfix           ins
 write_restart   restart/final.restart
 """)
 

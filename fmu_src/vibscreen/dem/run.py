@@ -20,11 +20,14 @@ def main(argv=None) -> int:
     parser.add_argument("run_dir", help="folder of the run (created; resumed if interrupted)")
     parser.add_argument("--np", type=int, default=1, dest="np_procs",
                         help="MPI processes (default 1: no mpirun)")
+    parser.add_argument("--extend", action="store_true",
+                        help="continue a finished run whose configuration now asks for "
+                             "a longer simulated time")
     args = parser.parse_args(argv)
     if args.np_procs < 1:
         parser.error(f"--np {args.np_procs}: expected a positive number of processes")
     try:
-        run(args.config, args.run_dir, np_procs=args.np_procs,
+        run(args.config, args.run_dir, np_procs=args.np_procs, extend=args.extend,
             echo=lambda s: print(s, flush=True))
     except (RunError, ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -81,17 +81,32 @@ def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
 
 
 def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
-        allow_resume: bool = True, echo=print) -> Path:
-    """Run (or resume) the configuration in run_dir; return run_dir once finished."""
+        allow_resume: bool = True, extend: bool = False, echo=print) -> Path:
+    """Run (or resume) the configuration in run_dir; return run_dir once finished.
+
+    ``extend`` continues a finished run from its final restart file when the configuration
+    now asks for a longer simulated time (nothing of the finished part is rewritten: the
+    extension is a new segment).
+    """
     cfg: DemConfig = load_config(config_path)
     run_dir = Path(run_dir)
+    extending = False
     if (run_dir / DONE_FILE).exists():
-        raise RunError(f"{run_dir} holds a finished run ({DONE_FILE}); refusing to overwrite "
-                       "it. Choose another run folder or remove that one deliberately.")
+        done = json.loads((run_dir / DONE_FILE).read_text())
+        if not extend:
+            raise RunError(f"{run_dir} holds a finished run ({DONE_FILE}); refusing to "
+                           "overwrite it. Choose another run folder or remove that one "
+                           "deliberately.")
+        if cfg.total_steps <= done["total_steps"]:
+            raise RunError(f"cannot extend {run_dir}: it ran {done['total_steps']} steps and "
+                           f"the configuration asks for {cfg.total_steps}")
+        extending = True
     exe = liggghts_executable()
     segments = _segments(run_dir) if run_dir.exists() else []
     restart_file = None
     start_step = 0
+    if extending:
+        os.replace(run_dir / DONE_FILE, run_dir / f"DONE.{done['total_steps']}.json")
     if segments:
         if not allow_resume:
             raise RunError(f"{run_dir} has segments {segments}; pass allow_resume to continue")

@@ -295,11 +295,12 @@ def _check_table(folder: Path, cols: dict, meta: dict) -> None:
 
 
 def write_table(folder: str | Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg,
-                metadata: dict) -> Path:
+                metadata: dict, add_files=None) -> Path:
     """Write a table (DEM-frame slice data in; model-frame columns derived) atomically.
 
     The folder is written as a temporary sibling and renamed, so no half-written table is
-    ever visible; an existing folder is not overwritten.
+    ever visible; an existing folder is not overwritten. ``add_files(folder)``, if given,
+    writes further files (figures, inputs) into the temporary folder before the rename.
     """
     folder = Path(folder)
     if folder.exists():
@@ -316,6 +317,8 @@ def write_table(folder: str | Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass
     try:
         _write_files(tmp, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg, meta, s)
         DemForceTable.from_folder(tmp)  # never ship a table the loader would reject
+        if add_files is not None:
+            add_files(tmp)
     except BaseException:
         shutil.rmtree(tmp)
         raise

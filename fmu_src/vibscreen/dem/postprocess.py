@@ -496,10 +496,19 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         partition=parts,
     )
     out_dir = Path(out_dir)
-    write_table(out_dir, t_table, fx, fy, mz, mass, meta)
-    _plot(out_dir / "force_history_spectrum.png", t_table, s * fy, -s * fx, mass, spp,
-          f"{meta['name']}: ore force on the screen, {win.n_periods} periods "
-          f"({'steady' if win.steady else 'not steady'})")
+
+    def add_files(folder: Path) -> None:
+        # the rendered inputs as run (their hashes are in the metadata), so the table can
+        # be repeated even after the template has moved on
+        (folder / "inputs").mkdir()
+        for sg in segs:
+            src = run_dir / sg["input"]
+            (folder / "inputs" / src.name).write_text(src.read_text())
+        _plot(folder / "force_history_spectrum.png", t_table, s * fy, -s * fx, mass, spp,
+              f"{meta['name']}: ore force on the screen, {win.n_periods} periods "
+              f"({'steady' if win.steady else 'not steady'})")
+
+    write_table(out_dir, t_table, fx, fy, mz, mass, meta, add_files=add_files)
     return meta
 
 

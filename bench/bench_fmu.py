@@ -5,8 +5,8 @@
 The null FMU declares exactly the same variables (names, types, causality, variability)
 with pythonfmu's stock getters and a do_step that only returns True: what any pythonfmu
 FMU of this interface costs under fmpy. A second null FMU, "null-fast", uses the same
-value table and get_real as VibratingScreen, so that ratio isolates the cost of the
-physics and the planning. Each case is simulate_fmu over 10 s at 1 ms communication
+value table and get_real as VibratingScreen (all outputs in one slice), so that ratio
+isolates the cost of the physics and the planning. Each case is simulate_fmu over 10 s at 1 ms communication
 steps (10 000 doSteps, all outputs recorded), repeated in interleaved rounds; medians are
 printed. Pin it to one core (taskset -c 1) for steadier numbers. Cold start
 is a fresh Python process running simulate_fmu on the .fmu file for 1 ms (one step),
@@ -61,6 +61,9 @@ def null_slave_source(class_name: str, fast: bool) -> str:
         "            if type_ == 'Real':",
         "                real.append(vr)",
         "        self._real_vrs = frozenset(real)",
+        "        outs = [vr for vr, row in enumerate(ROWS) if row[2] == 'output']",
+        "        self._out0, self._out1 = outs[0], outs[-1] + 1",
+        "        self._out_vrs = list(range(self._out0, self._out1))",
         "",
         "    def do_step(self, current_time, step_size):",
         "        return True",
@@ -69,6 +72,8 @@ def null_slave_source(class_name: str, fast: bool) -> str:
         lines += [
             "",
             "    def get_real(self, vrs):",
+            "        if vrs == self._out_vrs:",
+            "            return self._values[self._out0:self._out1]",
             "        v = self._values",
             "        out = [v[i] for i in vrs]",
             "        if not self._real_vrs.issuperset(vrs):",

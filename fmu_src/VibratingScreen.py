@@ -227,6 +227,7 @@ class VibratingScreen(Fmi2Slave):
         self._in_vr = [self._vr[n] for n in _INPUTS]
         self._out0 = self._vr[_OUTPUTS[0]]
         self._out1 = self._out0 + len(_OUTPUTS)
+        self._out_vrs = list(range(self._out0, self._out1))
         self._sim = None
         self._reset_plan()
 
@@ -268,7 +269,10 @@ class VibratingScreen(Fmi2Slave):
             raise RuntimeError("output set")
 
     def get_real(self, vrs):
-        # Hot path: one list lookup per value (fmpy reads all outputs after every step).
+        # Hot path: importers read all outputs after every step, usually in declaration
+        # order; that request is one list comparison and one slice.
+        if vrs == self._out_vrs:
+            return self._values[self._out0:self._out1]
         v = self._values
         out = [v[i] for i in vrs]
         if not self._real_vrs.issuperset(vrs):

@@ -649,7 +649,7 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
     start = e - L + 1 + pad
     skip = L - length
     any_skip = bool(skip.any())
-    block = max(1, 16384 // L)       # rows per block: keep the (rows, L) arrays in cache
+    block = max(1, 32768 // L)       # rows per block: keep the (rows, L) arrays in cache
     for col, (ix, iy, kxx) in enumerate(((0, 1, 4), (2, 3, 7))):
         mx, my = mean[:, ix], mean[:, iy]
         sxx = sums[:, kxx] - cnt * mx * mx
@@ -666,36 +666,51 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
             ys = np.concatenate((np.zeros(pad), ys))
         swx = np.lib.stride_tricks.sliding_window_view(xs, L)
         swy = np.lib.stride_tricks.sliding_window_view(ys, L)
-        stroke = np.empty(e.size)
+        kmax = np.empty(e.size, dtype=np.intp)
+        kmin = np.empty(e.size, dtype=np.intp)
+        # Windows usually start a fixed number of samples apart (the substeps per step):
+        # then a block of them is a strided view of the sliding view, with no copy.
+        stride = int(start[1] - start[0]) if e.size > 1 else 1
+        regular = stride > 0 and bool(np.all(np.diff(start) == stride))
         for b0 in range(0, e.size, block):
             b1 = min(b0 + block, e.size)
-            st = start[b0:b1]
-            proj = swx[st] * ux[b0:b1, None]
-            proj += swy[st] * uy[b0:b1, None]
+            if regular:
+                s0 = int(start[b0])
+                rows_x = swx[s0:s0 + stride * (b1 - b0):stride]
+                rows_y = swy[s0:s0 + stride * (b1 - b0):stride]
+            else:
+                rows_x, rows_y = swx[start[b0:b1]], swy[start[b0:b1]]
+            proj = rows_x * ux[b0:b1, None]
+            proj += rows_y * uy[b0:b1, None]
             sk = skip[b0:b1]
             if any_skip and sk.any():
                 rows = np.arange(b1 - b0)
                 first = proj[rows, sk]
                 proj = np.where(np.arange(L) < sk[:, None], first[:, None], proj)
-            stroke[b0:b1] = (_refined_extremes(proj, sk, True)
-                             - _refined_extremes(proj, sk, False))
-        out[idx_full, col] = stroke
+            kmax[b0:b1] = np.argmax(proj, axis=1)
+            kmin[b0:b1] = np.argmin(proj, axis=1)
+        out[idx_full, col] = (_refined_extremes(xs, ys, ux, uy, start, kmax, skip, L)
+                              - _refined_extremes(xs, ys, ux, uy, start, kmin, skip, L))
         if col == 0:
             out[idx_full, 2] = angle % math.pi
     return out, firsts
 
 
-def _refined_extremes(y: np.ndarray, skip: np.ndarray, maximum: bool):
-    """Per row, orbit.peak_to_peak's parabola-refined maximum (or minimum) of the row's
-    window, which starts at column skip (earlier columns repeat its first value)."""
-    rows = np.arange(y.shape[0])
-    k = np.argmax(y, axis=1) if maximum else np.argmin(y, axis=1)
+def _refined_extremes(xs, ys, ux, uy, start, k, skip, L):
+    """orbit.peak_to_peak's parabola-refined extreme of each window, found at column k.
+
+    Window j is samples start[j] .. start[j] + L - 1 of (xs, ys) projected on (ux, uy)[j],
+    its first skip[j] columns outside the window; an extreme found there is the window's
+    first sample, an edge, which is not refined (as orbit.peak_to_peak has it).
+    """
     k = np.maximum(k, skip)
-    y0 = y[rows, k]
-    inner = (k > skip) & (k < y.shape[1] - 1)
-    km = np.where(inner, k - 1, k)
-    kp = np.where(inner, k + 1, k)
-    ym, yp = y[rows, km], y[rows, kp]
+    inner = (k > skip) & (k < L - 1)
+    i0 = start + k
+    im = np.where(inner, i0 - 1, i0)
+    ip = np.where(inner, i0 + 1, i0)
+    y0 = xs[i0] * ux + ys[i0] * uy       # the same arithmetic as the block projections
+    ym = xs[im] * ux + ys[im] * uy
+    yp = xs[ip] * ux + ys[ip] * uy
     curv = ym - 2.0 * y0 + yp
     ok = inner & (curv != 0.0)
     safe = np.where(ok, curv, 1.0)

@@ -1,0 +1,8 @@
+"""The LIGGGHTS pipeline behind the DEM force tables (see dem_tables/README.md).
+
+configuration (config) -> meshes (geometry) -> LIGGGHTS input (input_deck) -> run, restarts
+and resume (runner, ``python -m vibscreen.dem.run``) -> table, checks, Case 1 ore and
+partition curves (postprocess, ``python -m vibscreen.dem.postprocess``). The table format
+and its replay live in vibscreen.dem_table. compare and restitution measure what a
+reduction changes.
+"""

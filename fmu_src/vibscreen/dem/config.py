@@ -261,9 +261,8 @@ def load_config(path: str | Path) -> DemConfig:
     if cfg.motion_frame not in ("deck", "moving_mesh"):
         raise ConfigError(f"[motion] frame = {cfg.motion_frame!r}; expected 'deck' or "
                           "'moving_mesh'")
-    for name in ("poisson",):
-        if not 0 < cfg.poisson < 0.5:
-            raise ConfigError(f"[materials] poisson = {cfg.poisson}; expected 0 < nu < 0.5")
+    if not 0 < cfg.poisson < 0.5:
+        raise ConfigError(f"[materials] poisson = {cfg.poisson}; expected 0 < nu < 0.5")
     for name in ("restitution_pp", "restitution_pw"):
         if not 0 < getattr(cfg, name) <= 1:
             raise ConfigError(f"[materials] {name} = {getattr(cfg, name)}; expected (0, 1]")

@@ -142,9 +142,7 @@ def deck_triangles(spec: DeckSpec) -> list[Triangle]:
     across = pat.slot_intervals_across()
     s_breaks_module = _breaks(along, pat.module_length_m)
     z_breaks = _breaks(across, pat.module_width_m)
-    slot_s = set()
-    for k, (a, b) in enumerate(along):
-        slot_s.add(s_breaks_module.index(a))
+    slot_s = {s_breaks_module.index(a) for a, _ in along}
     slot_z = {z_breaks.index(a) for a, _ in across}
     tris: list[Triangle] = []
     depth = -spec.thickness_m

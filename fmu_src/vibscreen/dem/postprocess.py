@@ -7,7 +7,6 @@ force history and its spectrum in multiples of the running speed.
 """
 from __future__ import annotations
 
-import glob
 import json
 import math
 import os
@@ -514,7 +513,6 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
 
 def main(argv=None) -> int:
     import argparse
-    import sys
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.postprocess",
                                 description="turn a finished run into a force table")
     p.add_argument("run_dir")

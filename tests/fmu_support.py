@@ -107,9 +107,11 @@ class Instance:
         self.fmu.freeInstance()
 
 
-def simulate(start_values=None, stop_time=1.0, step=1e-3, input=None, output=None):
+def simulate(start_values=None, stop_time=1.0, step=1e-3, input=None, output=None,
+             start_time=0.0):
     """fmpy.simulate_fmu on the session's FMU, always with output_interval = step."""
     from fmpy import simulate_fmu
     unzipdir, md = unzipped_fmu()
     return simulate_fmu(unzipdir, model_description=md, start_values=start_values or {},
-                        stop_time=stop_time, output_interval=step, input=input, output=output)
+                        start_time=start_time, stop_time=stop_time, output_interval=step,
+                        input=input, output=output)

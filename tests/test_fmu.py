@@ -29,9 +29,10 @@ def fmu():
     return built_fmu()
 
 
-def library_run(params: dict, n_steps: int, H: float, inputs_per_step=None, tables_dir=None):
+def library_run(params: dict, n_steps: int, H: float, inputs_per_step=None, tables_dir=None,
+                start_time=0.0):
     """The library, stepped one communication step at a time: rows of OUTPUT_NAMES."""
-    values = {**DEFAULTS, **params}
+    values = {**DEFAULTS, **params, "start_time": start_time}
     cfg = config_from_parameters(values, lambda name, scale: load_dem_table(name, scale, tables_dir))
     sim = ScreenSimulation(cfg)
     rows = [sim.output_row()]
@@ -422,3 +423,15 @@ def test_diverging_state_is_discarded_with_message():
     assert any("diverged" in m for s, m in a.messages if s == 3), a.messages
     assert np.array_equal(a.get(["x", "y", "theta"]), last_good)
     assert np.all(np.isfinite(last_good))
+
+
+def test_start_time_other_than_zero():
+    """The exciter's phase runs from t = 0: a run started at t0 = 1.3 s is the library's
+    run started there (not a run from 0 shifted)."""
+    params = dict(nonlinear=True, start_steady=True)
+    res = simulate(params, start_time=1.3, stop_time=1.6)
+    lib = library_run(params, 300, 1e-3, start_time=1.3)
+    assert res["time"][0] == 1.3
+    assert rel_err(columns(res), lib).max() < 1e-10
+    shifted = simulate(params, stop_time=0.3)
+    assert np.abs(columns(res)[:, 0] - columns(shifted)[:, 0]).max() > 1e-4

@@ -324,9 +324,10 @@ class VibratingScreen(Fmi2Slave):
 
     def _build_simulation(self):
         tables = os.path.join(self.resources, "dem_tables") if self.resources else None
+        values = self._parameter_values()
         cfg = config_from_parameters(
-            self._parameter_values(),
-            dem_table_loader=lambda name, scale: load_dem_table(name, scale, tables))
+            values, dem_table_loader=lambda name, scale: load_dem_table(name, scale, tables))
+        self._built_from = values
         return ScreenSimulation(cfg)
 
     def _fail(self, message):
@@ -425,9 +426,10 @@ class VibratingScreen(Fmi2Slave):
         if state["sim"] is None:
             self._sim = None
         else:
-            if self._sim is None:
-                # A state from another instance (deserialised): rebuild the screen from the
-                # parameters the state carries, then put its dynamic state back.
+            if self._sim is None or self._parameter_values() != self._built_from:
+                # A state of another instance (deserialised) or with other parameters:
+                # rebuild the screen from the parameters the state carries, then put its
+                # dynamic state back.
                 self._sim = self._build_simulation()
             self._sim.restore(state["sim"])
         self._k = state["k"]

@@ -270,8 +270,9 @@ def test_get_set_and_serialize_state_reproduce_exactly(params):
         assert a.step(1e-3) == 0
         again.append(a.get(names))
     assert np.array_equal(np.array(first), np.array(again))
-    # a second instance restored from the serialised bytes continues identically
-    b = Instance("b", params)
+    # a second instance, initialised with other parameters, restored from the serialised
+    # bytes continues identically: the state carries the parameters too
+    b = Instance("b", {**params, "K_ax": 3e6, "ore_mode": 0})
     b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
     b.t = t_saved
     third = []

@@ -26,6 +26,9 @@ def main(argv=None):
     ap.add_argument("--stop", type=float, default=3.0, help="simulated time, s (default 3)")
     ap.add_argument("--step", type=float, default=1e-3, help="communication step, s")
     ap.add_argument("--png", type=Path, default=ROOT / "docs" / "orbits.png")
+    ap.add_argument("--dem-table", default=None,
+                    help="run Case 2 (ore_mode 2) on this shipped table or table folder "
+                         "instead of the FMU's default case")
     args = ap.parse_args(argv)
 
     import build_fmu
@@ -35,6 +38,10 @@ def main(argv=None):
     fmu = build_fmu.build(ROOT / "dist")
     md = read_model_description(str(fmu))
     start = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+    overrides = {}
+    if args.dem_table is not None:
+        overrides = {"ore_mode": 2, "dem_table": args.dem_table}
+        start.update(overrides)
     case = {0: "empty screen", 1: "Case 1 (Table 4 ore moving with the screen)",
             2: f"Case 2 (DEM table {start['dem_table']!r})",
             3: "ore force from the inputs"}[int(start["ore_mode"])]
@@ -42,7 +49,8 @@ def main(argv=None):
     print(f"FMU {fmu} (validated); reference screen, {case}, "
           f"{'nonlinear' if start['nonlinear'] in (True, 'true') else 'linear'} model, "
           f"{args.stop:g} s at {args.step * 1e3:g} ms steps")
-    res = simulate_fmu(str(fmu), stop_time=args.stop, output_interval=args.step)
+    res = simulate_fmu(str(fmu), stop_time=args.stop, output_interval=args.step,
+                       start_values=overrides)
     t = res["time"]
     period = 1.0 / f_hz
     last = orbit.last_whole_periods(t, period, 1)

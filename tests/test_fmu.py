@@ -436,3 +436,15 @@ def test_start_time_other_than_zero():
     assert rel_err(columns(res), lib).max() < 1e-10
     shifted = simulate(params, stop_time=0.3)
     assert np.abs(columns(res)[:, 0] - columns(shifted)[:, 0]).max() > 1e-4
+
+
+def test_newton_failure_is_discarded_with_message():
+    # An exciter 7500 times the reference one at 0.1 s steps: the nonlinear model's Newton
+    # iterations cannot converge in the first step.
+    a = Instance("a", dict(nonlinear=True, F=1e10, h_max=0.1, ore_mode=0, start_steady=False))
+    before = a.get(list(OUTPUT_NAMES))
+    assert a.step(0.1) == 2
+    assert any("Newton iterations did not converge" in m for s, m in a.messages if s == 3)
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), before)
+    # a smaller step from the same (kept) state is accepted
+    assert a.step(1e-4) == 0

@@ -236,6 +236,7 @@ class VibratingScreen(Fmi2Slave):
         self._plan = None        # the plan being handed out
         self._k = 0              # steps of it already taken
         self._next_n = 1         # length of the next plan if the assumption holds
+        self._last = None        # (H, inputs) of the last step taken
         self._inputs_dirty = True
         self._fast = False       # the fast path of do_step may be taken
         self._t = self._start_time
@@ -373,31 +374,46 @@ class VibratingScreen(Fmi2Slave):
                 return False
         sim = self._sim
         old = self._plan
-        if old is not None and abs(H - old.H) <= _H_REL_TOL * old.H:
+        last = self._last          # (H, inputs) of the previous step, or None
+        if last is not None and abs(H - last[0]) <= _H_REL_TOL * last[0]:
             # Treat a step differing by round-off as the same step: same substep size,
             # same cached recurrence in the integrator.
-            H = old.H
-        same = old is not None and self._k == old.n and H == old.H and old.inputs == inputs
+            H = last[0]
+        consumed = old is None or self._k == old.n
+        same = last is not None and consumed and H == last[0] and last[1] == inputs
         if old is not None and self._k > 0:
             sim.commit(old, self._k)
+        self._plan = None
+        self._fast = False
         # Relabel the state with the importer's time (they differ by round-off at most).
         sim.snap_time(current_time, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
         n = min(2 * self._next_n, _MAX_PLAN) if same else 1
-        self._plan = None
-        self._fast = False
         try:
-            plan = sim.plan(H, n, inputs)
+            if n == 1:
+                # One step (inputs changing every step, e.g. a run-up): the library's own
+                # step is cheaper than a plan of one.
+                sim.step(H, inputs)
+                row = sim.output_row()
+            else:
+                plan = sim.plan(H, n, inputs)
         except Exception as e:   # noqa: BLE001 - SimulationError, ValueError: say it, keep state
             self._k = 0
             self._next_n = 1
+            self._last = None
             self._fail(f"doStep from t = {current_time!r} s with step {H!r} s failed: {e}; "
                        "the state is kept at the last good step")
             return False
-        self._next_n = plan.n
+        self._last = (H, inputs)
         self._inputs_dirty = False
-        self._use_plan(plan, 1)
+        if n == 1:
+            self._next_n = 1
+            self._k = 0
+            values[self._out0:self._out1] = row
+        else:
+            self._next_n = plan.n
+            self._use_plan(plan, 1)
+            values[self._out0:self._out1] = plan.rows[0]
         self._t = current_time + H_importer
-        values[self._out0:self._out1] = plan.rows[0]
         return True
 
     def terminate(self):
@@ -416,7 +432,8 @@ class VibratingScreen(Fmi2Slave):
             phase=self._phase, start_time=self._start_time, values=list(self._values),
             sim=None if self._sim is None else self._sim.snapshot(),
             plan=None if plan is None else (plan.H, plan.n, plan.inputs),
-            k=self._k, next_n=self._next_n, t=self._t, inputs_dirty=self._inputs_dirty)
+            k=self._k, next_n=self._next_n, t=self._t, inputs_dirty=self._inputs_dirty,
+            last=self._last)
 
     def _set_fmu_state(self, state):
         self._phase = state["phase"]
@@ -436,6 +453,7 @@ class VibratingScreen(Fmi2Slave):
         self._next_n = state["next_n"]
         self._t = state["t"]
         self._inputs_dirty = state["inputs_dirty"]
+        self._last = state["last"]
         self._fast = False
         if self._sim is not None and state["plan"] is not None:
             H, n, inputs = state["plan"]

@@ -35,7 +35,7 @@ from vibscreen.parameters import DeckGeometry, ParameterError, ScreenParameters,
 from vibscreen.loading import TABLE4_ORE
 from vibscreen.parameters import reference_empty_screen
 from vibscreen.simulation import (OUTPUT_NAMES, SCREEN_FIELD_OF, Inputs, ScreenSimulation,
-                                  config_from_parameters, load_dem_table, dem_table_names)
+                                  config_from_parameters, load_dem_table)
 
 _REF = reference_empty_screen()
 _TWO_PI = 2.0 * math.pi
@@ -175,7 +175,7 @@ _MAX_PLAN = 1024           # steps planned ahead at most (memory: 1024 x 23 floa
 _H_REL_TOL = 1e-8
 
 # Instance phases, for rejecting calls in the wrong FMI state.
-_SETUP, _RUNNING, _FAILED = "instantiated/initialisation", "stepping", "failed"
+_SETUP, _RUNNING = "instantiated/initialisation", "stepping"
 
 
 def _range_text(spec):
@@ -210,12 +210,10 @@ class VibratingScreen(Fmi2Slave):
             kw = dict(causality=getattr(Fmi2Causality, causality), description=spec["description"],
                       getter=(lambda vr=vr: self._values[vr]),
                       setter=(lambda value, vr=vr: self._set(vr, value)))
-            if causality == "parameter":
-                kw["variability"] = Fmi2Variability.fixed
-            elif causality == "input":
-                kw["variability"] = Fmi2Variability.continuous
-            else:
-                kw["variability"] = Fmi2Variability.continuous
+            # Parameters are fixed (set before initialisation only); inputs and outputs
+            # are continuous Reals.
+            kw["variability"] = (Fmi2Variability.fixed if causality == "parameter"
+                                 else Fmi2Variability.continuous)
             self.register_variable(cls(name, **kw), nested=False)
             if causality != "output":
                 self._values[vr] = spec["start"]
@@ -243,13 +241,12 @@ class VibratingScreen(Fmi2Slave):
 
     def _use_plan(self, plan, k):
         """Hand out ``plan`` from its step k on (k steps already taken)."""
-        plan.t_list = plan.t.tolist()
         self._plan = plan
         self._k = k
         self._rows = iter(plan.rows[k:])
         self._H = plan.H
         self._H_tol = _H_REL_TOL * plan.H
-        self._t_tol = _H_REL_TOL * plan.H + 4.0 * math.ulp(abs(plan.t_list[-1]))
+        self._t_tol = _H_REL_TOL * plan.H + 4.0 * math.ulp(abs(float(plan.t[-1])))
         self._fast = not self._inputs_dirty
 
     def _set(self, vr, value):

@@ -16,7 +16,6 @@ def main():
     fmu, stop_s, step_s, start_json, names_json = sys.argv[1:6]
     stop_s, step_s = float(stop_s), float(step_s)
     start_values, names = json.loads(start_json), json.loads(names_json)
-    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver

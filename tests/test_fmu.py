@@ -448,3 +448,12 @@ def test_newton_failure_is_discarded_with_message():
     assert np.array_equal(a.get(list(OUTPUT_NAMES)), before)
     # a smaller step from the same (kept) state is accepted
     assert a.step(1e-4) == 0
+
+
+def test_default_ore_mode_follows_the_production_table():
+    """Issue 4: the default ore_mode is 2 once dem_tables/production exists, 1 until then
+    (this fails the day the table lands and the default has not been switched)."""
+    from vibscreen.dem_table import available_tables
+    has_production = "production" in available_tables(REPO_TABLES)
+    assert DEFAULTS["ore_mode"] == (2 if has_production else 1)
+    assert DEFAULTS["dem_table"] == "production"

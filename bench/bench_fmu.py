@@ -153,9 +153,15 @@ def main(argv=None):
                   f"(min {min(times):.3f}, max {max(times):.3f})")
         base = medians[cases[0][0]]
         base_fast = medians[cases[1][0]]
+        mins = {label: min(v) for label, v in samples.items()}
         for label in (cases[2][0], cases[3][0]):
             print(f"ratio {label:32s} / null = {medians[label] / base:.2f}   "
-                  f"/ null-fast = {medians[label] / base_fast:.2f}")
+                  f"/ null-fast = {medians[label] / base_fast:.2f}   (medians)")
+        # On a shared machine the medians move with other jobs' load; the fastest of the
+        # interleaved runs is the least disturbed estimate of each FMU's own cost.
+        for label in (cases[2][0], cases[3][0]):
+            print(f"ratio {label:32s} / null = {mins[label] / mins[cases[0][0]]:.2f}   "
+                  f"/ null-fast = {mins[label] / mins[cases[1][0]]:.2f}   (fastest runs)")
         cold = {}
         for label, path in (("null", null), ("VibratingScreen", fmu)):
             runs = [cold_start(path) for _ in range(max(3, args.runs // 2))]

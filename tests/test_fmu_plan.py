@@ -116,3 +116,37 @@ def test_dem_scale_rescales_the_table(tmp_path):
     ph = np.linspace(0.0, 10.0, 7)
     assert np.allclose(b.force(ph), 0.5 * a.force(ph), rtol=1e-15)
     assert np.allclose(b.mean_force(), 0.5 * a.mean_force(), rtol=1e-15)
+
+
+class _ShiftedTable:
+    """A table whose samples sit a third of an interval off the format's convention."""
+
+    def __init__(self, table):
+        self._t = table
+        self.metadata = table.metadata
+        self.frequency_hz = table.frequency_hz
+        self.exciter_angle_at_t0_rad = table.exciter_angle_at_t0_rad
+        self.sample_interval_s = table.sample_interval_s
+        self.period_total_s = table.period_total_s
+
+    def force_at(self, t):
+        return self._t.force_at(t + self._t.sample_interval_s / 3.0)
+
+    def mean_force(self):
+        return self._t.mean_force()
+
+
+def test_dem_replay_on_arrays_equals_force_at(tmp_path):
+    from test_fmu import _write_test_table
+    from vibscreen.dem_table import load_table
+    from vibscreen.simulation import DemTableReplay
+    folder = _write_test_table(tmp_path / "t")
+    rng = np.random.default_rng(1)
+    phase = rng.uniform(-50.0, 500.0, 4000)
+    for table, vectorised in ((load_table(folder), True), (_ShiftedTable(load_table(folder)), False)):
+        replay = DemTableReplay(table, 12.0)
+        assert replay._vectorised is vectorised
+        want = np.array([table.force_at(p / replay.omega_table) for p in phase])
+        got = replay.force(phase)
+        # node times are recomputed as offset + k h: round-off of the interpolation weight
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()

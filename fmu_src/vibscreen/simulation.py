@@ -248,6 +248,13 @@ class DemTableReplay:
     phase / Omega_table, with Omega_table = 2 pi f of the table's excitation (the table's
     force_at applies its exciter angle at t = 0). Forces are rescaled from the table's
     dem_scale to the FMU's.
+
+    force_at is a scalar call; a plan needs thousands of values at once. The table's replay
+    is periodic linear interpolation between samples stamped at interval centres (the
+    format's convention, dem_table.py), so the samples are read back with force_at at
+    those centres and the same interpolation is done on arrays. At construction the array
+    replay is checked against force_at at 257 times spread over two periods of the table;
+    if they differ by more than round-off the scalar loop is used instead.
     """
 
     def __init__(self, table, scale: float):
@@ -255,12 +262,43 @@ class DemTableReplay:
         table_scale = float(table.metadata["dem_scale"])
         self.factor = float(scale) / table_scale
         self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
+        self._vectorised = self._build_arrays()
+
+    def _build_arrays(self) -> bool:
+        t = self.table
+        h = float(t.sample_interval_s)
+        n = int(round(float(t.period_total_s) / h))
+        shift = float(t.exciter_angle_at_t0_rad) / self.omega_table
+        self._offset = 0.5 * h + shift            # first sample: half an interval in
+        self._inv_h = 1.0 / h
+        self._n = n
+        nodes = self._offset + h * np.arange(n)
+        self._samples = np.array([t.force_at(x) for x in nodes.tolist()], dtype=float)
+        probe = np.linspace(-0.3, 2.3, 257) * float(t.period_total_s) + 0.1234 * h
+        want = np.array([t.force_at(x) for x in probe.tolist()], dtype=float)
+        got = self._interp(probe)
+        scale = max(float(np.abs(want).max()), 1e-300)
+        return bool(np.abs(got - want).max() <= 1e-12 * scale)
+
+    def _interp(self, t_table: np.ndarray) -> np.ndarray:
+        u = (t_table - self._offset) * self._inv_h
+        i = np.floor(u)
+        w = (u - i)[:, None]
+        i = i.astype(np.int64) % self._n
+        j = i + 1
+        j[j == self._n] = 0
+        f = self._samples
+        return f[i] + w * (f[j] - f[i])
 
     def force(self, phase) -> np.ndarray:
         ph = np.atleast_1d(np.asarray(phase, dtype=float))
-        force_at = self.table.force_at
-        inv_w = 1.0 / self.omega_table
-        out = np.array([force_at(p * inv_w) for p in ph.tolist()], dtype=float).reshape(-1, 3)
+        t_table = ph * (1.0 / self.omega_table)
+        if self._vectorised:
+            out = self._interp(t_table)
+        else:
+            force_at = self.table.force_at
+            out = np.array([force_at(x) for x in t_table.tolist()],
+                           dtype=float).reshape(-1, 3)
         if self.factor != 1.0:
             out *= self.factor
         return out

@@ -18,6 +18,7 @@ Aims (issue 4): linear <= 1.3 x null per doStep, nonlinear <= 2.5 x, cold start 
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import subprocess
 import sys
@@ -111,6 +112,24 @@ def time_runs(fmu: Path, start_values: dict, runs: int) -> list:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def libcosim_time(fmu: Path) -> float:
+    """Wall time of libcosim stepping the FMU over 10 s at 1 ms, pinned to core 0 (its
+    threads' speed otherwise depends on where they land, 5-30x). No outputs observed."""
+    code = ("import time; from libcosimpy.CosimExecution import CosimExecution; "
+            "from libcosimpy.CosimLogging import CosimLogLevel, log_output_level; "
+            "from libcosimpy.CosimSlave import CosimLocalSlave; "
+            "log_output_level(CosimLogLevel.ERROR); "
+            "ex = CosimExecution.from_step_size(1000000); "
+            f"assert ex.add_local_slave(CosimLocalSlave(fmu_path={str(fmu)!r}, instance_name='s')) >= 0; "
+            "assert ex.step(1); t0 = time.perf_counter(); "
+            f"assert ex.simulate_until({int(STOP_S * 1e9)}); print(time.perf_counter() - t0)")
+    taskset = ["taskset", "-c", "0"] if shutil.which("taskset") else []
+    out = subprocess.run(taskset + [sys.executable, "-c", code], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"libcosim timing of {fmu} failed:\n{out.stderr[-3000:]}")
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def cold_start(fmu: Path) -> float:
     code = ("import time; t0 = time.perf_counter(); from fmpy import simulate_fmu; "
             f"simulate_fmu({str(fmu)!r}, stop_time=1e-3, output_interval=1e-3); "
@@ -170,6 +189,16 @@ def main(argv=None):
                   f"(min {min(runs):.3f}, max {max(runs):.3f})")
         print(f"cold start difference VibratingScreen - null = "
               f"{cold['VibratingScreen'] - cold['null']:+.3f} s (aim <= +0.3 s)")
+        try:
+            import libcosimpy  # noqa: F401
+        except ImportError:
+            print("libcosimpy not installed: no libcosim timing")
+        else:
+            lc = {label: statistics.median([libcosim_time(path) for _ in range(3)])
+                  for label, path in (("null", null), ("VibratingScreen", fmu))}
+            print(f"libcosim (pinned to core 0), 10 s at 1 ms, median of 3: null {lc['null']:.3f} s, "
+                  f"VibratingScreen linear {lc['VibratingScreen']:.3f} s, ratio "
+                  f"{lc['VibratingScreen'] / lc['null']:.2f}")
         print("aims: linear <= 1.3, nonlinear <= 2.5 times null per doStep")
 
 

@@ -32,6 +32,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from vibscreen.parameters import DeckGeometry, ParameterError, ScreenParameters, field_info
+from vibscreen.integrators import substep_count
 from vibscreen.loading import TABLE4_ORE
 from vibscreen.parameters import reference_empty_screen
 from vibscreen.simulation import (OUTPUT_NAMES, SCREEN_FIELD_OF, Inputs, ScreenSimulation,
@@ -168,6 +169,7 @@ _OUTPUTS = [v["name"] for v in INTERFACE if v["causality"] == "output"]
 assert tuple(_OUTPUTS) == OUTPUT_NAMES, "the FMU's outputs must follow the library's order"
 _INPUTS = ("F_x_ext", "F_y_ext", "M_ext", "exciter_speed")
 _MAX_PLAN = 1024           # steps planned ahead at most (memory: 1024 x 23 floats)
+_MAX_PLAN_SUBSTEPS = 8192  # substeps in a plan at most
 # Step sizes within this relative difference count as equal, and a step may start this
 # far (relative to the step) from where the last one ended: importers that compute steps
 # as differences of times (fmpy: start + k H) jitter by a few ulps of t. A difference of
@@ -385,6 +387,9 @@ class VibratingScreen(Fmi2Slave):
         # Relabel the state with the importer's time (they differ by round-off at most).
         sim.snap_time(current_time, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
         n = min(2 * self._next_n, _MAX_PLAN) if same else 1
+        # Long communication steps have many substeps each: bound the plan's memory
+        # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
+        n = max(1, min(n, _MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
         try:
             if n == 1:
                 # One step (inputs changing every step, e.g. a run-up): the library's own

@@ -82,9 +82,11 @@ def test_steady_window_starts_after_the_ramp_on_whole_periods():
     ramp = np.linspace(0.0, 100.0, 40 * per)
     rng = np.random.default_rng(1)
     level = 100.0 + rng.normal(0.0, 0.5, 30 * per)   # +-0.5 % noise per sample
-    win = find_steady_window(_run_data(np.concatenate([ramp, level])), 640, band=0.03,
+    # feed 50 kg/s: the ramp fills at 100 kg / 2.54 s = 39 kg/s, the level holds
+    win = find_steady_window(_run_data(np.concatenate([ramp, level])), 640, 50.0, band=0.03,
                              min_periods=16)
     assert win.steady
+    assert abs(win.accumulation_kg_s) <= 0.05 * 50.0
     # 3 % below 100 kg is reached at period 38.8 of the ramp: the window starts there
     assert 38 <= win.first_sample // per <= 40
     assert win.first_sample % per == 0 and win.n_samples == win.n_periods * per
@@ -93,11 +95,20 @@ def test_steady_window_starts_after_the_ramp_on_whole_periods():
 
 def test_no_steady_window_is_an_error_unless_allowed():
     mass = np.linspace(0.0, 100.0, 50 * 64)
-    with pytest.raises(NotSteadyError, match="does not level within"):
-        find_steady_window(_run_data(mass), 640, band=0.03, min_periods=16)
-    win = find_steady_window(_run_data(mass), 640, band=0.03, min_periods=16,
+    with pytest.raises(NotSteadyError, match="is not steady over any window"):
+        find_steady_window(_run_data(mass), 640, 50.0, band=0.03, min_periods=16)
+    win = find_steady_window(_run_data(mass), 640, 50.0, band=0.03, min_periods=16,
                              require_steady=False)
     assert not win.steady and win.n_periods == 16
+
+
+def test_a_slowly_filling_deck_is_not_steady_even_within_the_band():
+    # 300 kg rising at 6.5 kg/s (what the production run did at 27 s): over 1 s the mass
+    # stays within +-3 %, but the deck is still filling at 58 % of a 11.3 kg/s feed
+    t = np.arange(64 * 40) * (1 / 15.75 / 64)
+    mass = 300.0 + 6.5 * (t - t[-1])
+    with pytest.raises(NotSteadyError, match="accumulation below 0.565 kg/s"):
+        find_steady_window(_run_data(mass), 640, 11.3, band=0.03, min_periods=16)
 
 
 def test_spectrum_amplitudes_at_multiples_of_running_speed():

@@ -40,6 +40,10 @@ def test_window_is_steady_and_whole_periods(table, cols):
     m = cols["ore_mass_kg"].reshape(table.n_periods, spp).mean(axis=1)
     band = table.metadata["loop"]["band"]
     assert np.max(np.abs(m / m.mean() - 1.0)) <= band
+    # and the decks are neither filling nor emptying: outflow balances the feed to 5 %
+    rate = np.polyfit(np.arange(m.size) / table.frequency_hz, m, 1)[0]
+    feed = table.metadata["run"]["feed_kg_s"]
+    assert abs(rate) <= 0.05 * feed
 
 
 def test_mean_vertical_force_is_the_ore_weight(cols):

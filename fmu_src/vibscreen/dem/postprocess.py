@@ -107,19 +107,26 @@ class SteadyWindow:
     band: float
     steady: bool          # False: the pipeline's fallback for runs too short to level
     mean_mass_kg: float
+    accumulation_kg_s: float      # fitted rate of change of the ore mass in the window
+    max_accumulation_kg_s: float  # the steadiness limit on it
     per_period_mass_kg: list
 
 
-def find_steady_window(data: RunData, steps_per_period: int, band: float = 0.03,
-                       min_periods: int = 16, require_steady: bool = True) -> SteadyWindow:
-    """Earliest whole-period window, running to the last whole period, in which the
-    per-period mean ore mass stays within +-band of its mean (and so does its linear trend
-    over the window). Periods start at whole multiples of the period in DEM time.
+def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
+                       band: float = 0.03, max_accumulation: float = 0.05,
+                       min_periods: int = 32, require_steady: bool = True) -> SteadyWindow:
+    """Earliest whole-period window, running to the last whole period, over which the ore
+    on the decks is steady: every per-period mean within +-band of the window's mean, and
+    the fitted rate of change of the mass below max_accumulation times the feed rate
+    (outflow balances inflow; a band alone would pass a short window of a filling deck).
+    Periods start at whole multiples of the period in DEM time.
     """
     per = steps_per_period // data.nout
     if per * data.nout != steps_per_period:
         raise ValueError(f"steps_per_period {steps_per_period} is not a multiple of the output "
                          f"interval {data.nout}")
+    if not feed_kg_s > 0:
+        raise ValueError(f"feed_kg_s = {feed_kg_s!r}; expected the positive feed rate")
     # sample k covers steps (step_k - nout, step_k]; a period starts where step_k - nout is
     # a multiple of steps_per_period
     starts = np.flatnonzero((data.step - data.nout) % steps_per_period == 0)
@@ -131,32 +138,39 @@ def find_steady_window(data: RunData, steps_per_period: int, band: float = 0.03,
         raise NotSteadyError("no whole excitation period in the data")
     pm = data.ore_mass_kg[first:first + n_periods_total * per].reshape(n_periods_total, per)
     pm = pm.mean(axis=1)
+    period_s = steps_per_period * data.dt_s
+    max_rate = max_accumulation * feed_kg_s
     chosen = None
+    rates = []
     for k in range(0, n_periods_total - min_periods + 1):
         tail = pm[k:]
         mean = tail.mean()
-        if mean <= 0:
-            continue
-        x = np.arange(tail.size)
-        slope = np.polyfit(x, tail, 1)[0] if tail.size > 1 else 0.0
-        drift = abs(slope) * (tail.size - 1)
-        if np.max(np.abs(tail - mean)) <= band * mean and drift <= band * mean:
+        rate = np.polyfit(np.arange(tail.size) * period_s, tail, 1)[0]
+        rates.append(rate)
+        if mean > 0 and np.max(np.abs(tail - mean)) <= band * mean and abs(rate) <= max_rate:
             chosen = k
             break
     steady = chosen is not None
     if not steady:
         if require_steady:
+            last = (f"{rates[-1]:.3f} kg/s over the last {min_periods} periods"
+                    if rates else "no window long enough")
             raise NotSteadyError(
-                f"the ore mass on the decks does not level within +-{band:.0%} over any "
-                f"window of at least {min_periods} periods; per-period means of the last "
-                f"periods: {np.round(pm[-min_periods:], 2).tolist()} kg")
+                f"the ore on the decks is not steady over any window of at least "
+                f"{min_periods} periods (band +-{band:.0%}, accumulation below "
+                f"{max_rate:.3f} kg/s = {max_accumulation:.0%} of the feed): {last}; "
+                f"per-period means of the last periods: "
+                f"{np.round(pm[-min_periods:], 2).tolist()} kg")
         chosen = max(0, n_periods_total - min_periods)
     i0 = first + chosen * per
     n_per = n_periods_total - chosen
     start_step = int(data.step[i0]) - data.nout
+    tail = pm[chosen:]
+    rate = float(np.polyfit(np.arange(tail.size) * period_s, tail, 1)[0]) if tail.size > 1 else 0.0
     return SteadyWindow(first_sample=i0, n_samples=n_per * per, n_periods=n_per,
                         start_s=(start_step + 0.5) * data.dt_s, band=band, steady=steady,
-                        mean_mass_kg=float(pm[chosen:].mean()),
+                        mean_mass_kg=float(tail.mean()), accumulation_kg_s=rate,
+                        max_accumulation_kg_s=max_rate,
                         per_period_mass_kg=[round(float(v), 4) for v in pm])
 
 
@@ -391,8 +405,8 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
 
 
 def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
-               min_periods: int = 16, require_steady: bool = True,
-               allow_unfinished: bool = False) -> dict:
+               max_accumulation: float = 0.05, min_periods: int = 32,
+               require_steady: bool = True, allow_unfinished: bool = False) -> dict:
     """Post-process a run into a table folder; return its metadata.
 
     ``allow_unfinished`` takes a run that was stopped before its configured end (its data
@@ -406,7 +420,8 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     info = json.loads((run_dir / "run_info.json").read_text())
     cfg = load_config(info["config_path"])
     data = read_run(run_dir)
-    win = find_steady_window(data, cfg.steps_per_period, band=band, min_periods=min_periods,
+    win = find_steady_window(data, cfg.steps_per_period, cfg.mass_flow_kg_s, band=band,
+                             max_accumulation=max_accumulation, min_periods=min_periods,
                              require_steady=require_steady)
     sl = slice(win.first_sample, win.first_sample + win.n_samples)
     h = data.nout * data.dt_s
@@ -468,7 +483,11 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         loop=dict(n_periods=win.n_periods, start_in_run_s=win.start_s, end_in_run_s=t_end,
                   steady=win.steady, band=band,
                   criterion=(f"per-period mean ore mass on the decks within +-{band:.0%} of its "
-                             f"window mean, and its linear drift over the window too"),
+                             f"window mean, and its fitted rate of change below "
+                             f"{max_accumulation:.0%} of the feed rate"),
+                  accumulation_kg_s=win.accumulation_kg_s,
+                  max_accumulation_kg_s=win.max_accumulation_kg_s,
+                  mean_ore_mass_kg=win.mean_mass_kg,
                   per_period_ore_mass_kg=win.per_period_mass_kg),
         sampling=dict(interval_s=h, samples_per_period=spp,
                       what=f"mean over {data.nout} time steps, stamped at the interval centre"),
@@ -518,13 +537,16 @@ def main(argv=None) -> int:
     p.add_argument("run_dir")
     p.add_argument("out_dir", help="table folder to create, e.g. dem_tables/production")
     p.add_argument("--band", type=float, default=0.03)
-    p.add_argument("--min-periods", type=int, default=16)
+    p.add_argument("--max-accumulation", type=float, default=0.05,
+                   help="steady: |d(ore mass)/dt| below this fraction of the feed rate")
+    p.add_argument("--min-periods", type=int, default=32)
     p.add_argument("--allow-unsteady", action="store_true",
                    help="use the last periods even if the mass never levels (smoke runs)")
     p.add_argument("--allow-unfinished", action="store_true",
                    help="take a run stopped before its configured end, as far as it got")
     a = p.parse_args(argv)
-    meta = make_table(a.run_dir, a.out_dir, band=a.band, min_periods=a.min_periods,
+    meta = make_table(a.run_dir, a.out_dir, band=a.band, max_accumulation=a.max_accumulation,
+                      min_periods=a.min_periods,
                       require_steady=not a.allow_unsteady,
                       allow_unfinished=a.allow_unfinished)
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -371,6 +372,25 @@ def weight_check(fy_dem_n: np.ndarray, ore_mass_kg: np.ndarray, g: float) -> dic
                 max_Fy_over_weight=float(fy_dem_n.max()) / weight if weight > 0 else None)
 
 
+def _wall_time(run_dir: Path, segs: list[dict]) -> tuple[float, str]:
+    """Sum of the segments' wall times. A segment that was interrupted never recorded its
+    own; its time is taken from its start to the last write of its forces file."""
+    total = 0.0
+    estimated = []
+    for sg in segs:
+        if "wall_time_s" in sg:
+            total += sg["wall_time_s"]
+            continue
+        start = time.mktime(time.strptime(sg["started_utc"], "%Y-%m-%dT%H:%M:%SZ")) - time.timezone
+        last = (run_dir / f"seg{sg['segment']:02d}" / "forces.txt").stat().st_mtime
+        total += max(last - start, 0.0)
+        estimated.append(sg["segment"])
+    note = ("recorded by each segment" if not estimated else
+            f"segments {estimated} were interrupted: their time runs from their start to the "
+            "last write of their forces file")
+    return total, note
+
+
 def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -442,12 +462,9 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         a_peak - cfg.gravity_m_s2, 0.0)
     wc["peak_deck_acceleration_m_s2"] = a_peak
     parts = partition_curves(run_dir, cfg)
-    done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(
-        wall_time_s=sum(sg.get("wall_time_s", 0.0) for sg in
-                        (json.loads(p.read_text())
-                         for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json")))),
-        np_procs=None)
+    done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(np_procs=None)
     segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
+    wall_s, wall_note = _wall_time(run_dir, segs)
     omega = 2.0 * math.pi * cfg.frequency_hz
     meta = dict(
         name=Path(out_dir).name,
@@ -497,7 +514,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                                                               Path(__file__).resolve().parents[3]),
                  config_values=cfg.raw, liggghts_version=segs[0]["liggghts_version"] if segs else None,
                  input_sha256=[sg["input_sha256"] for sg in segs],
-                 segments=len(segs), wall_time_s=done.get("wall_time_s"),
+                 segments=len(segs), wall_time_s=wall_s, wall_time_note=wall_note,
                  np_procs=done.get("np_procs"), dt_s=cfg.dt_s,
                  steps_per_period=cfg.steps_per_period, total_steps=cfg.total_steps,
                  simulated_time_s=cfg.total_steps * cfg.dt_s,

@@ -45,6 +45,7 @@ NEWMARK_SCHEMES = (Scheme.average_acceleration(), Scheme.linear_acceleration(), 
 H_MAX = (1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5)
 SCIPY = (("RK45", (1e-3, 1e-5, 1e-7, 1e-9)), ("DOP853", (1e-3, 1e-5, 1e-7, 1e-9)),
          ("LSODA", (1e-3, 1e-5, 1e-7, 1e-9)), ("Radau", (1e-3, 1e-5, 1e-7)))
+DEFAULT_H_MAX = 5e-4          # the FMU's default h_max
 SAMPLES_PER_STEP = 8          # dense samples per communication step for scipy's records
 
 
@@ -71,6 +72,8 @@ PERIODIC_ERRORS = ("stroke_rel_err", "direction_abs_err_rad", "theta_amp_rel_err
 class Case1Scene(Scene):
     name, nonlinear, t_end = "case1", False, 2.0
     error_names = PERIODIC_ERRORS
+    fmu_start = dict(ore_mode=1, nonlinear=False, exciter=0, start_steady=True)
+    fmu_input = None
 
     def __init__(self):
         self.p = loaded_screen(reference_empty_screen(), TABLE4_ORE)
@@ -98,6 +101,18 @@ class StartupScene(Scene):
     name, nonlinear, t_end = "startup", True, 5.0
     error_names = ("support_A_max_err", "theta_max_err", "force_A_y_max_err")
     record_from = 0.0
+    fmu_start = dict(ore_mode=1, nonlinear=True, exciter=1, start_steady=False)
+
+    @property
+    def fmu_input(self):
+        # The FMU holds exciter_speed over a step; fmpy sets the table's value at the step's
+        # start. A ramp table shifted by half a step gives each step its midpoint speed,
+        # which makes the integrated phase exact for the linear ramp.
+        knots = np.array([0.0, 4.0 - 0.5 * H, self.t_end])
+        rows = np.empty(3, dtype=[("time", float), ("exciter_speed", float)])
+        rows["time"] = knots
+        rows["exciter_speed"] = self.exciter.speed(knots + 0.5 * H)
+        return rows
 
     def __init__(self):
         sys.path.insert(0, str(ROOT / "tests"))
@@ -135,6 +150,7 @@ class StartupScene(Scene):
 
 class Case2Scene(Case1Scene):
     name = "case2"
+    fmu_start = dict(ore_mode=2, dem_table="production", nonlinear=False, exciter=0, start_steady=True)
 
     def __init__(self):
         from vibscreen.dem_table import default_table_path, load_table
@@ -229,6 +245,37 @@ def run_scipy(scene, method, rtol):
     return cpu, scene.errors(np.concatenate(ts), Y[:, 0:3], Y[:, 3:6])
 
 
+_FMU = {}
+
+
+def fmu_path():
+    """Build the FMU once per run into a temporary folder."""
+    if "path" not in _FMU:
+        import atexit
+        import shutil
+        import tempfile
+        sys.path.insert(0, str(ROOT))
+        import build_fmu
+        tmp = Path(tempfile.mkdtemp(prefix="vibscreen_wp_"))
+        atexit.register(shutil.rmtree, tmp, True)
+        _FMU["path"] = str(build_fmu.build(tmp / "dist"))
+    return _FMU["path"]
+
+
+def run_fmu(scene, h_max):
+    """The whole FMU under fmpy at 1 ms communication steps; errors from its outputs."""
+    from fmpy import simulate_fmu
+    start = time.process_time()
+    res = simulate_fmu(fmu_path(), stop_time=scene.t_end, output_interval=H,
+                       start_values={**scene.fmu_start, "h_max": h_max}, input=scene.fmu_input,
+                       output=["x", "y", "theta", "v_x", "v_y", "v_theta"],
+                       apply_default_start_values=False)
+    cpu = time.process_time() - start
+    q = np.column_stack((res["x"], res["y"], res["theta"]))
+    v = np.column_stack((res["v_x"], res["v_y"], res["v_theta"]))
+    return cpu, scene.errors(res["time"], q, v)
+
+
 def median_run(fn, *args):
     results = [fn(*args) for _ in range(REPEATS)]
     return statistics.median(r[0] for r in results), results[0][1]
@@ -242,6 +289,11 @@ def run_scene(scene):
             rows.append((scheme.name, f"h_max={h_max:g}", cpu, *err))
             print(f"  {scheme.name:32s} h_max={h_max:<9g} {cpu:8.4f} s  " + " ".join(f"{e:9.2e}" for e in err),
                   flush=True)
+    for h_max in H_MAX:
+        cpu, err = median_run(run_fmu, scene, h_max)
+        rows.append(("FMU under fmpy (average acceleration)", f"h_max={h_max:g}", cpu, *err))
+        print(f"  {'FMU under fmpy':32s} h_max={h_max:<9g} {cpu:8.4f} s  " + " ".join(f"{e:9.2e}" for e in err),
+              flush=True)
     for method, rtols in SCIPY:
         for rtol in rtols:
             cpu, err = median_run(run_scipy, scene, method, rtol)
@@ -287,14 +339,21 @@ def report_ratio(scene, rows, target=1e-4):
     for r in rows:
         if max(r[3:]) <= 10 * target and r[3] <= target:
             best[r[0]] = min(best.get(r[0], math.inf), r[2])
-    ours = best.get(Scheme.average_acceleration().name, math.inf)
     scipy_rows = [(v, k) for k, v in best.items() if k.startswith("scipy")]
-    if not scipy_rows or not math.isfinite(ours):
-        print(f"{scene.name}: no ratio (average acceleration {ours}, scipy {scipy_rows})")
+    if not scipy_rows:
+        print(f"{scene.name}: no scipy setting reached the target")
         return
     cpu, name = min(scipy_rows)
-    print(f"{scene.name}: at {scene.error_names[0]} <= {target:g} (others <= {10 * target:g}): "
-          f"average acceleration {ours:.4f} s, best scipy ({name}) {cpu:.4f} s, ratio {cpu / ours:.1f}")
+    for ours_name in (Scheme.average_acceleration().name, "FMU under fmpy (average acceleration)"):
+        ours = best.get(ours_name, math.inf)
+        print(f"{scene.name}: at {scene.error_names[0]} <= {target:g} (others <= {10 * target:g}): "
+              f"{ours_name} {ours:.4f} s, best scipy ({name}) {cpu:.4f} s, ratio {cpu / ours:.1f}")
+    defaults = [r for r in rows if r[0].startswith("FMU") and r[1] == f"h_max={DEFAULT_H_MAX:g}"]
+    if defaults:
+        r = defaults[0]
+        print(f"{scene.name}: FMU defaults (h_max = {DEFAULT_H_MAX:g} s): errors "
+              + ", ".join(f"{n} {e:.2e}" for n, e in zip(scene.error_names, r[3:]))
+              + f"; CPU {r[2]:.4f} s, best scipy at the target / this = {cpu / r[2]:.1f}")
 
 
 SCENES = {"case1": Case1Scene, "startup": StartupScene, "case2": Case2Scene}

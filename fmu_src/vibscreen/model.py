@@ -209,28 +209,35 @@ class ScreenModel:
         th, vth = q[..., 2], v[..., 2]
         if nonlinear:
             c, s = np.cos(th), np.sin(th)
+        # In place on copies of (x, y) and (v_x, v_y): cheaper than stacking new arrays,
+        # which matters when a single state is read out at every communication step.
         for sp in self.supports:
+            u = q[..., 0:2].copy()
+            w = v[..., 0:2].copy()
             if nonlinear:
                 sx = c * sp.r_x - s * sp.r_y
                 sy = s * sp.r_x + c * sp.r_y
-                u = np.stack((q[..., 0] + sx - sp.r_x, q[..., 1] + sy - sp.r_y), axis=-1)
+                u[..., 0] += sx - sp.r_x
+                u[..., 1] += sy - sp.r_y
             else:
                 sx, sy = sp.r_x, sp.r_y
-                u = np.stack((q[..., 0] - sp.r_y * th, q[..., 1] + sp.r_x * th), axis=-1)
-            w = np.stack((v[..., 0] - vth * sy, v[..., 1] + vth * sx), axis=-1)
+                u[..., 0] -= sp.r_y * th
+                u[..., 1] += sp.r_x * th
+            w[..., 0] -= vth * sy
+            w[..., 1] += vth * sx
             out[sp.name] = (u, w)
         return out
 
-    def support_forces_on_foundation(self, q, v, nonlinear: bool):
+    def support_forces_on_foundation(self, q, v, nonlinear: bool, motion=None):
         """Dynamic force each support passes to the foundation (preload excluded), N.
 
-        It is the reaction of the force on the body: +K u + C w per axis.
+        It is the reaction of the force on the body: +K u + C w per axis. ``motion`` may
+        pass the result of ``support_motion`` for the same q, v, not to compute it twice.
         """
-        motion = self.support_motion(q, v, nonlinear)
+        if motion is None:
+            motion = self.support_motion(q, v, nonlinear)
         out = {}
         for sp in self.supports:
             u, w = motion[sp.name]
-            Fx = sp.K_x * u[..., 0] + sp.C_x * w[..., 0]
-            Fy = sp.K_y * u[..., 1] + sp.C_y * w[..., 1]
-            out[sp.name] = np.stack((Fx, Fy), axis=-1)
+            out[sp.name] = u * (sp.K_x, sp.K_y) + w * (sp.C_x, sp.C_y)
         return out

@@ -42,11 +42,11 @@ def stroke(xy) -> tuple[float, float]:
     if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 3:
         raise ValueError(f"stroke needs (N >= 3, 2) samples, got shape {xy.shape}")
     d = xy - xy.mean(axis=0)
-    cov = d.T @ d
-    w, V = np.linalg.eigh(cov)
-    major = V[:, 1]
-    angle = math.atan2(major[1], major[0]) % math.pi
-    return peak_to_peak(d @ major), angle
+    (sxx, sxy), (_, syy) = (d.T @ d).tolist()
+    # principal axis of the 2x2 scatter matrix in closed form
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    major = np.array([math.cos(angle), math.sin(angle)])
+    return peak_to_peak(d @ major), angle % math.pi
 
 
 def theta_amplitude(theta) -> float:

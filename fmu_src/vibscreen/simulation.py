@@ -446,7 +446,7 @@ class ScreenSimulation:
         """Current values of everything the FMU reports (SI units)."""
         s = self.state
         motion = self.model.support_motion(s.q, s.v, self.config.nonlinear)
-        forces = self.model.support_forces_on_foundation(s.q, s.v, self.config.nonlinear)
+        forces = self.model.support_forces_on_foundation(s.q, s.v, self.config.nonlinear, motion)
         ore = self.ore_force_now()
         sA, sB, angA = self.stroke_window.strokes()
         out = {"x": s.q[0], "y": s.q[1], "theta": s.q[2],

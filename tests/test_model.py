@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from vibscreen import (TABLE4_ORE, ParameterError, ScreenModel, loaded_screen,
+from vibscreen import (TABLE4_ORE, ParameterError, ScreenModel, loaded_screen, reference_loaded_screen,
                        ore_from_particles, reference_deck_geometry, reference_empty_screen)
 from vibscreen.loading import OreProperties
 from vibscreen.steady_state import periodic_steady_state
@@ -35,6 +35,7 @@ def test_table4_reproduced_from_table3_and_ore():
     table4 = dict(M=27992.0, I=646402.0, h=0.2368, a=2.1754, b=3.7746, p=1.2418)
     for key, expected in table4.items():
         assert getattr(LOADED, key) == pytest.approx(expected, rel=5e-4), key
+    assert reference_loaded_screen() == LOADED
 
 
 def test_ore_from_particles_by_hand():

@@ -12,7 +12,7 @@ import numpy as np
 
 from .parameters import DeckGeometry, ParameterError, ScreenParameters
 
-__all__ = ["OreProperties", "ore_from_particles", "loaded_screen", "TABLE4_ORE"]
+__all__ = ["OreProperties", "ore_from_particles", "loaded_screen", "reference_loaded_screen", "TABLE4_ORE"]
 
 PARTICLE_INERTIA_FACTORS = {
     # (1d) as printed uses m r^2; a solid sphere about its centre has (2/5) m r^2.
@@ -107,3 +107,9 @@ def loaded_screen(empty: ScreenParameters, ore: OreProperties) -> ScreenParamete
     d_tilde = (empty.p + empty.h) / tan_alpha - empty.a                        # (2f)
     p = (d_tilde + a) * tan_alpha - h                                          # (2g)
     return empty.replace(M=M, I=I, a=a, b=b, h=h, p=p)
+
+
+def reference_loaded_screen() -> ScreenParameters:
+    """The reference screen loaded with Table 4's ore (Case 1): Table 4's M, I, a, b, h, p."""
+    from .parameters import reference_empty_screen
+    return loaded_screen(reference_empty_screen(), TABLE4_ORE)

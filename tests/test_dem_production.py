@@ -1,7 +1,10 @@
-"""Physics checks on the committed production DEM table (dem_tables/production).
+"""Physics checks on the committed production DEM tables (every table of dem_tables/ but
+the smoke run's).
 
 Each check recomputes its number from the table's columns, not from the metadata's
-summary, except where it says so.
+summary, except where it says so. A table that claims to be steady must be; one that does
+not (a run stopped while the decks were still filling) must record its accumulation
+correctly, and must not be the default table.
 """
 import csv
 import math
@@ -9,41 +12,50 @@ import math
 import numpy as np
 import pytest
 
-from vibscreen.dem_table import default_table_path, load_table
+from vibscreen.dem_table import available_tables, default_table_path, load_table, tables_dir
 
-PATH = default_table_path()
-pytestmark = pytest.mark.skipif(PATH is None, reason="dem_tables/production is not committed "
-                                                     "(the production run has not produced it)")
+NAMES = [n for n in available_tables() if n != "smoke"]
+pytestmark = pytest.mark.skipif(not NAMES, reason="no production table is committed in "
+                                                  "dem_tables/ (only the smoke run's)")
 G = 9.81
 
 
-@pytest.fixture(scope="module")
-def table():
-    return load_table(PATH)
+@pytest.fixture(scope="module", params=NAMES or ["none"])
+def name(request):
+    return request.param
 
 
 @pytest.fixture(scope="module")
-def cols():
-    with open(PATH / "forces.csv", newline="") as fh:
+def table(name):
+    return load_table(name)
+
+
+@pytest.fixture(scope="module")
+def cols(name):
+    with open(tables_dir() / name / "forces.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     names = rows[0]
     data = np.array(rows[1:], dtype=float)
     return {n: data[:, i] for i, n in enumerate(names)}
 
 
-def test_window_is_steady_and_whole_periods(table, cols):
-    assert table.steady
-    assert table.n_periods >= 16
+def test_window_is_steady_or_says_it_is_not(name, table, cols):
+    assert table.n_periods >= 32
     spp = table.metadata["sampling"]["samples_per_period"]
     assert cols["t_s"].size == table.n_periods * spp
-    # per-period ore mass stays within the stated band of its mean
     m = cols["ore_mass_kg"].reshape(table.n_periods, spp).mean(axis=1)
-    band = table.metadata["loop"]["band"]
-    assert np.max(np.abs(m / m.mean() - 1.0)) <= band
-    # and the decks are neither filling nor emptying: outflow balances the feed to 5 %
     rate = np.polyfit(np.arange(m.size) / table.frequency_hz, m, 1)[0]
-    feed = table.metadata["run"]["feed_kg_s"]
-    assert abs(rate) <= 0.05 * feed
+    loop = table.metadata["loop"]
+    assert rate == pytest.approx(loop["accumulation_kg_s"], rel=1e-6, abs=1e-9)
+    limit = 0.05 * table.metadata["run"]["feed_kg_s"]
+    assert loop["max_accumulation_kg_s"] == pytest.approx(limit, rel=1e-12)
+    if table.steady:
+        # per-period ore mass within the band of its mean, and outflow balancing the feed
+        assert np.max(np.abs(m / m.mean() - 1.0)) <= loop["band"]
+        assert abs(rate) <= limit
+    else:
+        assert abs(rate) > limit or np.max(np.abs(m / m.mean() - 1.0)) > loop["band"]
+        assert default_table_path() is None or default_table_path().name != name
 
 
 def test_mean_vertical_force_is_the_ore_weight(cols):

@@ -149,3 +149,30 @@ def test_speed_profile_phase_is_exact():
     assert float(prof.phase(4.0)) == pytest.approx(5.0 + 20.0 + 10.0)
     with pytest.raises(ValueError, match="must increase"):
         SpeedProfile([0.0, 0.0], [1.0, 2.0])
+
+
+def test_held_speed_input_keeps_second_order(reference):
+    """Speed fed per communication step (as an FMU importer does): still order 2 in h.
+
+    Each step holds its midpoint speed, so the phase is exact for the ramp; the force
+    jumps at communication points, and the step restarts Newmark's acceleration there.
+    """
+    from vibscreen.simulation import ExciterMode, Inputs, OreMode, ScreenSimulation, SimulationConfig
+    cols, _ = reference("case1_nonlinear_startup")
+    n_steps, H = 3000, 1e-3
+    ref = cols["theta"][1:n_steps + 1]
+    ramp = SpeedProfile.ramp(0.0, 4.0, LOADED.omega)
+    errors = []
+    for h_max in (1e-3, 5e-4):
+        sim = ScreenSimulation(SimulationConfig(
+            ore_mode=OreMode.WITH_SCREEN, nonlinear=True, exciter=ExciterMode.UNBALANCED_INPUT,
+            h_max=h_max, start_steady=False))
+        theta = np.empty(n_steps)
+        for k in range(n_steps):
+            sim.step(H, Inputs(exciter_speed=float(ramp.speed((k + 0.5) * H))))
+            theta[k] = sim.state.q[2]
+        errors.append(np.max(np.abs(theta - ref)) / np.max(np.abs(ref)))
+    order = math.log2(errors[0] / errors[1])
+    print(f"held speed per 1 ms step: theta errors {errors}, order {order:.2f}")
+    assert abs(order - 2.0) < 0.15
+    assert errors[1] < 2e-4

@@ -417,7 +417,8 @@ class ScreenSimulation:
                 self.inputs = inputs
             if saved_exciter is not None:
                 self.exciter.begin_step(self.state.t, self.inputs.exciter_speed, exciter_rate)
-            new_state, (times, Z) = self.integrator.advance(self.state, H, self._load, record=True)
+            start = self._start_state(self.inputs != saved_inputs or exciter_rate != 0.0)
+            new_state, (times, Z) = self.integrator.advance(start, H, self._load, record=True)
             if saved_exciter is not None:
                 self.exciter.end_step(new_state.t)
         except Exception:
@@ -429,6 +430,22 @@ class ScreenSimulation:
         pts = np.hstack((motion["A"][0], motion["B"][0]))
         self.stroke_window.add(self.exciter.phase(times), pts)
         self.state = new_state
+
+    def _start_state(self, load_jumped: bool) -> State:
+        """The state to start a step from, once the held inputs for it are in place.
+
+        Held inputs make the load jump at communication points. Newmark's a_n is the
+        equilibrium acceleration at t_n, so after a jump it is taken again from the load
+        just after t_n; stepping on with the old a_n would integrate the jump with the
+        wrong end value and make the error first order in h (measured: a run-up with the
+        speed fed per step converged as h, not h^2). Generalised-alpha's a_n is not an
+        equilibrium acceleration, so it is left as it is.
+        """
+        scheme = self.config.scheme
+        if not load_jumped or scheme.alpha_m or scheme.alpha_f:
+            return self.state
+        s = self.state
+        return self.integrator.initial_state(s.t, s.q, s.v, self._load)
 
     def run(self, t_end: float, H: float, inputs: Optional[Inputs] = None):
         """Step to t_end with communication step H; returns times and (q, v, a) rows."""
@@ -489,13 +506,13 @@ class ScreenSimulation:
         try:
             self.inputs = inputs
             with _SingleThreadedBlas():
-                return self._plan(H, n, inputs)
+                return self._plan(H, n, inputs, inputs != saved_inputs)
         finally:
             self.inputs = saved_inputs
             if saved_exciter is not None:
                 self.exciter.set_state(saved_exciter)
 
-    def _plan(self, H: float, n: int, inputs: Inputs) -> "Plan":
+    def _plan(self, H: float, n: int, inputs: Inputs, inputs_changed: bool = False) -> "Plan":
         cfg, integ = self.config, self.integrator
         s0 = self.state
         t_start = s0.t
@@ -512,6 +529,7 @@ class ScreenSimulation:
             # The speed is held over the whole plan, so the phase is linear in t from the
             # current phase: one begin_step for all n steps.
             self.exciter.begin_step(t_start, inputs.exciter_speed, 0.0)
+        s0 = self._start_state(inputs_changed)
         F_t = self._load.exciter(t_load)
         extra = self._load.extra(t_load)
         if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
@@ -524,7 +542,7 @@ class ScreenSimulation:
                     raise
                 # Plan only up to the failing step: the caller reaches it one step at a
                 # time and gets the error with the state before it intact.
-                return self._plan(H, max(1, n // 2), inputs)
+                return self._plan(H, max(1, n // 2), inputs, inputs_changed)
         else:
             forces = F_t[:, None] * self.model.force_direction + extra
             Z = integ._run_linear(s0.as_vector(), h, forces, True)
@@ -541,7 +559,7 @@ class ScreenSimulation:
                 # one ordinary step raises the integrator's own DivergenceError
                 self.integrator.advance(s0, H, self._load)
                 raise DivergenceError(t_comm[0], "non-finite or off the supports")
-            return self._plan(H, first_bad, inputs)
+            return self._plan(H, first_bad, inputs, inputs_changed)
         nonlinear = cfg.nonlinear
         motion_sub = self.model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
         pts_sub = np.hstack((motion_sub["A"][0], motion_sub["B"][0]))

@@ -157,10 +157,11 @@ def test_nonlinear_start_up_with_speed_input(reference):
     assert rel_err(columns(res), lib).max() < 1e-9
     err = rel_err(columns(res, STATE_COLS), np.column_stack([data[c] for c in STATE_COLS]))
     # Newmark at h = 0.5 ms: (omega h)^2 / 12 = 2e-4 of the forced response at full speed,
-    # as in the linear runs; during the run-up the exciter's frequency sweeps through the
-    # 1.8-3.1 Hz support resonances, where the response is most sensitive to the small
-    # frequency warp. Measured 8.4e-4; bound 2e-3 (10 (omega h)^2 / 12).
-    assert err.max() < 2e-3, dict(zip(STATE_COLS, err))
+    # as in the linear runs (the step restarts its acceleration where the held speed
+    # jumps, so the hold costs no order). Measured 2.2e-4 (velocities), 1.3e-4
+    # (displacements); bound 5e-4, 2.5 (omega h)^2 / 12.
+    print("run-up with the speed as input, error against the reference:", dict(zip(STATE_COLS, err)))
+    assert err.max() < 5e-4, dict(zip(STATE_COLS, err))
     # the stroke reported at the end is that of the run-up's final whole period
     assert res["stroke_A"][-1] > 5e-3 and res["stroke_A"][0] == 0.0
 

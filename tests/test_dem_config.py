@@ -89,3 +89,15 @@ def test_rendered_input_resume_repeats_what_liggghts_forgets():
     assert resume.split("read_restart")[1].splitlines()[1].split() == ["newton", "off"]
     assert "soft_particles  yes" in fresh   # E_wall = 5e5 Pa is refused without it
     assert f"run             {cfg.total_steps} upto" in resume
+
+
+def test_resumed_feed_limit_covers_the_whole_run(tmp_path):
+    """LIGGGHTS counts the inserted mass across restarts: a resumed segment's limit must be
+    the whole run's feed, or the stream stops early (it did once, at 43.9 of 72 s)."""
+    from vibscreen.dem.input_deck import render_run
+    cfg = load_config(CONFIGS / "production.toml")
+    for segment, restart, start in ((0, None, 0.0), (1, "restart/a.restart", 29.0)):
+        path, _ = render_run(cfg, tmp_path / "run", segment, restart, start)
+        text = path.read_text()
+        mass = float(re.search(r"insert/stream .* mass ([-+0-9.eE]+) massrate", text).group(1))
+        assert mass >= cfg.mass_flow_kg_s * cfg.simulated_time_s

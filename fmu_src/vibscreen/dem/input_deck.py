@@ -285,15 +285,18 @@ _PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 12294982
 
 def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | None,
                start_time_s: float) -> tuple[Path, str]:
+    # start_time_s is where the segment begins (for the record); the feed is sized for the
+    # whole run either way
     """Write meshes (first segment) and the input of one segment; return (path, sha256)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "restart").mkdir(exist_ok=True)
     seg_dir = f"seg{segment:02d}"
     (run_dir / seg_dir).mkdir(exist_ok=True)
     counts = write_meshes(cfg, run_dir / "meshes")
-    remaining_s = max(cfg.simulated_time_s - start_time_s, 0.0)
-    # the feed mass covers the remaining time with a margin, so the stream never stops
-    feed_mass = cfg.mass_flow_kg_s * (remaining_s + 1.0)
+    # LIGGGHTS keeps counting the inserted mass across a restart, so the limit is the feed
+    # of the whole configured run (plus a second's margin), never of the remaining part:
+    # a limit for the remaining time alone stopped the feed of a resumed run early.
+    feed_mass = cfg.mass_flow_kg_s * (cfg.simulated_time_s + 1.0)
     text = render_input(cfg, seg_dir, restart_file, feed_mass)
     name = "in.liggghts" if restart_file is None else f"in.resume.{segment:02d}"
     path = run_dir / name
@@ -305,7 +308,8 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
         force_output_every_steps=cfg.force_output_every_steps, total_steps=cfg.total_steps,
         restart_every_steps=max(1, int(round(cfg.restart_interval_s / cfg.dt_s))),
         dump_every_steps=max(1, int(round(cfg.dump_interval_s / cfg.dt_s))),
-        mesh_triangles=counts, layout=outlet_layout(cfg),
+        mesh_triangles=counts, layout=outlet_layout(cfg), last_segment=segment,
+        last_segment_start_s=start_time_s,
         upper_open_area=cfg.upper.pattern.open_area_fraction,
         lower_open_area=cfg.lower.pattern.open_area_fraction,
         upper_slots=[cfg.upper.pattern.rows_along_flow, cfg.upper.pattern.columns_across],

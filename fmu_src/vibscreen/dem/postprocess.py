@@ -72,13 +72,17 @@ def _join(run_dir: Path, name: str) -> np.ndarray:
     return np.array([by_step[s] for s in steps])
 
 
-def read_run(run_dir: str | Path) -> RunData:
+def read_run(run_dir: str | Path, cut_at_s: float | None = None) -> RunData:
+    """The run's force and mass samples, joined over segments; with ``cut_at_s`` only the
+    samples whose interval ends by then (for a run whose later part is not usable)."""
     run_dir = Path(run_dir)
     info = json.loads((run_dir / "run_info.json").read_text())
     dt, nout = float(info["dt_s"]), int(info["force_output_every_steps"])
     f = _join(run_dir, "forces.txt")
     m = _join(run_dir, "mass.txt")
     f = f[f[:, 0] > 0]
+    if cut_at_s is not None:
+        f = f[f[:, 0] * dt <= cut_at_s + 1e-12]
     m = m[np.isin(m[:, 0], f[:, 0])]
     if not np.array_equal(m[:, 0], f[:, 0]):
         raise ValueError(f"{run_dir}: forces and masses were not written at the same steps")
@@ -291,7 +295,8 @@ def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     return d, t
 
 
-def _segment_outlets(run_dir: Path, name: str, dt_s: float) -> np.ndarray:
+def _segment_outlets(run_dir: Path, name: str, dt_s: float,
+                     cut_at_s: float | None = None) -> np.ndarray:
     """Diameters of particles through one outlet over all segments, without counting twice
     the ones a resumed segment simulates again (after its restart step)."""
     segs = sorted(run_dir.glob("seg[0-9][0-9]"))
@@ -309,16 +314,20 @@ def _segment_outlets(run_dir: Path, name: str, dt_s: float) -> np.ndarray:
             if t is None:
                 raise ValueError(f"{path} has no time column, so the particles it shares with "
                                  "the resumed segment cannot be told apart")
-            d = d[t <= starts[k + 1]]
+            d, t = d[t <= starts[k + 1]], t[t <= starts[k + 1]]
+        if cut_at_s is not None:
+            if t is None:
+                raise ValueError(f"{path} has no time column to cut at {cut_at_s} s")
+            d = d[t <= cut_at_s]
         out.append(d)
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
+def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = None) -> dict:
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
     (share of the class's feed that reports over each deck's end)."""
-    outlets = {name: _segment_outlets(run_dir, name, cfg.dt_s)
+    outlets = {name: _segment_outlets(run_dir, name, cfg.dt_s, cut_at_s)
                for name in ("upper", "lower", "under")}
     classes = []
     for c in cfg.size_classes:
@@ -333,7 +342,9 @@ def partition_curves(run_dir: Path, cfg: DemConfig) -> dict:
             left_over_lower=counts["lower"], passed_lower=counts["under"],
             upper_deck_partition=(counts["upper"] / total) if total else None,
             lower_deck_partition=(counts["lower"] / reached_lower) if reached_lower else None))
-    return dict(basis="all particles that left the screen during the run", classes=classes,
+    basis = ("all particles that left the screen during the run" if cut_at_s is None else
+             f"all particles that left the screen by {cut_at_s} s")
+    return dict(basis=basis, classes=classes,
                 note=("LIGGGHTS requires soft_particles for the paper's 5e5 Pa walls; with them "
                       "some spheres wider than a slot squeeze through it, so a partition above "
                       "zero for sizes above the slot width is what the model computes, not a "
@@ -426,12 +437,16 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
 
 def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                max_accumulation: float = 0.05, min_periods: int = 32,
-               require_steady: bool = True, allow_unfinished: bool = False) -> dict:
+               require_steady: bool = True, allow_unfinished: bool = False,
+               cut_at_s: float | None = None, cut_reason: str | None = None) -> dict:
     """Post-process a run into a table folder; return its metadata.
 
     ``allow_unfinished`` takes a run that was stopped before its configured end (its data
-    as far as they go); the metadata then says so (run.finished = false).
+    as far as they go); the metadata then says so (run.finished = false). ``cut_at_s``
+    (with ``cut_reason``, both recorded) drops everything after that time.
     """
+    if (cut_at_s is None) != (cut_reason is None):
+        raise ValueError("cut_at_s and cut_reason go together: a cut must say why")
     from .runner import DONE_FILE
     run_dir = Path(run_dir)
     finished = (run_dir / DONE_FILE).exists()
@@ -439,7 +454,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         raise RuntimeError(f"{run_dir} has no {DONE_FILE}: the run has not finished")
     info = json.loads((run_dir / "run_info.json").read_text())
     cfg = load_config(info["config_path"])
-    data = read_run(run_dir)
+    data = read_run(run_dir, cut_at_s)
     win = find_steady_window(data, cfg.steps_per_period, cfg.mass_flow_kg_s, band=band,
                              max_accumulation=max_accumulation, min_periods=min_periods,
                              require_steady=require_steady)
@@ -461,7 +476,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     wc["wedged_pull_up_bound_N"] = case1["in_slots_mass_slice_kg_max"] * max(
         a_peak - cfg.gravity_m_s2, 0.0)
     wc["peak_deck_acceleration_m_s2"] = a_peak
-    parts = partition_curves(run_dir, cfg)
+    parts = partition_curves(run_dir, cfg, cut_at_s)
     done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(np_procs=None)
     segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
     wall_s, wall_note = _wall_time(run_dir, segs)
@@ -509,6 +524,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         sampling=dict(interval_s=h, samples_per_period=spp,
                       what=f"mean over {data.nout} time steps, stamped at the interval centre"),
         run=dict(finished=finished, last_step=int(data.step[-1]),
+                 cut_at_s=cut_at_s, cut_reason=cut_reason,
                  reached_time_s=float(data.step[-1] * data.dt_s),
                  config=cfg.name, config_file=os.path.relpath(cfg.source_path,
                                                               Path(__file__).resolve().parents[3]),
@@ -561,11 +577,15 @@ def main(argv=None) -> int:
                    help="use the last periods even if the mass never levels (smoke runs)")
     p.add_argument("--allow-unfinished", action="store_true",
                    help="take a run stopped before its configured end, as far as it got")
+    p.add_argument("--cut-at", type=float, default=None,
+                   help="drop the data after this simulated time (s); needs --cut-reason")
+    p.add_argument("--cut-reason", default=None)
     a = p.parse_args(argv)
     meta = make_table(a.run_dir, a.out_dir, band=a.band, max_accumulation=a.max_accumulation,
                       min_periods=a.min_periods,
                       require_steady=not a.allow_unsteady,
-                      allow_unfinished=a.allow_unfinished)
+                      allow_unfinished=a.allow_unfinished, cut_at_s=a.cut_at,
+                      cut_reason=a.cut_reason)
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
                           checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
     return 0

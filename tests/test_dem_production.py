@@ -69,9 +69,10 @@ def test_mean_vertical_force_is_the_ore_weight(cols):
 def test_upward_force_stays_within_the_wedged_sphere_bound(table, cols):
     """Free ore can only push on the decks (contacts are repulsive) or rub on the walls.
     The upward force comes from spheres wedged in slots, which move with the deck and pull
-    it up when it accelerates downwards faster than g: at most m_wedged (a_peak - g) for a
-    rigid attachment; their soft contacts (E_wall = 5e5 Pa) resonate near the running speed,
-    so the stated bound is twice that, plus 2 % of the ore weight for the walls' friction."""
+    it up when it accelerates downwards faster than g: m_wedged (a_peak - g) if rigidly
+    attached. The wedged mass is a geometric estimate from dumps and the spheres around
+    them are not rigid, so the stated bound is empirical: twice that, plus 2 % of the ore
+    weight for the walls' friction (the production run reached 1.55 times the rigid value)."""
     w = table.metadata["checks"]["weight"]
     bound = 2.0 * w["wedged_pull_up_bound_N"] + 0.02 * G * cols["ore_mass_kg"].mean()
     assert cols["Fy_dem_N"].max() <= bound

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["peak_to_peak", "stroke", "theta_amplitude", "last_whole_periods",
+__all__ = ["peak_to_peak", "stroke", "strokes", "theta_amplitude", "last_whole_periods",
            "amplitude_spectrum", "harmonic_amplitude"]
 
 
@@ -41,12 +41,32 @@ def stroke(xy) -> tuple[float, float]:
     xy = np.asarray(xy, dtype=float)
     if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 3:
         raise ValueError(f"stroke needs (N >= 3, 2) samples, got shape {xy.shape}")
-    d = xy - xy.mean(axis=0)
-    (sxx, sxy), (_, syy) = (d.T @ d).tolist()
-    # principal axis of the 2x2 scatter matrix in closed form
-    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    major = np.array([math.cos(angle), math.sin(angle)])
-    return peak_to_peak(d @ major), angle % math.pi
+    return strokes(xy)[0]
+
+
+def strokes(points) -> list[tuple[float, float]]:
+    """``stroke`` of several points at once: ``points`` is (N, 2 k), x and y of each point.
+
+    One pass over the samples for all points (the FMU reads out two supports every step).
+    """
+    pts = np.asarray(points, dtype=float)
+    n, cols = pts.shape
+    if n < 3 or cols % 2:
+        raise ValueError(f"strokes needs (N >= 3, 2 k) samples, got shape {pts.shape}")
+    d = pts - pts.sum(axis=0) * (1.0 / n)
+    scatter = (d.T @ d).tolist()
+    axes = np.zeros((cols, cols // 2))
+    angles = []
+    for i in range(cols // 2):
+        sxx, sxy, syy = scatter[2 * i][2 * i], scatter[2 * i][2 * i + 1], scatter[2 * i + 1][2 * i + 1]
+        # principal axis of the 2x2 scatter matrix in closed form
+        angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+        axes[2 * i, i], axes[2 * i + 1, i] = math.cos(angle), math.sin(angle)
+        angles.append(angle % math.pi)
+    proj = d @ axes
+    k_max, k_min = proj.argmax(axis=0).tolist(), proj.argmin(axis=0).tolist()
+    return [(_refined_extreme(proj[:, i], k_max[i]) - _refined_extreme(proj[:, i], k_min[i]), angles[i])
+            for i in range(cols // 2)]
 
 
 def theta_amplitude(theta) -> float:

@@ -335,9 +335,7 @@ class StrokeWindow:
             result = (0.0, 0.0, 0.0)
         else:
             sel = self.phase >= self.phase[-1] - 2.0 * math.pi
-            pts = self.points[sel]
-            sA, angA = orbit.stroke(pts[:, 0:2])
-            sB, _ = orbit.stroke(pts[:, 2:4])
+            (sA, angA), (sB, _) = orbit.strokes(self.points[sel])
             result = (sA, sB, angA)
         self._cache = result
         return result
@@ -430,6 +428,8 @@ class ScreenSimulation:
         pts = np.hstack((motion["A"][0], motion["B"][0]))
         self.stroke_window.add(self.exciter.phase(times), pts)
         self.state = new_state
+        # the support motion at the step's end, for outputs() not to compute it again
+        self._motion_now = (new_state, {k: (u[-1], w[-1]) for k, (u, w) in motion.items()})
 
     def _start_state(self, load_jumped: bool) -> State:
         """The state to start a step from, once the held inputs for it are in place.
@@ -462,7 +462,11 @@ class ScreenSimulation:
     def outputs(self) -> dict:
         """Current values of everything the FMU reports (SI units)."""
         s = self.state
-        motion = self.model.support_motion(s.q, s.v, self.config.nonlinear)
+        cached = getattr(self, "_motion_now", None)
+        if cached is not None and cached[0] is s:
+            motion = cached[1]
+        else:
+            motion = self.model.support_motion(s.q, s.v, self.config.nonlinear)
         forces = self.model.support_forces_on_foundation(s.q, s.v, self.config.nonlinear, motion)
         ore = self.ore_force_now()
         sA, sB, angA = self.stroke_window.strokes()

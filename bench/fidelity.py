@@ -115,12 +115,8 @@ class _ThinnedTable:
 
 
 def case1_vs_case2():
-    from vibscreen.dem_table import default_table_path, load_table
-    path = default_table_path()
-    if path is None:
-        print("Case 1 against Case 2: no shipped DEM table yet; skipped")
-        return
-    table = load_table(path)
+    from work_precision import case2_table      # the same table choice as the charts
+    table, table_name = case2_table()
     empty = reference_empty_screen()
     exc = lambda t: empty.F * np.sin(empty.omega * t)   # noqa: E731
     thinned = {k: _ThinnedTable(table, k) for k in (1, 2, 4, 8, 16)}
@@ -128,15 +124,11 @@ def case1_vs_case2():
     case2 = {k: run(empty, False, Load(exc, tb.force), mean) for k, tb in thinned.items()}
     case1_table4 = run(loaded_screen(empty, TABLE4_ORE), False, Load(exc))
     rows = [("case1_table4", *case1_table4), ("case2", *case2[1])]
-    ore = table.metadata.get("case1_ore")
-    if ore:
-        from vibscreen.loading import OreProperties
-        dem_ore = OreProperties(**{k: ore[k] for k in ("M_ore", "I_ore", "a_ore", "h_ore")})
-        rows.insert(1, ("case1_dem_ore", *run(loaded_screen(empty, dem_ore), False, Load(exc))))
+    rows.insert(1, ("case1_dem_ore", *run(loaded_screen(empty, table.case1_ore()), False, Load(exc))))
     for k in (2, 4, 8, 16):
         rows.append((f"case2_table_every_{k}", *case2[k]))
     _write_csv(DOCS / "fidelity_case1_case2.csv", "run," + ",".join(QUANTITIES), rows)
-    print(f"\nCase 1 against Case 2 (table {path.name}, sample interval {table.sample_interval_s * 1e3:.3f} ms):")
+    print(f"\nCase 1 against Case 2 (table {table_name}, sample interval {table.sample_interval_s * 1e3:.3f} ms):")
     print(f"{'run':24s} " + " ".join(f"{q:>14s}" for q in QUANTITIES))
     for r in rows:
         print(f"{r[0]:24s} " + " ".join(f"{x:14.5g}" for x in r[1:]))

@@ -150,14 +150,10 @@ class StartupScene(Scene):
 
 class Case2Scene(Case1Scene):
     name = "case2"
-    fmu_start = dict(ore_mode=2, dem_table="production", nonlinear=False, exciter=0, start_steady=True)
+    fmu_start = dict(ore_mode=2, nonlinear=False, exciter=0, start_steady=True)
 
     def __init__(self):
-        from vibscreen.dem_table import default_table_path, load_table
-        path = default_table_path()
-        if path is None:
-            raise SystemExit("case2: no shipped DEM table (dem_tables/production) yet")
-        self.table = load_table(path)
+        self.table, self.table_name = case2_table()
         self.p = reference_empty_screen()
         self.model = ScreenModel(self.p)
         self.period = 1.0 / self.p.f
@@ -167,6 +163,10 @@ class Case2Scene(Case1Scene):
         self.ss = periodic_steady_state(self.model, self.p.F, self.p.omega, 0.0, mean)
         self.q0, self.v0 = self.ss.q(0.0), self.ss.v(0.0)
         self.exact = self._reference()
+
+    @property
+    def fmu_input(self):
+        return None
 
     def _table_force(self, t):
         return np.array([self.table.force_at(float(ti)) for ti in np.atleast_1d(t)])
@@ -179,6 +179,17 @@ class Case2Scene(Case1Scene):
         t, q, v = sol
         sel = orbit.last_whole_periods(t, self.period)
         return _user_quantities(self.model, q[sel], v[sel], False)
+
+
+def case2_table():
+    """The shipped production table, or else the production run's unsteady window."""
+    from vibscreen.dem_table import default_table_path, load_table, tables_dir
+    path = default_table_path()
+    if path is None:
+        path = tables_dir() / "production_unsteady"
+        print(f"case2: no steady production table is shipped; using {path.name} (the production "
+              "run's window while the decks were still filling, see dem_tables/README.md)")
+    return load_table(path), path.name
 
 
 def _rhs(scene):
@@ -265,9 +276,12 @@ def fmu_path():
 def run_fmu(scene, h_max):
     """The whole FMU under fmpy at 1 ms communication steps; errors from its outputs."""
     from fmpy import simulate_fmu
+    start_values = {**scene.fmu_start, "h_max": h_max}
+    if getattr(scene, "table_name", None):
+        start_values["dem_table"] = scene.table_name
     start = time.process_time()
     res = simulate_fmu(fmu_path(), stop_time=scene.t_end, output_interval=H,
-                       start_values={**scene.fmu_start, "h_max": h_max}, input=scene.fmu_input,
+                       start_values=start_values, input=scene.fmu_input,
                        output=["x", "y", "theta", "v_x", "v_y", "v_theta"],
                        apply_default_start_values=False)
     cpu = time.process_time() - start

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from vibscreen.dem import geometry as g
+from vibscreen.dem.input_deck import GRANULAR_PREAMBLE, MATERIALS, materials_block
 from vibscreen.dem.postprocess import make_table, read_run
 from vibscreen.dem.runner import RunError, run
 from vibscreen.dem_table import DemForceTable, load_table, write_table
@@ -29,26 +30,14 @@ needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
                                     reason="LIGGGHTS is not on PATH (apt-get install -y "
                                            "--no-install-recommends liggghts); CI installs it")
 
-SINGLE = """\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-soft_particles yes
+# Table 1's stiffness and restitution, no friction (the particle must slide to the wall).
+SINGLE = GRANULAR_PREAMBLE + """\
 region d block -0.1 1.0 0.5 1.5 0.0 0.305 units box
 create_box 2 d
 neighbor 0.004 bin
 neigh_modify delay 0
-fix m1 all property/global youngsModulus peratomtype 2.3e7 5e5
-fix m2 all property/global poissonsRatio peratomtype 0.3 0.3
-fix m3 all property/global coefficientRestitution peratomtypepair 2 0.1 0.2 0.2 0.2
-fix m4 all property/global coefficientFriction peratomtypepair 2 0.0 0.0 0.0 0.0
-fix m5 all property/global coefficientRollingFriction peratomtypepair 2 0.0 0.0 0.0 0.0
-pair_style gran model hertz tangential history rolling_friction cdt
-pair_coeff * *
-timestep 2e-5
+""" + MATERIALS.substitute(E_p=2.3e7, E_w=5e5, nu=0.3, e_pp=0.1, e_pw=0.2, mu_pp=0.0, mu_pw=0.0,
+                           mur=0.0, dt=2e-5) + """\
 fix gravi all gravity 9.81 vector 0.0 -1.0 0.0
 fix upper all mesh/surface/stress file upper.stl type 2 reference_point {cx} {cy} 0.0
 fix lower all mesh/surface/stress file lower.stl type 2 reference_point {cx} {cy} 0.0
@@ -170,26 +159,12 @@ def test_smoke_run_interrupt_resume_postprocess_and_load(tmp_path):
     assert (tmp_path / "smoke_table" / "force_history_spectrum.png").stat().st_size > 10000
 
 
-FRAME_TEST = """\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-soft_particles yes
+FRAME_TEST = GRANULAR_PREAMBLE + """\
 region d block -0.5 1.5 0.5 1.5 0 0.305 units box
 create_box 2 d
 neighbor 0.004 bin
 neigh_modify delay 0
-fix m1 all property/global youngsModulus peratomtype 2.3e7 5e5
-fix m2 all property/global poissonsRatio peratomtype 0.3 0.3
-fix m3 all property/global coefficientRestitution peratomtypepair 2 0.1 0.2 0.2 0.2
-fix m4 all property/global coefficientFriction peratomtypepair 2 0.5 0.545 0.545 0.545
-fix m5 all property/global coefficientRollingFriction peratomtypepair 2 0.01 0.01 0.01 0.01
-pair_style gran model hertz tangential history rolling_friction cdt
-pair_coeff * *
-timestep {dt}
+{materials}
 {gravity}
 fix upper all mesh/surface/stress file upper.stl type 2 reference_point {cx} {cy} 0.0
 fix lower all mesh/surface/stress file lower.stl type 2 reference_point {cx} {cy} 0.0
@@ -227,7 +202,7 @@ def test_deck_frame_equals_moving_meshes_for_a_resting_particle(tmp_path):
     for mode in ("moving_mesh", "deck"):
         c = dataclasses.replace(cfg, motion_frame=mode)
         text = FRAME_TEST.format(
-            dt=repr(c.dt_s), cx=c.cm_x_m, cy=c.cm_y_m, steps=20 * c.steps_per_period,
+            materials=materials_block(c, c.dt_s), cx=c.cm_x_m, cy=c.cm_y_m, steps=20 * c.steps_per_period,
             gravity=("fix gravi all gravity 9.81 vector 0.0 -1.0 0.0" if mode == "moving_mesh"
                      else deck_frame_commands(c)),
             movers=moving_mesh_commands(c) if mode == "moving_mesh" else "")

@@ -26,14 +26,14 @@ from . import geometry as g
 from .config import DemConfig
 
 __all__ = ["render_run", "outlet_layout", "RUN_INFO_VERSION", "deck_frame_commands",
-           "moving_mesh_commands"]
+           "moving_mesh_commands", "GRANULAR_PREAMBLE", "MATERIALS", "materials_block"]
 
 RUN_INFO_VERSION = 1
 MESH_NAMES = ("upper", "lower", "walls")  # the meshes bolted to the screen; forces summed
 
-_HEADER = Template("""\
-# LIGGGHTS input rendered by vibscreen.dem.input_deck from $config_path
-# configuration: $name   (do not edit: re-render from the configuration instead)
+# Every deck of the project starts so: granular spheres, no Newton's third law across
+# processes (the meshes need it off), SI units, and soft_particles for the walls' 5e5 Pa.
+GRANULAR_PREAMBLE = """\
 atom_style      granular
 atom_modify     map array
 boundary        f f f
@@ -41,7 +41,36 @@ newton          off
 communicate     single vel yes
 units           si
 soft_particles  yes
+"""
+
+# Table 1 materials (type 1 particles, type 2 walls) and Hertz-Mindlin with CDT rolling
+# friction, with the time step.
+MATERIALS = Template("""\
+fix m1 all property/global youngsModulus peratomtype $E_p $E_w
+fix m2 all property/global poissonsRatio peratomtype $nu $nu
+fix m3 all property/global coefficientRestitution peratomtypepair 2 $e_pp $e_pw $e_pw $e_pw
+fix m4 all property/global coefficientFriction peratomtypepair 2 $mu_pp $mu_pw $mu_pw $mu_pw
+fix m5 all property/global coefficientRollingFriction peratomtypepair 2 $mur $mur $mur $mur
+
+pair_style gran model hertz tangential history rolling_friction cdt
+pair_coeff * *
+timestep        $dt
 """)
+
+
+def materials_block(cfg: DemConfig, dt_s: float) -> str:
+    """The MATERIALS lines for a configuration's Table 1 values and a time step."""
+    return MATERIALS.substitute(
+        E_p=f"{cfg.youngs_particle_pa:.9g}", E_w=f"{cfg.youngs_wall_pa:.9g}",
+        nu=f"{cfg.poisson:.9g}", e_pp=f"{cfg.restitution_pp:.9g}",
+        e_pw=f"{cfg.restitution_pw:.9g}", mu_pp=f"{cfg.friction_pp:.9g}",
+        mu_pw=f"{cfg.friction_pw:.9g}", mur=f"{cfg.rolling_friction:.9g}", dt=f"{dt_s:.12g}")
+
+
+_HEADER = Template("""\
+# LIGGGHTS input rendered by vibscreen.dem.input_deck from $config_path
+# configuration: $name   (do not edit: re-render from the configuration instead)
+""" + GRANULAR_PREAMBLE.replace("$", "$$"))
 
 _CREATE = Template("""\
 region          domain block $xlo $xhi $ylo $yhi $zlo $zhi units box
@@ -57,16 +86,7 @@ _BODY = Template("""\
 neighbor        $skin bin
 neigh_modify    delay 0
 
-fix m1 all property/global youngsModulus peratomtype $E_p $E_w
-fix m2 all property/global poissonsRatio peratomtype $nu $nu
-fix m3 all property/global coefficientRestitution peratomtypepair 2 $e_pp $e_pw $e_pw $e_pw
-fix m4 all property/global coefficientFriction peratomtypepair 2 $mu_pp $mu_pw $mu_pw $mu_pw
-fix m5 all property/global coefficientRollingFriction peratomtypepair 2 $mur $mur $mur $mur
-
-pair_style gran model hertz tangential history rolling_friction cdt
-pair_coeff * *
-timestep        $dt
-
+$materials
 $gravity
 
 # screen meshes; torque reference = the empty screen's cm (moves with the mesh)
@@ -255,11 +275,8 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     dump_every = max(1, int(round(cfg.dump_interval_s / cfg.dt_s)))
     restart_every = max(1, int(round(cfg.restart_interval_s / cfg.dt_s)))
     body = _BODY.substitute(
-        skin=f"{cfg.neighbor_skin_m:.9g}", E_p=f"{cfg.youngs_particle_pa:.9g}",
-        E_w=f"{cfg.youngs_wall_pa:.9g}", nu=f"{cfg.poisson:.9g}",
-        e_pp=f"{cfg.restitution_pp:.9g}", e_pw=f"{cfg.restitution_pw:.9g}",
-        mu_pp=f"{cfg.friction_pp:.9g}", mu_pw=f"{cfg.friction_pw:.9g}",
-        mur=f"{cfg.rolling_friction:.9g}", dt=f"{cfg.dt_s:.12g}", g=f"{cfg.gravity_m_s2:.9g}",
+        skin=f"{cfg.neighbor_skin_m:.9g}", materials=materials_block(cfg, cfg.dt_s),
+        g=f"{cfg.gravity_m_s2:.9g}",
         cmx=f"{cfg.cm_x_m:.9g}", cmy=f"{cfg.cm_y_m:.9g}",
         movers=moving_mesh_commands(cfg) if cfg.motion_frame == "moving_mesh" else "",
         gravity=(f"fix gravi all gravity {cfg.gravity_m_s2:.9g} vector 0.0 -1.0 0.0"

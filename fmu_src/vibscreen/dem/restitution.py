@@ -17,28 +17,16 @@ from pathlib import Path
 
 from . import geometry as g
 from .config import DemConfig, load_config
+from .input_deck import GRANULAR_PREAMBLE, materials_block
 from .runner import liggghts_executable
 
-_INPUT = """\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-soft_particles yes
+_BOX = """\
 region d block -0.5 0.5 -0.1 1.5 -0.5 0.5 units box
 create_box 2 d
 neighbor 0.006 bin
 neigh_modify delay 0
-fix m1 all property/global youngsModulus peratomtype {E_p} {E_w}
-fix m2 all property/global poissonsRatio peratomtype {nu} {nu}
-fix m3 all property/global coefficientRestitution peratomtypepair 2 {e_pp} {e_pw} {e_pw} {e_pw}
-fix m4 all property/global coefficientFriction peratomtypepair 2 {mu_pp} {mu_pw} {mu_pw} {mu_pw}
-fix m5 all property/global coefficientRollingFriction peratomtypepair 2 {mur} {mur} {mur} {mur}
-pair_style gran model hertz tangential history rolling_friction cdt
-pair_coeff * *
-timestep {dt}
+"""
+_IMPACTS = """\
 fix w all mesh/surface file plane.stl type 2
 fix wg all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 meshes w
 create_atoms 1 single 0.0 {y_wall} 0.0 units box
@@ -66,10 +54,7 @@ def measure(cfg: DemConfig, diameter_m: float, speed_m_s: float, dt_s: float) ->
         g.write_ascii_stl(str(tmp / "plane.stl"), "plane", g.rectangle_triangles(
             (-0.5, 0.0, -0.5), (-0.5, 0.0, 0.5), (0.5, 0.0, 0.5), (0.5, 0.0, -0.5)))
         n = int(math.ceil(0.06 / dt_s))
-        text = _INPUT.format(
-            E_p=cfg.youngs_particle_pa, E_w=cfg.youngs_wall_pa, nu=cfg.poisson,
-            e_pp=cfg.restitution_pp, e_pw=cfg.restitution_pw, mu_pp=cfg.friction_pp,
-            mu_pw=cfg.friction_pw, mur=cfg.rolling_friction, dt=repr(dt_s),
+        text = GRANULAR_PREAMBLE + _BOX + materials_block(cfg, dt_s) + _IMPACTS.format(
             y_wall=repr(0.5 * diameter_m + 1e-4), y_pair=repr(0.2 + diameter_m + 2e-4),
             d=repr(diameter_m), rho=cfg.density_kg_m3, v=repr(speed_m_s), n=n)
         (tmp / "in.rest").write_text(text)

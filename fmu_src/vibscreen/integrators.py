@@ -365,8 +365,7 @@ class Integrator:
         model = self.model
         m0, m1, m2 = model.mass_diagonal
         internal_force = model.internal_force
-        exciter_load = model.exciter_load
-        exciter_tangent = model.exciter_tangent
+        exciter = model.exciter_load_and_tangent
         tol = self.newton_tol_N
         max_iter = self.newton_max_iter
         hb, hg = h * h * b, h * g
@@ -378,7 +377,7 @@ class Integrator:
         a = [float(x) for x in state.a]
         f0, _, _ = internal_force(q, v)
         n = F_t.shape[0]
-        Z = np.empty((n if record else 1, 9))
+        rows = []          # plain tuples: cheaper than writing numpy rows step by step
         Ftl = F_t.tolist()
         exl = extra.tolist()
         iterations = 0
@@ -408,7 +407,7 @@ class Integrator:
                 else:
                     f1 = force_only(q1, v1)
                 th_m = cf * q1[2] + af * q[2]
-                e0, e1, e2 = exciter_load(th_m, Fk)
+                e0, e1, e2, dex, dey = exciter(th_m, Fk)
                 r0 = cm * m0 * a10 + cf * f1[0] - e0 + c0
                 r1 = cm * m1 * a11 + cf * f1[1] - e1 + c1
                 r2 = cm * m2 * a12 + cf * f1[2] - e2 + c2
@@ -419,7 +418,6 @@ class Integrator:
                     raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
                 if not tangent:
                     f1, Kt, Ct = internal_force(q1, v1)
-                dex, dey = exciter_tangent(th_m, Fk)
                 (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = Kt
                 (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = Ct
                 J = ((cm * m0 + cf * (hb * k00 + hg * d00), cf * (hb * k01 + hg * d01),
@@ -439,13 +437,11 @@ class Integrator:
             a1 = (a10, a11, a12)
             q, v, a, f0 = q1, v1, a1, f1
             if record:
-                Z[k, 0:3] = q
-                Z[k, 3:6] = v
-                Z[k, 6:9] = a
+                rows.append(q + v + a1)
         self.newton_iterations += iterations
         if not record:
-            Z[0, 0:3], Z[0, 3:6], Z[0, 6:9] = q, v, a
-        return Z
+            rows.append(tuple(q) + tuple(v) + tuple(a))
+        return np.array(rows)
 
 
 def recurrence_matrices(scheme: Scheme, M, C, K, h: float):

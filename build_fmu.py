@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import sys
 import tempfile
@@ -158,18 +159,24 @@ def build(dest: Path = ROOT / "dist") -> Path:
                                    canGetAndSetFMUstate=True, canSerializeFMUstate=True,
                                    canHandleVariableCommunicationStepSize=True,
                                    canInterpolateInputs=False)
-        out = dest / "VibratingScreen.fmu"
-        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        # Completed and validated in the temporary folder, then moved into place: a failed
+        # build leaves the previous FMU (or none), never a half-written or invalid one.
+        staged = tmp / "VibratingScreen.fmu"
+        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, VibratingScreen.INTERFACE)
                 zout.writestr(item, data)
-    from fmpy.validation import validate_fmu
-    problems = validate_fmu(str(out))
-    if problems:
-        raise SystemExit("build_fmu: fmpy.validation.validate_fmu found problems in "
-                         f"{out}:\n  " + "\n  ".join(problems))
+        from fmpy.validation import validate_fmu
+        problems = validate_fmu(str(staged))
+        if problems:
+            raise SystemExit("build_fmu: fmpy.validation.validate_fmu found problems in the "
+                             "completed FMU (not installed):\n  " + "\n  ".join(problems))
+        out = dest / "VibratingScreen.fmu"
+        partial = dest / ".VibratingScreen.fmu.partial"
+        shutil.copyfile(staged, partial)      # same folder as the target: the rename is atomic
+        os.replace(partial, out)
     return out
 
 

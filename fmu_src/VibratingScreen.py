@@ -380,17 +380,17 @@ class VibratingScreen(Fmi2Slave):
             H = last[0]
         consumed = old is None or self._k == old.n
         same = last is not None and consumed and H == last[0] and last[1] == inputs
-        if old is not None and self._k > 0:
-            sim.commit(old, self._k)
         self._plan = None
         self._fast = False
-        # Relabel the state with the importer's time (they differ by round-off at most).
-        sim.snap_time(current_time, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
-        n = min(2 * self._next_n, _MAX_PLAN) if same else 1
-        # Long communication steps have many substeps each: bound the plan's memory
-        # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
-        n = max(1, min(n, _MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
         try:
+            if old is not None and self._k > 0:
+                sim.commit(old, self._k)
+            # Relabel the state with the importer's time (they differ by round-off at most).
+            sim.snap_time(current_time, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
+            n = min(2 * self._next_n, _MAX_PLAN) if same else 1
+            # Long communication steps have many substeps each: bound the plan's memory
+            # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
+            n = max(1, min(n, _MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
             if n == 1:
                 # One step (inputs changing every step, e.g. a run-up): the library's own
                 # step is cheaper than a plan of one.

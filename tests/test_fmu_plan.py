@@ -69,11 +69,14 @@ def test_plan_equals_steps(case):
 
 def test_plan_does_not_change_the_simulation():
     sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT))
+    sim.step(1e-3, Inputs(exciter_speed=99.0))       # a non-empty stroke window
     before = sim.snapshot()
     sim.plan(1e-3, 50, Inputs(exciter_speed=99.0))
     after = sim.snapshot()
     assert np.array_equal(before[0].as_vector(), after[0].as_vector())
     assert before[2] == after[2] and before[1] == after[1]
+    assert before[3].size > 0
+    assert np.array_equal(before[3], after[3]) and np.array_equal(before[4], after[4])
 
 
 def test_plan_stops_before_a_diverging_step():

@@ -121,7 +121,9 @@ def _grows(scheme, omega_h, steps=400):
 def test_conditional_stability_threshold_on_the_screen(scheme, limit):
     below, above = _grows(scheme, 0.98 * limit), _grows(scheme, 1.02 * limit)
     print(f"{scheme.name}: growth {below:.3g} at 0.98 limit, {above:.3g} at 1.02 limit")
-    assert below < 10.0
+    # bounded: an undamped, stable scheme keeps the amplitude (measured growth 1.14, the
+    # modes beating); unbounded: past the limit the state leaves the supports (1 km -> inf)
+    assert below < 2.0
     assert above > 1e6
 
 
@@ -250,3 +252,24 @@ def test_linear_long_runs_equal_recorded_runs(n_steps):
     end = integ.advance(s0, n_steps * 1e-4, load)
     _, (_, Z) = integ.advance(s0, n_steps * 1e-4, load, record=True)
     np.testing.assert_allclose(end.as_vector(), Z[-1], rtol=1e-9, atol=1e-12 * np.abs(Z[-1]).max())
+
+
+@pytest.mark.parametrize("scheme", [Scheme.average_acceleration(), Scheme.hht(0.8),
+                                    Scheme.generalized_alpha(0.8)], ids=lambda s: s.name)
+def test_nonlinear_alpha_methods_are_second_order(scheme):
+    """The nonlinear Newton path of each scheme, against a run at a 16x finer step."""
+    from vibscreen.excitation import SpeedProfile, UnbalancedMassExciter
+    model = ScreenModel(LOADED)
+    ex = UnbalancedMassExciter(3 * LOADED.unbalance_kg_m, SpeedProfile.ramp(0.0, 2.0, LOADED.omega))
+    load = Load(ex.force)
+
+    def theta_at_end(h):
+        integ = Integrator(model, scheme, h, nonlinear=True)
+        s = integ.initial_state(0.0, np.zeros(3), np.zeros(3), load)
+        return integ.advance(s, 2.0, load).q
+
+    fine = theta_at_end(1e-3 / 16)
+    e1 = np.max(np.abs(theta_at_end(1e-3) - fine))
+    e2 = np.max(np.abs(theta_at_end(5e-4) - fine))
+    order = math.log2(e1 / e2)
+    assert abs(order - 2.0) < 0.15

@@ -77,8 +77,9 @@ def test_startup_matches_independent_nonlinear_reference(reference):
         ref = cols[name][1:]
         err = np.max(np.abs(Z[idx, k] - ref)) / np.max(np.abs(ref))
         print(f"start-up {name}: max error {err:.2e} of its peak")
-        # Newmark at omega h = 0.025: phase error ~ (omega h)^2 / 12 * omega t ~ 5e-5 * 100 rad
-        assert err < 1e-3
+        # Newmark at h = 2.5e-4 s, omega h = 0.025: the forced response's error is about
+        # (omega h)^2 / 12 = 5e-5 (measured 3e-5); bound 1e-4
+        assert err < 1e-4
     # and the phase was integrated exactly: compare at the end
     assert ex.phase(5.0) == pytest.approx(cols["exciter_phase"][-1], rel=1e-10)
 
@@ -176,3 +177,20 @@ def test_held_speed_input_keeps_second_order(reference):
     print(f"held speed per 1 ms step: theta errors {errors}, order {order:.2f}")
     assert abs(order - 2.0) < 0.15
     assert errors[1] < 2e-4
+
+
+def test_small_h_max_still_reports_strokes():
+    """A period of 15.75 Hz at h_max = 1e-5 s is 6350 substeps: the window must hold them."""
+    from vibscreen.parameters import ParameterError
+    from vibscreen.simulation import ScreenSimulation, SimulationConfig
+    sim = ScreenSimulation(SimulationConfig(h_max=1e-5))
+    for _ in range(70):
+        sim.step(1e-3)
+    stroke_A = sim.outputs()["stroke_A"]
+    model = ScreenModel(LOADED)
+    ss = periodic_steady_state(model, LOADED.F, LOADED.omega)
+    t = np.linspace(0, 1 / LOADED.f, 2001)
+    exact = orbit.stroke(model.support_motion(ss.q(t), ss.v(t), False)["A"][0])[0]
+    assert stroke_A == pytest.approx(exact, rel=1e-5)    # Newmark at h = 1e-5: ~1e-7
+    with pytest.raises(ParameterError, match="h_max"):
+        ScreenSimulation(SimulationConfig(h_max=5e-7))

@@ -17,7 +17,8 @@ ceil(H / h_max) equal substeps.
   of ``BLOCK`` steps with two matrix products (a scan), so the Python cost per step is
   small.
 - Nonlinear model: Newton on the residual with the analytic tangent, in plain floats.
-  A step converges when the residual's largest component is at most ``newton_tol_N``;
+  A step converges when the residual's largest component is at most ``newton_tol_N``
+  (N for the force rows and, the same number, N m for the moment row);
   otherwise ``NewtonConvergenceError`` names the time, the residual and the iterations.
 """
 from __future__ import annotations

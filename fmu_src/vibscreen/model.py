@@ -192,15 +192,11 @@ class ScreenModel:
         return (-Fx, -Fy, -Mz)
 
     def exciter_load_and_tangent(self, theta: float, F_t: float):
-        """``exciter_load`` and ``exciter_tangent`` from one cos and sin (Newton's hot path)."""
+        """``exciter_load`` and its derivative in theta for the x and y rows (the moment row
+        does not turn), from one cos and sin: Newton's hot path."""
         ang = self._force_angle + theta
         c, s = math.cos(ang), math.sin(ang)
         return F_t * c, F_t * s, F_t * self._exciter_moment_arm, -F_t * s, F_t * c
-
-    def exciter_tangent(self, theta: float, F_t: float) -> tuple[float, float]:
-        """d(exciter load)/d theta for the x and y rows (the moment row does not turn)."""
-        ang = self._force_angle + theta
-        return (-F_t * math.sin(ang), F_t * math.cos(ang))
 
     # ---------------------------------------------------------------- support motion
     def support_motion(self, q, v, nonlinear: bool):

@@ -307,6 +307,11 @@ class DemTableReplay:
         return self.factor * np.asarray(self.table.mean_force(), dtype=float)
 
 
+# StrokeWindow keeps at most this many substep samples (memory bound); one excitation
+# period must fit, which ScreenSimulation checks against h_max and f.
+_WINDOW_CAP = 65536
+
+
 class StrokeWindow:
     """Support-point samples over the last excitation period (2 pi of exciter phase)."""
 
@@ -318,8 +323,8 @@ class StrokeWindow:
         self.phase = np.concatenate((self.phase, phase))
         self.points = np.concatenate((self.points, points))
         keep = self.phase >= self.phase[-1] - 2.0 * math.pi * (1 + 1e-3)
-        if not keep[0] or keep.size > 4096:
-            first = max(int(np.argmax(keep)) - 1, 0, keep.size - 4096)
+        if not keep[0] or keep.size > _WINDOW_CAP:
+            first = max(int(np.argmax(keep)) - 1, 0, keep.size - _WINDOW_CAP)
             self.phase = self.phase[first:]
             self.points = self.points[first:]
         self._cache = None
@@ -349,6 +354,11 @@ class ScreenSimulation:
         if config.ore_mode == OreMode.DEM_TABLE and config.dem_table is None:
             raise ParameterError("dem_table", None, "a DEM force table for ore_mode 2")
         self.body = config.body()
+        if config.h_max * self.body.f * _WINDOW_CAP < 1.05:
+            raise ParameterError("h_max", config.h_max,
+                                 f"a step >= {1.05 / (self.body.f * _WINDOW_CAP):.3g} s: the stroke "
+                                 f"window holds {_WINDOW_CAP} substeps, one period at f = {self.body.f:g} Hz "
+                                 "must fit")
         self.model = ScreenModel(self.body)
         self.integrator = Integrator(self.model, config.scheme, config.h_max,
                                      nonlinear=config.nonlinear)
@@ -412,11 +422,13 @@ class ScreenSimulation:
         saved_exciter = self.exciter.state() if isinstance(self.exciter, HeldSpeedExciter) else None
         try:
             if inputs is not None:
-                self.inputs = inputs
+                # a copy: the caller may change its object and pass it again
+                self.inputs = copy.copy(inputs)
             if saved_exciter is not None:
                 self.exciter.begin_step(self.state.t, self.inputs.exciter_speed, exciter_rate)
             start = self._start_state(self.inputs != saved_inputs or exciter_rate != 0.0)
             new_state, (times, Z) = self.integrator.advance(start, H, self._load, record=True)
+            phases = self.exciter.phase(times)      # before end_step drops the rate
             if saved_exciter is not None:
                 self.exciter.end_step(new_state.t)
         except Exception:
@@ -426,7 +438,7 @@ class ScreenSimulation:
             raise
         motion = self.model.support_motion(Z[:, 0:3], Z[:, 3:6], self.config.nonlinear)
         pts = np.hstack((motion["A"][0], motion["B"][0]))
-        self.stroke_window.add(self.exciter.phase(times), pts)
+        self.stroke_window.add(phases, pts)
         self.state = new_state
         # the support motion at the step's end, for outputs() not to compute it again
         self._motion_now = (new_state, {k: (u[-1], w[-1]) for k, (u, w) in motion.items()})
@@ -544,8 +556,9 @@ class ScreenSimulation:
             except SimulationError:
                 if n == 1:
                     raise
-                # Plan only up to the failing step: the caller reaches it one step at a
-                # time and gets the error with the state before it intact.
+                # Plan fewer steps (half, recursively, down to one): the caller reaches
+                # the failing step one step at a time and gets the error with the state
+                # before it intact.
                 return self._plan(H, max(1, n // 2), inputs, inputs_changed)
         else:
             forces = F_t[:, None] * self.model.force_direction + extra
@@ -663,7 +676,6 @@ class Plan:
 
 
 _TWO_PI = 2.0 * math.pi
-_WINDOW_CAP = 4096   # StrokeWindow keeps at most this many samples
 
 
 def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):

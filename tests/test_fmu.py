@@ -160,7 +160,8 @@ def test_nonlinear_start_up_with_speed_input(reference):
     # as in the linear runs (the step restarts its acceleration where the held speed
     # jumps, so the hold costs no order). Measured 2.2e-4 (velocities), 1.3e-4
     # (displacements); bound 5e-4, 2.5 (omega h)^2 / 12.
-    print("run-up with the speed as input, error against the reference:", dict(zip(STATE_COLS, err)))
+    print("run-up with the speed as input, error against the reference: "
+          + ", ".join(f"{c} {e:.2e}" for c, e in zip(STATE_COLS, err)))
     assert err.max() < 5e-4, dict(zip(STATE_COLS, err))
     # the stroke reported at the end is that of the run-up's final whole period
     assert res["stroke_A"][-1] > 5e-3 and res["stroke_A"][0] == 0.0

@@ -18,6 +18,10 @@ def exciter_load(p):
     return Load(lambda t: p.F * np.sin(p.omega * t))
 
 
+def _fmt(values):
+    return "[" + ", ".join(f"{v:.3e}" for v in values) + "]"
+
+
 def fitted_order(hs, errors):
     return np.polyfit(np.log(hs), np.log(errors), 1)[0]
 
@@ -45,7 +49,7 @@ def test_average_acceleration_order_2_against_closed_form():
     hs = T / np.array([32, 64, 128, 256])
     errs = [steady_state_error(Scheme.average_acceleration(), h) for h in hs]
     order = fitted_order(hs, errs)
-    print(f"average acceleration: errors {errs}, fitted order {order:.3f}")
+    print(f"average acceleration: errors {_fmt(errs)}, fitted order {order:.3f}")
     assert abs(order - 2.0) < 0.1
 
 
@@ -83,7 +87,7 @@ def test_order_2_against_independent_reference(reference):
         scale = np.abs(np.column_stack((cols["x"], cols["y"], cols["theta"]))).max(axis=0)
         errs.append(np.max(np.abs(state.q - ref) / scale))
     order = fitted_order(hs, errs)
-    print(f"against solve_ivp (rtol 1e-12): errors {errs}, order {order:.3f}")
+    print(f"against solve_ivp (rtol 1e-12): errors {_fmt(errs)}, order {order:.3f}")
     assert abs(order - 2.0) < 0.1
     assert errs[-1] < 1e-4
 

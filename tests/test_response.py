@@ -32,7 +32,7 @@ def test_model_difference_shrinks_as_force_squared():
         _, _, Z_nl = run(p, True, load, 0.5)
         diffs.append(np.max(np.abs(Z_nl[:, 0:3] - Z_lin[:, 0:3])))
     order = np.polyfit(np.log(scales), np.log(diffs), 1)[0]
-    print(f"|nonlinear - linear| {diffs}, fitted exponent {order:.3f}")
+    print("|nonlinear - linear| " + ", ".join(f"{d:.3e}" for d in diffs) + f" m; fitted exponent {order:.3f}")
     assert abs(order - 2.0) < 0.05
 
 
@@ -174,7 +174,7 @@ def test_held_speed_input_keeps_second_order(reference):
             theta[k] = sim.state.q[2]
         errors.append(np.max(np.abs(theta - ref)) / np.max(np.abs(ref)))
     order = math.log2(errors[0] / errors[1])
-    print(f"held speed per 1 ms step: theta errors {errors}, order {order:.2f}")
+    print("held speed per 1 ms step: theta errors " + ", ".join(f"{e:.3e}" for e in errors) + f"; order {order:.2f}")
     assert abs(order - 2.0) < 0.15
     assert errors[1] < 2e-4
 

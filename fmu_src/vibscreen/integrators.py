@@ -376,7 +376,7 @@ class Integrator:
         q = [float(x) for x in state.q]
         v = [float(x) for x in state.v]
         a = [float(x) for x in state.a]
-        f0, _, _ = internal_force(q, v)
+        f0 = model.internal_force_only(q, v)
         n = F_t.shape[0]
         rows = []          # plain tuples: cheaper than writing numpy rows step by step
         Ftl = F_t.tolist()

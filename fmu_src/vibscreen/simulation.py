@@ -310,6 +310,12 @@ class DemTableReplay:
 # StrokeWindow keeps at most this many substep samples (memory bound); one excitation
 # period must fit, which ScreenSimulation checks against h_max and f.
 _WINDOW_CAP = 65536
+# The rules StrokeWindow and its vectorised twin _window_strokes share: a window is kept
+# a little longer than one period (so that the period's first sample is never dropped),
+# and a stroke needs at least _WINDOW_MIN_SAMPLES samples spanning a whole period.
+_TWO_PI = 2.0 * math.pi
+_WINDOW_KEEP_RAD = _TWO_PI * (1 + 1e-3)
+_WINDOW_MIN_SAMPLES = 8
 
 
 class StrokeWindow:
@@ -322,7 +328,7 @@ class StrokeWindow:
     def add(self, phase: np.ndarray, points: np.ndarray):
         self.phase = np.concatenate((self.phase, phase))
         self.points = np.concatenate((self.points, points))
-        keep = self.phase >= self.phase[-1] - 2.0 * math.pi * (1 + 1e-3)
+        keep = self.phase >= self.phase[-1] - _WINDOW_KEEP_RAD
         if not keep[0] or keep.size > _WINDOW_CAP:
             first = max(int(np.argmax(keep)) - 1, 0, keep.size - _WINDOW_CAP)
             self.phase = self.phase[first:]
@@ -330,7 +336,8 @@ class StrokeWindow:
         self._cache = None
 
     def full(self) -> bool:
-        return self.phase.size >= 8 and self.phase[-1] - self.phase[0] >= 2.0 * math.pi
+        return (self.phase.size >= _WINDOW_MIN_SAMPLES
+                and self.phase[-1] - self.phase[0] >= _TWO_PI)
 
     def strokes(self):
         """(stroke_A, stroke_B in m, direction at A in rad) or zeros before one period."""
@@ -339,7 +346,7 @@ class StrokeWindow:
         if not self.full():
             result = (0.0, 0.0, 0.0)
         else:
-            sel = self.phase >= self.phase[-1] - 2.0 * math.pi
+            sel = self.phase >= self.phase[-1] - _TWO_PI
             (sA, angA), (sB, _) = orbit.strokes(self.points[sel])
             result = (sA, sB, angA)
         self._cache = result
@@ -675,9 +682,6 @@ class Plan:
     exciter_end: Optional[tuple]
 
 
-_TWO_PI = 2.0 * math.pi
-
-
 def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
     """StrokeWindow's strokes after each of several additions, vectorised.
 
@@ -691,9 +695,9 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
     """
     n = ends.size
     last = phase[ends]
-    thr = np.searchsorted(phase, last - _TWO_PI * (1 + 1e-3), side="left")
+    thr = np.searchsorted(phase, last - _WINDOW_KEEP_RAD, side="left")
     firsts = np.maximum(np.maximum(thr - 1, 0), ends + 1 - _WINDOW_CAP)
-    full = (ends - firsts + 1 >= 8) & (last - phase[firsts] >= _TWO_PI)
+    full = (ends - firsts + 1 >= _WINDOW_MIN_SAMPLES) & (last - phase[firsts] >= _TWO_PI)
     out = np.zeros((n, 3))
     idx_full = np.flatnonzero(full)
     if idx_full.size == 0:

@@ -41,6 +41,9 @@ UNITS = {
     "N": (dict(kg=1, m=1, s=-2), {"kN": 1e-3}),
     "N.m": (dict(kg=1, m=2, s=-2), {"kN.m": 1e-3}),
     "kg": (dict(kg=1), {}),
+    "kg/s": (dict(kg=1, s=-1), {"t/h": 3.6}),
+    "W": (dict(kg=1, m=2, s=-3), {"kW": 1e-3}),
+    "J/kg": (dict(m=2, s=-2), {"kWh/t": 1.0 / 3600.0}),
     "kg.m": (dict(kg=1, m=1), {}),
     "kg.m2": (dict(kg=1, m=2), {}),
     "N/m": (dict(kg=1, s=-2), {"kN/mm": 1e-6}),
@@ -144,37 +147,44 @@ def complete_model_description(xml_text: bytes, interface) -> bytes:
 
 def build(dest: Path = ROOT / "dist") -> Path:
     """Build, complete and validate the FMU; return its path. Raises SystemExit on problems."""
-    from pythonfmu.builder import FmuBuilder
     sys.path.insert(0, str(SRC))
     import VibratingScreen  # noqa: E402 - the slave's INTERFACE table
+    return build_slave(SLAVE, VibratingScreen.INTERFACE, dest, stage=_stage,
+                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
+
+def build_slave(slave: Path, interface, dest: Path, stage=None, **capabilities) -> Path:
+    """Build any pythonfmu slave whose variables an INTERFACE table describes (the screen's
+    or the plant examples'), complete its modelDescription, validate it and install it at
+    dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them."""
+    from pythonfmu.builder import FmuBuilder
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="vibscreen_fmu_") as tmp:
+    name = Path(slave).stem
+    with tempfile.TemporaryDirectory(prefix=f"{name}_fmu_") as tmp:
         tmp = Path(tmp)
-        stage = tmp / "stage"
-        stage.mkdir()
-        project_files = _stage(stage)
-        raw = FmuBuilder.build_FMU(SLAVE, dest=tmp / "raw", project_files=project_files,
-                                   canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+        stage_dir = tmp / "stage"
+        stage_dir.mkdir()
+        project_files = stage(stage_dir) if stage is not None else []
+        raw = FmuBuilder.build_FMU(slave, dest=tmp / "raw", project_files=project_files,
                                    canHandleVariableCommunicationStepSize=True,
-                                   canInterpolateInputs=False)
+                                   canInterpolateInputs=False, **capabilities)
         # Completed and validated in the temporary folder, then moved into place: a failed
         # build leaves the previous FMU (or none), never a half-written or invalid one.
-        staged = tmp / "VibratingScreen.fmu"
+        staged = tmp / f"{name}.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
-                    data = complete_model_description(data, VibratingScreen.INTERFACE)
+                    data = complete_model_description(data, interface)
                 zout.writestr(item, data)
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(staged))
         if problems:
-            raise SystemExit("build_fmu: fmpy.validation.validate_fmu found problems in the "
-                             "completed FMU (not installed):\n  " + "\n  ".join(problems))
-        out = dest / "VibratingScreen.fmu"
-        partial = dest / ".VibratingScreen.fmu.partial"
+            raise SystemExit(f"build_fmu: fmpy.validation.validate_fmu found problems in the "
+                             f"completed {name}.fmu (not installed):\n  " + "\n  ".join(problems))
+        out = dest / f"{name}.fmu"
+        partial = dest / f".{name}.fmu.partial"
         shutil.copyfile(staged, partial)      # same folder as the target: the rename is atomic
         os.replace(partial, out)
     return out

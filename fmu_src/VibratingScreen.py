@@ -35,6 +35,7 @@ from vibscreen.parameters import DeckGeometry, ParameterError, ScreenParameters,
 from vibscreen.integrators import substep_count
 from vibscreen.loading import TABLE4_ORE
 from vibscreen.parameters import reference_empty_screen
+from vibscreen.products import PRODUCT_NAMES, ProductSplit, ScreenHoldup
 from vibscreen.simulation import (OUTPUT_NAMES, SCREEN_FIELD_OF, Inputs, ScreenSimulation,
                                   config_from_parameters, load_dem_table)
 
@@ -124,7 +125,12 @@ INTERFACE = (
         ("M_ext", "N.m", "kN.m", None, "external moment about the cm, counter-clockwise, "
                                        "added to the ore moment (held over a step)"),
         ("exciter_speed", "rad/s", "Hz", 0.0, "exciter 1: exciter shaft speed (held over a "
-                                              "step); ignored with exciter 0"))]
+                                              "step); ignored with exciter 0"),
+        ("feed_rate", "kg/s", "t/h", 0.0, "ore_mode 2: feed reaching the screen, full machine "
+                                          "(held over a step); split into the product rates "
+                                          "by the DEM run's partition through a holdup with "
+                                          "its residence time; it does not change the ore "
+                                          "force, which stays the table's"))]
     + [dict(name=n, type="Real", causality="output", unit=u, display=dsp, min=lo, max=hi,
             description=d) for n, u, dsp, lo, hi, d in (
         ("x", "m", "mm", None, None, "horizontal displacement of the cm from static "
@@ -163,10 +169,24 @@ INTERFACE = (
         ("stroke_angle_A", "rad", "deg", 0.0, math.pi, "direction of the stroke at A from "
                                                        "horizontal, in [0, pi); 0 until one "
                                                        "period has passed"))]
+    + [dict(name=f"{product}_rate", type="Real", causality="output", unit="kg/s", display="t/h",
+            min=0.0, max=None, description=f"ore_mode 2: {what} (0 in other ore modes)")
+       for product, what in zip(PRODUCT_NAMES, (
+           "oversize: ore leaving over the upper deck's end",
+           "middlings: ore through the upper deck, leaving over the lower deck's end",
+           "undersize: ore through both decks",
+           "feed size classes the DEM run did not simulate (below its smallest size): their "
+           "split is unknown, so they are passed on as one stream"))]
+    + [dict(name="ore_holdup", type="Real", causality="output", unit="kg", display=None, min=0.0,
+            max=None, description="ore_mode 2: ore on the decks of the feed_rate holdup "
+                                  "(0 in other ore modes)")]
 )
 
 _OUTPUTS = [v["name"] for v in INTERFACE if v["causality"] == "output"]
-assert tuple(_OUTPUTS) == OUTPUT_NAMES, "the FMU's outputs must follow the library's order"
+_FLOW_OUTPUTS = tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup",)
+assert tuple(_OUTPUTS) == OUTPUT_NAMES + _FLOW_OUTPUTS, \
+    "the FMU's outputs must follow the library's order, then the product flows"
+# The inputs of the dynamics; feed_rate only drives the product holdup.
 _INPUTS = ("F_x_ext", "F_y_ext", "M_ext", "exciter_speed")
 _MAX_PLAN = 1024           # steps planned ahead at most (memory: 1024 x 23 floats)
 _MAX_PLAN_SUBSTEPS = 8192  # substeps in a plan at most
@@ -225,10 +245,13 @@ class VibratingScreen(Fmi2Slave):
                 real_vrs.append(vr)
         self._real_vrs = frozenset(real_vrs)
         self._in_vr = [self._vr[n] for n in _INPUTS]
+        self._feed_vr = self._vr["feed_rate"]
         self._out0 = self._vr[_OUTPUTS[0]]
-        self._out1 = self._out0 + len(_OUTPUTS)
-        self._out_vrs = list(range(self._out0, self._out1))
+        self._out1 = self._out0 + len(OUTPUT_NAMES)     # the dynamics' outputs
+        self._flow1 = self._out1 + len(_FLOW_OUTPUTS)   # then the product flows
+        self._out_vrs = list(range(self._out0, self._flow1))
         self._sim = None
+        self._holdup = None
         self._reset_plan()
 
     # ------------------------------------------------------------------ values
@@ -259,6 +282,8 @@ class VibratingScreen(Fmi2Slave):
                            f"initialisation (it is fixed); call fmi2Reset first")
                 raise RuntimeError("fixed parameter set after initialisation")
             self._values[vr] = value
+        elif vr == self._feed_vr:
+            self._values[vr] = value          # drives the holdup only: plans stay valid
         elif kind == "input":
             if value != self._values[vr]:
                 self._values[vr] = value
@@ -272,7 +297,7 @@ class VibratingScreen(Fmi2Slave):
         # Hot path: importers read all outputs after every step, usually in declaration
         # order; that request is one list comparison and one slice.
         if vrs == self._out_vrs:
-            return self._values[self._out0:self._out1]
+            return self._values[self._out0:self._flow1]
         v = self._values
         out = [v[i] for i in vrs]
         if not self._real_vrs.issuperset(vrs):
@@ -315,6 +340,7 @@ class VibratingScreen(Fmi2Slave):
         self._reset_plan()
         self._t = self._sim.t
         self._values[self._out0:self._out1] = self._sim.output_row()
+        self._write_flows()
 
     def _parameter_values(self):
         vals = {spec["name"]: self._values[vr] for vr, spec in enumerate(INTERFACE)
@@ -328,7 +354,37 @@ class VibratingScreen(Fmi2Slave):
         cfg = config_from_parameters(
             values, dem_table_loader=lambda name, scale: load_dem_table(name, scale, tables))
         self._built_from = values
+        self._holdup = None
+        if cfg.dem_table is not None:
+            try:
+                split = ProductSplit.from_table(cfg.dem_table.table, float(values["dem_scale"]))
+            except ValueError as e:
+                # A table without partition data still gives Case 2's force; only the split
+                # of the feed is unknown.
+                self.log(f"no product flows: {e}; the *_rate outputs and ore_holdup stay 0",
+                         Fmi2Status.warning)
+                return ScreenSimulation(cfg)
+            feed = float(self._values[self._feed_vr])
+            if not (math.isfinite(feed) and feed >= 0.0):
+                raise ParameterError("feed_rate", feed, "a finite feed rate >= 0 kg/s")
+            # Starting in the periodic steady state means the decks carry the held feed's
+            # steady holdup too; starting at rest means empty decks.
+            start = feed * split.residence_time_s if values["start_steady"] else 0.0
+            self._holdup = ScreenHoldup(split, start)
         return ScreenSimulation(cfg)
+
+    def _write_flows(self):
+        if self._holdup is not None:
+            self._values[self._out1:self._flow1 - 1] = self._holdup.rates()
+            self._values[self._flow1 - 1] = self._holdup.mass_kg
+        else:
+            self._values[self._out1:self._flow1] = [0.0] * len(_FLOW_OUTPUTS)
+
+    def _advance_flows(self, H):
+        """Advance the product holdup over a step just taken (feed_rate checked before)."""
+        if self._holdup is not None:
+            self._holdup.advance(H, self._values[self._feed_vr])
+            self._write_flows()
 
     def _fail(self, message):
         self.log(message, Fmi2Status.error)
@@ -338,11 +394,15 @@ class VibratingScreen(Fmi2Slave):
         # (_fast is cleared when an input changes or the plan is dropped.)
         if (self._fast and abs(step_size - self._H) <= self._H_tol
                 and abs(current_time - self._t) <= self._t_tol):
+            if self._holdup is not None and not (0.0 <= self._values[self._feed_vr] < math.inf):
+                return self._slow_step(current_time, step_size)     # which says why not
             row = next(self._rows, None)
             if row is not None:
                 self._values[self._out0:self._out1] = row
                 self._k += 1
                 self._t = current_time + step_size
+                if self._holdup is not None:
+                    self._advance_flows(step_size)
                 return True
         return self._slow_step(current_time, step_size)
 
@@ -364,6 +424,12 @@ class VibratingScreen(Fmi2Slave):
             return False
         values = self._values
         inputs = Inputs(*(values[vr] for vr in self._in_vr))
+        feed = values[self._feed_vr]
+        if self._holdup is not None and not (0.0 <= feed < math.inf):
+            self._fail(f"doStep at t = {current_time!r} s rejected: input feed_rate = "
+                       f"{feed!r} kg/s is invalid: expected a finite rate >= 0; the state is "
+                       "kept at the last good step")
+            return False
         for name, value in zip(_INPUTS, (inputs.F_x_ext, inputs.F_y_ext, inputs.M_ext,
                                           inputs.exciter_speed)):
             if not math.isfinite(value):
@@ -415,6 +481,7 @@ class VibratingScreen(Fmi2Slave):
             self._next_n = plan.n
             self._use_plan(plan, 1)
             values[self._out0:self._out1] = plan.rows[0]
+        self._advance_flows(H_importer)
         self._t = current_time + H_importer
         return True
 
@@ -435,7 +502,7 @@ class VibratingScreen(Fmi2Slave):
             sim=None if self._sim is None else self._sim.snapshot(),
             plan=None if plan is None else (plan.H, plan.n, plan.inputs),
             k=self._k, next_n=self._next_n, t=self._t, inputs_dirty=self._inputs_dirty,
-            last=self._last)
+            last=self._last, holdup_kg=None if self._holdup is None else self._holdup.mass_kg)
 
     def _set_fmu_state(self, state):
         self._phase = state["phase"]
@@ -451,6 +518,8 @@ class VibratingScreen(Fmi2Slave):
                 # dynamic state back.
                 self._sim = self._build_simulation()
             self._sim.restore(state["sim"])
+            if self._holdup is not None:
+                self._holdup.mass_kg = state["holdup_kg"]
         self._k = state["k"]
         self._next_n = state["next_n"]
         self._t = state["t"]

@@ -87,7 +87,8 @@ def test_model_description_is_valid_and_complete(fmu):
     structure = root.find("ModelStructure")
     outs = {int(u.get("index")) for u in structure.find("Outputs")}
     initial = {int(u.get("index")) for u in structure.find("InitialUnknowns")}
-    assert outs == initial == {index[n] for n in OUTPUT_NAMES}
+    assert outs == initial == {index[n] for n in OUTPUT_NAMES + slave._FLOW_OUTPUTS}
+    assert svs["feed_rate"][0].get("displayUnit") == "t/h"
 
 
 # ---------------------------------------------------------------------------- results
@@ -459,3 +460,52 @@ def test_default_ore_mode_follows_the_production_table():
     has_production = "production" in available_tables(REPO_TABLES)
     assert DEFAULTS["ore_mode"] == (2 if has_production else 1)
     assert DEFAULTS["dem_table"] == "production"
+
+
+# ---------------------------------------------------------------------------- products
+def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
+    """ore_mode 2: the feed is split by the table's partition through a holdup with its
+    residence time (closed form for a held feed); the plan path is not disturbed; a bad
+    feed is discarded; the FMU state carries the holdup."""
+    from vibscreen.dem_table import available_tables, load_table
+    from vibscreen.products import ProductSplit
+    name = "production" if "production" in available_tables() else "production_unsteady"
+    split = ProductSplit.from_table(load_table(name), 12.0)
+    flows = list(slave._FLOW_OUTPUTS)
+    a = Instance("a", {"ore_mode": 2, "dem_table": name})
+    b = Instance("b", {"ore_mode": 2, "dem_table": name})
+    feed = 200.0
+    a.set({"feed_rate": feed})
+    for _ in range(500):
+        assert a.step(1e-3) == 0
+        b.step(1e-3)
+    # feed changes do not touch the dynamics
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), b.get(list(OUTPUT_NAMES)))
+    holdup = feed * split.residence_time_s * (1.0 - math.exp(-0.5 / split.residence_time_s))
+    got = dict(zip(flows, a.get(flows)))
+    print(f"holdup after 0.5 s of {feed} kg/s: {got['ore_holdup']:.6f} kg (closed form "
+          f"{holdup:.6f}); oversize share {split.oversize:.4f}, tau {split.residence_time_s:.2f} s")
+    assert got["ore_holdup"] == pytest.approx(holdup, rel=1e-12)
+    assert got["oversize_rate"] == pytest.approx(split.oversize * holdup / split.residence_time_s,
+                                                 rel=1e-12)
+    state = a.fmu.getFMUstate()
+    t_saved = a.t
+    first = [a.get(flows) for _ in range(30) if a.step(1e-3) == 0]
+    a.fmu.setFMUstate(state)
+    a.t = t_saved
+    again = [a.get(flows) for _ in range(30) if a.step(1e-3) == 0]
+    assert np.array_equal(np.array(first), np.array(again))
+    before = a.get(flows)
+    for bad in (-1.0, math.nan):
+        a.set({"feed_rate": bad})
+        assert a.step(1e-3) == 2                          # fmi2Discard
+        assert np.array_equal(a.get(flows), before)
+        assert any("feed_rate" in m for s, m in a.messages if s == 3)
+    a.fmu.freeFMUstate(state)
+    a.free()
+    b.free()
+    empty = Instance("c", {"ore_mode": 1})
+    empty.set({"feed_rate": feed})
+    empty.step(1e-3)
+    assert not empty.get(flows).any()                     # no table, no split
+    empty.free()

@@ -1,0 +1,225 @@
+"""The screen as one block of a plant (issue 6): a motor FMU driving it through a start-up
+and a coast-down, and a feeder -> screen -> crusher circuit run by fmpy and by libcosim.
+Each test runs a shortened version of an example and checks its numbers against closed
+forms or against the library run on its own."""
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(ROOT / "examples" / "plant"))
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from fmu_support import built_fmu  # noqa: E402
+from vibscreen.dem_table import available_tables  # noqa: E402
+from vibscreen.products import ProductSplit  # noqa: E402
+from vibscreen.simulation import (Inputs, ScreenSimulation, config_from_parameters,  # noqa: E402
+                                  load_dem_table)
+
+import ExciterMotor  # noqa: E402
+import VibratingScreen as slave  # noqa: E402
+
+SCREEN_DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
+MOTOR = {s["name"]: s["start"] for s in ExciterMotor.INTERFACE if s["causality"] == "parameter"}
+# The circuit runs on the production table; until one is shipped, on the unsteady one.
+TABLE = "production" if "production" in available_tables() else "production_unsteady"
+
+
+@pytest.fixture(scope="module")
+def plant_dir(tmp_path_factory):
+    from build_plant import build_plant
+    d = tmp_path_factory.mktemp("plant_fmus")
+    build_plant(d, with_screen=False)          # each one validated by fmpy, or the build fails
+    shutil.copy(built_fmu(), d / "VibratingScreen.fmu")
+    return d
+
+
+# ---------------------------------------------------------------- start-up and shut-down
+
+def _motor_torques():
+    """Kloss' curve and the bearing load, written again from the motor's description."""
+    ws, sr, tr, k = MOTOR["speed_sync"], MOTOR["slip_rated"], MOTOR["torque_rated"], MOTOR["breakdown_ratio"]
+    sb = sr * (k + math.sqrt(k * k - 1.0))
+    wr = (1.0 - sr) * ws
+    tc = MOTOR["coulomb_share"] * tr
+
+    def motor(w):
+        s = 1.0 - w / ws
+        return 2.0 * k * tr / (s / sb + sb / s)
+
+    def load(w):
+        return tc + (tr - tc) * (w / wr) ** 2
+    return motor, load, wr, tc, tr
+
+
+@pytest.fixture(scope="module")
+def startup(plant_dir):
+    import startup_shutdown
+    t_off, stop = 8.0, 21.0      # settled at speed by 8 s (tau 0.34 s); at rest by 21 s
+    res = startup_shutdown.run(t_off, stop, fmu_dir=plant_dir)
+    return t_off, res, startup_shutdown.summarise(res, t_off)
+
+
+def test_motor_runs_up_and_coasts_down_as_its_closed_forms(startup):
+    t_off, res, summary = startup
+    motor, load, wr, tc, tr = _motor_torques()
+    J = MOTOR["inertia"]
+    # the load equals the rated torque at the rated speed: the motor settles at its rated point
+    assert summary["rated_hz"] == pytest.approx(wr / (2 * math.pi), abs=1e-4)
+    t_up = quad(lambda w: J / (motor(w) - load(w)), 0.0, 0.99 * wr, limit=200)[0]
+    a, b = tc, (tr - tc) / wr ** 2
+    w0 = res["motor.speed"][np.searchsorted(res["time"], t_off - 1e-9)]
+    t_down = J / math.sqrt(a * b) * (math.atan(w0 * math.sqrt(b / a))
+                                     - math.atan(0.01 * wr * math.sqrt(b / a)))
+    print(f"run-up to 99 %: {summary['run_up_s']:.3f} s (closed form {t_up:.4f} s); coast-down "
+          f"to 1 %: {summary['coast_down_s']:.3f} s (closed form {t_down:.4f} s)")
+    # sampled at 1 ms, the first sample past the threshold: within one step (+ RK4's 1e-9)
+    assert summary["run_up_s"] == pytest.approx(t_up, abs=1.5e-3)
+    assert summary["coast_down_s"] == pytest.approx(t_down, abs=1.5e-3)
+
+
+def test_screens_in_the_system_equal_the_library_driven_by_the_same_speeds(startup):
+    """The co-simulation wiring: each screen's trace is the library's, stepped with the
+    motor speed the master passed (the motor's output after the previous step)."""
+    _, res, _ = startup
+    speeds = np.concatenate(([MOTOR["speed_start"]], res["motor.speed"][:-1]))
+    for model in ("linear", "nonlinear"):
+        values = dict(SCREEN_DEFAULTS, exciter=1, ore_mode=1, start_steady=False,
+                      nonlinear=(model == "nonlinear"), start_time=0.0)
+        sim = ScreenSimulation(config_from_parameters(values))
+        theta = np.empty(len(speeds))
+        fay = np.empty(len(speeds))
+        for k, w in enumerate(speeds):
+            sim.step(1e-3, Inputs(exciter_speed=float(w)))
+            out = sim.outputs()
+            theta[k], fay[k] = out["theta"], out["A.F_y"]
+        err = max(np.abs(theta - res[f"{model}.theta"]).max() / np.abs(theta).max(),
+                  np.abs(fay - res[f"{model}.A.F_y"]).max() / np.abs(fay).max())
+        print(f"{model}: system vs library, largest difference {err:.1e} of the peak")
+        # same arithmetic except the FMU's plan/one-step paths: round-off only
+        assert err < 1e-9
+
+
+def test_resonance_passage_and_linear_error(startup):
+    _, res, summary = startup
+    down = summary["phases"]["coast-down"]
+    at_speed = summary["phases"]["at speed (last 1 s on)"]
+    for q in ("theta", "A.y", "A.F_y"):
+        print(f"{q}: coast-down peak {down[q]['nonlinear']:.4g} at {down[q]['at_hz']:.2f} Hz, "
+              f"at speed {at_speed[q]['nonlinear']:.4g}; linear error at speed "
+              f"{at_speed[q]['error']:+.2%}, in the coast-down {down[q]['error']:+.2%}")
+        # the coast-down dwells in the support modes (1.81-3.07 Hz loaded): the peak is there
+        assert 1.5 < down[q]["at_hz"] < 3.5
+        assert down[q]["nonlinear"] > 2.0 * at_speed[q]["nonlinear"]
+        # at nominal theta (2e-4 rad) the linear model is within 1 % (its error grows as theta)
+        assert abs(at_speed[q]["error"]) < 0.01
+
+
+# ---------------------------------------------------------------- the crushing circuit
+
+@pytest.fixture(scope="module")
+def circuit(plant_dir):
+    import crushing_circuit
+    return crushing_circuit.run(12.0, 10, TABLE, plant_dir, echo=print)
+
+
+def _split():
+    from vibscreen.dem_table import load_table
+    return ProductSplit.from_table(load_table(TABLE), 12.0)
+
+
+def test_circuit_fmpy_and_libcosim_agree(circuit):
+    worst = max(circuit["diff"], key=circuit["diff"].get)
+    print(f"table {TABLE!r}: fmpy vs libcosim, largest difference {circuit['diff'][worst]:.1e} "
+          f"of the signal's peak ({worst})")
+    # the same Jacobi scheme on the same FMUs: round-off only
+    assert circuit["diff"][worst] < 1e-9
+
+
+def test_circuit_holdup_and_crusher_follow_their_odes(circuit):
+    """Feed ramp -> screen holdup -> oversize -> crusher chamber, against solve_ivp."""
+    import Crusher
+    import Feeder
+    feeder = {s["name"]: s["start"] for s in Feeder.INTERFACE if s["causality"] == "parameter"}
+    crusher = {s["name"]: s["start"] for s in Crusher.INTERFACE if s["causality"] == "parameter"}
+    split = _split()
+    tau, tc = split.residence_time_s, crusher["chamber_time"]
+    rate, ramp = feeder["rate_nominal"], feeder["ramp_time"]
+
+    def rhs(t, z):
+        feed = rate * min(t / ramp, 1.0)
+        m, c = z
+        return [feed - m / tau, split.oversize * m / tau - c / tc]
+    res = circuit["fmpy"]
+    t = res["time"]
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-11, atol=1e-9,
+                    max_step=0.5)
+    holdup_err = np.abs(res["screen.ore_holdup"] - sol.y[0]).max() / sol.y[0].max()
+    energy = 10 * crusher["work_index"] * (1 / math.sqrt(crusher["p80"] * 1e6)
+                                          - 1 / math.sqrt(crusher["f80"] * 1e6))
+    power = crusher["power_idle"] + energy * sol.y[1] / tc
+    power_err = np.abs(res["crusher.power"] - power).max() / (power.max() - crusher["power_idle"])
+    print(f"holdup vs ODE {holdup_err:.1e}, crusher power vs ODE {power_err:.1e} (one 1 ms "
+          f"step of delay per connection); oversize share {split.oversize:.4f}, residence "
+          f"time {tau:.2f} s")
+    # each connection delays its signal by one 1 ms step (Jacobi); the feed ramp's slope
+    # makes that a relative error of about H / t ~ 1e-3 early in the ramp, less later
+    assert holdup_err < 2e-3
+    assert power_err < 3e-3
+    # mass balance of the split: the products add up to the holdup's outflow
+    total = sum(res[f"screen.{p}_rate"] for p in ("oversize", "middlings", "undersize", "unsimulated"))
+    np.testing.assert_allclose(total, res["screen.ore_holdup"] / tau, rtol=1e-12)
+
+
+def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
+    """A band the screen's stroke is not in: the feeder trips when the bypass ends, stops in
+    stop_time, and the holdup drains with the DEM run's residence time."""
+    import crushing_circuit
+    from master import system_from_osp
+    import Feeder
+    feeder = {s["name"]: s["start"] for s in Feeder.INTERFACE if s["causality"] == "parameter"}
+    osp = crushing_circuit.write_osp(plant_dir, {"screen": {"dem_table": TABLE}})
+    nominal = feeder["rate_nominal"]
+    system, step = system_from_osp(osp, plant_dir, {
+        "feeder": {"running_at_start": True, "stroke_min": 0.001, "stroke_max": 0.002},
+        "screen": {"feed_rate": nominal}})
+    try:
+        res = system.run(6.0, step, ["feeder.feed_rate", "feeder.tripped", "screen.ore_holdup"])
+    finally:
+        system.close()
+    split = _split()
+    tau = split.residence_time_s
+    t = res["time"]
+    trip = t[np.argmax(res["feeder.tripped"] > 0.5)]
+    stop = t[np.argmax(res["feeder.feed_rate"] <= 0.0)]
+    # held at nominal until the bypass ends (1 s), then down linearly over stop_time (1 s)
+    m0 = nominal * tau
+    def rhs(tt, m):
+        feed = nominal * min(1.0, max(0.0, 1.0 - (tt - 1.0) / feeder["stop_time"]))
+        return [feed - m[0] / tau]
+    ref = solve_ivp(rhs, (0.0, t[-1]), [m0], rtol=1e-11, atol=1e-9, max_step=0.1).y[0, -1]
+    got = res["screen.ore_holdup"][-1]
+    print(f"tripped at {trip:.3f} s, feed stopped at {stop:.3f} s; holdup {m0:.0f} -> {got:.1f} kg "
+          f"(ODE {ref:.1f} kg)")
+    assert trip == pytest.approx(feeder["bypass_time"] + step, abs=1.5e-3)
+    assert stop == pytest.approx(trip + feeder["stop_time"], abs=2.5e-3)
+    assert got == pytest.approx(ref, rel=1e-4)
+
+
+def test_plant_fmus_refuse_bad_parameters(plant_dir):
+    from fmpy import simulate_fmu
+    from fmpy.fmi1 import FMICallException    # fmpy raises it for fmi2 calls too
+    for fmu, bad in (("ExciterMotor", {"breakdown_ratio": 0.8}), ("Crusher", {"p80": 0.1}),
+                     ("Feeder", {"stroke_min": 0.02})):
+        with pytest.raises(FMICallException):
+            simulate_fmu(str(plant_dir / f"{fmu}.fmu"), stop_time=0.01, output_interval=1e-3,
+                         start_values=bad)

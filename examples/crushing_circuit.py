@@ -10,8 +10,9 @@ screen (ore_mode 2: the DEM table's ore force, constant speed, starting in its p
 steady state) splits the feed by the DEM run's partition through a holdup with the run's
 residence time (vibscreen.products); its oversize feeds the crusher, whose power follows
 Bond's law. The screen's stroke at A goes back to the feeder: out of its band, the
-feeder trips. A second fmpy run with the vertical spring at A weakened to 40 % shows the
-trip.
+feeder trips (tests/test_plant.py trips it). A second fmpy run with the vertical spring
+at A weakened to 40 % shows what a plant would see of that damage: the stroke hardly
+moves (the interlock stays blind), the dynamic force at A drops.
 
 What the screen cannot honestly give, it does not: the DEM run simulated only the feed's
 classes of 21 mm and up, so the 48 % below are passed on as one stream (unsimulated_rate)
@@ -107,7 +108,7 @@ def key_numbers(res: dict, f_hz: float = 15.75) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop", type=float, default=90.0, help="simulated time, s")
-    ap.add_argument("--every", type=int, default=10, help="record every this many 1 ms steps")
+    ap.add_argument("--every", type=int, default=2, help="record every this many 1 ms steps")
     ap.add_argument("--dem-table", default="production", help="the screen's DEM table")
     ap.add_argument("--fmu-dir", type=Path, default=ROOT / "dist")
     ap.add_argument("--png", type=Path, default=ROOT / "docs" / "crushing_circuit.png")
@@ -151,35 +152,46 @@ def run(stop_s, every, dem_table, fmu_dir, echo=print, weakened_share=0.4):
                 weakened_numbers=weakened, weakened_share=weakened_share, dem_table=dem_table)
 
 
+def _per_period_peak(t, x, f_hz=15.75):
+    k = np.floor(t * f_hz).astype(int)
+    ends = np.flatnonzero(np.diff(k)) + 1
+    return t[ends - 1], np.array([np.abs(seg).max() for seg in np.split(x, ends)[:-1]])
+
+
 def plot(result, png):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fm, lc, weak = result["fmpy"], result["libcosim"], result["weakened"]
     t = fm["time"]
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-    share = f"K_ay {result['weakened_share']:.0%}"
-    axes[0].plot(t, fm["feeder.feed_rate"] * 3.6, label="feed (fmpy)")
-    axes[0].plot(lc["time"], lc["feeder.feed_rate"] * 3.6, ls="--", label="feed (libcosim)")
-    axes[0].plot(t, fm["screen.oversize_rate"] * 3.6, label="oversize (fmpy)")
-    axes[0].plot(lc["time"], lc["screen.oversize_rate"] * 3.6, ls="--", label="oversize (libcosim)")
-    axes[0].plot(t, weak["feeder.feed_rate"] * 3.6, color="grey", lw=0.8, label=f"feed, {share}")
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True)
+    share = f"K_ay at {result['weakened_share']:.0%}"
+    for name, label in (("feeder.feed_rate", "feed"), ("screen.oversize_rate", "oversize"),
+                        ("screen.unsimulated_rate", "below 21 mm, not split")):
+        axes[0].plot(t, fm[name] * 3.6, label=f"{label} (fmpy)")
+        axes[0].plot(lc["time"], lc[name] * 3.6, ls="--", color="k", lw=0.8,
+                     label=f"{label} (libcosim)")
     axes[0].set_ylabel("t/h")
-    axes[1].plot(t, fm["screen.ore_holdup"], label="nominal")
-    axes[1].plot(t, weak["screen.ore_holdup"], color="grey", label=share)
-    axes[1].set_ylabel("ore on the decks (kg)")
-    axes[2].plot(t, fm["screen.stroke_A"] * 1e3, label="stroke A, nominal")
-    axes[2].plot(t, weak["screen.stroke_A"] * 1e3, color="grey", label=f"stroke A, {share}")
-    axes[2].set_ylabel("stroke (mm)")
-    axes[3].plot(t, fm["crusher.power"] / 1e3, label="nominal")
-    axes[3].plot(t, weak["crusher.power"] / 1e3, color="grey", label=share)
-    axes[3].set_ylabel("crusher (kW)")
+    axes[1].plot(t, fm["screen.ore_holdup"] / 1e3, label="ore on the decks (t)")
+    axes[1].set_ylabel("ore on the decks (t)")
+    ax = axes[1].twinx()
+    ax.plot(t, fm["crusher.power"] / 1e3, color="C3", label="crusher power (kW)")
+    ax.set_ylabel("crusher (kW)", color="C3")
+    axes[2].plot(t, fm["screen.stroke_A"] * 1e3, label="nominal")
+    axes[2].plot(t, weak["screen.stroke_A"] * 1e3, color="grey", label=share)
+    axes[2].set_ylabel("stroke at A (mm)")
+    axes[2].set_ylim(bottom=0.0)
+    for res, colour, label in ((fm, "C0", "nominal"), (weak, "grey", share)):
+        tp, peak = _per_period_peak(res["time"], res["screen.A.F_y"])
+        axes[3].plot(tp, peak / 1e3, color=colour, label=label)
+    axes[3].set_ylabel("|F_A,y| per period (kN)")
     axes[3].set_xlabel("t (s)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-    fig.suptitle(f"Feeder -> screen (Case 2, table {result['dem_table']!r}) -> crusher; "
-                 "fmpy and libcosim", fontsize=10)
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Feeder -> screen (Case 2, table {result['dem_table']!r}) -> crusher, by fmpy "
+                 "and libcosim;\na spring at A at 40 % leaves the stroke interlock blind but not "
+                 "the support force", fontsize=10)
     fig.tight_layout()
     Path(png).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=120)

@@ -220,6 +220,10 @@ def test_one_hour_shortened_mean_position_does_not_drift(hour):
     if hour["case"] != 1 or hour["nonlinear"]:
         pytest.skip(f"ore_mode {hour['case']}, nonlinear {hour['nonlinear']}: the zero mean "
                     "position below is Case 1's linear model's")
+    share = 4.2e-4 * 2.8 / 60.0
+    print(f"last minute's mean x {m['x'][1]:.1e} m, y {m['y'][1]:.1e} m, theta {m['theta'][1]:.1e} rad; "
+          f"drift from the first minute x {m['x'][2]:.1e} m, y {m['y'][2]:.1e} m, theta "
+          f"{m['theta'][2]:.1e} rad (bounds {share * 3.7e-3:.1e} m, {share * 1.9e-4:.1e} rad)")
     # Case 1, linear: no static load, so the mean over whole periods (63 per block) of the
     # settled response is zero up to the round-off of 4000-term sums of a 4 mm signal
     # (4000 * 1.1e-16 * 4e-3 m = 2e-15 m).
@@ -228,8 +232,7 @@ def test_one_hour_shortened_mean_position_does_not_drift(hour):
     assert abs(m["theta"][1]) < 1e-15
     # The first minute holds the start-up transient (the exact steady state the FMU
     # starts on is 4.2e-4 off Newmark's): its mean over the minute is at most that part
-    # of the 3.7 mm (x) and 1.9e-4 rad (theta) amplitudes, times tau / 60 s.
-    share = 4.2e-4 * 2.8 / 60.0
+    # of the 3.7 mm (x) and 1.9e-4 rad (theta) amplitudes, times tau / 60 s (share).
     assert abs(m["x"][2]) < share * 3.7e-3
     assert abs(m["y"][2]) < share * 3.7e-3
     assert abs(m["theta"][2]) < share * 1.9e-4

@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -84,7 +85,7 @@ static int run(const Api *api, fmi2Component c, double t0, double h, int n,
     return 0;
 }
 
-int main(int argc, char **argv) {
+static int host_main(int argc, char **argv) {
     if (argc < 6) {
         fprintf(stderr, "usage: %s UNZIPDIR MODEL_IDENTIFIER GUID STOP_TIME STEP [r:VR=V|i:VR=V|"
                         "b:VR=V|o:VR]...\n", argv[0]);
@@ -191,4 +192,16 @@ int main(int argc, char **argv) {
     free(rows);
     free(again);
     return 0;
+}
+
+/* pythonfmu 0.7.0's binary frees its interpreter state twice when the process exits (a
+ * namespace-scope shared_ptr is destroyed by the C++ static destructors, then its
+ * library-unload destructor assigns to it again): depending on the heap's layout the
+ * process then aborts in free() after all work is done. A host that must exit cleanly
+ * leaves without running those destructors. */
+int main(int argc, char **argv) {
+    int status = host_main(argc, argv);
+    fflush(stdout);
+    fflush(stderr);
+    _exit(status);
 }

@@ -132,6 +132,25 @@ def test_stroke_of_an_ellipse():
     assert math.degrees(direction) == pytest.approx(40.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("n", [64, 127, 254])
+def test_stroke_of_an_ellipse_cut_anywhere(n):
+    """A one-period window cuts the orbit at any phase: an extreme at the window's edge is
+    refined too (from the inner samples), so the error stays O(h^3) wherever the cut falls
+    (before the fix, edges cost (pi / n)^2 / 2: 1.2e-4 at n = 127)."""
+    ang = math.radians(40.0)
+    a, b = 5e-3, 1.5e-3
+    worst = 0.0
+    for offset in np.linspace(0.0, 1.0, 400, endpoint=False):
+        t = (np.arange(n) + offset) / n
+        u, w = a * np.cos(2 * math.pi * t), b * np.sin(2 * math.pi * t)
+        xy = np.column_stack((u * math.cos(ang) - w * math.sin(ang),
+                              u * math.sin(ang) + w * math.cos(ang)))
+        worst = max(worst, abs(orbit.stroke(xy)[0] / (2 * a) - 1.0))
+    bound = 2.0 * (2.0 * math.pi / n) ** 3 / 6.0 * 0.25   # a parabola's O(h^3) remainder
+    print(f"n = {n}: worst stroke error over 400 cuts {worst:.2e} (bound {bound:.2e})")
+    assert worst < bound
+
+
 def test_spectrum_in_orders_of_running_speed():
     f = 15.75
     dt = 1 / (f * 64)

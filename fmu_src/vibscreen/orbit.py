@@ -3,8 +3,8 @@
 Stroke is the peak-to-peak motion of a support point along the major axis of its orbit
 over whole excitation periods: for an elliptical orbit, twice the semi-major axis. The
 major axis is the principal direction of the samples; the extremes of the projection are
-refined with a parabola through the three samples around each, so the sampling step
-costs O(h^3) instead of O(h^2) in the stroke.
+refined with a parabola through the three samples around each (the three nearest inside
+the window at an edge), so the sampling step costs O(h^3) instead of O(h^2) in the stroke.
 """
 from __future__ import annotations
 
@@ -16,13 +16,43 @@ __all__ = ["peak_to_peak", "stroke", "strokes", "theta_amplitude", "last_whole_p
            "amplitude_spectrum", "harmonic_amplitude"]
 
 
-def _refined_extreme(y: np.ndarray, k: int) -> float:
-    if 0 < k < y.size - 1:
-        ym, y0, yp = y[k - 1], y[k], y[k + 1]
+def _refined_extreme(y: np.ndarray, k: int, sign: float, before: float | None = None) -> float:
+    """The maximum (sign +1) or minimum (-1) found at sample k, refined by a parabola.
+
+    Centred on k where both neighbours exist (``before``: the sample preceding y[0], from
+    outside the window, when the caller has it). At an edge without its outer neighbour
+    the parabola through the three nearest samples on the inner side is searched up to one
+    sample beyond the edge: a one-period window cuts the orbit somewhere, and an extreme
+    just past the cut would otherwise cost O(h^2) instead of O(h^3).
+    """
+    n = y.size
+    # The outside sample helps only where the edge sample is an extreme of the three (in a
+    # transient the orbit still grows or shrinks past the window's edge).
+    if 0 < k < n - 1 or (k == 0 and before is not None and n > 1
+                         and sign * (y[0] - before) >= 0.0):
+        ym = y[k - 1] if k > 0 else before
+        y0, yp = y[k], y[k + 1]
         curv = ym - 2.0 * y0 + yp
         if curv != 0.0:
             return y0 - 0.125 * (yp - ym) ** 2 / curv
-    return float(y[k])
+        return float(y0)
+    if n < 3:
+        return float(y[k])
+    step = 1 if k == 0 else -1
+    return float(_edge_extreme(y[k], y[k + step], y[k + 2 * step], sign))
+
+
+def _edge_extreme(y0, y1, y2, sign):
+    """Extreme (sign +1: max, -1: min) over -1 <= s <= 1 of the parabola through samples at
+    s = 0, -1, -2 (the true extreme lies within a sample of the edge sample, on either
+    side). Continuous in the samples (no accept/reject switch), elementwise."""
+    z0, z1, z2 = sign * y0, sign * y1, sign * y2
+    c = z0 - 2.0 * z1 + z2
+    b = 0.5 * (3.0 * z0 - 4.0 * z1 + z2)
+    best = np.maximum(z0, z0 + b + 0.5 * c)
+    inside = (c < 0.0) & (np.abs(b) < -c)
+    vertex = z0 - 0.5 * b * b / np.where(inside, c, -1.0)
+    return sign * np.where(inside, np.maximum(best, vertex), best)
 
 
 def peak_to_peak(y) -> float:
@@ -30,7 +60,7 @@ def peak_to_peak(y) -> float:
     y = np.asarray(y, dtype=float)
     if y.size < 3:
         raise ValueError(f"peak_to_peak needs at least 3 samples, got {y.size}")
-    return _refined_extreme(y, int(np.argmax(y))) - _refined_extreme(y, int(np.argmin(y)))
+    return _refined_extreme(y, int(np.argmax(y)), 1.0) - _refined_extreme(y, int(np.argmin(y)), -1.0)
 
 
 def stroke(xy) -> tuple[float, float]:
@@ -44,10 +74,12 @@ def stroke(xy) -> tuple[float, float]:
     return strokes(xy)[0]
 
 
-def strokes(points) -> list[tuple[float, float]]:
+def strokes(points, before=None) -> list[tuple[float, float]]:
     """``stroke`` of several points at once: ``points`` is (N, 2 k), x and y of each point.
 
     One pass over the samples for all points (the FMU reads out two supports every step).
+    ``before`` (2 k,) is the sample just before the window, if the caller keeps it: it only
+    refines an extreme found at the window's first sample.
     """
     pts = np.asarray(points, dtype=float)
     n, cols = pts.shape
@@ -64,8 +96,12 @@ def strokes(points) -> list[tuple[float, float]]:
         axes[2 * i, i], axes[2 * i + 1, i] = math.cos(angle), math.sin(angle)
         angles.append(angle % math.pi)
     proj = d @ axes
+    lead = [None] * (cols // 2)
+    if before is not None:
+        lead = ((np.asarray(before, dtype=float) - pts.sum(axis=0) * (1.0 / n)) @ axes).tolist()
     k_max, k_min = proj.argmax(axis=0).tolist(), proj.argmin(axis=0).tolist()
-    return [(_refined_extreme(proj[:, i], k_max[i]) - _refined_extreme(proj[:, i], k_min[i]), angles[i])
+    return [(_refined_extreme(proj[:, i], k_max[i], 1.0, lead[i])
+             - _refined_extreme(proj[:, i], k_min[i], -1.0, lead[i]), angles[i])
             for i in range(cols // 2)]
 
 

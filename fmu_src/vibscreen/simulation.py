@@ -347,7 +347,9 @@ class StrokeWindow:
             result = (0.0, 0.0, 0.0)
         else:
             sel = self.phase >= self.phase[-1] - _TWO_PI
-            (sA, angA), (sB, _) = orbit.strokes(self.points[sel])
+            lo = int(np.argmax(sel))
+            (sA, angA), (sB, _) = orbit.strokes(self.points[lo:],
+                                                self.points[lo - 1] if lo > 0 else None)
             result = (sA, sB, angA)
         self._cache = result
         return result
@@ -725,6 +727,7 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
     start = e - L + 1 + pad
     skip = L - length
     any_skip = bool(skip.any())
+    lead = lo > firsts[idx_full]      # StrokeWindow keeps the sample before the window
     block = max(1, 32768 // L)       # rows per block: keep the (rows, L) arrays in cache
     for col, (ix, iy, kxx) in enumerate(((0, 1, 4), (2, 3, 7))):
         mx, my = mean[:, ix], mean[:, iy]
@@ -765,29 +768,35 @@ def _window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
                 proj = np.where(np.arange(L) < sk[:, None], first[:, None], proj)
             kmax[b0:b1] = np.argmax(proj, axis=1)
             kmin[b0:b1] = np.argmin(proj, axis=1)
-        out[idx_full, col] = (_refined_extremes(xs, ys, ux, uy, start, kmax, skip, L)
-                              - _refined_extremes(xs, ys, ux, uy, start, kmin, skip, L))
+        out[idx_full, col] = (_refined_extremes(xs, ys, ux, uy, start, kmax, skip, L, lead, 1.0)
+                              - _refined_extremes(xs, ys, ux, uy, start, kmin, skip, L, lead, -1.0))
         if col == 0:
             out[idx_full, 2] = angle % math.pi
     return out, firsts
 
 
-def _refined_extremes(xs, ys, ux, uy, start, k, skip, L):
-    """orbit.peak_to_peak's parabola-refined extreme of each window, found at column k.
+def _refined_extremes(xs, ys, ux, uy, start, k, skip, L, lead, sign):
+    """orbit.strokes' parabola-refined extreme of each window, found at column k.
 
     Window j is samples start[j] .. start[j] + L - 1 of (xs, ys) projected on (ux, uy)[j],
     its first skip[j] columns outside the window; an extreme found there is the window's
-    first sample, an edge, which is not refined (as orbit.peak_to_peak has it).
+    first sample. The same rule as orbit._refined_extreme: centred where both neighbours
+    exist (before the first sample only where ``lead``: StrokeWindow keeps that sample, and
+    only if the first sample is an extreme of the three), else the three nearest samples
+    inside the window.
     """
     k = np.maximum(k, skip)
-    inner = (k > skip) & (k < L - 1)
     i0 = start + k
-    im = np.where(inner, i0 - 1, i0)
-    ip = np.where(inner, i0 + 1, i0)
     y0 = xs[i0] * ux + ys[i0] * uy       # the same arithmetic as the block projections
+    y_before = xs[i0 - 1] * ux + ys[i0 - 1] * uy
+    centred = ((k > skip) | (lead & (sign * (y0 - y_before) >= 0.0))) & (k < L - 1)
+    step = np.where(k == skip, 1, -1)          # an uncentred extreme: inward from its edge
+    im = np.where(centred, i0 - 1, i0 + step)
+    ip = np.where(centred, i0 + 1, i0 + 2 * step)
     ym = xs[im] * ux + ys[im] * uy
     yp = xs[ip] * ux + ys[ip] * uy
     curv = ym - 2.0 * y0 + yp
-    ok = inner & (curv != 0.0)
+    ok = centred & (curv != 0.0)
     safe = np.where(ok, curv, 1.0)
-    return np.where(ok, y0 - 0.125 * (yp - ym) ** 2 / safe, y0)
+    edge = orbit._edge_extreme(y0, ym, yp, sign)
+    return np.where(ok, y0 - 0.125 * (yp - ym) ** 2 / safe, np.where(centred, y0, edge))

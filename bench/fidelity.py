@@ -2,11 +2,14 @@
 
 1. Linear against nonlinear model, as a function of the theta amplitude: the reference
    screen (Case 1) at 15.75 Hz with the exciter force scaled so that the screen rocks more,
-   both models run 3 s from the linear steady state (h = 2.5e-4 s, so the time-stepping
-   error, ~1e-4, is below the differences measured), compared over the last period.
+   both models run 30 s from the linear steady state (h = 2.5e-4 s, so the time-stepping
+   error, ~1e-4, is below the differences measured), compared over the last period. Not
+   3 s: the nonlinear model settles about a mean offset (~20 um in x at nominal force)
+   that the linear one lacks, and its start-up transient (slowest mode: 2.8 s to decay by
+   e) would otherwise be measured instead of the steady difference.
 2. Case 1 against Case 2 (needs the shipped DEM table): stroke, direction, theta and the
    support forces of the loaded screen (ore as mass) and of the empty screen with the
-   DEM force, both linear, 3 s from the steady state.
+   DEM force, both linear, 30 s from the steady state.
 3. The DEM table's sampling interval: the table thinned by 2, 4, 8 and 16 against the
    full table, in the Case 2 run.
 
@@ -25,7 +28,7 @@ from vibscreen.steady_state import periodic_steady_state
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 H_MAX = 2.5e-4
-T_END = 3.0
+T_END = 30.0
 QUANTITIES = ("stroke_A_m", "stroke_B_m", "direction_A_deg", "theta_amp_rad", "F_A_y_pp_N", "F_B_y_pp_N",
               "F_A_y_mean_N")
 

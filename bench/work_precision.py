@@ -182,13 +182,11 @@ class Case2Scene(Case1Scene):
 
 
 def case2_table():
-    """The shipped production table, or else the production run's unsteady window."""
-    from vibscreen.dem_table import default_table_path, load_table, tables_dir
+    """The shipped production table."""
+    from vibscreen.dem_table import default_table_path, load_table
     path = default_table_path()
     if path is None:
-        path = tables_dir() / "production_unsteady"
-        print(f"case2: no steady production table is shipped; using {path.name} (the production "
-              "run's window while the decks were still filling, see dem_tables/README.md)")
+        raise SystemExit("case2: no production DEM table is shipped (dem_tables/production)")
     return load_table(path), path.name
 
 

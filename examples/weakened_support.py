@@ -247,8 +247,8 @@ def main(argv=None) -> dict:
                     help="an FMU already built (default: build dist/VibratingScreen.fmu)")
     ap.add_argument("--png", type=Path, default=ROOT / "docs" / "weakened_support.png")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="change an FMU parameter for every run, e.g. --set ore_mode=2 "
-                         "--set dem_table=production_unsteady (default: the FMU's defaults)")
+                    help="change an FMU parameter for every run, e.g. --set ore_mode=1 "
+                         "(default: the FMU's defaults)")
     args = ap.parse_args(argv)
     preset = QUICK if args.quick else FULL
     shares = args.shares or preset["shares"]

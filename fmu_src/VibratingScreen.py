@@ -92,7 +92,7 @@ INTERFACE = (
               "line AB (Table 4)", "m"),
        _param("nonlinear", "Boolean", False, "true: exact rotation of the support points and "
               "of the exciter force (nonlinear model); false: the consistent linearisation"),
-       _param("ore_mode", "Integer", 1, "ore: 0 empty screen, 1 ore moving with the screen "
+       _param("ore_mode", "Integer", 2, "ore: 0 empty screen, 1 ore moving with the screen "
               "(Case 1, added to the body), 2 force replayed from the DEM table dem_table "
               "(Case 2, empty-screen body), 3 ore force from the inputs F_x_ext, F_y_ext, "
               "M_ext only", min=0, max=3),

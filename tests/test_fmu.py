@@ -469,7 +469,7 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
     feed is discarded; the FMU state carries the holdup."""
     from vibscreen.dem_table import available_tables, load_table
     from vibscreen.products import ProductSplit
-    name = "production" if "production" in available_tables() else "production_unsteady"
+    name = "production"
     split = ProductSplit.from_table(load_table(name), 12.0)
     flows = list(slave._FLOW_OUTPUTS)
     a = Instance("a", {"ore_mode": 2, "dem_table": name})

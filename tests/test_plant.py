@@ -20,7 +20,6 @@ sys.path.insert(0, str(ROOT / "examples" / "plant"))
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import built_fmu  # noqa: E402
-from vibscreen.dem_table import available_tables  # noqa: E402
 from vibscreen.products import ProductSplit  # noqa: E402
 from vibscreen.simulation import (Inputs, ScreenSimulation, config_from_parameters,  # noqa: E402
                                   load_dem_table)
@@ -30,8 +29,7 @@ import VibratingScreen as slave  # noqa: E402
 
 SCREEN_DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
 MOTOR = {s["name"]: s["start"] for s in ExciterMotor.INTERFACE if s["causality"] == "parameter"}
-# The circuit runs on the production table; until one is shipped, on the unsteady one.
-TABLE = "production" if "production" in available_tables() else "production_unsteady"
+TABLE = "production"          # the circuit's screen runs Case 2 on the shipped table
 
 
 @pytest.fixture(scope="module")

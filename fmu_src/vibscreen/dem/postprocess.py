@@ -306,10 +306,16 @@ def _segment_outlets(run_dir: Path, name: str, dt_s: float,
         starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
     out = []
     for k, seg in enumerate(segs):
-        path = seg / f"out_{name}.txt"
-        if not path.exists():
-            continue
-        d, t = _read_outlet(path)
+        # one process writes out_<name>.txt; under mpirun each rank writes
+        # out_<name>.txt.<rank> with the particles it deleted
+        paths = sorted(seg.glob(f"out_{name}.txt")) + sorted(seg.glob(f"out_{name}.txt.[0-9]*"))
+        if not paths:
+            raise FileNotFoundError(f"{seg}: no outlet log out_{name}.txt (or per-rank "
+                                    f"out_{name}.txt.<rank>): the partition cannot be counted")
+        parts = [_read_outlet(p) for p in paths]
+        path = paths[0]
+        d = np.concatenate([q[0] for q in parts])
+        t = None if any(q[1] is None for q in parts) else np.concatenate([q[1] for q in parts])
         if k + 1 < len(segs):
             if t is None:
                 raise ValueError(f"{path} has no time column, so the particles it shares with "

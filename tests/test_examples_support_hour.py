@@ -42,7 +42,9 @@ def parabola_peak_error(delta: float) -> float:
 def support(tmp_path_factory):
     ws = load_example("weakened_support")
     png = tmp_path_factory.mktemp("weakened_support") / "weakened_support.png"
-    out = ws.main(["--quick", "--fmu", str(built_fmu()), "--png", str(png)])
+    # Case 1 explicitly: its closed form and settled periodic orbit are the strong checks
+    # below (the FMU's default, Case 2, replays a DEM force that repeats every 64 periods)
+    out = ws.main(["--quick", "--fmu", str(built_fmu()), "--png", str(png), "--set", "ore_mode=1"])
     out["png"] = png
     out["lin"] = [out["rows"][(s, False)] for s in out["shares"]]
     out["weakest"] = min(out["shares"])
@@ -191,7 +193,8 @@ def test_weakened_support_nonlinear_close_to_linear(support, numerics):
 @pytest.fixture(scope="module")
 def hour():
     oh = load_example("one_hour")
-    return oh.main(["--duration", "120", "--window", "60", "--fmu", str(built_fmu()), "--quiet"])
+    return oh.main(["--duration", "120", "--window", "60", "--fmu", str(built_fmu()), "--quiet",
+                    "--set", "ore_mode=1"])
 
 
 def test_one_hour_shortened_stroke_does_not_drift(hour):

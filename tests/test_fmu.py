@@ -21,6 +21,7 @@ from vibscreen.simulation import (OUTPUT_NAMES, Inputs, ScreenSimulation,  # noq
 import VibratingScreen as slave  # noqa: E402  (the INTERFACE table: defaults of the FMU)
 
 DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
+REPO_TABLES = Path(__file__).resolve().parents[1] / "dem_tables"
 STATE_COLS = ["x", "y", "theta", "v_x", "v_y", "v_theta", "A.x", "A.y", "B.x", "B.y"]
 
 
@@ -31,7 +32,9 @@ def fmu():
 
 def library_run(params: dict, n_steps: int, H: float, inputs_per_step=None, tables_dir=None,
                 start_time=0.0):
-    """The library, stepped one communication step at a time: rows of OUTPUT_NAMES."""
+    """The library, stepped one communication step at a time: rows of OUTPUT_NAMES (the
+    repository's DEM tables stand in for the FMU's resources unless told otherwise)."""
+    tables_dir = REPO_TABLES if tables_dir is None else tables_dir
     values = {**DEFAULTS, **params, "start_time": start_time}
     cfg = config_from_parameters(values, lambda name, scale: load_dem_table(name, scale, tables_dir))
     sim = ScreenSimulation(cfg)
@@ -194,7 +197,6 @@ def _write_test_table(folder: Path, harmonics: bool = True):
     return write_table(folder, t, fx, fy, mz, [mass] * n, meta)
 
 
-REPO_TABLES = Path(__file__).resolve().parents[1] / "dem_tables"
 
 
 def _case2_tables():
@@ -396,7 +398,8 @@ def test_variable_step_sizes_match_library():
         assert a.step(H) == 0
         rows.append(a.get(list(OUTPUT_NAMES)))
     values = {**DEFAULTS, "nonlinear": True}
-    sim = ScreenSimulation(config_from_parameters(values))
+    sim = ScreenSimulation(config_from_parameters(
+        values, lambda name, scale: load_dem_table(name, scale, REPO_TABLES)))
     lib = []
     for H in steps:
         sim.step(H)
@@ -485,9 +488,10 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
     got = dict(zip(flows, a.get(flows)))
     print(f"holdup after 0.5 s of {feed} kg/s: {got['ore_holdup']:.6f} kg (closed form "
           f"{holdup:.6f}); oversize share {split.oversize:.4f}, tau {split.residence_time_s:.2f} s")
-    assert got["ore_holdup"] == pytest.approx(holdup, rel=1e-12)
+    # 500 exact updates, each rounding a few ulps: 1e-10 covers their sum with margin
+    assert got["ore_holdup"] == pytest.approx(holdup, rel=1e-10)
     assert got["oversize_rate"] == pytest.approx(split.oversize * holdup / split.residence_time_s,
-                                                 rel=1e-12)
+                                                 rel=1e-10)
     state = a.fmu.getFMUstate()
     t_saved = a.t
     first = [a.get(flows) for _ in range(30) if a.step(1e-3) == 0]

@@ -382,8 +382,12 @@ class VibratingScreen(Fmi2Slave):
 
     def _advance_flows(self, H):
         """Advance the product holdup over a step just taken (feed_rate checked before)."""
-        if self._holdup is not None:
-            self._holdup.advance(H, self._values[self._feed_vr])
+        holdup = self._holdup
+        if holdup is not None:
+            feed = self._values[self._feed_vr]
+            if feed == 0.0 and holdup.mass_kg == 0.0:
+                return           # empty decks, no feed: nothing moves (the usual Case 2 run)
+            holdup.advance(H, feed)
             self._write_flows()
 
     def _fail(self, message):

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -56,11 +55,10 @@ def write_osp(fmu_dir: Path, overrides: dict) -> Path:
             for iv in ivs.findall(f"{{{_NS}}}InitialValue"):
                 if iv.get("variable") == var:
                     ivs.remove(iv)
-            kind = {bool: "Boolean", int: "Integer", float: "Real", str: "String"}[type(value)]
+            kind, text = {bool: ("Boolean", str(value).lower()), int: ("Integer", str(value)),
+                          float: ("Real", repr(value)), str: ("String", value)}[type(value)]
             iv = ET.SubElement(ivs, f"{{{_NS}}}InitialValue", variable=var)
-            ET.SubElement(iv, f"{{{_NS}}}{kind}",
-                          value=str(value).lower() if kind == "Boolean" else repr(value)
-                          if kind == "Real" else str(value))
+            ET.SubElement(iv, f"{{{_NS}}}{kind}", value=text)
     out = Path(fmu_dir) / "OspSystemStructure.xml"
     tree.write(out, encoding="utf-8", xml_declaration=True)
     return out

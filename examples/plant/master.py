@@ -41,16 +41,12 @@ class Fmu:
 
     def get(self, name):
         v = self._var(name)
-        getter = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
-                  "Boolean": self.slave.getBoolean, "String": self.slave.getString}[v.type]
-        return getter([v.valueReference])[0]
+        return getattr(self.slave, f"get{v.type}")([v.valueReference])[0]
 
     def set(self, name, value):
         v = self._var(name)
-        setter, cast = {"Real": (self.slave.setReal, float), "Integer": (self.slave.setInteger, int),
-                        "Boolean": (self.slave.setBoolean, bool),
-                        "String": (self.slave.setString, str)}[v.type]
-        setter([v.valueReference], [cast(value)])
+        cast = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[v.type]
+        getattr(self.slave, f"set{v.type}")([v.valueReference], [cast(value)])
 
     def close(self):
         import shutil

@@ -101,3 +101,134 @@ def test_resumed_feed_limit_covers_the_whole_run(tmp_path):
         text = path.read_text()
         mass = float(re.search(r"insert/stream .* mass ([-+0-9.eE]+) massrate", text).group(1))
         assert mass >= cfg.mass_flow_kg_s * cfg.simulated_time_s
+
+
+TABLE2_FOURIER = """form = "fourier"
+[[motion.harmonic]]
+order = 1
+x_amplitude_mm = 3.7866
+x_phase_deg = 92.0178
+y_amplitude_mm = 3.25015
+y_phase_deg = 90.0
+theta_amplitude_rad = 0.744e-4
+theta_phase_deg = 89.1034
+"""
+
+
+def _rendered(cfg):
+    text = render_input(cfg, "seg00", None, cfg.mass_flow_kg_s * (cfg.simulated_time_s + 1.0))
+    return text.split("\n", 1)[1]   # without the line naming the configuration's path
+
+
+def test_production_input_renders_as_it_was_run():
+    """The shipped table's input, byte for byte (its first line names the config's path)."""
+    cfg = load_config(CONFIGS / "production.toml")
+    shipped = (CONFIGS.parent / "production" / "inputs" / "in.liggghts").read_text()
+    assert _rendered(cfg) == shipped.split("\n", 1)[1]
+
+
+def test_fourier_motion_with_table2_values_renders_the_table2_input(tmp_path):
+    table2 = load_config(CONFIGS / "production.toml")
+    text = (CONFIGS / "production.toml").read_text()
+    head, motion = text.split("[motion]")
+    kept = [ln for ln in motion.splitlines()
+            if not re.match(r"(x|y|theta)_peak_to_peak|phase_(x|y|theta)_deg", ln)]
+    body = "\n".join(kept).replace("[scale]", TABLE2_FOURIER + "\n[scale]")
+    path = tmp_path / "fourier.toml"
+    path.write_text(head + "[motion]" + body)
+    fourier = load_config(path)
+    assert len(fourier.motion_harmonics) == 1
+    assert _rendered(fourier) == _rendered(table2)
+
+
+def _formula(text, name):
+    return re.search(rf"variable {name} equal (.+)", text).group(1)
+
+
+def _evaluate(formula, t):
+    return eval(formula.replace("v_tsim", repr(t)), {"cos": math.cos})   # noqa: S307
+
+
+def test_fourier_series_renders_each_harmonic(tmp_path):
+    harmonics = TABLE2_FOURIER + """[[motion.harmonic]]
+order = 2
+x_amplitude_mm = 0.4
+x_phase_deg = -30.0
+y_amplitude_mm = 0.9
+y_phase_deg = 200.0
+theta_amplitude_rad = 2e-5
+theta_phase_deg = 10.0
+[[motion.harmonic]]
+order = 4
+x_amplitude_mm = 0.01
+x_phase_deg = 0.0
+y_amplitude_mm = 0.02
+y_phase_deg = 45.0
+theta_amplitude_rad = 0.0
+theta_phase_deg = 0.0
+"""
+    text = (CONFIGS / "production.toml").read_text().replace("[scale]", harmonics + "\n[scale]")
+    text = re.sub(r"\n(x|y|theta)_peak_to_peak\S* = \S+|\nphase_(x|y|theta)_deg = \S+", "", text)
+    path = tmp_path / "f.toml"
+    path.write_text(text)
+    cfg = load_config(path)
+    df = deck_frame_commands(cfg)
+    om = 2 * math.pi * cfg.frequency_hz
+    for t in (0.0, 0.0123, 0.04):
+        want_ax = sum(-(h.order * om) ** 2 * h.x_amplitude_m * math.cos(h.order * om * t + h.x_phase_rad)
+                      for h in cfg.motion_harmonics)
+        want_alpha = sum(-(h.order * om) ** 2 * h.theta_amplitude_rad
+                         * math.cos(h.order * om * t + h.theta_phase_rad) for h in cfg.motion_harmonics)
+        assert _evaluate(_formula(df, "acx"), t) == pytest.approx(want_ax, rel=1e-9, abs=1e-9)
+        assert _evaluate(_formula(df, "alph"), t) == pytest.approx(want_alpha, rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="1X motion only"):
+        moving_mesh_commands(cfg)
+    with pytest.raises(ConfigError, match="orders \\[1, 4, 2\\]"):
+        load_config(_reorder(tmp_path, text))
+
+
+def _reorder(tmp_path, text):
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("order = 2", "order = 9").replace("order = 4", "order = 2")
+                    .replace("order = 9", "order = 4"))
+    return path
+
+
+def test_probe_options_render_what_they_say(tmp_path):
+    """Rolling friction 0, the upper deck alone, periodic sides and limitForce."""
+    path = _edited(tmp_path, "rolling_friction = 0.01", "rolling_friction = 0.0")
+    path.write_text(path.read_text().replace("[scale]", "[contact]\nlimit_force = true\n[scale]"))
+    cfg = load_config(path)
+    text = render_input(cfg, "seg00", None, 1.0)
+    assert cfg.rolling_friction == 0.0
+    assert "pair_style gran model hertz tangential history rolling_friction cdt limitForce on" in text
+    assert re.search(r"fix screen all wall/gran .* meshes upper lower walls limitForce on\n", text)
+    path = _edited(tmp_path, "n_modules = 27", 'n_modules = 27\ndecks = ["upper"]\n'
+                   'side_boundaries = "periodic"', "single.toml")
+    single = load_config(path)
+    text = render_input(single, "seg00", None, 1.0)
+    assert "boundary        f f p" in text
+    assert "meshes/lower.stl" not in text and "n_meshes 2 meshes upper walls\n" in text
+    assert "v_nolower v_nolower v_nolower" in text
+    from vibscreen.dem.input_deck import write_meshes
+    counts = write_meshes(single, tmp_path / "meshes")
+    assert "lower" not in counts
+    both = write_meshes(load_config(CONFIGS / "production.toml"), tmp_path / "m2")
+    assert counts["walls"] < both["walls"]   # the back wall only
+    for old, new, message in (
+            ("rolling_friction = 0.01", "rolling_friction = -0.01", "rolling_friction = -0.01"),
+            ("n_modules = 27", 'n_modules = 27\ndecks = ["lower"]', r"decks = \['lower'\]"),
+            ("n_modules = 27", 'n_modules = 27\nside_boundaries = "open"', "side_boundaries = 'open'")):
+        with pytest.raises(ConfigError, match=message):
+            load_config(_edited(tmp_path, old, new, "bad.toml"))
+
+
+def test_launcher_is_taken_as_given():
+    from vibscreen.dem.runner import RunError, launch_command
+    assert launch_command(1) == []
+    assert launch_command(2)[-2:] == ["-np", "2"]
+    assert launch_command(1, ["sh", "-c"]) == ["sh", "-c"]
+    with pytest.raises(RunError, match="either np_procs or a launcher"):
+        launch_command(2, ["sh"])
+    with pytest.raises(RunError, match="'no-such-launcher' is not on PATH"):
+        launch_command(1, ["no-such-launcher", "-n", "64"])

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from vibscreen.dem import geometry as g
-from vibscreen.dem.input_deck import GRANULAR_PREAMBLE, MATERIALS, materials_block
+from vibscreen.dem.input_deck import CONTACT_MODEL, GRANULAR_PREAMBLE, MATERIALS, materials_block
 from vibscreen.dem.postprocess import make_table, read_run
 from vibscreen.dem.runner import RunError, run
 from vibscreen.dem_table import DemForceTable, load_table, write_table
@@ -37,7 +37,7 @@ create_box 2 d
 neighbor 0.004 bin
 neigh_modify delay 0
 """ + MATERIALS.substitute(E_p=2.3e7, E_w=5e5, nu=0.3, e_pp=0.1, e_pw=0.2, mu_pp=0.0, mu_pw=0.0,
-                           mur=0.0, dt=2e-5) + """\
+                           mur=0.0, dt=2e-5, contact=CONTACT_MODEL) + """\
 fix gravi all gravity 9.81 vector 0.0 -1.0 0.0
 fix upper all mesh/surface/stress file upper.stl type 2 reference_point {cx} {cy} 0.0
 fix lower all mesh/surface/stress file lower.stl type 2 reference_point {cx} {cy} 0.0
@@ -188,9 +188,8 @@ def test_deck_frame_equals_moving_meshes_for_a_resting_particle(tmp_path):
     from vibscreen.dem.config import load_config
     from vibscreen.dem.input_deck import deck_frame_commands, moving_mesh_commands
     cfg = load_config(REPO / "dem_tables" / "configs" / "smoke.toml")
-    cfg = dataclasses.replace(cfg, x_peak_to_peak_m=cfg.x_peak_to_peak_m / 8,
-                              y_peak_to_peak_m=cfg.y_peak_to_peak_m / 8,
-                              theta_peak_to_peak_rad=cfg.theta_peak_to_peak_rad * 5 / 8)
+    cfg = dataclasses.replace(cfg, motion_harmonics=tuple(
+        h.scaled(1 / 8, 1 / 8, 5 / 8) for h in cfg.motion_harmonics))
     g.write_ascii_stl(str(tmp_path / "upper.stl"), "upper", g.rectangle_triangles(
         (0.0, 1.0, 0.0), (0.0, 1.0, 0.3), (1.0, 1.0, 0.3), (1.0, 1.0, 0.0)))
     g.write_ascii_stl(str(tmp_path / "lower.stl"), "lower", g.rectangle_triangles(

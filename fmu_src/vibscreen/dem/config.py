@@ -12,7 +12,7 @@ from pathlib import Path
 
 from .geometry import DeckSpec, SlotPattern, slot_pattern
 
-__all__ = ["ConfigError", "SizeClass", "DemConfig", "load_config"]
+__all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config"]
 
 
 class ConfigError(ValueError):
@@ -48,6 +48,31 @@ def _get(table: dict, key: str, where: str, kind=float, positive: bool = False,
 class SizeClass:
     diameter_m: float
     mass_fraction: float  # of the paper's full feed
+
+
+@dataclass(frozen=True)
+class MotionHarmonic:
+    """One harmonic of the deck motion about the screen's cm, in the DEM frame and the
+    form LIGGGHTS' viblin uses: u(t) = amplitude cos(order Omega t + phase)."""
+    order: int
+    x_amplitude_m: float
+    x_phase_rad: float
+    y_amplitude_m: float
+    y_phase_rad: float
+    theta_amplitude_rad: float      # counter-clockwise about +z_dem
+    theta_phase_rad: float
+
+    def scaled(self, sx: float, sy: float, stheta: float) -> "MotionHarmonic":
+        return MotionHarmonic(self.order, sx * self.x_amplitude_m, self.x_phase_rad,
+                              sy * self.y_amplitude_m, self.y_phase_rad,
+                              stheta * self.theta_amplitude_rad, self.theta_phase_rad)
+
+    def as_dict(self) -> dict:
+        return dict(order=self.order, x_amplitude_m=self.x_amplitude_m,
+                    x_phase_deg=math.degrees(self.x_phase_rad),
+                    y_amplitude_m=self.y_amplitude_m, y_phase_deg=math.degrees(self.y_phase_rad),
+                    theta_amplitude_rad=self.theta_amplitude_rad,
+                    theta_phase_deg=math.degrees(self.theta_phase_rad))
 
 
 @dataclass(frozen=True)
@@ -87,24 +112,26 @@ class DemConfig:
     friction_pw: float
     rolling_friction: float
     gravity_m_s2: float
+    # contact and boundaries (optional sections; the defaults are the production set-up)
+    limit_force: bool          # LIGGGHTS' limitForce: no attractive normal force at separation
+    decks: tuple[str, ...]     # ("upper", "lower"), or ("upper",) for single-deck tests
+    side_boundaries: str       # "walls" (the slice's side walls) or "periodic" (no walls)
     # feed
     size_classes_full: tuple[SizeClass, ...]
     min_diameter_m: float
     mass_flow_full_kg_s: float
     # motion
     frequency_hz: float
-    x_peak_to_peak_m: float
-    y_peak_to_peak_m: float
-    theta_peak_to_peak_rad: float
-    phase_x_rad: float
-    phase_y_rad: float
-    phase_theta_rad: float
+    motion_harmonics: tuple[MotionHarmonic, ...]   # about the cm, DEM frame
     cm_x_m: float
     cm_y_m: float
     motion_source: str
     motion_frame: str  # "deck" (meshes at rest, inertial forces) or "moving_mesh"
     # scale
     dem_scale: float
+    # start: a checkpoint folder (vibscreen.dem.checkpoint) the run starts from, or None for
+    # empty decks
+    start_checkpoint: str | None = None
 
     # ---- derived ----
     @property
@@ -149,6 +176,77 @@ class DemConfig:
         shear = self.youngs_particle_pa / (2.0 * (1.0 + self.poisson))
         return (math.pi * 0.5 * diameter_m * math.sqrt(self.density_kg_m3 / shear)
                 / (0.1631 * self.poisson + 0.8766))
+
+
+def _get_bool(table: dict, key: str, where: str, default: bool) -> bool:
+    value = table.get(key, default)
+    if not isinstance(value, bool):
+        raise ConfigError(f"[{where}] {key} = {value!r}; expected true or false")
+    return value
+
+
+def _choice(table: dict, key: str, where: str, allowed: tuple[str, ...], default: str) -> str:
+    value = table.get(key, default)
+    if value not in allowed:
+        raise ConfigError(f"[{where}] {key} = {value!r}; expected one of "
+                          + ", ".join(repr(a) for a in allowed))
+    return value
+
+
+def _decks(geo: dict) -> tuple[str, ...]:
+    # single-deck runs isolate the upper deck's transport from the lower deck's load
+    value = geo.get("decks", ["upper", "lower"])
+    if value not in (["upper", "lower"], ["upper"]):
+        raise ConfigError(f"[geometry] decks = {value!r}; expected [\"upper\", \"lower\"] "
+                          "(both decks) or [\"upper\"] (the upper deck alone)")
+    return tuple(value)
+
+
+def _motion_harmonics(mot: dict) -> tuple[MotionHarmonic, ...]:
+    """Table 2's form (peak-to-peak values and phases at the running speed) or a Fourier
+    series of the running speed ([[motion.harmonic]]: order, amplitudes and phases)."""
+    form = _choice(mot, "form", "motion", ("table2", "fourier"), "table2")
+    if form == "table2":
+        if "harmonic" in mot:
+            raise ConfigError("[motion] has [[motion.harmonic]] entries but form = 'table2'; "
+                              "set form = 'fourier' to use them")
+        pp = [_get(mot, k, "motion", positive=True, allow_zero=True)
+              for k in ("x_peak_to_peak_mm", "y_peak_to_peak_mm", "theta_peak_to_peak_rad")]
+        ph = [math.radians(_get(mot, k, "motion"))
+              for k in ("phase_x_deg", "phase_y_deg", "phase_theta_deg")]
+        return (MotionHarmonic(1, 0.5 * (pp[0] * 1e-3), ph[0], 0.5 * (pp[1] * 1e-3), ph[1],
+                               0.5 * pp[2], ph[2]),)
+    rows = mot.get("harmonic")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError("[motion] form = 'fourier' needs [[motion.harmonic]] entries")
+    out = []
+    for k, h in enumerate(rows):
+        where = f"motion.harmonic {k}"
+        order = _get(h, "order", where, int, positive=True)
+        amp = [_get(h, key, where, positive=True, allow_zero=True)
+               for key in ("x_amplitude_mm", "y_amplitude_mm", "theta_amplitude_rad")]
+        ph = [math.radians(_get(h, key, where))
+              for key in ("x_phase_deg", "y_phase_deg", "theta_phase_deg")]
+        out.append(MotionHarmonic(order, amp[0] * 1e-3, ph[0], amp[1] * 1e-3, ph[1], amp[2],
+                                  ph[2]))
+    orders = [h.order for h in out]
+    if orders != sorted(set(orders)):
+        raise ConfigError(f"[motion] harmonic orders {orders}: expected increasing, each once")
+    return tuple(out)
+
+
+def _start_checkpoint(raw: dict, path: Path) -> str | None:
+    start = raw.get("start")
+    if start is None:
+        return None
+    ck = start.get("checkpoint")
+    if not isinstance(ck, str) or not ck:
+        raise ConfigError(f"[start] checkpoint = {ck!r}; expected the path of a checkpoint "
+                          "folder, relative to the configuration file")
+    folder = (path.parent / ck).resolve()
+    if not (folder / "checkpoint.json").exists():
+        raise ConfigError(f"[start] checkpoint = {ck!r}: {folder} holds no checkpoint.json")
+    return str(folder)
 
 
 def _size_classes(feed: dict) -> tuple[SizeClass, ...]:
@@ -215,8 +313,6 @@ def load_config(path: str | Path) -> DemConfig:
     min_d = _get(feed, "min_diameter_mm", "feed", positive=True, allow_zero=True) * 1e-3
     if not any(c.diameter_m >= min_d for c in classes):
         raise ConfigError(f"[feed] min_diameter_mm = {min_d * 1e3} drops every size class")
-    phases = [math.radians(_get(mot, k, "motion"))
-              for k in ("phase_x_deg", "phase_y_deg", "phase_theta_deg")]
     cfg = DemConfig(
         name=_get(run, "name", "run", str), source_path=str(path.resolve()), raw=raw,
         steps_per_period=_get(run, "steps_per_period", "run", int, positive=True),
@@ -241,22 +337,22 @@ def load_config(path: str | Path) -> DemConfig:
         restitution_pw=_get(mat, "restitution_pw", "materials", positive=True),
         friction_pp=_get(mat, "friction_pp", "materials", positive=True),
         friction_pw=_get(mat, "friction_pw", "materials", positive=True),
-        rolling_friction=_get(mat, "rolling_friction", "materials", positive=True),
+        rolling_friction=_get(mat, "rolling_friction", "materials", positive=True,
+                              allow_zero=True),
         gravity_m_s2=_get(mat, "gravity_m_s2", "materials", positive=True),
+        limit_force=_get_bool(raw.get("contact", {}), "limit_force", "contact", False),
+        decks=_decks(geo),
+        side_boundaries=_choice(geo, "side_boundaries", "geometry", ("walls", "periodic"),
+                                "walls"),
         size_classes_full=classes, min_diameter_m=min_d,
         mass_flow_full_kg_s=_get(feed, "mass_flow_t_per_h", "feed", positive=True) / 3.6,
         frequency_hz=_get(mot, "frequency_hz", "motion", positive=True),
-        x_peak_to_peak_m=_get(mot, "x_peak_to_peak_mm", "motion", positive=True,
-                              allow_zero=True) * 1e-3,
-        y_peak_to_peak_m=_get(mot, "y_peak_to_peak_mm", "motion", positive=True,
-                              allow_zero=True) * 1e-3,
-        theta_peak_to_peak_rad=_get(mot, "theta_peak_to_peak_rad", "motion", positive=True,
-                                    allow_zero=True),
-        phase_x_rad=phases[0], phase_y_rad=phases[1], phase_theta_rad=phases[2],
+        motion_harmonics=_motion_harmonics(mot),
         cm_x_m=_get(mot, "cm_x_m", "motion"), cm_y_m=_get(mot, "cm_y_m", "motion"),
         motion_source=_get(mot, "source", "motion", str),
         motion_frame=_get(mot, "frame", "motion", str),
         dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
+        start_checkpoint=_start_checkpoint(raw, path),
     )
     if cfg.motion_frame not in ("deck", "moving_mesh"):
         raise ConfigError(f"[motion] frame = {cfg.motion_frame!r}; expected 'deck' or "

@@ -26,22 +26,42 @@ from . import geometry as g
 from .config import DemConfig
 
 __all__ = ["render_run", "outlet_layout", "RUN_INFO_VERSION", "deck_frame_commands",
-           "moving_mesh_commands", "GRANULAR_PREAMBLE", "MATERIALS", "materials_block"]
+           "moving_mesh_commands", "GRANULAR_PREAMBLE", "granular_preamble", "MATERIALS",
+           "materials_block", "CONTACT_MODEL", "contact_model", "contact_keywords",
+           "screen_meshes"]
 
 RUN_INFO_VERSION = 1
 MESH_NAMES = ("upper", "lower", "walls")  # the meshes bolted to the screen; forces summed
 
 # Every deck of the project starts so: granular spheres, no Newton's third law across
 # processes (the meshes need it off), SI units, and soft_particles for the walls' 5e5 Pa.
-GRANULAR_PREAMBLE = """\
+def granular_preamble(boundary: str = "f f f") -> str:
+    return f"""\
 atom_style      granular
 atom_modify     map array
-boundary        f f f
+boundary        {boundary}
 newton          off
 communicate     single vel yes
 units           si
 soft_particles  yes
 """
+
+
+GRANULAR_PREAMBLE = granular_preamble()
+
+# Hertz-Mindlin with CDT rolling friction (Table 1). limitForce drops the attractive normal
+# force the damping term gives while a contact separates (off in LIGGGHTS by default).
+CONTACT_MODEL = "model hertz tangential history rolling_friction cdt"
+
+
+def contact_keywords(cfg: DemConfig) -> str:
+    """Model keywords: after the models in pair_style, after the meshes in wall/gran."""
+    return " limitForce on" if cfg.limit_force else ""
+
+
+def contact_model(cfg: DemConfig) -> str:
+    """The pair style's model with its keywords."""
+    return CONTACT_MODEL + contact_keywords(cfg)
 
 # Table 1 materials (type 1 particles, type 2 walls) and Hertz-Mindlin with CDT rolling
 # friction, with the time step.
@@ -52,7 +72,7 @@ fix m3 all property/global coefficientRestitution peratomtypepair 2 $e_pp $e_pw 
 fix m4 all property/global coefficientFriction peratomtypepair 2 $mu_pp $mu_pw $mu_pw $mu_pw
 fix m5 all property/global coefficientRollingFriction peratomtypepair 2 $mur $mur $mur $mur
 
-pair_style gran model hertz tangential history rolling_friction cdt
+pair_style gran $contact
 pair_coeff * *
 timestep        $dt
 """)
@@ -64,13 +84,14 @@ def materials_block(cfg: DemConfig, dt_s: float) -> str:
         E_p=f"{cfg.youngs_particle_pa:.9g}", E_w=f"{cfg.youngs_wall_pa:.9g}",
         nu=f"{cfg.poisson:.9g}", e_pp=f"{cfg.restitution_pp:.9g}",
         e_pw=f"{cfg.restitution_pw:.9g}", mu_pp=f"{cfg.friction_pp:.9g}",
-        mu_pw=f"{cfg.friction_pw:.9g}", mur=f"{cfg.rolling_friction:.9g}", dt=f"{dt_s:.12g}")
+        mu_pw=f"{cfg.friction_pw:.9g}", mur=f"{cfg.rolling_friction:.9g}", dt=f"{dt_s:.12g}",
+        contact=contact_model(cfg))
 
 
 _HEADER = Template("""\
 # LIGGGHTS input rendered by vibscreen.dem.input_deck from $config_path
 # configuration: $name   (do not edit: re-render from the configuration instead)
-""" + GRANULAR_PREAMBLE.replace("$", "$$"))
+$preamble""")
 
 _CREATE = Template("""\
 region          domain block $xlo $xhi $ylo $yhi $zlo $zhi units box
@@ -89,12 +110,7 @@ neigh_modify    delay 0
 $materials
 $gravity
 
-# screen meshes; torque reference = the empty screen's cm (moves with the mesh)
-fix upper all mesh/surface/stress file meshes/upper.stl type 2 reference_point $cmx $cmy 0.0
-fix lower all mesh/surface/stress file meshes/lower.stl type 2 reference_point $cmx $cmy 0.0
-fix walls all mesh/surface/stress file meshes/walls.stl type 2 reference_point $cmx $cmy 0.0
-fix screen all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 3 meshes upper lower walls
-
+$meshes
 $movers
 # outlets: transparent planes; particles crossing them are logged and deleted
 fix out_upper all mesh/surface/planar file meshes/out_upper.stl type 2
@@ -120,7 +136,7 @@ compute mdeck all reduce sum v_mdeck
 variable nall equal atoms
 
 # forces: every step sampled, averaged over each output interval (no aliasing)
-fix forces all ave/time 1 $nout $nout f_upper[1] f_upper[2] f_upper[6] f_lower[1] f_lower[2] f_lower[6] f_walls[1] f_walls[2] f_walls[6] f_upper[7] f_upper[8] file $seg_dir/forces.txt
+fix forces all ave/time 1 $nout $nout f_upper[1] f_upper[2] f_upper[6] $lower_columns f_walls[1] f_walls[2] f_walls[6] f_upper[7] f_upper[8] file $seg_dir/forces.txt
 fix masses all ave/time $nout 1 $nout c_mdeck v_nall file $seg_dir/mass.txt
 
 dump parts all custom $dump_every $seg_dir/dump.*.txt id type x y z vx vy vz radius mass
@@ -148,15 +164,30 @@ def deck_frame_commands(cfg: DemConfig) -> str:
     together below 0.1 % of g.
     """
     om = 2.0 * math.pi * cfg.frequency_hz
-    ax, ay, at = (0.5 * cfg.x_peak_to_peak_m, 0.5 * cfg.y_peak_to_peak_m,
-                  0.5 * cfg.theta_peak_to_peak_rad)
+    hs = cfg.motion_harmonics
+
+    def series(coef, phase, digits: int = 12) -> str:
+        # sum_k c_k cos(k Omega t + phase_k); with the 1X term alone this is Table 2's form
+        out = ""
+        for h in hs:
+            c = coef(h)
+            term = f"{abs(c) if out else c:.{digits}g}*cos({h.order * om:.15g}*v_tsim+{phase(h):.12g})"
+            out += term if not out else ("-" if c < 0 else "+") + term
+        return out
+
+    def acceleration(amplitude, phase) -> str:
+        return series(lambda h: -(h.order * om) ** 2 * amplitude(h), phase)
+
+    theta_phase = lambda h: h.theta_phase_rad  # noqa: E731
     return "\n".join([
         f"variable tsim equal step*{cfg.dt_s:.15g}",
-        f"variable theta equal {at:.9g}*cos({om:.15g}*v_tsim+{cfg.phase_theta_rad:.12g})",
-        # accelerations of the cm and the angular acceleration: d2/dt2 of C cos(Om t + ph)
-        f"variable acx equal {-om * om * ax:.12g}*cos({om:.15g}*v_tsim+{cfg.phase_x_rad:.12g})",
-        f"variable acy equal {-om * om * ay:.12g}*cos({om:.15g}*v_tsim+{cfg.phase_y_rad:.12g})",
-        f"variable alph equal {-om * om:.12g}*v_theta",
+        f"variable theta equal {series(lambda h: h.theta_amplitude_rad, theta_phase, 9)}",
+        # accelerations of the cm and the angular acceleration: d2/dt2 of C cos(k Om t + ph)
+        f"variable acx equal {acceleration(lambda h: h.x_amplitude_m, lambda h: h.x_phase_rad)}",
+        f"variable acy equal {acceleration(lambda h: h.y_amplitude_m, lambda h: h.y_phase_rad)}",
+        # (1X alone: -Omega^2 theta, the form the Table 2 inputs were rendered with)
+        f"variable alph equal {-om * om:.12g}*v_theta" if len(hs) == 1 and hs[0].order == 1
+        else f"variable alph equal {acceleration(lambda h: h.theta_amplitude_rad, theta_phase)}",
         f"variable gx equal {-cfg.gravity_m_s2:.9g}*sin(v_theta)-v_acx",
         f"variable gy equal {-cfg.gravity_m_s2:.9g}*cos(v_theta)-v_acy",
         f"variable bfx atom mass*(v_gx+v_alph*(y-{cfg.cm_y_m:.9g}))",
@@ -165,20 +196,43 @@ def deck_frame_commands(cfg: DemConfig) -> str:
     ]) + "\n"
 
 
+def screen_meshes(cfg: DemConfig) -> tuple[str, ...]:
+    """The meshes bolted to the screen in this run (their forces are summed)."""
+    return tuple(m for m in MESH_NAMES if m == "walls" or m in cfg.decks)
+
+
+def screen_mesh_commands(cfg: DemConfig) -> str:
+    """The screen's meshes, each with the stress module about the empty screen's cm (the
+    torque reference moves with the mesh), and the particle-wall contact on all of them."""
+    meshes = screen_meshes(cfg)
+    lines = [f"fix {m} all mesh/surface/stress file meshes/{m}.stl type 2 reference_point "
+             f"{cfg.cm_x_m:.9g} {cfg.cm_y_m:.9g} 0.0" for m in meshes]
+    lines.append(f"fix screen all wall/gran {CONTACT_MODEL} mesh n_meshes {len(meshes)} "
+                 f"meshes {' '.join(meshes)}{contact_keywords(cfg)}")
+    if "lower" not in meshes:
+        lines.append("variable nolower equal 0.0   # no lower deck: its force columns are 0")
+    return "# screen meshes; torque reference = the empty screen's cm (moves with the mesh)\n" \
+        + "\n".join(lines) + "\n"
+
+
 def moving_mesh_commands(cfg: DemConfig) -> str:
     om_period = cfg.period_s
+    if len(cfg.motion_harmonics) != 1 or cfg.motion_harmonics[0].order != 1:
+        raise ValueError("frame 'moving_mesh' renders the 1X motion only (Table 2's form); "
+                         "a Fourier series of several orders runs in the deck frame")
+    h = cfg.motion_harmonics[0]
     lines = []
-    for mesh in MESH_NAMES:
+    for mesh in screen_meshes(cfg):
         # translations first, then the rotation whose origin rides along with them
         lines.append(f"fix mvx_{mesh} all move/mesh mesh {mesh} viblin axis 1.0 0.0 0.0 order 1 "
-                     f"amplitude {0.5 * cfg.x_peak_to_peak_m:.9g} phase {cfg.phase_x_rad:.12g} "
+                     f"amplitude {h.x_amplitude_m:.9g} phase {h.x_phase_rad:.12g} "
                      f"period {om_period:.12g}")
         lines.append(f"fix mvy_{mesh} all move/mesh mesh {mesh} viblin axis 0.0 1.0 0.0 order 1 "
-                     f"amplitude {0.5 * cfg.y_peak_to_peak_m:.9g} phase {cfg.phase_y_rad:.12g} "
+                     f"amplitude {h.y_amplitude_m:.9g} phase {h.y_phase_rad:.12g} "
                      f"period {om_period:.12g}")
         lines.append(f"fix mvt_{mesh} all move/mesh mesh {mesh} vibrot origin {cfg.cm_x_m:.9g} "
                      f"{cfg.cm_y_m:.9g} 0.0 axis 0.0 0.0 1.0 order 1 amplitude "
-                     f"{0.5 * cfg.theta_peak_to_peak_rad:.9g} phase {cfg.phase_theta_rad:.12g} "
+                     f"{h.theta_amplitude_rad:.9g} phase {h.theta_phase_rad:.12g} "
                      f"period {om_period:.12g}")
     return "\n".join(lines) + "\n"
 
@@ -221,9 +275,10 @@ def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
     panel = cfg.module_length_m
     upper = g.deck_triangles(cfg.upper)
     lower = g.deck_triangles(cfg.lower)
-    walls = (g.wall_triangles(0.0, xd, y_bottom, y_top, 0.0, panel)
-             + g.wall_triangles(0.0, xd, y_bottom, y_top, w, panel)
-             + g.back_wall_triangles(0.0, y_bottom, y_top, w, panel))
+    walls = g.back_wall_triangles(0.0, y_bottom, y_top, w, panel)
+    if cfg.side_boundaries == "walls":
+        walls = (g.wall_triangles(0.0, xd, y_bottom, y_top, 0.0, panel)
+                 + g.wall_triangles(0.0, xd, y_bottom, y_top, w, panel) + walls)
     x_out = lay["x_outlet_m"]
     e = 1e-4  # keep outlet planes strictly inside the box
     out_upper = g.rectangle_triangles((x_out, lay["split_y_m"], e), (x_out, y_top, e),
@@ -240,7 +295,9 @@ def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
     inlet = g.rectangle_triangles((x0, yc, 0.01), (x1, yc, 0.01), (x1, yc, w - 0.01),
                                   (x0, yc, w - 0.01))
     counts = {}
-    for name, tris in (("upper", upper), ("lower", lower), ("walls", walls),
+    decks = tuple((name, tris) for name, tris in (("upper", upper), ("lower", lower))
+                  if name in cfg.decks)
+    for name, tris in decks + (("walls", walls),
                        ("out_upper", out_upper), ("out_lower", out_lower),
                        ("out_under", out_under), ("inlet", inlet)):
         g.write_ascii_stl(str(mesh_dir / f"{name}.stl"), name, tris)
@@ -267,7 +324,9 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     weights[-1] = round(1.0 - sum(weights[:-1]), 9)
     pairs = [f"pts{k} {wk:.9f}" for k, wk in enumerate(weights, start=1)]
     max_d = max(c.diameter_m for c in classes)
-    header = _HEADER.substitute(config_path=cfg.source_path, name=cfg.name)
+    header = _HEADER.substitute(
+        config_path=cfg.source_path, name=cfg.name,
+        preamble=granular_preamble("f f p" if cfg.side_boundaries == "periodic" else "f f f"))
     if restart_file is None:
         start = _CREATE.substitute(**{k: f"{v:.9g}" for k, v in box.items()})
     else:
@@ -277,7 +336,9 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     body = _BODY.substitute(
         skin=f"{cfg.neighbor_skin_m:.9g}", materials=materials_block(cfg, cfg.dt_s),
         g=f"{cfg.gravity_m_s2:.9g}",
-        cmx=f"{cfg.cm_x_m:.9g}", cmy=f"{cfg.cm_y_m:.9g}",
+        meshes=screen_mesh_commands(cfg),
+        lower_columns=("f_lower[1] f_lower[2] f_lower[6]" if "lower" in cfg.decks
+                       else "v_nolower v_nolower v_nolower"),
         movers=moving_mesh_commands(cfg) if cfg.motion_frame == "moving_mesh" else "",
         gravity=(f"fix gravi all gravity {cfg.gravity_m_s2:.9g} vector 0.0 -1.0 0.0"
                  if cfg.motion_frame == "moving_mesh" else deck_frame_commands(cfg)),
@@ -301,10 +362,13 @@ _PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 12294982
 
 
 def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | None,
-               start_time_s: float) -> tuple[Path, str]:
-    # start_time_s is where the segment begins (for the record); the feed is sized for the
-    # whole run either way
-    """Write meshes (first segment) and the input of one segment; return (path, sha256)."""
+               start_time_s: float, origin: dict | None = None) -> tuple[Path, str]:
+    """Write meshes (first segment) and the input of one segment; return (path, sha256).
+
+    start_time_s is where the segment begins (for the record). ``origin`` describes a run
+    that starts from another run's checkpoint instead of empty decks: the checkpoint's
+    time and the feed mass LIGGGHTS had inserted by then (``feed_inserted_kg``).
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "restart").mkdir(exist_ok=True)
     seg_dir = f"seg{segment:02d}"
@@ -312,8 +376,13 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
     counts = write_meshes(cfg, run_dir / "meshes")
     # LIGGGHTS keeps counting the inserted mass across a restart, so the limit is the feed
     # of the whole configured run (plus a second's margin), never of the remaining part:
-    # a limit for the remaining time alone stopped the feed of a resumed run early.
-    feed_mass = cfg.mass_flow_kg_s * (cfg.simulated_time_s + 1.0)
+    # a limit for the remaining time alone stopped the feed of a resumed run early. A run
+    # from a checkpoint carries the mass inserted before it.
+    if origin is None:
+        feed_mass = cfg.mass_flow_kg_s * (cfg.simulated_time_s + 1.0)
+    else:
+        feed_mass = origin["feed_inserted_kg"] + cfg.mass_flow_kg_s * (
+            cfg.simulated_time_s - origin["time_s"] + 1.0)
     text = render_input(cfg, seg_dir, restart_file, feed_mass)
     name = "in.liggghts" if restart_file is None else f"in.resume.{segment:02d}"
     path = run_dir / name
@@ -331,6 +400,9 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
         lower_open_area=cfg.lower.pattern.open_area_fraction,
         upper_slots=[cfg.upper.pattern.rows_along_flow, cfg.upper.pattern.columns_across],
         lower_slots=[cfg.lower.pattern.rows_along_flow, cfg.lower.pattern.columns_across],
+        feed_mass_limit_kg=feed_mass,
     )
+    if origin is not None:
+        info["origin"] = origin
     _atomic_write(run_dir / "run_info.json", json.dumps(info, indent=2))
     return path, digest

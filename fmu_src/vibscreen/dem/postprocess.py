@@ -212,7 +212,9 @@ def peak_deck_acceleration_m_s2(cfg: DemConfig) -> float:
     """Largest vertical acceleration amplitude of any deck point (translation + rotation)."""
     om2 = (2.0 * math.pi * cfg.frequency_hz) ** 2
     lever = max(abs(cfg.cm_x_m), abs(cfg.upper.discharge_x_m - cfg.cm_x_m))
-    return om2 * (0.5 * cfg.y_peak_to_peak_m + 0.5 * cfg.theta_peak_to_peak_rad * lever)
+    # harmonics add at worst in phase
+    return sum(om2 * h.order ** 2 * (h.y_amplitude_m + h.theta_amplitude_rad * lever)
+               for h in cfg.motion_harmonics)
 
 
 def read_dump(path: str | Path) -> dict[str, np.ndarray]:
@@ -389,6 +391,18 @@ def weight_check(fy_dem_n: np.ndarray, ore_mass_kg: np.ndarray, g: float) -> dic
                 max_Fy_over_weight=float(fy_dem_n.max()) / weight if weight > 0 else None)
 
 
+def _table2_form(cfg: DemConfig) -> dict:
+    """The 1X motion as Table 2 gives it (peak-to-peak and phase), for 1X-only motions."""
+    hs = cfg.motion_harmonics
+    if len(hs) != 1 or hs[0].order != 1:
+        return {}
+    h = hs[0]
+    return dict(x_peak_to_peak_m=2 * h.x_amplitude_m, y_peak_to_peak_m=2 * h.y_amplitude_m,
+                theta_peak_to_peak_rad=2 * h.theta_amplitude_rad,
+                phase_x_deg=math.degrees(h.x_phase_rad), phase_y_deg=math.degrees(h.y_phase_rad),
+                phase_theta_deg=math.degrees(h.theta_phase_rad))
+
+
 def _wall_time(run_dir: Path, segs: list[dict]) -> tuple[float, str]:
     """Sum of the segments' wall times. A segment that was interrupted never recorded its
     own; its time is taken from its start to the last write of its forces file."""
@@ -512,11 +526,10 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                    "and y at 92.3 deg in that convention (Table 2: 92.0 and 90.0)")),
         deck_motion=dict(
             source=cfg.motion_source, frame_method=cfg.motion_frame,
-            formula="u_dem(t) = (peak_to_peak/2) cos(2 pi f t + phase), DEM frame, about the cm",
-            x_peak_to_peak_m=cfg.x_peak_to_peak_m, y_peak_to_peak_m=cfg.y_peak_to_peak_m,
-            theta_peak_to_peak_rad=cfg.theta_peak_to_peak_rad,
-            phase_x_deg=math.degrees(cfg.phase_x_rad), phase_y_deg=math.degrees(cfg.phase_y_rad),
-            phase_theta_deg=math.degrees(cfg.phase_theta_rad),
+            formula=("u_dem(t) = sum over harmonics of amplitude cos(order 2 pi f t + phase), "
+                     "DEM frame, about the cm"),
+            harmonics=[h.as_dict() for h in cfg.motion_harmonics],
+            **_table2_form(cfg),
             cm_x_dem_m=cfg.cm_x_m, cm_y_dem_m=cfg.cm_y_m),
         loop=dict(n_periods=win.n_periods, start_in_run_s=win.start_s, end_in_run_s=t_end,
                   steady=win.steady, band=band,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from . import geometry as g
 from .config import DemConfig, load_config
-from .input_deck import GRANULAR_PREAMBLE, materials_block
+from .input_deck import CONTACT_MODEL, GRANULAR_PREAMBLE, contact_keywords, materials_block
 from .runner import liggghts_executable
 
 _BOX = """\
@@ -28,7 +28,7 @@ neigh_modify delay 0
 """
 _IMPACTS = """\
 fix w all mesh/surface file plane.stl type 2
-fix wg all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 meshes w
+fix wg all wall/gran {model} mesh n_meshes 1 meshes w{keywords}
 create_atoms 1 single 0.0 {y_wall} 0.0 units box
 create_atoms 1 single 0.2 0.2 0.0 units box
 create_atoms 1 single 0.2 {y_pair} 0.0 units box
@@ -56,7 +56,8 @@ def measure(cfg: DemConfig, diameter_m: float, speed_m_s: float, dt_s: float) ->
         n = int(math.ceil(0.06 / dt_s))
         text = GRANULAR_PREAMBLE + _BOX + materials_block(cfg, dt_s) + _IMPACTS.format(
             y_wall=repr(0.5 * diameter_m + 1e-4), y_pair=repr(0.2 + diameter_m + 2e-4),
-            d=repr(diameter_m), rho=cfg.density_kg_m3, v=repr(speed_m_s), n=n)
+            d=repr(diameter_m), rho=cfg.density_kg_m3, v=repr(speed_m_s), n=n,
+            model=CONTACT_MODEL, keywords=contact_keywords(cfg))
         (tmp / "in.rest").write_text(text)
         out = subprocess.run([exe, "-in", "in.rest"], cwd=tmp, capture_output=True, text=True)
         if out.returncode != 0:

@@ -7,8 +7,10 @@ rate, ETA) goes to stdout.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
+from .checkpoint import CheckpointError
 from .config import ConfigError
 from .runner import RunError, run
 
@@ -20,6 +22,12 @@ def main(argv=None) -> int:
     parser.add_argument("run_dir", help="folder of the run (created; resumed if interrupted)")
     parser.add_argument("--np", type=int, default=1, dest="np_procs",
                         help="MPI processes (default 1: no mpirun)")
+    parser.add_argument("--launcher", default=None,
+                        help="MPI launcher and its arguments, quoted, instead of --np: e.g. "
+                             "'mpirun --hostfile hosts -np 64' or 'srun' under SLURM")
+    parser.add_argument("--from-checkpoint", default=None, dest="checkpoint",
+                        help="start a new run folder from this checkpoint "
+                             "(python -m vibscreen.dem.checkpoint) instead of empty decks")
     parser.add_argument("--extend", action="store_true",
                         help="continue a finished run whose configuration now asks for "
                              "a longer simulated time")
@@ -27,9 +35,11 @@ def main(argv=None) -> int:
     if args.np_procs < 1:
         parser.error(f"--np {args.np_procs}: expected a positive number of processes")
     try:
-        run(args.config, args.run_dir, np_procs=args.np_procs, extend=args.extend,
+        run(args.config, args.run_dir, np_procs=args.np_procs,
+            launcher=shlex.split(args.launcher) if args.launcher else None,
+            extend=args.extend, checkpoint=args.checkpoint,
             echo=lambda s: print(s, flush=True))
-    except (RunError, ConfigError) as exc:
+    except (RunError, ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

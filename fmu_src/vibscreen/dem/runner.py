@@ -17,11 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run
 
 __all__ = ["RunError", "liggghts_executable", "liggghts_version", "run", "progress_line",
-           "DONE_FILE"]
+           "launch_command", "DONE_FILE"]
 
 DONE_FILE = "DONE.json"
 _THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s+([-+0-9.eE]+)\s*$")
@@ -79,16 +80,40 @@ def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
             f"ETA at this rate {eta_s / 60:6.1f} min")
 
 
+def launch_command(np_procs: int = 1, launcher: list[str] | None = None) -> list[str]:
+    """The MPI launcher and its arguments that go before 'liggghts ...': none for one
+    process, ``mpirun --allow-run-as-root -np N`` for N here, or the user's own (a hostfile,
+    ``srun`` under SLURM) as given."""
+    if launcher:
+        if np_procs != 1:
+            raise RunError("give either np_procs or a launcher (whose arguments say how many "
+                           "processes), not both")
+        if shutil.which(launcher[0]) is None:
+            raise RunError(f"launcher {launcher[0]!r} is not on PATH")
+        return list(launcher)
+    if np_procs == 1:
+        return []
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        raise RunError("np_procs > 1 needs mpirun on PATH")
+    return [mpirun, "--allow-run-as-root", "-np", str(np_procs)]
+
+
 def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
-        allow_resume: bool = True, extend: bool = False, echo=print) -> Path:
+        launcher: list[str] | None = None, allow_resume: bool = True, extend: bool = False,
+        checkpoint: str | Path | None = None, echo=print) -> Path:
     """Run (or resume) the configuration in run_dir; return run_dir once finished.
 
     ``extend`` continues a finished run from its final restart file when the configuration
     now asks for a longer simulated time (nothing of the finished part is rewritten: the
-    extension is a new segment).
+    extension is a new segment). ``checkpoint`` (or the configuration's [start]
+    checkpoint) starts a new run folder from a checkpoint's state instead of empty decks
+    (vibscreen.dem.checkpoint): another feed or motion from a steady bed, or the same run
+    continued in a later session.
     """
     cfg: DemConfig = load_config(config_path)
     run_dir = Path(run_dir)
+    prefix = launch_command(np_procs, launcher)
     extending = False
     if (run_dir / DONE_FILE).exists():
         done = json.loads((run_dir / DONE_FILE).read_text())
@@ -104,34 +129,53 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     segments = _segments(run_dir) if run_dir.exists() else []
     restart_file = None
     start_step = 0
+    origin = None
     if extending:
         os.replace(run_dir / DONE_FILE, run_dir / f"DONE.{done['total_steps']}.json")
+    checkpoint = checkpoint if checkpoint is not None else cfg.start_checkpoint
     if segments:
         if not allow_resume:
             raise RunError(f"{run_dir} has segments {segments}; pass allow_resume to continue")
         candidates = [p for p in (run_dir / "restart").glob("[ab].restart")
                       if p.stat().st_size > 0]
-        if not candidates:
+        info = json.loads((run_dir / "run_info.json").read_text())
+        origin = info.get("origin")
+        if not candidates and origin is None:
             raise RunError(f"{run_dir} has segments {segments} but no restart file to resume "
                            "from; remove the folder to start over")
-        newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
-        restart_file = f"restart/{newest.name}"
-        start_step = _restart_step_from_logs(run_dir, newest.name)
+        if candidates:
+            newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
+            restart_file = f"restart/{newest.name}"
+            start_step = _restart_step_from_logs(run_dir, newest.name)
+        if origin is not None and start_step < origin["step"]:
+            # interrupted before its first restart file: start from the checkpoint again
+            restart_file, start_step = "restart/start.restart", origin["step"]
         segment = segments[-1] + 1
+    elif checkpoint is not None:
+        meta = read_checkpoint(checkpoint)
+        if abs(meta["dt_s"] - cfg.dt_s) > 1e-12 * cfg.dt_s:
+            raise RunError(f"checkpoint {checkpoint} has dt {meta['dt_s']} s; the configuration "
+                           f"{cfg.name} has {cfg.dt_s} s (the step count is the DEM clock)")
+        if meta["step"] >= cfg.total_steps:
+            raise RunError(f"checkpoint {checkpoint} is at step {meta['step']}; the "
+                           f"configuration ends at step {cfg.total_steps}: nothing to run")
+        (run_dir / "restart").mkdir(parents=True, exist_ok=True)
+        unpack_restart(meta, run_dir / "restart" / "start.restart")
+        restart_file, start_step = "restart/start.restart", int(meta["step"])
+        origin = dict(checkpoint=meta["folder"], config=meta["config"], step=meta["step"],
+                      time_s=meta["time_s"], feed_inserted_kg=meta["feed_inserted_kg"],
+                      restart_sha256=meta["restart_sha256"])
+        segment = 0
     else:
         segment = 0
     start_time_s = start_step * cfg.dt_s
-    in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s)
+    in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s, origin)
     cmd = [exe, "-in", in_path.name, "-log", f"seg{segment:02d}/log.liggghts"]
     stdbuf = shutil.which("stdbuf")
     if stdbuf is not None:
         # LIGGGHTS' stdout into a pipe is block-buffered; line buffering keeps progress live
         cmd = [stdbuf, "-oL"] + cmd
-    if np_procs > 1:
-        mpirun = shutil.which("mpirun")
-        if mpirun is None:
-            raise RunError("np_procs > 1 needs mpirun on PATH")
-        cmd = [mpirun, "--allow-run-as-root", "-np", str(np_procs)] + cmd
+    cmd = prefix + cmd
     log_path = run_dir / f"seg{segment:02d}" / "liggghts.log"
     meta = dict(segment=segment, command=cmd, input=in_path.name, input_sha256=digest,
                 restart_file=restart_file, start_step=start_step,
@@ -170,7 +214,8 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                      .get("wall_time_s", 0.0) for k in _segments(run_dir))
     _write_json(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
                                           segments=_segments(run_dir), wall_time_s=total_wall,
-                                          np_procs=np_procs, finished_utc=_utc_now()))
+                                          np_procs=np_procs, launcher=prefix,
+                                          finished_utc=_utc_now()))
     echo(f"finished: {cfg.total_steps} steps, wall time {total_wall / 60:.1f} min")
     return run_dir
 

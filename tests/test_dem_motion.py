@@ -1,0 +1,69 @@
+"""Deck motion from a model run: the Fourier series the two-way DEM runs are driven with."""
+import math
+
+import numpy as np
+import pytest
+
+from vibscreen.dem.config import MotionHarmonic
+from vibscreen.dem.motion import evaluate, fourier_motion, model_to_dem, motion_toml, orbit_residual
+
+F_HZ = 15.75
+
+
+def _samples(harmonics, n_periods=20, per_period=64, t0=3.0):
+    t = t0 + np.arange(n_periods * per_period + 1) / (per_period * F_HZ)
+    return t, evaluate(harmonics, F_HZ, t)
+
+
+def test_series_is_recovered_from_its_samples():
+    want = (MotionHarmonic(1, 3.7866e-3, math.radians(92.0), 3.25e-3, math.radians(90.0),
+                           0.744e-4, math.radians(89.1)),
+            MotionHarmonic(2, 2e-4, -0.5, 4e-4, 2.0, 1e-5, 1.0),
+            MotionHarmonic(3, 0.0, 0.0, 5e-5, -1.0, 0.0, 0.0),
+            MotionHarmonic(4, 1e-5, 0.3, 0.0, 0.0, 2e-6, -2.0))
+    t, q = _samples(want)
+    got = fourier_motion(t, q + np.array([1e-3, -4e-3, 2e-5]), F_HZ)   # static offset ignored
+    for g, w in zip(got, want):
+        assert g.order == w.order
+        for name in ("x", "y", "theta"):
+            ga, wa = getattr(g, f"{name}_amplitude_{'rad' if name == 'theta' else 'm'}"), \
+                getattr(w, f"{name}_amplitude_{'rad' if name == 'theta' else 'm'}")
+            assert ga == pytest.approx(wa, abs=1e-12 * 4e-3 / (1 if name != "theta" else 50))
+            if wa > 0:
+                gp, wp = getattr(g, f"{name}_phase_rad"), getattr(w, f"{name}_phase_rad")
+                assert math.remainder(gp - wp, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert np.max(orbit_residual(got, F_HZ, t, q)) < 1e-12
+
+
+def test_truncation_is_what_the_residual_reports():
+    """A 5X component the series leaves out is the residual (its share of peak-to-peak)."""
+    base = (MotionHarmonic(1, 3e-3, 0.0, 3e-3, 0.2, 1e-4, 0.4),)
+    extra = (MotionHarmonic(5, 6e-5, 0.0, 0.0, 0.0, 0.0, 0.0),)
+    t, q = _samples(base + extra)
+    got = fourier_motion(t, q, F_HZ)
+    res = orbit_residual(got, F_HZ, t, q)
+    assert res[0] == pytest.approx(6e-5 / np.ptp(q[:, 0]), rel=1e-6)
+    assert res[1] < 1e-12 and res[2] < 1e-12
+
+
+def test_model_frame_is_mirrored():
+    q = np.array([[1.0, 2.0, 0.1]])
+    assert model_to_dem(q).tolist() == [[-1.0, 2.0, -0.1]]
+
+
+def test_toml_round_trip(tmp_path):
+    from pathlib import Path
+    from vibscreen.dem.config import load_config
+    hs = (MotionHarmonic(1, 3.7866e-3, 1.6, 3.25e-3, 1.57, 0.744e-4, 1.55),
+          MotionHarmonic(2, 2e-4, -0.5, 4e-4, 2.0, 1e-5, 1.0))
+    configs = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
+    text = (configs / "production.toml").read_text()
+    head, rest = text.split("[motion]")
+    tail = rest[rest.index("[scale]"):]
+    path = tmp_path / "m.toml"
+    path.write_text(head + motion_toml(hs, frequency_hz=F_HZ, cm_x_m=4.942, cm_y_m=1.463,
+                                       source="test") + "\n" + tail)
+    cfg = load_config(path)
+    for g, w in zip(cfg.motion_harmonics, hs):
+        assert g.x_amplitude_m == pytest.approx(w.x_amplitude_m, rel=1e-8)
+        assert g.theta_phase_rad == pytest.approx(w.theta_phase_rad, rel=1e-8)

@@ -1,24 +1,36 @@
-"""FMU overhead: fmpy on VibratingScreen.fmu against a null pythonfmu FMU, and cold start.
+"""FMU overhead: fmpy and libcosim on VibratingScreen.fmu against a null pythonfmu FMU, and cold start.
 
-    python bench/bench_fmu.py [--runs 5] [--fmu dist/VibratingScreen.fmu]
+    taskset -c 1 python bench/bench_fmu.py [--runs 5] [--fmu dist/VibratingScreen.fmu]
+                                           [--compare-fmu OTHER.fmu]
 
 The null FMU declares exactly the same variables (names, types, causality, variability)
 with pythonfmu's stock getters and a do_step that only returns True: what any pythonfmu
 FMU of this interface costs under fmpy. A second null FMU, "null-fast", uses the same
 value table and get_real as VibratingScreen (all outputs in one slice), so that ratio
-isolates the cost of the physics and the planning. Each case is simulate_fmu over 10 s at 1 ms communication
-steps (10 000 doSteps, all outputs recorded), repeated in interleaved rounds; medians are
-printed. Pin it to one core (taskset -c 1) for steadier numbers. Cold start
-is a fresh Python process running simulate_fmu on the .fmu file for 1 ms (one step),
-minus nothing: both FMUs are timed the same way.
+isolates the cost of the physics and the planning. Each case is simulate_fmu over 10 s
+at 1 ms communication steps (10 000 doSteps, all outputs recorded), repeated in
+interleaved rounds; medians are printed. Pin it to one core (taskset -c 1) for steadier
+numbers. Cold start is a fresh Python process running simulate_fmu on the .fmu file for
+1 ms (one step): both FMUs are timed the same way.
 
-Aims (issue 4): linear <= 1.3 x null per doStep, nonlinear <= 2.5 x, cold start <= null
-+ 0.3 s.
+Two input cases:
+- constant: the FMU's defaults, no inputs: the FMU plans ahead;
+- changing: Case 1, exciter 1, with F_y_ext and exciter_speed given to fmpy as a table
+  (`input=`, interpolated linearly, so both change at every step, as in a plant where
+  another FMU drives them); the null FMU is fed the same table. Every step is taken alone.
+
+libcosim (libcosimpy) steps the same FMUs over 10 s at 1 ms, reading all outputs after
+every step; in the changing case an override manipulator sets the two inputs before
+every step. Its figure is the FMU's per-step cost against the null FMU's in the same run.
+With --compare-fmu (an FMU built from other code, e.g. before a change) that FMU runs
+interleaved beside the others, for a before/after ratio measured in the same run.
+
+Aims (issues 4 and 12): constant inputs linear <= 1.3 x null per doStep, nonlinear <= 2.5 x;
+changing inputs linear <= 1.5 x, nonlinear <= 2.0 x; cold start <= null + 0.3 s.
 """
 from __future__ import annotations
 
 import argparse
-import shutil
 import statistics
 import subprocess
 import sys
@@ -92,19 +104,41 @@ def build_null(dest: Path, fast: bool) -> Path:
     return FmuBuilder.build_FMU(src, dest=dest)
 
 
-def time_run(fmu: Path, start_values: dict) -> float:
+# The changing-input case: Case 1, unbalanced mass on the speed input (issue 12).
+CHANGING_PARAMETERS = {"ore_mode": 1, "exciter": 1, "start_steady": False}
+
+
+def changing_inputs(stop_s: float = STOP_S, step_s: float = STEP_S):
+    """(time, F_y_ext N, exciter_speed rad/s) at every communication point: a slow run
+    from 90 to 100 % of the nominal speed and a 3 Hz external force, so that both
+    inputs differ at every step."""
+    import numpy as np
+    t = np.arange(int(round(stop_s / step_s)) + 1) * step_s
+    omega = 2.0 * np.pi * 15.75
+    return t, -2000.0 * np.sin(2.0 * np.pi * 3.0 * t), omega * (0.9 + 0.1 * t / stop_s)
+
+
+def time_run(fmu: Path, start_values: dict, changing: bool = False) -> float:
     from fmpy import simulate_fmu
+    inputs = None
+    if changing:
+        import numpy as np
+        t, f_y, speed = changing_inputs()
+        inputs = np.array(list(zip(t, f_y, speed)), dtype=[("time", float), ("F_y_ext", float),
+                                                           ("exciter_speed", float)])
     t0 = time.perf_counter()
-    simulate_fmu(str(fmu), stop_time=STOP_S, output_interval=STEP_S, start_values=start_values)
+    simulate_fmu(str(fmu), stop_time=STOP_S, output_interval=STEP_S, start_values=start_values,
+                 input=inputs)
     return time.perf_counter() - t0
 
 
-def time_runs(fmu: Path, start_values: dict, runs: int) -> list:
+def time_runs(fmu: Path, start_values: dict, runs: int, changing: bool = False) -> list:
     """Warm-up plus ``runs`` timed runs in a fresh process (one FMU type per process:
     several different pythonfmu binaries in one process crash at exit)."""
     code = ("import json, sys; sys.path.insert(0, %r); import bench_fmu as b; "
-            "b.time_run(%r, %r); print(json.dumps([b.time_run(%r, %r) for _ in range(%d)]))"
-            % (str(Path(__file__).parent), str(fmu), start_values, str(fmu), start_values, runs))
+            "b.time_run(%r, %r, %r); print(json.dumps([b.time_run(%r, %r, %r) for _ in range(%d)]))"
+            % (str(Path(__file__).parent), str(fmu), start_values, changing, str(fmu),
+               start_values, changing, runs))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if out.returncode != 0:
         raise RuntimeError(f"timing {fmu} failed:\n{out.stderr[-3000:]}")
@@ -112,19 +146,52 @@ def time_runs(fmu: Path, start_values: dict, runs: int) -> list:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def libcosim_time(fmu: Path) -> float:
-    """Wall time of libcosim stepping the FMU over 10 s at 1 ms, pinned to core 0 (its
-    threads' speed otherwise depends on where they land, 5-30x). No outputs observed."""
-    code = ("import time; from libcosimpy.CosimExecution import CosimExecution; "
-            "from libcosimpy.CosimLogging import CosimLogLevel, log_output_level; "
-            "from libcosimpy.CosimSlave import CosimLocalSlave; "
-            "log_output_level(CosimLogLevel.ERROR); "
-            "ex = CosimExecution.from_step_size(1000000); "
-            f"assert ex.add_local_slave(CosimLocalSlave(fmu_path={str(fmu)!r}, instance_name='s')) >= 0; "
-            "assert ex.step(1); t0 = time.perf_counter(); "
-            f"assert ex.simulate_until({int(STOP_S * 1e9)}); print(time.perf_counter() - t0)")
-    taskset = ["taskset", "-c", "0"] if shutil.which("taskset") else []
-    out = subprocess.run(taskset + [sys.executable, "-c", code], capture_output=True, text=True)
+def libcosim_step_loop(fmu: str, start_values: dict, changing: bool) -> float:
+    """Wall time of libcosim stepping the FMU over 10 s at 1 ms, all outputs read after
+    every step; with ``changing`` the two inputs are set before every step."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.ERROR)
+    root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
+    vr = {sv.get("name"): int(sv.get("valueReference")) for sv in root.find("ModelVariables")}
+    outputs = [int(sv.get("valueReference")) for sv in root.find("ModelVariables")
+               if sv.get("causality") == "output" and sv[0].tag == "Real"]
+    ex = CosimExecution.from_step_size(int(round(STEP_S * 1e9)))
+    index = ex.add_local_slave(CosimLocalSlave(fmu_path=fmu, instance_name="s"))
+    assert index >= 0
+    for name, value in start_values.items():
+        setter = ex.boolean_initial_value if isinstance(value, bool) else ex.integer_initial_value
+        assert setter(index, vr[name], value)
+    override = CosimManipulator.create_override()
+    assert ex.add_manipulator(override)
+    observer = CosimObserver.create_last_value()
+    assert ex.add_observer(observer)
+    _, f_y, speed = changing_inputs()
+    f_y, speed = f_y.tolist(), speed.tolist()
+    inputs = [vr["F_y_ext"], vr["exciter_speed"]]
+    assert ex.step(1)
+    t0 = time.perf_counter()
+    for k in range(1, int(round(STOP_S / STEP_S))):
+        if changing:
+            override.slave_real_values(index, inputs, [f_y[k], speed[k]])
+        assert ex.step(1)
+        observer.last_real_values(index, outputs)
+    return time.perf_counter() - t0
+
+
+def libcosim_time(fmu: Path, start_values: dict, changing: bool) -> float:
+    """libcosim_step_loop in a fresh process. It inherits this process's CPU affinity (run
+    the benchmark pinned: libcosim's threads' speed otherwise depends on where they land,
+    5-30x)."""
+    code = ("import json, os, sys; sys.path.insert(0, %r); import bench_fmu as b; "
+            "print(json.dumps(b.libcosim_step_loop(%r, %r, %r)), flush=True); os._exit(0)"
+            % (str(Path(__file__).parent), str(fmu), start_values, changing))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if out.returncode != 0:
         raise RuntimeError(f"libcosim timing of {fmu} failed:\n{out.stderr[-3000:]}")
     return float(out.stdout.strip().splitlines()[-1])
@@ -138,10 +205,28 @@ def cold_start(fmu: Path) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def _report(title, cases, samples, n_steps, base_label):
+    medians = {label: statistics.median(samples[label]) for label, *_ in cases}
+    print(title)
+    for label, *_ in cases:
+        times = samples[label]
+        print(f"  {label:44s} median {medians[label] / n_steps * 1e6:7.2f} us per step "
+              f"(min {min(times) / n_steps * 1e6:.2f}, max {max(times) / n_steps * 1e6:.2f})")
+    for label, *_ in cases:
+        if label != base_label and not label.startswith("null"):
+            print(f"  ratio {label:38s} / {base_label.split(' ')[0]} = "
+                  f"{medians[label] / medians[base_label]:.2f} (medians), "
+                  f"{min(samples[label]) / min(samples[base_label]):.2f} (fastest runs)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--fmu", type=Path, default=None, help="default: build into a temp dir")
+    ap.add_argument("--compare-fmu", type=Path, default=None,
+                    help="an FMU of other code, timed beside this one (before/after)")
+    ap.add_argument("--no-libcosim", action="store_true")
+    ap.add_argument("--no-cold-start", action="store_true")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench_fmu_") as tmp:
         tmp = Path(tmp)
@@ -152,54 +237,63 @@ def main(argv=None):
             fmu = args.fmu
         null = build_null(tmp, fast=False)
         null_fast = build_null(tmp, fast=True)
-        cases = [("null (stock pythonfmu getters)", null, {}),
-                 ("null-fast (VibratingScreen's get_real)", null_fast, {}),
-                 ("VibratingScreen linear", fmu, {"nonlinear": False}),
-                 ("VibratingScreen nonlinear", fmu, {"nonlinear": True})]
-        medians = {}
+        screens = [("VibratingScreen", fmu)]
+        if args.compare_fmu is not None:
+            screens.append(("compare", args.compare_fmu))
+        const = [("null (stock pythonfmu getters)", null, {}, False),
+                 ("null-fast (VibratingScreen's get_real)", null_fast, {}, False)]
+        changing = [("null, inputs changing", null, {}, True)]
+        for name, path in screens:
+            const += [(f"{name} linear", path, {"nonlinear": False}, False),
+                      (f"{name} nonlinear", path, {"nonlinear": True}, False)]
+            changing += [(f"{name} linear, inputs changing", path,
+                          dict(CHANGING_PARAMETERS, nonlinear=False), True),
+                         (f"{name} nonlinear, inputs changing", path,
+                          dict(CHANGING_PARAMETERS, nonlinear=True), True)]
         n_steps = int(round(STOP_S / STEP_S))
         # Rounds interleave the cases (one fresh process per case and round: a warm-up run,
         # then the timed one), so that a change of load on the machine hits all alike.
-        samples = {label: [] for label, _, _ in cases}
+        samples = {label: [] for label, *_ in const + changing}
         for _ in range(args.runs):
-            for label, path, sv in cases:
-                samples[label] += time_runs(path, sv, 1)
-        for label, path, sv in cases:
-            times = samples[label]
-            medians[label] = statistics.median(times)
-            print(f"{label:42s} median {medians[label]:.3f} s over {args.runs} runs "
-                  f"= {medians[label] / n_steps * 1e6:.2f} us per doStep "
-                  f"(min {min(times):.3f}, max {max(times):.3f})")
-        base = medians[cases[0][0]]
-        base_fast = medians[cases[1][0]]
-        mins = {label: min(v) for label, v in samples.items()}
-        for label in (cases[2][0], cases[3][0]):
-            print(f"ratio {label:32s} / null = {medians[label] / base:.2f}   "
-                  f"/ null-fast = {medians[label] / base_fast:.2f}   (medians)")
-        # On a shared machine the medians move with other jobs' load; the fastest of the
-        # interleaved runs is the least disturbed estimate of each FMU's own cost.
-        for label in (cases[2][0], cases[3][0]):
-            print(f"ratio {label:32s} / null = {mins[label] / mins[cases[0][0]]:.2f}   "
-                  f"/ null-fast = {mins[label] / mins[cases[1][0]]:.2f}   (fastest runs)")
-        cold = {}
-        for label, path in (("null", null), ("VibratingScreen", fmu)):
-            runs = [cold_start(path) for _ in range(max(3, args.runs // 2))]
-            cold[label] = statistics.median(runs)
-            print(f"cold start {label:16s} median {cold[label]:.3f} s "
-                  f"(min {min(runs):.3f}, max {max(runs):.3f})")
-        print(f"cold start difference VibratingScreen - null = "
-              f"{cold['VibratingScreen'] - cold['null']:+.3f} s (aim <= +0.3 s)")
+            for label, path, sv, ch in const + changing:
+                samples[label] += time_runs(path, sv, 1, ch)
+        print(f"fmpy simulate_fmu, 10 s at 1 ms, all outputs recorded, {args.runs} interleaved runs")
+        _report("constant inputs (plans ahead):", const, samples, n_steps, const[0][0])
+        _report("inputs changing every step (F_y_ext, exciter_speed):", changing, samples,
+                n_steps, changing[0][0])
+        if not args.no_cold_start:
+            cold = {}
+            for label, path in (("null", null), ("VibratingScreen", fmu)):
+                runs = [cold_start(path) for _ in range(max(3, args.runs // 2))]
+                cold[label] = statistics.median(runs)
+                print(f"cold start {label:16s} median {cold[label]:.3f} s "
+                      f"(min {min(runs):.3f}, max {max(runs):.3f})")
+            print(f"cold start difference VibratingScreen - null = "
+                  f"{cold['VibratingScreen'] - cold['null']:+.3f} s (aim <= +0.3 s)")
         try:
             import libcosimpy  # noqa: F401
         except ImportError:
             print("libcosimpy not installed: no libcosim timing")
-        else:
-            lc = {label: statistics.median([libcosim_time(path) for _ in range(3)])
-                  for label, path in (("null", null), ("VibratingScreen", fmu))}
-            print(f"libcosim (pinned to core 0), 10 s at 1 ms, median of 3: null {lc['null']:.3f} s, "
-                  f"VibratingScreen linear {lc['VibratingScreen']:.3f} s, ratio "
-                  f"{lc['VibratingScreen'] / lc['null']:.2f}")
-        print("aims: linear <= 1.3, nonlinear <= 2.5 times null per doStep")
+            args.no_libcosim = True
+        if not args.no_libcosim:
+            lc_const = [("null", null, {}, False)] + [
+                (f"{name} linear", path, {"nonlinear": False}, False) for name, path in screens]
+            lc_changing = [("null, inputs changing", null, {}, True)]
+            for name, path in screens:
+                lc_changing += [(f"{name} linear, inputs changing", path,
+                                 dict(CHANGING_PARAMETERS, nonlinear=False), True),
+                                (f"{name} nonlinear, inputs changing", path,
+                                 dict(CHANGING_PARAMETERS, nonlinear=True), True)]
+            lc = {label: [] for label, *_ in lc_const + lc_changing}
+            for _ in range(max(3, args.runs // 2)):
+                for label, path, sv, ch in lc_const + lc_changing:
+                    lc[label].append(libcosim_time(path, sv, ch))
+            print(f"libcosim, 10 s at 1 ms, all outputs read every step, "
+                  f"{max(3, args.runs // 2)} interleaved runs")
+            _report("constant inputs:", lc_const, lc, n_steps, "null")
+            _report("inputs changing every step:", lc_changing, lc, n_steps, lc_changing[0][0])
+        print("aims: constant linear <= 1.3, nonlinear <= 2.5; changing linear <= 1.5, "
+              "nonlinear <= 2.0 times null per step")
 
 
 if __name__ == "__main__":

@@ -65,9 +65,10 @@ def fmu_parameters(md, overrides=()) -> tuple[dict, dict]:
 def library_model(values: dict):
     """The library's ScreenModel of the body the FMU integrates for these parameters."""
     from vibscreen import ScreenModel
-    from vibscreen.simulation import config_from_parameters
-    # the table is not needed for the body (Case 2 integrates the empty screen)
-    return ScreenModel(config_from_parameters(values, lambda name, scale: None).body())
+    from vibscreen.interface import config_from_parameters
+    # Case 2 integrates the empty screen (ore_mode 0's body): its table is not needed here
+    body_values = {**values, "ore_mode": 0} if values["ore_mode"] == 2 else values
+    return ScreenModel(config_from_parameters(body_values).body())
 
 
 def slowest_decay_s(model) -> float:

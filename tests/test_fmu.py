@@ -15,8 +15,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu_src"))
 
 from fmu_support import Instance, built_fmu, simulate  # noqa: E402
-from vibscreen.simulation import (OUTPUT_NAMES, Inputs, ScreenSimulation,  # noqa: E402
-                                  config_from_parameters, load_dem_table)
+from vibscreen.interface import config_from_parameters, load_dem_table  # noqa: E402
+from vibscreen.simulation import OUTPUT_NAMES, Inputs, ScreenSimulation  # noqa: E402
 
 import VibratingScreen as slave  # noqa: E402  (the INTERFACE table: defaults of the FMU)
 
@@ -36,7 +36,7 @@ def library_run(params: dict, n_steps: int, H: float, inputs_per_step=None, tabl
     repository's DEM tables stand in for the FMU's resources unless told otherwise)."""
     tables_dir = REPO_TABLES if tables_dir is None else tables_dir
     values = {**DEFAULTS, **params, "start_time": start_time}
-    cfg = config_from_parameters(values, lambda name, scale: load_dem_table(name, scale, tables_dir))
+    cfg = config_from_parameters(values, tables_dir)
     sim = ScreenSimulation(cfg)
     rows = [sim.output_row()]
     for k in range(n_steps):
@@ -219,7 +219,7 @@ def test_case2_dem_table(tmp_path, table):
     assert rel_err(columns(res), lib).max() < 1e-10
     replay = load_dem_table(name, 10.0, tables_dir)
     want = replay.force(2 * math.pi * 15.75 * res["time"])
-    got = np.column_stack([res[k] for k in ("F_ore_x", "F_ore_y", "M_ore_z")])
+    got = np.column_stack([res[k] for k in ("F_load_x", "F_load_y", "M_load_z")])
     assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
     # the table's own replay by time agrees (its exciter angle at t = 0 applied)
     by_time = np.array([replay.table.force_at(t) for t in res["time"]]) * (10.0 / 12.0)
@@ -233,7 +233,7 @@ def test_case2_static_offset_of_the_ore_weight(tmp_path):
     name = str(_write_test_table(tmp_path / "weight", harmonics=False))
     res = simulate(dict(ore_mode=2, dem_table=name, start_steady=True), stop_time=0.5)
     f = np.array([0.0, -12 * 100.0 * 9.81, 0.0])
-    assert np.allclose(res["F_ore_y"], f[1], rtol=1e-12)
+    assert np.allclose(res["F_load_y"], f[1], rtol=1e-12)
     q_static = np.linalg.solve(ScreenModel(reference_empty_screen()).K, f)
     assert q_static[1] == pytest.approx(f[1] / (2 * 4992000.0), rel=0.15)
     # start_steady starts on the exact steady orbit about q_static; fit offset + first
@@ -398,8 +398,7 @@ def test_variable_step_sizes_match_library():
         assert a.step(H) == 0
         rows.append(a.get(list(OUTPUT_NAMES)))
     values = {**DEFAULTS, "nonlinear": True}
-    sim = ScreenSimulation(config_from_parameters(
-        values, lambda name, scale: load_dem_table(name, scale, REPO_TABLES)))
+    sim = ScreenSimulation(config_from_parameters(values, REPO_TABLES))
     lib = []
     for H in steps:
         sim.step(H)

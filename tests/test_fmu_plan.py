@@ -1,4 +1,5 @@
-"""ScreenSimulation.plan (what the FMU hands out) against step-by-step stepping."""
+"""vibscreen.planner: plans (what the FMU hands out) against step-by-step stepping, and the
+Stepper the FMU calls, without an FMU."""
 from __future__ import annotations
 
 import math
@@ -10,9 +11,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from vibscreen.dem_table import load_replay as load_dem_table
 from vibscreen.integrators import Scheme, SimulationError
+from vibscreen.planner import Stepper, StepRejected, commit, compute_plan
 from vibscreen.simulation import (OUTPUT_NAMES, ExciterMode, Inputs, OreMode, ScreenSimulation,
-                                  SimulationConfig, load_dem_table)
+                                  SimulationConfig)
 
 
 def _stepwise(cfg, H, n, inputs=None):
@@ -48,7 +51,7 @@ def test_plan_equals_steps(case):
     n = 700                      # more than 11 periods: the stroke window fills and slides
     ref_sim, ref = _stepwise(cfg, H, n, inputs)
     sim = ScreenSimulation(cfg)
-    plan = sim.plan(H, n, inputs)
+    plan = compute_plan(sim, H, n, inputs)
     assert plan.n == n
     err = _rel(np.array(plan.rows), ref)
     # the time grid (t0 + j H against a running sum) and the blocked recurrence differ
@@ -58,12 +61,12 @@ def test_plan_equals_steps(case):
     assert ref[-1, OUTPUT_NAMES.index("stroke_A")] > 1e-3
     # committing part of the plan gives the state of that many steps, and stepping on
     # from there agrees with stepping on from the step-by-step state
-    sim.commit(plan, 400)
+    commit(sim, plan, 400)
     ref_sim2, _ = _stepwise(cfg, H, 400, inputs)
     for got, want in ((sim.state.q, ref_sim2.state.q), (sim.state.v, ref_sim2.state.v),
                       (sim.state.a, ref_sim2.state.a)):
         assert np.abs(got - want).max() <= 1e-11 * np.abs(want).max()
-    more = sim.plan(H, 300, inputs)
+    more = compute_plan(sim, H, 300, inputs)
     assert _rel(np.array(more.rows), ref[400:]).max() < 1e-11
 
 
@@ -71,12 +74,10 @@ def test_plan_does_not_change_the_simulation():
     sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT))
     sim.step(1e-3, Inputs(exciter_speed=99.0))       # a non-empty stroke window
     before = sim.snapshot()
-    sim.plan(1e-3, 50, Inputs(exciter_speed=99.0))
+    compute_plan(sim, 1e-3, 50, Inputs(exciter_speed=99.0))
     after = sim.snapshot()
-    assert np.array_equal(before[0].as_vector(), after[0].as_vector())
-    assert before[2] == after[2] and before[1] == after[1]
-    assert before[3].size > 0
-    assert np.array_equal(before[3], after[3]) and np.array_equal(before[4], after[4])
+    assert len(before["window"]["phase"]) > 0
+    assert before == after                   # plain data: compared exactly, window included
 
 
 def test_plan_stops_before_a_diverging_step():
@@ -89,12 +90,12 @@ def test_plan_stops_before_a_diverging_step():
             sim.step(0.15)
             k += 1
     planner = ScreenSimulation(cfg)
-    plan = planner.plan(0.15, 100)
+    plan = compute_plan(planner, 0.15, 100)
     assert plan.n == k                                   # the good steps only
-    planner.commit(plan, plan.n)
+    commit(planner, plan, plan.n)
     assert np.allclose(planner.state.as_vector(), sim.state.as_vector(), rtol=1e-12, atol=0)
     with pytest.raises(SimulationError, match="diverged"):
-        planner.plan(0.15, 1)
+        compute_plan(planner, 0.15, 1)
 
 
 def test_plan_with_a_dem_table(tmp_path):
@@ -102,7 +103,7 @@ def test_plan_with_a_dem_table(tmp_path):
     folder = _write_test_table(tmp_path / "t")
     cfg = SimulationConfig(ore_mode=OreMode.DEM_TABLE, dem_table=load_dem_table(str(folder), 12.0))
     _, ref = _stepwise(cfg, 1e-3, 300)
-    plan = ScreenSimulation(cfg).plan(1e-3, 300)
+    plan = compute_plan(ScreenSimulation(cfg), 1e-3, 300)
     assert _rel(np.array(plan.rows), ref).max() < 1e-11
     # the replay by phase at the table's own speed is the table's time replay
     table = cfg.dem_table
@@ -142,7 +143,7 @@ class _ShiftedTable:
 def test_dem_replay_on_arrays_equals_force_at(tmp_path):
     from test_fmu import _write_test_table
     from vibscreen.dem_table import load_table
-    from vibscreen.simulation import DemTableReplay
+    from vibscreen.dem_table import DemTableReplay
     folder = _write_test_table(tmp_path / "t")
     rng = np.random.default_rng(1)
     phase = rng.uniform(-50.0, 500.0, 4000)
@@ -153,3 +154,49 @@ def test_dem_replay_on_arrays_equals_force_at(tmp_path):
         got = replay.force(phase)
         # node times are recomputed as offset + k h: round-off of the interpolation weight
         assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+
+
+def test_single_steps_in_plain_floats_equal_the_plans():
+    """The one-step path (plain floats, inputs changing every step) against a plan of the
+    same steps where they repeat: one recurrence, two round-offs."""
+    cfg = SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT, nonlinear=True,
+                           start_steady=False)
+    a, b = ScreenSimulation(cfg), ScreenSimulation(cfg)
+    for k in range(300):                          # a run-up fed per step
+        a.step(1e-3, Inputs(exciter_speed=0.3 * k, F_y_ext=-10.0 * k))
+        b.step(1e-3, (-0.0, -10.0 * k, 0.0, 0.3 * k))
+    assert a.snapshot() == b.snapshot()           # Inputs or a plain sequence: the same
+    rows = []
+    for _ in range(200):
+        a.step(1e-3)
+        rows.append(a.output_row())
+    plan = compute_plan(b, 1e-3, 200)
+    assert _rel(np.array(plan.rows), np.array(rows)).max() < 1e-11
+
+
+def test_stepper_plans_grow_and_any_change_takes_a_step_alone():
+    cfg = SimulationConfig()
+    stepper, sim = Stepper(ScreenSimulation(cfg)), ScreenSimulation(cfg)
+    t, H = 0.0, 1e-3
+    lengths, got, want = [], [], []
+    for k in range(1200):
+        inputs = [0.0, -500.0 if 600 <= k < 603 else 0.0, 0.0, 0.0]
+        got.append(stepper.step(t, H, inputs))
+        sim.step(H, inputs)
+        want.append(sim.output_row())
+        t += H
+        lengths.append(0 if stepper._plan is None else stepper._plan.n)
+    # plans (blocked recurrence, vectorised window) against single steps, as above
+    assert _rel(np.array(got), np.array(want)).max() < 1e-11
+    # 1, 2, 4, ... 512 while nothing changes; a change takes its steps alone
+    assert max(lengths) == 512 and lengths[600] == 0 and lengths[603] == 0
+    snap = stepper.snapshot()
+    again = Stepper(ScreenSimulation(cfg))
+    again.restore(snap)
+    rows = [stepper.step(t + j * H, H, [0.0] * 4) for j in range(50)]
+    assert rows == [again.step(t + j * H, H, [0.0] * 4) for j in range(50)]
+    for bad, words in (((t, 0.0), "step size"), ((t + 1.0, H), "must start where"),):
+        with pytest.raises(StepRejected, match=words):
+            stepper.step(*bad, [0.0] * 4)
+    with pytest.raises(StepRejected, match="F_x_ext"):
+        stepper.step(stepper.t, H, [math.nan, 0.0, 0.0, 0.0])

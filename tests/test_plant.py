@@ -21,7 +21,8 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import built_fmu  # noqa: E402
 from vibscreen.products import ProductSplit  # noqa: E402
-from vibscreen.simulation import Inputs, ScreenSimulation, config_from_parameters  # noqa: E402
+from vibscreen.interface import config_from_parameters  # noqa: E402
+from vibscreen.simulation import Inputs, ScreenSimulation  # noqa: E402
 
 import ExciterMotor  # noqa: E402
 import VibratingScreen as slave  # noqa: E402

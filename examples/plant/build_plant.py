@@ -14,8 +14,11 @@ PLANT_SLAVES = ("ExciterMotor", "Feeder", "Crusher")
 
 
 def _stage_interface(folder: Path) -> list[Path]:
+    # the variable-table format travels as a module of its own, not as part of vibscreen:
+    # a partial vibscreen package in a plant FMU could shadow the screen FMU's
     shutil.copy(HERE / "plant_interface.py", folder / "plant_interface.py")
-    return [folder / "plant_interface.py"]
+    shutil.copy(ROOT / "fmu_src" / "vibscreen" / "fmi_variables.py", folder / "fmi_variables.py")
+    return [folder / "plant_interface.py", folder / "fmi_variables.py"]
 
 
 def build_plant(dest: Path = ROOT / "dist", with_screen: bool = True) -> dict[str, Path]:

@@ -1,18 +1,23 @@
 """Shared by the plant-example slaves: register an INTERFACE table with pythonfmu.
 
-Each slave declares its variables once, as a table of dicts in the screen FMU's format
-(name, type, causality, start, unit, display, min, max, description), so that
-build_fmu.build_slave writes the same complete modelDescription for them as for the
-screen. Values live as attributes of the slave under the variable's name.
+Each slave declares its variables once, as a table in the screen FMU's format
+(``vibscreen.fmi_variables``: name, type, causality, start, unit, display, min, max,
+description), so that build_fmu.build_slave writes the same complete modelDescription for
+them as for the screen, and their parameters are checked by the same rule with the same
+messages. Values live as attributes of the slave under the variable's name.
 """
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real, String
+
+try:        # inside a plant FMU: build_plant.py ships the format's module beside this file
+    import fmi_variables as _format
+except ImportError:                  # in the repository
+    from vibscreen import fmi_variables as _format
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
 
 def var(name, type_, causality, start, description, unit=None, display=None, min=None, max=None):
-    return dict(name=name, type=type_, causality=causality, start=start, unit=unit,
-                display=display, min=min, max=max, description=description)
+    return _format.variable(name, type_, causality, start, description, unit, display, min, max)
 
 
 def register(slave, interface):
@@ -32,12 +37,7 @@ def register(slave, interface):
 
 
 def check_parameters(slave, interface):
-    """Raise ValueError naming the first parameter outside its declared range."""
-    for spec in interface:
-        if spec["causality"] != "parameter" or spec["type"] != "Real":
-            continue
-        value = float(getattr(slave, spec["name"]))
-        lo, hi = spec.get("min"), spec.get("max")
-        if not (value == value and (lo is None or value >= lo) and (hi is None or value <= hi)):
-            raise ValueError(f"parameter {spec['name']} = {value!r} {spec.get('unit') or ''}"
-                             f" is outside [{lo}, {hi}]")
+    """Raise ValueError naming every parameter outside its declared range."""
+    problems = _format.check_parameters(interface, lambda name: getattr(slave, name))
+    if problems:
+        raise ValueError("; ".join(problems))

@@ -1,4 +1,5 @@
-"""DEM force tables: the versioned format, a validating loader and a fast replay.
+"""DEM force tables: the versioned format, a validating loader, lookup by name or path, and
+the replay a running screen uses (``DemTableReplay``: by exciter phase, rescaled).
 
 A table is a folder with two files:
 
@@ -41,9 +42,11 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["TableError", "DemForceTable", "FORMAT_NAME", "FORMAT_VERSION", "COLUMNS",
-           "tables_dir", "available_tables", "load_table", "default_table_path",
-           "write_table"]
+import numpy as np
+
+__all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "FORMAT_NAME",
+           "FORMAT_VERSION", "COLUMNS", "tables_dir", "available_tables", "find_table",
+           "load_table", "load_replay", "default_table_path", "write_table"]
 
 FORMAT_NAME = "vibscreen-dem-force-table"
 FORMAT_VERSION = 1
@@ -90,19 +93,45 @@ def default_table_path() -> Path | None:
     return p if (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file() else None
 
 
-def load_table(name_or_path: str | Path) -> "DemForceTable":
-    """Load a table by name (a folder of dem_tables/) or by path to its folder."""
+class TableNotFound(TableError):
+    """No table of that name or path; ``expected`` says what would be accepted."""
+
+    def __init__(self, name_or_path, expected: str):
+        self.name_or_path, self.expected = name_or_path, expected
+        super().__init__(f"no DEM force table {str(name_or_path)!r}: expected {expected}")
+
+
+def find_table(name_or_path: str | Path, folder: str | Path | None = None) -> Path:
+    """The folder of a table given by path, or by name under ``folder`` (default: the
+    repository's dem_tables/; the FMU passes its resources' copy). Raises TableNotFound
+    listing the tables there."""
     p = Path(name_or_path)
-    if not p.is_dir():
-        candidate = tables_dir() / str(name_or_path)
-        if candidate.is_dir():
-            p = candidate
-        else:
-            names = available_tables()
-            raise TableError(f"no DEM force table {str(name_or_path)!r}: it is neither a folder "
-                             f"nor one of the tables in {tables_dir()}: "
-                             f"{', '.join(names) if names else '(none)'}")
-    return DemForceTable.from_folder(p)
+    if p.is_dir():
+        return p
+    root = Path(folder) if folder is not None else tables_dir()
+    names = available_tables(root)
+    if str(name_or_path) in names:
+        return root / str(name_or_path)
+    listing = ", ".join(names) if names else "(none are shipped in this build)"
+    raise TableNotFound(name_or_path, f"the name of a shipped table, one of the tables in "
+                                      f"{root}: {listing}; or a path to a table folder")
+
+
+def load_table(name_or_path: str | Path, folder: str | Path | None = None) -> "DemForceTable":
+    """Load a table by name (a folder of ``folder``, default dem_tables/) or by path."""
+    return DemForceTable.from_folder(find_table(name_or_path, folder))
+
+
+def load_replay(name_or_path: str | Path, scale: float,
+                folder: str | Path | None = None) -> "DemTableReplay":
+    """The replay of a table (by name or path, as ``load_table``) at the machine's dem_scale
+    ``scale``: what a Case 2 screen applies. Raises TableError (TableNotFound) naming the
+    table and what is wrong."""
+    try:
+        table = load_table(name_or_path, folder)
+    except OSError as e:
+        raise TableError(f"{name_or_path}: {e}") from None
+    return DemTableReplay(table, scale)
 
 
 class DemForceTable:
@@ -184,6 +213,82 @@ class DemForceTable:
         _check_table(folder, cols, meta)
         return cls(cols["t_s"], cols["Fx_model_N"], cols["Fy_model_N"], cols["M_model_Nm"],
                    meta, source=str(folder))
+
+
+class DemTableReplay:
+    """A table as a running screen applies it: by exciter phase, rescaled to dem_scale.
+
+    The table is replayed by exciter phase, so that a run-up or another speed meets the
+    ore's force at the same point of the exciter's turn: the table's own time is
+    phase / Omega_table, with Omega_table = 2 pi f of the table's excitation (the table's
+    force_at applies its exciter angle at t = 0). Forces are rescaled from the table's
+    dem_scale to ``scale``.
+
+    ``force_at_phase`` is one value (one step's substeps); ``force`` takes arrays (a
+    plan needs thousands of values at once). The table's replay is periodic linear
+    interpolation between samples stamped at interval centres (the format's convention),
+    so the samples are read back with force_at at those centres and the same
+    interpolation is done on arrays. At construction the array replay is checked against
+    force_at at 257 times spread over two periods of the table; if they differ by more
+    than round-off the scalar loop is used instead.
+    """
+
+    def __init__(self, table, scale: float):
+        self.table = table
+        table_scale = float(table.metadata["dem_scale"])
+        self.factor = float(scale) / table_scale
+        self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
+        self._inv_omega = 1.0 / self.omega_table
+        self._vectorised = self._build_arrays()
+
+    def _build_arrays(self) -> bool:
+        t = self.table
+        h = float(t.sample_interval_s)
+        n = int(round(float(t.period_total_s) / h))
+        shift = float(t.exciter_angle_at_t0_rad) / self.omega_table
+        self._offset = 0.5 * h + shift            # first sample: half an interval in
+        self._inv_h = 1.0 / h
+        self._n = n
+        nodes = self._offset + h * np.arange(n)
+        self._samples = np.array([t.force_at(x) for x in nodes.tolist()], dtype=float)
+        probe = np.linspace(-0.3, 2.3, 257) * float(t.period_total_s) + 0.1234 * h
+        want = np.array([t.force_at(x) for x in probe.tolist()], dtype=float)
+        got = self._interp(probe)
+        scale = max(float(np.abs(want).max()), 1e-300)
+        return bool(np.abs(got - want).max() <= 1e-12 * scale)
+
+    def _interp(self, t_table: np.ndarray) -> np.ndarray:
+        u = (t_table - self._offset) * self._inv_h
+        i = np.floor(u)
+        w = (u - i)[:, None]
+        i = i.astype(np.int64) % self._n
+        j = i + 1
+        j[j == self._n] = 0
+        f = self._samples
+        return f[i] + w * (f[j] - f[i])
+
+    def force(self, phase) -> np.ndarray:
+        """(N, 3) forces (N, N, N m, model frame) at exciter phases (rad)."""
+        ph = np.atleast_1d(np.asarray(phase, dtype=float))
+        t_table = ph * self._inv_omega
+        if self._vectorised:
+            out = self._interp(t_table)
+        else:
+            force_at = self.table.force_at
+            out = np.array([force_at(x) for x in t_table.tolist()],
+                           dtype=float).reshape(-1, 3)
+        if self.factor != 1.0:
+            out *= self.factor
+        return out
+
+    def force_at_phase(self, phase: float) -> tuple:
+        """(F_x, F_y, M) at one exciter phase, plain floats."""
+        f0, f1, f2 = self.table.force_at(phase * self._inv_omega)
+        k = self.factor
+        return (f0 * k, f1 * k, f2 * k)
+
+    def mean_force(self) -> np.ndarray:
+        return self.factor * np.asarray(self.table.mean_force(), dtype=float)
 
 
 def _read_metadata(path: Path) -> dict:

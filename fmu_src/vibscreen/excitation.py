@@ -8,7 +8,16 @@
   per communication step (held, or linear if it gives a derivative); it keeps the phase
   as state.
 
-All ``force`` methods take an array of times (s) and return the force (N).
+Every exciter has the same interface, so that a simulation steps them alike:
+
+- ``state()`` / ``set_state(state)``: what evolves, as a tuple of floats (empty when
+  nothing does);
+- ``begin_step(t0, speed_rad_s, rate)`` before a communication step with the speed input
+  held over it (exciters that run on their own speed ignore it) and ``end_step(t1)``
+  after it;
+- ``phase(t)``, ``force(t)`` on arrays of times (s), giving rad and N; ``phase_at(t)``,
+  ``force_at(t)`` the same for one time, in plain floats (a single step's few substeps,
+  where numpy's per-call cost would dominate).
 """
 from __future__ import annotations
 
@@ -24,7 +33,37 @@ def _check_finite(name, value, allowed="a finite number"):
         raise ValueError(f"{name} = {value!r} is invalid: expected {allowed}")
 
 
-class ConstantSpeedExciter:
+def _check_unbalance(unbalance_kg_m):
+    if not (math.isfinite(unbalance_kg_m) and unbalance_kg_m > 0):
+        raise ValueError(f"unbalance_kg_m = {unbalance_kg_m!r} is invalid: expected an "
+                         "unbalance m_u e > 0 kg m")
+
+
+class _OwnSpeed:
+    """An exciter whose speed does not come from an input: nothing to hold or step."""
+
+    def state(self):
+        return ()
+
+    def set_state(self, state):
+        if tuple(state) != ():
+            raise ValueError(f"exciter state {state!r} is invalid: expected () for "
+                             f"{type(self).__name__}")
+
+    def begin_step(self, t0: float, speed_rad_s: float, rate: float = 0.0):
+        """The speed input is not this exciter's: it runs at its own speed."""
+
+    def end_step(self, t1: float):
+        pass
+
+    def phase_at(self, t: float) -> float:
+        return float(self.phase(t))
+
+    def force_at(self, t: float) -> float:
+        return float(self.force(t))
+
+
+class ConstantSpeedExciter(_OwnSpeed):
     """F(t) = F sin(Omega t + phase); F in N, Omega in rad/s, phase in rad."""
 
     def __init__(self, F: float, omega: float, phase: float = 0.0):
@@ -45,6 +84,12 @@ class ConstantSpeedExciter:
 
     def force(self, t):
         return self.F * np.sin(self.phase(t))
+
+    def phase_at(self, t: float) -> float:
+        return self.omega * t + self.phase0
+
+    def force_at(self, t: float) -> float:
+        return self.F * math.sin(self.omega * t + self.phase0)
 
 
 class SpeedProfile:
@@ -86,13 +131,11 @@ class SpeedProfile:
         return ph.reshape(t.shape)
 
 
-class UnbalancedMassExciter:
+class UnbalancedMassExciter(_OwnSpeed):
     """F(t) = m_u e Omega(t)^2 sin(phi0 + int Omega dt), driven by a ``SpeedProfile``."""
 
     def __init__(self, unbalance_kg_m: float, profile: SpeedProfile, phase: float = 0.0):
-        _check_finite("m_e", unbalance_kg_m)
-        if unbalance_kg_m <= 0:
-            raise ValueError(f"m_e = {unbalance_kg_m!r} is invalid: expected an unbalance > 0 kg m")
+        _check_unbalance(unbalance_kg_m)
         self.unbalance_kg_m = float(unbalance_kg_m)
         self.profile = profile
         self.phase0 = float(phase)
@@ -118,9 +161,7 @@ class HeldSpeedExciter:
 
     def __init__(self, unbalance_kg_m: float, t0: float = 0.0, phase: float = 0.0,
                  speed: float = 0.0):
-        _check_finite("m_e", unbalance_kg_m)
-        if unbalance_kg_m <= 0:
-            raise ValueError(f"m_e = {unbalance_kg_m!r} is invalid: expected an unbalance > 0 kg m")
+        _check_unbalance(unbalance_kg_m)
         self.unbalance_kg_m = float(unbalance_kg_m)
         self.t0 = float(t0)
         self.phase0 = float(phase)
@@ -131,14 +172,15 @@ class HeldSpeedExciter:
         return (self.t0, self.phase0, self.speed0, self.rate)
 
     def set_state(self, state):
-        self.t0, self.phase0, self.speed0, self.rate = state
+        self.t0, self.phase0, self.speed0, self.rate = (float(v) for v in state)
 
-    def begin_step(self, t0: float, speed: float, rate: float = 0.0):
-        _check_finite("exciter_speed", speed)
-        _check_finite("exciter_speed derivative", rate)
-        if speed < 0:
-            raise ValueError(f"exciter_speed = {speed!r} is invalid: expected a speed >= 0 rad/s")
-        self.t0, self.speed0, self.rate = float(t0), float(speed), float(rate)
+    def begin_step(self, t0: float, speed_rad_s: float, rate: float = 0.0):
+        if not speed_rad_s >= 0.0 or speed_rad_s == math.inf:
+            raise ValueError(f"exciter_speed = {speed_rad_s!r} is invalid: expected a finite "
+                             "speed >= 0 rad/s")
+        if rate:
+            _check_finite("exciter_speed derivative", rate)
+        self.t0, self.speed0, self.rate = float(t0), float(speed_rad_s), float(rate)
 
     def speed(self, t):
         return self.speed0 + self.rate * (np.asarray(t, dtype=float) - self.t0)
@@ -151,8 +193,18 @@ class HeldSpeedExciter:
         w = self.speed(t)
         return self.unbalance_kg_m * w * w * np.sin(self.phase(t))
 
+    def phase_at(self, t: float) -> float:
+        dt = t - self.t0
+        return self.phase0 + self.speed0 * dt + 0.5 * self.rate * dt * dt
+
+    def force_at(self, t: float) -> float:
+        dt = t - self.t0
+        w = self.speed0 + self.rate * dt
+        return self.unbalance_kg_m * w * w * math.sin(
+            self.phase0 + self.speed0 * dt + 0.5 * self.rate * dt * dt)
+
     def end_step(self, t1: float):
-        self.phase0 = float(self.phase(t1))
-        self.speed0 = float(self.speed(t1))
+        self.phase0 = self.phase_at(t1)
+        self.speed0 = self.speed0 + self.rate * (t1 - self.t0)
         self.t0 = float(t1)
         self.rate = 0.0

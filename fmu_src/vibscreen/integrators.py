@@ -206,6 +206,11 @@ class Integrator:
         self.max_rotation_rad = float(max_rotation_rad)
         self._linear_cache: dict[float, tuple] = {}
         self._offsets: dict[float, tuple] = {}
+        self._grids: dict[float, tuple] = {}
+        self._scalar_cache: dict[float, tuple] = {}
+        self._K = tuple(tuple(r) for r in model.K.tolist())
+        self._C = tuple(tuple(r) for r in model.C.tolist())
+        self._force_direction = tuple(model.force_direction.tolist())
         self.newton_iterations = 0   # total iterations, for benchmarks
 
     # ------------------------------------------------------------------ set-up
@@ -215,15 +220,66 @@ class Integrator:
         v0 = np.array(v0, dtype=float).reshape(3)
         t = np.array([float(t0)])
         F_t = float(load.exciter(t)[0])
-        extra = load.extra(t)[0]
+        extra = load.extra(t)[0].tolist()
+        a0 = self.equilibrium_acceleration(q0.tolist(), v0.tolist(), F_t, extra)
+        return State(float(t0), q0, v0, np.array(a0))
+
+    def equilibrium_acceleration(self, q, v, F_t: float, extra) -> tuple:
+        """a with M a = F_t e + extra - f_int(q, v): plain floats in and out (N, N m, SI).
+
+        Newmark's a_n is this acceleration; after a jump of the held inputs a step starts
+        from it again (ScreenSimulation.step)."""
+        model = self.model
         if self.nonlinear:
-            f_int, _, _ = self.model.internal_force(q0, v0)
-            f_ext = np.array(self.model.exciter_load(q0[2], F_t)) + extra
-            rhs = f_ext - np.array(f_int)
+            f0, f1, f2 = model.internal_force_only(q, v)
+            e0, e1, e2 = model.exciter_load(q[2], F_t)
         else:
-            rhs = F_t * self.model.force_direction + extra - self.model.C @ v0 - self.model.K @ q0
-        a0 = rhs / np.array(self.model.mass_diagonal)
-        return State(float(t0), q0, v0, a0)
+            (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = self._K
+            (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = self._C
+            q0, q1, q2 = q
+            v0, v1, v2 = v
+            f0 = k00 * q0 + k01 * q1 + k02 * q2 + c00 * v0 + c01 * v1 + c02 * v2
+            f1 = k10 * q0 + k11 * q1 + k12 * q2 + c10 * v0 + c11 * v1 + c12 * v2
+            f2 = k20 * q0 + k21 * q1 + k22 * q2 + c20 * v0 + c21 * v1 + c22 * v2
+            d0, d1, d2 = self._force_direction
+            e0, e1, e2 = F_t * d0, F_t * d1, F_t * d2
+        m0, m1, m2 = model.mass_diagonal
+        return ((e0 + extra[0] - f0) / m0, (e1 + extra[1] - f1) / m1, (e2 + extra[2] - f2) / m2)
+
+    def substep_grid(self, H: float):
+        """(m, h, load offsets, end offsets) of a step of H: m = ceil(H / h_max) substeps of
+        h; loads act at t0 + (k + 1 - alpha_f) h, substep k ends at t0 + (k + 1) h (lists
+        of floats, cached per step size)."""
+        cached = self._grids.get(H)
+        if cached is None:
+            m = substep_count(H, self.h_max)
+            h = H / m
+            k = np.arange(1, m + 1, dtype=float)
+            cached = (m, h, ((k - self.scheme.alpha_f) * h).tolist(), (k * h).tolist())
+            if len(self._grids) > 16:
+                self._grids.clear()
+            self._grids[H] = cached
+        return cached
+
+    def run_substeps(self, z, h: float, F_t, extra, t_load, record: bool = True) -> list:
+        """Substeps of h from z (q, v, a: 9 floats) under exciter forces F_t (N) and other
+        forces extra ((F_x, F_y, M) per substep), in plain floats: the rows (9-tuples) of
+        every substep end, or of the last one only. Cheaper than ``advance`` for the few
+        substeps of one communication step; the same recurrence to round-off."""
+        if self.nonlinear:
+            return self._newton_substeps(z, h, F_t, extra, t_load, record)
+        return self._linear_substeps(z, h, F_t, extra, record)
+
+    def check_state(self, t: float, z) -> None:
+        """Raise DivergenceError if z (q, v, a) is not finite or the screen is off its
+        supports: the criterion of every stepping path."""
+        x, y, th = z[0], z[1], z[2]
+        if not math.isfinite(sum(z)):     # one sum catches NaN and inf
+            raise DivergenceError(t, "non-finite state")
+        if max(abs(x), abs(y)) > self.max_displacement_m or abs(th) > self.max_rotation_rad:
+            raise DivergenceError(
+                t, f"x = {x:.4g} m, y = {y:.4g} m, theta = {th:.4g} rad: beyond "
+                f"{self.max_displacement_m:g} m or {self.max_rotation_rad:g} rad, the screen has left its supports")
 
     def step_times(self, t0: float, H: float) -> tuple[float, np.ndarray]:
         """Substep size h and the times t0 + (k + 1 - alpha_f) h at which loads act."""
@@ -257,13 +313,7 @@ class Integrator:
             forces = F_t[:, None] * self.model.force_direction + extra
             Z = self._run_linear(state.as_vector(), h, forces, record)
         z_end = Z[-1]
-        x, y, th = z_end[:3].tolist()
-        if not math.isfinite(z_end.sum()):
-            raise DivergenceError(state.t + H, "non-finite state")
-        if max(abs(x), abs(y)) > self.max_displacement_m or abs(th) > self.max_rotation_rad:
-            raise DivergenceError(
-                state.t + H, f"x = {x:.4g} m, y = {y:.4g} m, theta = {th:.4g} rad: beyond "
-                f"{self.max_displacement_m:g} m or {self.max_rotation_rad:g} rad, the screen has left its supports")
+        self.check_state(state.t + H, z_end.tolist())
         z_end = z_end.copy()
         new_state = State(state.t + H, z_end[0:3], z_end[3:6], z_end[6:9])
         if record:
@@ -332,6 +382,51 @@ class Integrator:
         Z = Y + np.einsum("mij,bj->bmi", P, starts)
         return Z.reshape(nb * m, 9)[:n]
 
+    def _scalar_linear(self, h: float):
+        """The linear substep in plain floats: a1 = Aa z0 + S^-1 f with Aa, S^-1 the
+        acceleration rows of recurrence_matrices, then Newmark's q1, v1 from a0 and a1
+        (the same recurrence as A z0 + B f, by its rows)."""
+        ops = self._scalar_cache.get(h)
+        if ops is None:
+            A, B = self._linear_operators(h)[:2]
+            s = self.scheme
+            ops = (tuple(A[6:9].ravel().tolist()), tuple(B[6:9].ravel().tolist()),
+                   tuple((B[6:9] @ self.model.force_direction).tolist()),
+                   (h, h * h * (0.5 - s.beta), h * h * s.beta, h * (1.0 - s.gamma), h * s.gamma))
+            if len(self._scalar_cache) > 16:
+                self._scalar_cache.clear()
+            self._scalar_cache[h] = ops
+        return ops
+
+    def _linear_substeps(self, z, h: float, F_t, extra, record: bool) -> list:
+        (r00, r01, r02, r03, r04, r05, r06, r07, r08,
+         r10, r11, r12, r13, r14, r15, r16, r17, r18,
+         r20, r21, r22, r23, r24, r25, r26, r27, r28) = (ops := self._scalar_linear(h))[0]
+        s00, s01, s02, s10, s11, s12, s20, s21, s22 = ops[1]
+        d0, d1, d2 = ops[2]
+        h, hh_b, hhb, h_g, hg = ops[3]
+        q0, q1, q2, v0, v1, v2, a0, a1, a2 = z
+        rows = []
+        for F, (e0, e1, e2) in zip(F_t, extra):
+            n0 = (r00 * q0 + r01 * q1 + r02 * q2 + r03 * v0 + r04 * v1 + r05 * v2 + r06 * a0
+                  + r07 * a1 + r08 * a2 + s00 * e0 + s01 * e1 + s02 * e2 + d0 * F)
+            n1 = (r10 * q0 + r11 * q1 + r12 * q2 + r13 * v0 + r14 * v1 + r15 * v2 + r16 * a0
+                  + r17 * a1 + r18 * a2 + s10 * e0 + s11 * e1 + s12 * e2 + d1 * F)
+            n2 = (r20 * q0 + r21 * q1 + r22 * q2 + r23 * v0 + r24 * v1 + r25 * v2 + r26 * a0
+                  + r27 * a1 + r28 * a2 + s20 * e0 + s21 * e1 + s22 * e2 + d2 * F)
+            q0 = q0 + h * v0 + hh_b * a0 + hhb * n0
+            q1 = q1 + h * v1 + hh_b * a1 + hhb * n1
+            q2 = q2 + h * v2 + hh_b * a2 + hhb * n2
+            v0 = v0 + h_g * a0 + hg * n0
+            v1 = v1 + h_g * a1 + hg * n1
+            v2 = v2 + h_g * a2 + hg * n2
+            a0, a1, a2 = n0, n1, n2
+            if record:
+                rows.append((q0, q1, q2, v0, v1, v2, a0, a1, a2))
+        if not record:
+            rows.append((q0, q1, q2, v0, v1, v2, a0, a1, a2))
+        return rows
+
     GROUP = 64
 
     def _chain(self, h: float, z: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -361,6 +456,11 @@ class Integrator:
     # ------------------------------------------------------------------ nonlinear
     def _run_nonlinear(self, state: State, h: float, F_t: np.ndarray, extra: np.ndarray,
                        t_load: np.ndarray, record: bool):
+        z = state.q.tolist() + state.v.tolist() + state.a.tolist()
+        return np.array(self._newton_substeps(z, h, F_t.tolist(), extra.tolist(),
+                                              t_load, record))
+
+    def _newton_substeps(self, z, h: float, Ftl, exl, t_load, record: bool) -> list:
         s = self.scheme
         am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
         model = self.model
@@ -373,14 +473,13 @@ class Integrator:
         cm, cf = 1.0 - am, 1.0 - af
         hh_b = h * h * (0.5 - b)
         h_g = h * (1.0 - g)
-        q = [float(x) for x in state.q]
-        v = [float(x) for x in state.v]
-        a = [float(x) for x in state.a]
+        q = tuple(z[0:3])
+        v = tuple(z[3:6])
+        a = tuple(z[6:9])
+        t_start = t_load[0] - (1.0 - af) * h
         f0 = model.internal_force_only(q, v)
-        n = F_t.shape[0]
+        n = len(Ftl)
         rows = []          # plain tuples: cheaper than writing numpy rows step by step
-        Ftl = F_t.tolist()
-        exl = extra.tolist()
         iterations = 0
         force_only = model.internal_force_only
         for k in range(n):
@@ -433,7 +532,7 @@ class Integrator:
                 a12 += d2
                 tangent = False
             else:
-                raise NewtonConvergenceError(state.t + (k + 1) * h, res, max_iter, tol)
+                raise NewtonConvergenceError(t_start + (k + 1) * h, res, max_iter, tol)
             iterations += it
             a1 = (a10, a11, a12)
             q, v, a, f0 = q1, v1, a1, f1
@@ -442,7 +541,7 @@ class Integrator:
         self.newton_iterations += iterations
         if not record:
             rows.append(tuple(q) + tuple(v) + tuple(a))
-        return np.array(rows)
+        return rows
 
 
 def recurrence_matrices(scheme: Scheme, M, C, K, h: float):

@@ -105,6 +105,9 @@ class ScreenModel:
         # Generalised force of a unit exciter force in the linear model.
         self.force_direction = np.array([math.cos(self._force_angle), math.sin(self._force_angle),
                                          self._exciter_moment_arm])
+        # (r_x, r_y, K_x, K_y, C_x, C_y) of A and B, for the plain-float readouts
+        self._support_values = tuple((sp.r_x, sp.r_y, sp.K_x, sp.K_y, sp.C_x, sp.C_y)
+                                     for sp in self.supports)
         mo = _SupportMoments(self.supports)
         # one tuple unpacked into locals: cheaper than 40 attribute look-ups per call
         self._moments = tuple(getattr(mo, k) for k in _MOMENT_NAMES)
@@ -229,6 +232,37 @@ class ScreenModel:
             w[..., 1] += vth * sx
             out[sp.name] = (u, w)
         return out
+
+    def support_points_at(self, q, nonlinear: bool) -> tuple:
+        """(A.x, A.y, B.x, B.y) of one state q, plain floats: ``support_motion``'s
+        displacements, as the stroke window samples them at every substep."""
+        x, y, th = q[0], q[1], q[2]
+        (ra_x, ra_y, *_), (rb_x, rb_y, *_) = self._support_values
+        if nonlinear:
+            c, s = math.cos(th), math.sin(th)
+            return (x + ((c * ra_x - s * ra_y) - ra_x), y + ((s * ra_x + c * ra_y) - ra_y),
+                    x + ((c * rb_x - s * rb_y) - rb_x), y + ((s * rb_x + c * rb_y) - rb_y))
+        return (x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th)
+
+    def support_readout_at(self, q, v, nonlinear: bool) -> tuple:
+        """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state, plain floats: the
+        support motion and ``support_forces_on_foundation`` (m, N) as outputs read them."""
+        x, y, th = q[0], q[1], q[2]
+        vx, vy, w = v[0], v[1], v[2]
+        if nonlinear:
+            c, s = math.cos(th), math.sin(th)
+        out_u, out_f = [], []
+        for r_x, r_y, K_x, K_y, C_x, C_y in self._support_values:
+            if nonlinear:
+                sx, sy = c * r_x - s * r_y, s * r_x + c * r_y
+                ux, uy = x + (sx - r_x), y + (sy - r_y)
+            else:
+                sx, sy = r_x, r_y
+                ux, uy = x - r_y * th, y + r_x * th
+            wx, wy = vx - w * sy, vy + w * sx
+            out_u += (ux, uy)
+            out_f += (ux * K_x + wx * C_x, uy * K_y + wy * C_y)
+        return tuple(out_u + out_f)
 
     def support_forces_on_foundation(self, q, v, nonlinear: bool, motion=None):
         """Dynamic force each support passes to the foundation (preload excluded), N.

@@ -12,20 +12,22 @@ import math
 
 import numpy as np
 
-__all__ = ["peak_to_peak", "stroke", "strokes", "theta_amplitude", "last_whole_periods",
+__all__ = ["peak_to_peak", "stroke", "strokes", "principal_angle", "refined_extreme",
+           "edge_extreme", "edge_extremes", "theta_amplitude", "last_whole_periods",
            "amplitude_spectrum", "harmonic_amplitude"]
 
 
-def _refined_extreme(y: np.ndarray, k: int, sign: float, before: float | None = None) -> float:
-    """The maximum (sign +1) or minimum (-1) found at sample k, refined by a parabola.
+def refined_extreme(y, k: int, sign: float, before: float | None = None) -> float:
+    """The maximum (sign +1) or minimum (-1) found at sample k of y, refined by a parabola.
 
     Centred on k where both neighbours exist (``before``: the sample preceding y[0], from
     outside the window, when the caller has it). At an edge without its outer neighbour
     the parabola through the three nearest samples on the inner side is searched up to one
     sample beyond the edge: a one-period window cuts the orbit somewhere, and an extreme
-    just past the cut would otherwise cost O(h^2) instead of O(h^3).
+    just past the cut would otherwise cost O(h^2) instead of O(h^3). ``y`` is any indexable
+    sequence (the stroke window passes a column view, reading only the samples it needs).
     """
-    n = y.size
+    n = len(y)
     # The outside sample helps only where the edge sample is an extreme of the three (in a
     # transient the orbit still grows or shrinks past the window's edge).
     if 0 < k < n - 1 or (k == 0 and before is not None and n > 1
@@ -34,18 +36,30 @@ def _refined_extreme(y: np.ndarray, k: int, sign: float, before: float | None = 
         y0, yp = y[k], y[k + 1]
         curv = ym - 2.0 * y0 + yp
         if curv != 0.0:
-            return y0 - 0.125 * (yp - ym) ** 2 / curv
+            return float(y0 - 0.125 * (yp - ym) ** 2 / curv)
         return float(y0)
     if n < 3:
         return float(y[k])
     step = 1 if k == 0 else -1
-    return float(_edge_extreme(y[k], y[k + step], y[k + 2 * step], sign))
+    return edge_extreme(float(y[k]), float(y[k + step]), float(y[k + 2 * step]), sign)
 
 
-def _edge_extreme(y0, y1, y2, sign):
+def edge_extreme(y0: float, y1: float, y2: float, sign: float) -> float:
     """Extreme (sign +1: max, -1: min) over -1 <= s <= 1 of the parabola through samples at
     s = 0, -1, -2 (the true extreme lies within a sample of the edge sample, on either
-    side). Continuous in the samples (no accept/reject switch), elementwise."""
+    side). Continuous in the samples (no accept/reject switch). Plain floats; the same
+    rule on arrays is ``edge_extremes``."""
+    z0, z1, z2 = sign * y0, sign * y1, sign * y2
+    c = z0 - 2.0 * z1 + z2
+    b = 0.5 * (3.0 * z0 - 4.0 * z1 + z2)
+    best = max(z0, z0 + b + 0.5 * c)
+    if c < 0.0 and abs(b) < -c:
+        best = max(best, z0 - 0.5 * b * b / c)
+    return sign * best
+
+
+def edge_extremes(y0, y1, y2, sign):
+    """``edge_extreme`` elementwise on arrays (the vectorised stroke window)."""
     z0, z1, z2 = sign * y0, sign * y1, sign * y2
     c = z0 - 2.0 * z1 + z2
     b = 0.5 * (3.0 * z0 - 4.0 * z1 + z2)
@@ -60,7 +74,7 @@ def peak_to_peak(y) -> float:
     y = np.asarray(y, dtype=float)
     if y.size < 3:
         raise ValueError(f"peak_to_peak needs at least 3 samples, got {y.size}")
-    return _refined_extreme(y, int(np.argmax(y)), 1.0) - _refined_extreme(y, int(np.argmin(y)), -1.0)
+    return refined_extreme(y, int(np.argmax(y)), 1.0) - refined_extreme(y, int(np.argmin(y)), -1.0)
 
 
 def stroke(xy) -> tuple[float, float]:
@@ -90,9 +104,8 @@ def strokes(points, before=None) -> list[tuple[float, float]]:
     axes = np.zeros((cols, cols // 2))
     angles = []
     for i in range(cols // 2):
-        sxx, sxy, syy = scatter[2 * i][2 * i], scatter[2 * i][2 * i + 1], scatter[2 * i + 1][2 * i + 1]
-        # principal axis of the 2x2 scatter matrix in closed form
-        angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+        angle = principal_angle(scatter[2 * i][2 * i], scatter[2 * i][2 * i + 1],
+                                scatter[2 * i + 1][2 * i + 1])
         axes[2 * i, i], axes[2 * i + 1, i] = math.cos(angle), math.sin(angle)
         angles.append(angle % math.pi)
     proj = d @ axes
@@ -100,9 +113,14 @@ def strokes(points, before=None) -> list[tuple[float, float]]:
     if before is not None:
         lead = ((np.asarray(before, dtype=float) - pts.sum(axis=0) * (1.0 / n)) @ axes).tolist()
     k_max, k_min = proj.argmax(axis=0).tolist(), proj.argmin(axis=0).tolist()
-    return [(_refined_extreme(proj[:, i], k_max[i], 1.0, lead[i])
-             - _refined_extreme(proj[:, i], k_min[i], -1.0, lead[i]), angles[i])
+    return [(refined_extreme(proj[:, i], k_max[i], 1.0, lead[i])
+             - refined_extreme(proj[:, i], k_min[i], -1.0, lead[i]), angles[i])
             for i in range(cols // 2)]
+
+
+def principal_angle(sxx: float, sxy: float, syy: float) -> float:
+    """Direction (rad, from x) of the major axis of a 2x2 scatter matrix, in closed form."""
+    return 0.5 * math.atan2(2.0 * sxy, sxx - syy)
 
 
 def theta_amplitude(theta) -> float:

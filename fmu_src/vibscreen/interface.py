@@ -1,0 +1,255 @@
+"""The screen FMU's variables as data, and their translation into library objects.
+
+One source for the FMU's names: ``INTERFACE`` (value-reference order; the format of
+``fmi_variables``) is what the slave registers and build_fmu.py writes into
+modelDescription.xml, with units, ranges and descriptions; ``config_from_parameters``
+checks parameter values against the same table and turns them into a SimulationConfig
+(the screen's fields take unit, range and description from ``vibscreen.parameters``);
+``build_stepper`` gives the Stepper a slave calls. Plain Python: no pythonfmu here.
+"""
+from __future__ import annotations
+
+import math
+
+from . import dem_table
+from .fmi_variables import check_parameters, problem, variable
+from .integrators import Scheme
+from .loading import TABLE4_ORE, OreProperties
+from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
+from .planner import Stepper
+from .products import PRODUCT_NAMES, ProductSplit, ScreenHoldup
+from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenSimulation, SimulationConfig
+
+__all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid",
+           "config_from_parameters", "build_stepper", "parameter_defaults"]
+
+_REF = reference_empty_screen()
+_LIB_UNIT = {"kg m2": "kg.m2", "N s/m": "N.s/m", "N m": "N.m"}   # FMI names units with dots
+
+# FMU parameter name -> field of the EMPTY screen's ScreenParameters
+_SCREEN_FIELD = {"F": "F", "f": "f", "alpha": "alpha", "beta": "beta",
+                 "M_em": "M", "I_em": "I", "h_em": "h", "a_em": "a", "b_em": "b", "p_em": "p",
+                 "K_ax": "K_ax", "K_bx": "K_bx", "K_ay": "K_ay", "K_by": "K_by",
+                 "C_ax": "C_ax", "C_bx": "C_bx", "C_ay": "C_ay", "C_by": "C_by"}
+_ORE_MODES = {0: "empty", 1: "ore with the screen", 2: "DEM table", 3: "inputs only"}
+_EXCITERS = {0: "constant speed f", 1: "unbalanced mass, speed input"}
+
+
+def _from_library(name, cls, field, start, prefix="", suffix=" (parameter card, Table 3)",
+                  display=None):
+    """A parameter whose unit, range and description are the library field's."""
+    meta = field_info(cls, field)
+    low, high = meta["low"], meta["high"]
+    return variable(name, "Real", "parameter", start,
+                    f"{prefix}{meta['description']}{suffix}",
+                    _LIB_UNIT.get(meta["unit"], meta["unit"]), display,
+                    None if low == -math.inf else low, None if high == math.inf else high,
+                    meta["low_open"], meta["high_open"])
+
+
+def _screen(name, prefix="", display=None):
+    return _from_library(name, ScreenParameters, _SCREEN_FIELD[name],
+                         getattr(_REF, _SCREEN_FIELD[name]), prefix, display=display)
+
+
+def _p(name, type_, start, description, unit=None, **kw):
+    return variable(name, type_, "parameter", start, description, unit, **kw)
+
+
+_DEPENDS = "(0 in other ore modes)"
+
+INTERFACE = (
+    [_screen("F"), _screen("f"), _screen("alpha", display="deg"), _screen("beta", display="deg")]
+    + [_screen(n, "empty screen: ") for n in ("M_em", "I_em", "h_em", "a_em", "b_em", "p_em")]
+    + [_from_library(n, DeckGeometry, n, {"c": 1.065, "d": 1.220}[n],
+                     suffix=" (parameter card, Table 3; geometry only, the dynamics do not "
+                            "depend on it)") for n in ("c", "d")]
+    + [_screen(n, display=("kN/mm" if n.startswith("K") else None))
+       for n in ("K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by")]
+    + [_p("M_ore", "Real", TABLE4_ORE.M_ore, "Case 1: mass of the ore on the decks, full machine "
+          "(Table 4)", "kg", min=0.0, min_open=True),
+       _p("I_ore", "Real", TABLE4_ORE.I_ore, "Case 1: moment of inertia of the ore about its own "
+          "cm, full machine (Table 4)", "kg.m2", min=0.0),
+       _p("a_ore", "Real", TABLE4_ORE.a_ore, "Case 1: distance along AB from support A to the "
+          "foot of the ore's cm (Table 4)", "m"),
+       _p("h_ore", "Real", TABLE4_ORE.h_ore, "Case 1: height of the ore's cm above the line AB "
+          "(Table 4)", "m"),
+       _p("nonlinear", "Boolean", False, "true: exact rotation of the support points and of the "
+          "exciter force (nonlinear model); false: the consistent linearisation"),
+       _p("ore_mode", "Integer", 2, "ore: 0 empty screen, 1 ore moving with the screen (Case 1, "
+          "added to the body), 2 force replayed from the DEM table dem_table (Case 2, "
+          "empty-screen body), 3 ore force from the inputs F_x_ext, F_y_ext, M_ext only",
+          min=0, max=3, choices=_ORE_MODES),
+       _p("dem_table", "String", "production", "ore_mode 2: name of a DEM force table shipped in "
+          "the FMU's resources (dem_tables/<name>) or a path to one"),
+       _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
+          "machine's (the slice is 1/12 of the width)", "1", min=0.0, min_open=True),
+       _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "
+          "mass m_e driven by the input exciter_speed, force m_e exciter_speed^2 sin(phase)",
+          min=0, max=1, choices=_EXCITERS),
+       _p("m_e", "Real", 0.0, "exciter 1: unbalance m_u e; 0 means derive it as F / (2 pi f)^2 "
+          "(135.0 kg m for the reference screen)", "kg.m", min=0.0),
+       _p("h_max", "Real", 5e-4, "largest internal Newmark step; each doStep takes "
+          "ceil(step / h_max) equal substeps", "s", display="ms", min=0.0, max=0.1,
+          min_open=True),
+       _p("newmark_gamma", "Real", 0.5, "Newmark gamma (1/2: no numerical damping; above 1/2 "
+          "the scheme damps and is first order)", "1", min=0.5, max=1.0),
+       _p("newmark_beta", "Real", 0.25, "Newmark beta (1/4 average acceleration, 1/6 linear "
+          "acceleration, 0 central difference)", "1", min=0.0, max=0.5),
+       _p("start_steady", "Boolean", True, "true: start from the periodic steady state of the "
+          "linear model at constant speed (exciter 0; with a DEM table plus its static "
+          "offset); with exciter 1 the screen starts at rest, at the static offset of the DEM "
+          "table's mean force in ore_mode 2. false: start at rest at static equilibrium")]
+    + [variable(n, "Real", "input", 0.0, d, u, dsp, min=lo) for n, u, dsp, lo, d in (
+        ("F_x_ext", "N", "kN", None, "external horizontal force at the cm (held over a step); "
+                                     "reported in F_load_x"),
+        ("F_y_ext", "N", "kN", None, "external vertical force at the cm (held over a step); "
+                                     "reported in F_load_y"),
+        ("M_ext", "N.m", "kN.m", None, "external moment about the cm, counter-clockwise (held "
+                                       "over a step); reported in M_load_z"),
+        ("exciter_speed", "rad/s", "Hz", 0.0, "exciter 1: exciter shaft speed (held over a "
+                                              "step); ignored with exciter 0"),
+        ("feed_rate", "kg/s", "t/h", 0.0, "ore_mode 2: feed reaching the screen, full machine "
+                                          "(held over a step); split into the product rates "
+                                          "by the DEM run's partition through a holdup with "
+                                          "its residence time; it does not change the ore "
+                                          "force, which stays the table's"))]
+    + [variable(n, "Real", "output", None, d, u, dsp, min=lo, max=hi) for n, u, dsp, lo, hi, d in (
+        ("x", "m", "mm", None, None, "horizontal displacement of the cm from static "
+                                     "equilibrium (positive from A toward B)"),
+        ("y", "m", "mm", None, None, "vertical displacement of the cm from static equilibrium"),
+        ("theta", "rad", "deg", None, None, "rotation of the screen, counter-clockwise"),
+        ("v_x", "m/s", "mm/s", None, None, "horizontal velocity of the cm"),
+        ("v_y", "m/s", "mm/s", None, None, "vertical velocity of the cm"),
+        ("v_theta", "rad/s", "deg/s", None, None, "angular velocity of the screen"),
+        ("a_x", "m/s2", None, None, None, "horizontal acceleration of the cm"),
+        ("a_y", "m/s2", None, None, None, "vertical acceleration of the cm"),
+        ("a_theta", "rad/s2", None, None, None, "angular acceleration of the screen"),
+        ("A.x", "m", "mm", None, None, "horizontal displacement of support point A "
+                                       "(discharge end)"),
+        ("A.y", "m", "mm", None, None, "vertical displacement of support point A"),
+        ("B.x", "m", "mm", None, None, "horizontal displacement of support point B (feed end)"),
+        ("B.y", "m", "mm", None, None, "vertical displacement of support point B"),
+        ("A.F_x", "N", "kN", None, None, "dynamic horizontal force of support A on the "
+                                         "foundation (preload excluded)"),
+        ("A.F_y", "N", "kN", None, None, "dynamic vertical force of support A on the "
+                                         "foundation (preload excluded)"),
+        ("B.F_x", "N", "kN", None, None, "dynamic horizontal force of support B on the "
+                                         "foundation (preload excluded)"),
+        ("B.F_y", "N", "kN", None, None, "dynamic vertical force of support B on the "
+                                         "foundation (preload excluded)"),
+        ("F_load_x", "N", "kN", None, None, "horizontal force applied now at the cm besides the "
+                                            "exciter and the supports: the DEM table's ore "
+                                            "force (ore_mode 2) plus the input F_x_ext"),
+        ("F_load_y", "N", "kN", None, None, "vertical force applied now at the cm besides the "
+                                            "exciter and the supports: the DEM table's ore "
+                                            "force (ore_mode 2) plus the input F_y_ext"),
+        ("M_load_z", "N.m", "kN.m", None, None, "moment applied now about the cm besides the "
+                                                "exciter's: the DEM table's ore moment "
+                                                "(ore_mode 2) plus the input M_ext"),
+        ("stroke_A", "m", "mm", 0.0, None, "stroke at support A: peak-to-peak along the major "
+                                           "axis of its orbit over the last whole excitation "
+                                           "period; 0 until one period has passed"),
+        ("stroke_B", "m", "mm", 0.0, None, "stroke at support B, as stroke_A"),
+        ("stroke_angle_A", "rad", "deg", 0.0, math.pi, "direction of the stroke at A from "
+                                                       "horizontal, in [0, pi); 0 until one "
+                                                       "period has passed"))]
+    + [variable(f"{product}_rate", "Real", "output", None, f"ore_mode 2: {what} {_DEPENDS}",
+                "kg/s", "t/h", min=0.0)
+       for product, what in zip(PRODUCT_NAMES, (
+           "oversize: ore leaving over the upper deck's end",
+           "middlings: ore through the upper deck, leaving over the lower deck's end",
+           "undersize: ore through both decks",
+           "feed size classes the DEM run did not simulate (below its smallest size): their "
+           "split is unknown, so they are passed on as one stream"))]
+    + [variable("ore_holdup", "Real", "output", None, "ore_mode 2: ore on the decks of the "
+                "feed_rate holdup " + _DEPENDS, "kg", min=0.0)]
+)
+
+OUTPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "output")
+FLOW_OUTPUTS = tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup",)
+INPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "input")
+assert OUTPUTS == OUTPUT_NAMES + FLOW_OUTPUTS, "outputs: the library's order, then the flows"
+assert INPUTS == INPUT_NAMES + ("feed_rate",), "inputs: the dynamics' order, then the feed"
+_SPEC = {v["name"]: v for v in INTERFACE}
+
+
+class ParametersInvalid(ParameterError):
+    """One or more parameters are invalid; ``problems`` lists every message."""
+
+    def __init__(self, problems: list):
+        self.problems = problems
+        ValueError.__init__(self, "; ".join(problems))
+        self.name, self.value, self.allowed = None, None, None
+
+
+def parameter_defaults() -> dict:
+    """The FMU's parameters at their start values."""
+    return {v["name"]: v["start"] for v in INTERFACE if v["causality"] == "parameter"}
+
+
+def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
+    """A SimulationConfig from the FMU's parameter values (names as INTERFACE declares them;
+    ``start_time`` too, default 0). ``tables_dir``: where a dem_table name is looked up (the
+    FMU's resources; default the repository's dem_tables/).
+
+    Raises ParametersInvalid listing every value outside INTERFACE's ranges, or
+    ParameterError naming the FMU variable for what the library refuses (a + b <= 0, an
+    unknown or malformed table).
+    """
+    problems = check_parameters(INTERFACE, lambda name: values[name])
+    if problems:
+        raise ParametersInvalid(problems)
+    field_of = {v: k for k, v in _SCREEN_FIELD.items()}
+    try:
+        screen = ScreenParameters(**{lib: values[fmu] for fmu, lib in _SCREEN_FIELD.items()})
+    except ParameterError as e:
+        raise ParameterError(field_of.get(e.name, e.name), e.value, e.allowed) from None
+    ore = OreProperties(M_ore=values["M_ore"], I_ore=values["I_ore"], a_ore=values["a_ore"],
+                        h_ore=values["h_ore"])
+    ore_mode = OreMode(values["ore_mode"])
+    table = None
+    if ore_mode == OreMode.DEM_TABLE:
+        table = load_dem_table(values["dem_table"], float(values["dem_scale"]), tables_dir)
+    m_e = float(values["m_e"])
+    return SimulationConfig(
+        screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table,
+        nonlinear=bool(values["nonlinear"]), exciter=ExciterMode(values["exciter"]),
+        unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
+        scheme=Scheme.newmark(float(values["newmark_gamma"]), float(values["newmark_beta"])),
+        start_steady=bool(values["start_steady"]), t0=float(values.get("start_time", 0.0)))
+
+
+def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
+    """dem_table.load_replay, its failures as ParameterError naming the FMU's dem_table."""
+    try:
+        return dem_table.load_replay(name_or_path, scale, tables_dir)
+    except dem_table.TableNotFound as e:
+        raise ParameterError("dem_table", name_or_path, e.expected) from None
+    except dem_table.TableError as e:
+        raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
+
+
+def build_stepper(values: dict, feed_kg_s: float = 0.0, tables_dir=None):
+    """(Stepper, warnings) for the FMU's parameter values and the feed held at
+    initialisation: the simulation, and in ore_mode 2 the product holdup of the table's
+    partition (warnings: why the flows stay 0 when the table has none)."""
+    cfg = config_from_parameters(values, tables_dir)
+    sim = ScreenSimulation(cfg)
+    holdup, warnings = None, []
+    if cfg.dem_table is not None:
+        try:
+            split = ProductSplit.from_table(cfg.dem_table.table, float(values["dem_scale"]))
+        except ValueError as e:
+            # A table without partition data still gives Case 2's force; only the split
+            # of the feed is unknown.
+            warnings.append(f"no product flows: {e}; the *_rate outputs and ore_holdup stay 0")
+        else:
+            text = problem(_SPEC["feed_rate"], feed_kg_s)
+            if text is not None:
+                raise ParameterError("feed_rate", feed_kg_s, "a finite feed rate >= 0 kg/s")
+            # Starting in the periodic steady state means the decks carry the held feed's
+            # steady holdup too; starting at rest means empty decks.
+            start = feed_kg_s * split.residence_time_s if values["start_steady"] else 0.0
+            holdup = ScreenHoldup(split, start)
+    return Stepper(sim, holdup), warnings

@@ -1,0 +1,385 @@
+"""Planning: stepping ahead while the step size and the inputs hold, and the stepper an FMU calls.
+
+A run is a deterministic function of the state, the step size and the held inputs, so
+steps that repeat (same H, same inputs) can be computed many at once:
+
+- ``compute_plan(sim, H, n, inputs)`` is what n calls of ``sim.step(H, inputs)`` would
+  give, vectorised (the linear recurrence in blocks, the stroke window's twin over all
+  steps); nothing in ``sim`` changes. ``commit(sim, plan, k)`` makes the state that after
+  its first k steps.
+- ``Stepper`` is the policy an FMU's doStep calls: it checks the step (time, size,
+  inputs), hands out a plan's rows while the assumption holds, grows plans 2, 4, ...
+  ``MAX_PLAN_STEPS`` steps (at most ``MAX_PLAN_SUBSTEPS`` substeps: memory bounded
+  whatever H), and takes a step alone (``sim.step``) as soon as anything changes. Its
+  state is plain data (``snapshot``): the simulation's and the current plan by its recipe.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .integrators import DivergenceError, SimulationError, State, substep_count
+from .simulation import INPUT_NAMES, OUTPUT_NAMES, ScreenSimulation, check_inputs
+from .stroke_window import window_strokes
+
+__all__ = ["Plan", "compute_plan", "commit", "Stepper", "StepRejected"]
+
+_SNAPSHOT_VERSION = 1
+
+
+@dataclass
+class Plan:
+    """Communication steps computed ahead by ``compute_plan``.
+
+    ``t[j]``, ``Z[j]`` (q, v, a) and ``rows[j]`` (the outputs in OUTPUT_NAMES order, plain
+    floats) are the state after step j + 1. The stroke window after step j + 1 is
+    ``win_*[firsts[j]:ends[j] + 1]``. ``t_start`` and ``exciter_start`` are the origin.
+    """
+
+    H: float
+    n: int
+    inputs: tuple
+    t_start: float
+    exciter_start: tuple
+    t: np.ndarray
+    Z: np.ndarray
+    rows: list
+    win_phase: np.ndarray
+    win_points: np.ndarray
+    ends: np.ndarray
+    firsts: np.ndarray
+
+
+def compute_plan(sim: ScreenSimulation, H: float, n: int, inputs=None) -> Plan:
+    """The next n communication steps of H seconds with the inputs held, in one go.
+
+    The result is what n calls of ``sim.step(H, inputs)`` would give (to round-off: the
+    time grid is t + j H instead of a running sum, and the linear recurrence runs in
+    blocks), but the work is vectorised over all steps. Nothing in ``sim`` changes.
+    Raises like ``step`` if the first step fails; a failure later in the plan shortens
+    it (``plan.n``) to the steps before it.
+    """
+    if not (math.isfinite(H) and H > 0):
+        raise ValueError(f"step H = {H!r} is invalid: expected a finite step > 0 s")
+    if n < 1:
+        raise ValueError(f"plan length n = {n!r} is invalid: expected >= 1 steps")
+    held = sim.inputs if inputs is None else check_inputs(inputs)
+    changed = tuple(held) != tuple(sim.inputs)
+    with _SingleThreadedBlas(), sim.trial(held):
+        return _plan(sim, H, n, tuple(held), changed)
+
+
+def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -> Plan:
+    integ, model, ex = sim.integrator, sim.model, sim.exciter
+    t_start = sim.t
+    exciter_start = ex.state()
+    steps = np.arange(1, n + 1, dtype=float)
+    t_comm = t_start + steps * H                         # end of each step
+    t_comm[0] = t_start + H                              # as step() computes it
+    m = substep_count(H, integ.h_max)
+    h = H / m
+    sub = np.arange(1, m + 1, dtype=float)
+    t_begin = np.concatenate(([t_start], t_comm[:-1]))
+    t_load = (t_begin[:, None] + (sub - integ.scheme.alpha_f) * h).ravel()
+    t_sub = (t_begin[:, None] + sub * h).ravel()           # end of each substep
+    # The speed is held over the whole plan, so the phase is linear in t from the
+    # current phase: one begin_step for all n steps.
+    ex.begin_step(t_start, held[3], 0.0)
+    z0 = sim.start_of_step(changed)
+    F_t = sim.load.exciter(t_load)
+    extra = sim.load.extra(t_load)
+    if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
+        raise SimulationError(f"the load is not finite in the steps from t = {t_start:.9g} s")
+    if sim.nonlinear:
+        try:
+            Z = np.array(integ.run_substeps(list(z0), h, F_t.tolist(), extra.tolist(), t_load))
+        except SimulationError:
+            if n == 1:
+                raise
+            # Plan fewer steps (half, recursively, down to one): the caller reaches the
+            # failing step one step at a time and gets the error with the state before
+            # it intact.
+            return _plan(sim, H, max(1, n // 2), held, changed)
+    else:
+        forces = F_t[:, None] * model.force_direction + extra
+        Z = integ._run_linear(np.array(z0), h, forces, True)
+    Zc = Z[m - 1::m]                                     # state at each step end
+    # The integrator's own criterion (Integrator.check_state): non-finite, or the screen
+    # beyond max_displacement_m / max_rotation_rad, i.e. off its supports.
+    with np.errstate(invalid="ignore"):
+        bad = (~np.all(np.isfinite(Zc), axis=1)
+               | (np.max(np.abs(Zc[:, :2]), axis=1) > integ.max_displacement_m)
+               | (np.abs(Zc[:, 2]) > integ.max_rotation_rad))
+    if bad.any():
+        first_bad = int(np.argmax(bad))
+        if first_bad == 0:
+            integ.check_state(float(t_comm[0]), Zc[0].tolist())     # raises its message
+            raise DivergenceError(t_comm[0], "non-finite or off the supports")
+        return _plan(sim, H, first_bad, held, changed)
+    nonlinear = sim.nonlinear
+    motion_sub = model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
+    pts_sub = np.hstack((motion_sub["A"][0], motion_sub["B"][0]))
+    phase_sub = np.asarray(ex.phase(t_sub), dtype=float)
+    window = sim.stroke_window
+    old_phase, old_points = window.phase, window.points
+    win_phase = np.concatenate((old_phase, phase_sub))
+    win_points = np.concatenate((old_points, pts_sub))
+    ends = old_phase.size + m * np.arange(1, n + 1) - 1
+    strokes, firsts = window_strokes(win_phase, win_points, ends)
+    q, v, a = Zc[:, 0:3], Zc[:, 3:6], Zc[:, 6:9]
+    motion = model.support_motion(q, v, nonlinear)
+    forces_fdn = model.support_forces_on_foundation(q, v, nonlinear, motion)
+    applied = sim.applied_forces(t_comm)
+    cols = np.column_stack((q, v, a, motion["A"][0], motion["B"][0], forces_fdn["A"],
+                            forces_fdn["B"], applied, strokes))
+    return Plan(H=H, n=n, inputs=held, t_start=t_start, exciter_start=exciter_start,
+                t=t_comm, Z=Zc, rows=cols.tolist(), win_phase=win_phase,
+                win_points=win_points, ends=ends, firsts=firsts)
+
+
+def commit(sim: ScreenSimulation, plan: Plan, k: int):
+    """Make the state of ``sim`` that after the first k (1 <= k <= plan.n) steps of ``plan``."""
+    if not 1 <= k <= plan.n:
+        raise ValueError(f"commit k = {k!r} is invalid: expected 1 <= k <= {plan.n}")
+    j = k - 1
+    sim.set_state(float(plan.t[j]), plan.Z[j].tolist(), plan.inputs)
+    ex = sim.exciter
+    ex.set_state(plan.exciter_start)
+    ex.begin_step(plan.t_start, plan.inputs[3], 0.0)
+    ex.end_step(float(plan.t[j]))
+    e, f = int(plan.ends[j]), int(plan.firsts[j])
+    sim.stroke_window.set_samples(plan.win_phase[f:e + 1], plan.win_points[f:e + 1])
+
+
+class StepRejected(ValueError):
+    """A doStep that cannot be taken; the message says why, the state is the last good one."""
+
+
+class Stepper:
+    """What an FMU's doStep calls: one ScreenSimulation stepped on the importer's times.
+
+    ``step(t, H, inputs, feed_kg_s)`` returns the outputs after the step (OUTPUT_NAMES
+    order); ``flows`` the product flows (when a holdup is given). Steps whose H and
+    inputs repeat are handed out from plans; anything else is taken alone.
+    """
+
+    MAX_PLAN_STEPS = 1024      # steps planned ahead at most (memory: 1024 x 23 floats)
+    MAX_PLAN_SUBSTEPS = 8192   # substeps in a plan at most
+    # Step sizes within this relative difference count as equal, and a step may start this
+    # far (relative to the step) from where the last one ended: importers that compute steps
+    # as differences of times (fmpy: start + k H) jitter by a few ulps of t. A difference of
+    # 1e-8 H in time changes the state by about 1e-8 H |v|, some 1e-12 m here.
+    H_REL_TOL = 1e-8
+
+    def __init__(self, sim: ScreenSimulation, holdup=None):
+        self.sim = sim
+        self.holdup = holdup
+        self._t = sim.t                 # the importer's time at the end of the last step
+        self._last = None               # (H, inputs) of the last step taken
+        self._next_n = 1                # length of the next plan if the assumption holds
+        self._drop_plan()
+        self.row = sim.output_row()
+        self.flows = self._flow_row()
+
+    @property
+    def t(self) -> float:
+        return self._t
+
+    def _drop_plan(self):
+        self._plan = None               # the plan being handed out
+        self._k = 0                     # steps of it already taken
+        self._rows = None
+
+    def _use_plan(self, plan: Plan, k: int):
+        """Hand out ``plan`` from its step k on (k steps already taken)."""
+        self._plan = plan
+        self._k = k
+        self._rows = iter(plan.rows[k:])
+        self._plan_inputs = list(plan.inputs)
+        self._H = plan.H
+        self._H_tol = self.H_REL_TOL * plan.H
+        self._t_tol = self.H_REL_TOL * plan.H + 4.0 * math.ulp(abs(float(plan.t[-1])))
+
+    def _flow_row(self) -> list:
+        holdup = self.holdup
+        if holdup is None:
+            return [0.0, 0.0, 0.0, 0.0, 0.0]
+        return holdup.rates() + [holdup.mass_kg]
+
+    def step(self, t: float, H: float, inputs, feed_kg_s: float = 0.0) -> list:
+        """Take the step [t, t + H] with ``inputs`` (the 4 of INPUT_NAMES, a list) held.
+        Returns the outputs; raises StepRejected (state kept) when it cannot be taken."""
+        rows = self._rows
+        if (rows is not None and inputs == self._plan_inputs
+                and abs(H - self._H) <= self._H_tol and abs(t - self._t) <= self._t_tol):
+            holdup = self.holdup
+            if holdup is not None and not (0.0 <= feed_kg_s < math.inf):
+                self._reject_feed(t, feed_kg_s)
+            row = next(rows, None)
+            if row is not None:
+                self._k += 1
+                self._t = t + H
+                if holdup is not None and (feed_kg_s != 0.0 or holdup.mass_kg != 0.0):
+                    holdup.advance(H, feed_kg_s)
+                    self.flows = self._flow_row()
+                self.row = row
+                return row
+        return self._slow_step(t, H, inputs, feed_kg_s)
+
+    def _reject_feed(self, t, feed):
+        raise StepRejected(f"doStep at t = {t!r} s rejected: input feed_rate = {feed!r} kg/s "
+                           "is invalid: expected a finite rate >= 0; the state is kept at the "
+                           "last good step")
+
+    def _slow_step(self, t: float, H: float, inputs, feed_kg_s: float) -> list:
+        H_importer = H
+        if not (math.isfinite(H) and H > 0.0):
+            raise StepRejected(f"doStep rejected: communication step size {H!r} s is invalid: "
+                               "expected a finite step > 0 s")
+        tol = self.H_REL_TOL * H + 4.0 * math.ulp(abs(self._t))
+        if not (math.isfinite(t) and abs(t - self._t) <= tol):
+            raise StepRejected(f"doStep rejected: currentCommunicationPoint = {t!r} s, but the "
+                               f"FMU is at t = {self._t!r} s (a step must start where the last "
+                               "one ended)")
+        if self.holdup is not None and not (0.0 <= feed_kg_s < math.inf):
+            self._reject_feed(t, feed_kg_s)
+        try:
+            held = check_inputs(inputs)
+        except ValueError as e:
+            raise StepRejected(f"doStep at t = {t!r} s rejected: {e}; the state is kept at "
+                               "the last good step") from None
+        sim = self.sim
+        old = self._plan
+        last = self._last
+        if last is not None and abs(H - last[0]) <= self.H_REL_TOL * last[0]:
+            # Treat a step differing by round-off as the same step: same substep size,
+            # same cached recurrence in the integrator.
+            H = last[0]
+        consumed = old is None or self._k == old.n
+        same = last is not None and consumed and H == last[0] and last[1] == held
+        k_taken = self._k
+        self._drop_plan()
+        try:
+            if old is not None and k_taken > 0:
+                commit(sim, old, k_taken)
+            # Relabel the state with the importer's time (they differ by round-off at most).
+            sim.snap_time(t, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
+            n = min(2 * self._next_n, self.MAX_PLAN_STEPS) if same else 1
+            # Long communication steps have many substeps each: bound the plan's memory
+            # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
+            n = max(1, min(n, self.MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
+            if n == 1:
+                # One step (inputs changing every step, e.g. a run-up): the simulation's
+                # own step, in plain floats, is cheaper than a plan of one.
+                sim.step(H, held)
+                row = sim.output_row()
+            else:
+                plan = compute_plan(sim, H, n, held)
+                row = plan.rows[0]
+        except (SimulationError, ValueError) as e:
+            self._next_n = 1
+            self._last = None
+            raise StepRejected(f"doStep from t = {t!r} s with step {H!r} s failed: {e}; the "
+                               "state is kept at the last good step") from None
+        self._last = (H, held)
+        if n == 1:
+            self._next_n = 1
+        else:
+            self._next_n = plan.n
+            self._use_plan(plan, 1)
+        holdup = self.holdup
+        if holdup is not None and (feed_kg_s != 0.0 or holdup.mass_kg != 0.0):
+            holdup.advance(H_importer, feed_kg_s)
+            self.flows = self._flow_row()
+        self._t = t + H_importer
+        self.row = row
+        return row
+
+    # ------------------------------------------------------------------ state
+    def snapshot(self) -> dict:
+        """Everything as plain data (floats, ints, lists; versioned).
+
+        While a plan is being handed out the simulation's state is the plan's origin; the
+        plan itself is stored by its recipe (H, n, inputs) and the number of steps taken,
+        and rebuilt from the origin on restore, so the rows are bitwise the same.
+        """
+        plan = self._plan
+        return dict(
+            version=_SNAPSHOT_VERSION, sim=self.sim.snapshot(), t=self._t,
+            plan=None if plan is None else [plan.H, plan.n, list(plan.inputs)], k=self._k,
+            next_n=self._next_n,
+            last=None if self._last is None else [self._last[0], list(self._last[1])],
+            holdup_kg=None if self.holdup is None else self.holdup.mass_kg,
+            row=list(self.row), flows=list(self.flows))
+
+    def restore(self, snap: dict):
+        if snap.get("version") != _SNAPSHOT_VERSION:
+            raise ValueError(f"stepper snapshot version {snap.get('version')!r} is invalid: "
+                             f"expected {_SNAPSHOT_VERSION}")
+        self.sim.restore(snap["sim"])
+        self._t = float(snap["t"])
+        self._next_n = int(snap["next_n"])
+        last = snap["last"]
+        self._last = None if last is None else (float(last[0]), tuple(last[1]))
+        if self.holdup is not None and snap["holdup_kg"] is not None:
+            self.holdup.mass_kg = float(snap["holdup_kg"])
+        self.row, self.flows = list(snap["row"]), list(snap["flows"])
+        self._drop_plan()
+        if snap["plan"] is not None:
+            H, n, inputs = snap["plan"]
+            self._use_plan(compute_plan(self.sim, H, n, inputs), int(snap["k"]))
+
+
+assert len(INPUT_NAMES) == 4 and len(OUTPUT_NAMES) == 23
+
+
+class _SingleThreadedBlas:
+    """Run OpenBLAS on the calling thread only, for the duration of a ``with`` block.
+
+    The plan's matrix products are small (at most a few hundred by a few hundred); with
+    OpenBLAS's worker threads they ran 20 times slower inside an FMU (the threads spin and
+    compete with the importer's and pythonfmu's threads on a 2-core machine: 5.7 ms instead
+    of 0.25 ms for 2048 substeps). The previous thread count is restored on exit, so the
+    host's own numpy work is unaffected outside the block. Where numpy's OpenBLAS cannot be
+    found (another BLAS, another platform) this does nothing.
+    """
+
+    _get = _set = None
+    _looked = False
+
+    @classmethod
+    def _find(cls):
+        cls._looked = True
+        try:
+            import ctypes
+            with open("/proc/self/maps") as maps:
+                paths = {line.split()[-1] for line in maps
+                         if "openblas" in line and line.rstrip().endswith(".so")}
+            for path in sorted(paths):
+                lib = ctypes.CDLL(path)
+                for prefix in ("scipy_openblas", "openblas"):
+                    for suffix in ("64_", ""):
+                        get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                        set_ = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                        if get is not None and set_ is not None:
+                            get.restype = ctypes.c_int
+                            set_.argtypes = [ctypes.c_int]
+                            cls._get, cls._set = get, set_
+                            return
+        except OSError:
+            pass
+
+    def __enter__(self):
+        if not self._looked:
+            self._find()
+        self._previous = self._get() if self._get is not None else None
+        if self._previous is not None and self._previous != 1:
+            self._set(1)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None and self._previous != 1:
+            self._set(self._previous)
+        return False

@@ -1,0 +1,366 @@
+"""The stroke window: the support points over the last excitation period, and their strokes.
+
+``stroke_A``, ``stroke_B`` and ``stroke_angle_A`` are read off the orbit of each support
+point over the last whole excitation period (2 pi of exciter phase), sampled at every
+internal substep (``orbit.strokes``: major axis of the scatter, extremes refined by a
+parabola). Two implementations of one rule, tested against each other:
+
+- ``StrokeWindow``: the window of a running screen, updated once per step. The scatter
+  comes from running sums (samples enter and leave, O(1) each); only the extremes need a
+  pass over the window (one small matrix product and one argmax), so a step costs a few
+  microseconds whatever the window holds. Its state is plain data (``snapshot``).
+- ``window_strokes``: the strokes after each of many steps at once, from the window before
+  them and all their samples (what a plan computes), with prefix sums and sliding views.
+
+Window rules (both): samples are kept a little longer than one period (so that the
+period's first sample is never dropped, and the sample before it is at hand for the
+parabola at that edge), at most ``WINDOW_CAP`` of them; a stroke needs
+``WINDOW_MIN_SAMPLES`` samples spanning a whole period, else it is 0.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import orbit
+
+__all__ = ["StrokeWindow", "window_strokes", "WINDOW_CAP", "WINDOW_KEEP_RAD",
+           "WINDOW_MIN_SAMPLES"]
+
+# The window holds at most this many substep samples (memory bound); one excitation
+# period must fit, which ScreenSimulation checks against h_max and f.
+WINDOW_CAP = 65536
+TWO_PI = 2.0 * math.pi
+WINDOW_KEEP_RAD = TWO_PI * (1 + 1e-3)
+WINDOW_MIN_SAMPLES = 8
+# Running sums are recomputed from the samples (and re-centred on their mean) after this
+# many samples have entered: their round-off then cannot build up over a long run.
+_RESUM_EVERY = 8192
+_SNAPSHOT_VERSION = 1
+
+
+class StrokeWindow:
+    """Samples (phase, A.x, A.y, B.x, B.y) over the last period, and the strokes they give.
+
+    The samples live in rows [first, end) of one buffer (phases also in a list, for cheap
+    comparisons); rows [lo, end) span the last whole period. Sums over [lo, end) of the
+    points about ``centre`` (x, y, xx, xy, yy per support) give the scatter at once.
+    """
+
+    def __init__(self):
+        self._clear()
+
+    def _clear(self):
+        self._phase: list = []
+        self._buf = np.empty((256, 4))
+        self._first = self._lo = self._end = 0
+        self._centre = (0.0, 0.0, 0.0, 0.0)
+        self._sums = [0.0] * 10
+        self._since_resum = 0
+        self._strokes = (0.0, 0.0, 0.0)
+        self._axes4 = np.zeros((4, 4))
+        self._axes = self._axes4.reshape(16)      # a view: items set in place every step
+
+    # ---------------------------------------------------------------- reading
+    @property
+    def phase(self) -> np.ndarray:
+        """Phases of the kept samples (rad), oldest first."""
+        return np.array(self._phase[self._first:self._end], dtype=float)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The kept samples (N, 4): A.x, A.y, B.x, B.y in m."""
+        return self._buf[self._first:self._end].copy()
+
+    def full(self) -> bool:
+        n = self._end - self._first
+        return (n >= WINDOW_MIN_SAMPLES
+                and self._phase[self._end - 1] - self._phase[self._first] >= TWO_PI)
+
+    def strokes(self) -> tuple:
+        """(stroke_A, stroke_B in m, direction at A in rad) or zeros before one period."""
+        return self._strokes
+
+    # ---------------------------------------------------------------- adding
+    def add(self, phases, points):
+        """Append samples (phases (k,) rad; points (k, 4) m, rows of A.x, A.y, B.x, B.y;
+        lists or arrays) and update the strokes."""
+        k = len(phases)
+        if k == 0:
+            return
+        if self._end + k > self._buf.shape[0]:
+            self._make_room(k)
+        end = self._end
+        self._buf[end:end + k] = points
+        self._phase[end:] = phases.tolist() if isinstance(phases, np.ndarray) else phases
+        self._end = end + k
+        if self._end == k:                         # first samples: centre the sums on them
+            self._resum()
+        else:
+            self._add_sums(points)
+        self._since_resum += k
+        self._trim()
+        if self._since_resum >= _RESUM_EVERY:
+            self._resum()
+        self._strokes = self._compute() if self.full() else (0.0, 0.0, 0.0)
+
+    def _make_room(self, k: int):
+        """Move the window to the buffer's start, growing the buffer if half of it would
+        not hold the window: amortised O(1) per sample."""
+        f, e = self._first, self._end
+        n = e - f
+        size = self._buf.shape[0]
+        if 2 * (n + k) > size:
+            size = max(2 * size, 2 * (n + k))
+        buf = np.empty((size, 4))
+        buf[:n] = self._buf[f:e]
+        self._buf = buf
+        self._phase = self._phase[f:e]
+        self._lo -= f
+        self._first, self._end = 0, n
+
+    def _add_sums(self, points, sign=1.0):
+        """Add samples to the running sums (sign -1: take them out)."""
+        cx0, cy0, cx1, cy1 = self._centre
+        sx0, sy0, sxx0, sxy0, syy0, sx1, sy1, sxx1, sxy1, syy1 = self._sums
+        for p in (points.tolist() if isinstance(points, np.ndarray) else points):
+            x0, y0, x1, y1 = p[0] - cx0, p[1] - cy0, p[2] - cx1, p[3] - cy1
+            wx0, wy0, wx1, wy1 = sign * x0, sign * y0, sign * x1, sign * y1
+            sx0 += wx0
+            sy0 += wy0
+            sxx0 += wx0 * x0
+            sxy0 += wx0 * y0
+            syy0 += wy0 * y0
+            sx1 += wx1
+            sy1 += wy1
+            sxx1 += wx1 * x1
+            sxy1 += wx1 * y1
+            syy1 += wy1 * y1
+        self._sums = [sx0, sy0, sxx0, sxy0, syy0, sx1, sy1, sxx1, sxy1, syy1]
+
+    def _drop_sums(self, rows):
+        self._add_sums(rows, -1.0)
+
+    def _resum(self):
+        """Sums over [lo, end) recomputed about the samples' mean."""
+        pts = self._buf[self._lo:self._end]
+        centre = pts.mean(axis=0)
+        c = pts - centre
+        self._centre = tuple(centre.tolist())
+        x0, y0, x1, y1 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+        self._sums = [float(v) for v in (
+            x0.sum(), y0.sum(), x0 @ x0, x0 @ y0, y0 @ y0,
+            x1.sum(), y1.sum(), x1 @ x1, x1 @ y1, y1 @ y1)]
+        self._since_resum = 0
+
+    def _trim(self):
+        """Drop what the window no longer keeps; move lo to the last whole period."""
+        ph = self._phase
+        end = self._end
+        last = ph[end - 1]
+        keep_from = last - WINDOW_KEEP_RAD
+        first = self._first
+        # keep the sample just before the first one within WINDOW_KEEP_RAD of the last
+        while first + 1 < end and ph[first + 1] < keep_from:
+            first += 1
+        self._first = first = max(first, end - WINDOW_CAP)
+        period_from = last - TWO_PI
+        old_lo = self._lo
+        lo = max(old_lo, first)                    # the cap may cut into the period
+        while ph[lo] < period_from:                # stops at the last sample at the latest
+            lo += 1
+        if lo > old_lo:
+            self._drop_sums(self._buf[old_lo:lo].tolist())
+        self._lo = lo
+
+    def _compute(self):
+        lo, end = self._lo, self._end
+        n = end - lo
+        if n < 3:
+            return (0.0, 0.0, 0.0)
+        s = self._sums
+        inv = 1.0 / n
+        angle_a = orbit.principal_angle(s[2] - s[0] * s[0] * inv, s[3] - s[0] * s[1] * inv,
+                                        s[4] - s[1] * s[1] * inv)
+        angle_b = orbit.principal_angle(s[7] - s[5] * s[5] * inv, s[8] - s[5] * s[6] * inv,
+                                        s[9] - s[6] * s[6] * inv)
+        ua, va, ub, vb = math.cos(angle_a), math.sin(angle_a), math.cos(angle_b), math.sin(angle_b)
+        lead = lo > self._first                   # the sample before the period is kept
+        start = lo - 1 if lead else lo
+        # Columns: projection on A's axis, on B's, and their negatives, so that one argmax
+        # finds all four extremes. Projections are about the origin: a constant shift of
+        # each column, which moves both extremes and their parabolas alike.
+        ax = self._axes
+        ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
+        ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
+        proj = self._buf[start:end] @ self._axes4
+        k = proj[1:].argmax(axis=0).tolist() if lead else proj.argmax(axis=0).tolist()
+        off = 1 if lead else 0
+        last = n - 1
+        if 0 < min(k) and max(k) < last:
+            # every extreme has both neighbours: their 12 values in one call
+            rows = [(j + off + d) * 4 + col for col, j in enumerate(k) for d in (-1, 0, 1)]
+            v = proj.take(rows).tolist()
+            ext = []
+            for c in (0, 3, 6, 9):
+                ym, y0, yp = v[c], v[c + 1], v[c + 2]
+                curv = ym - 2.0 * y0 + yp
+                ext.append(y0 - 0.125 * (yp - ym) ** 2 / curv if curv != 0.0 else y0)
+            return (ext[0] + ext[2], ext[1] + ext[3], angle_a % math.pi)
+        out = []
+        for col in (0, 1):
+            y = proj[off:, col]
+            before = float(proj[0, col]) if lead else None
+            out.append(orbit.refined_extreme(y, k[col], 1.0, before)
+                       - orbit.refined_extreme(y, k[col + 2], -1.0, before))
+        return (out[0], out[1], angle_a % math.pi)
+
+    # ---------------------------------------------------------------- state
+    def set_samples(self, phases, points):
+        """Replace the window by these samples (a plan's window after a step)."""
+        self._clear()
+        self.add(np.asarray(phases, dtype=float), np.asarray(points, dtype=float))
+
+    def snapshot(self) -> dict:
+        """The window as plain data (lists and floats), for ``restore``: bitwise the same
+        strokes afterwards, running sums included."""
+        f, e = self._first, self._end
+        return dict(version=_SNAPSHOT_VERSION, phase=self._phase[f:e],
+                    points=self._buf[f:e].tolist(), lo=self._lo - f,
+                    centre=list(self._centre), sums=list(self._sums),
+                    since_resum=self._since_resum, strokes=list(self._strokes))
+
+    def restore(self, snap: dict):
+        if snap.get("version") != _SNAPSHOT_VERSION:
+            raise ValueError(f"stroke window snapshot version {snap.get('version')!r} is "
+                             f"invalid: expected {_SNAPSHOT_VERSION}")
+        n = len(snap["phase"])
+        self._clear()
+        self._buf = np.empty((max(256, 2 * n), 4))
+        self._buf[:n] = np.asarray(snap["points"], dtype=float).reshape(n, 4)
+        self._phase = [float(p) for p in snap["phase"]]
+        self._first, self._lo, self._end = 0, int(snap["lo"]), n
+        self._centre = tuple(float(c) for c in snap["centre"])
+        self._sums = [float(v) for v in snap["sums"]]
+        self._since_resum = int(snap["since_resum"])
+        self._strokes = tuple(float(v) for v in snap["strokes"])
+
+
+def window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):
+    """StrokeWindow's strokes after each of several additions, vectorised.
+
+    ``phase`` (P,) and ``points`` (P, 4) are the window before the additions followed by
+    the new samples; ``ends[j]`` is the index of the last sample after addition j. Returns
+    (strokes (n, 3): stroke_A, stroke_B in m and direction at A in rad, zero while the
+    window spans less than one period; firsts (n,): first sample StrokeWindow would keep).
+    Same rules as StrokeWindow and orbit.strokes, evaluated at once; the covariance comes
+    from prefix sums and the major axis from the closed form of a 2x2 eigenproblem, which
+    agree with orbit.strokes to round-off.
+    """
+    n = ends.size
+    last = phase[ends]
+    thr = np.searchsorted(phase, last - WINDOW_KEEP_RAD, side="left")
+    firsts = np.maximum(np.maximum(thr - 1, 0), ends + 1 - WINDOW_CAP)
+    full = (ends - firsts + 1 >= WINDOW_MIN_SAMPLES) & (last - phase[firsts] >= TWO_PI)
+    out = np.zeros((n, 3))
+    lo_all = np.maximum(np.searchsorted(phase, last - TWO_PI, side="left"), firsts)
+    full &= (ends - lo_all + 1 >= 3)           # a stroke needs three samples in the period
+    idx_full = np.flatnonzero(full)
+    if idx_full.size == 0:
+        return out, firsts
+    e = ends[idx_full]
+    lo = lo_all[idx_full]
+    length = e - lo + 1
+    cnt = length.astype(float)
+    # Prefix sums of x, y, xx, xy, yy for both points, centred on the window's overall
+    # mean first so that the differences do not cancel.
+    centre = points.mean(axis=0)
+    c = points - centre
+    prods = np.column_stack((c, c[:, 0] * c[:, 0], c[:, 0] * c[:, 1], c[:, 1] * c[:, 1],
+                             c[:, 2] * c[:, 2], c[:, 2] * c[:, 3], c[:, 3] * c[:, 3]))
+    pref = np.vstack((np.zeros((1, prods.shape[1])), np.cumsum(prods, axis=0)))
+    sums = pref[e + 1] - pref[lo]
+    mean = sums[:, 0:4] / cnt[:, None]
+    L = int(length.max())
+    # Windows as rows of a sliding view ending at each window's last sample; a row's
+    # first L - length entries lie before its window and are overwritten with the
+    # window's first projection (a repeated sample changes neither extreme; indices
+    # found there are moved to the window's first sample, an edge, as orbit.stroke has it).
+    pad = max(0, L - 1 - int(e.min()))
+    start = e - L + 1 + pad
+    skip = L - length
+    any_skip = bool(skip.any())
+    lead = lo > firsts[idx_full]      # StrokeWindow keeps the sample before the window
+    block = max(1, 32768 // L)       # rows per block: keep the (rows, L) arrays in cache
+    for col, (ix, iy, kxx) in enumerate(((0, 1, 4), (2, 3, 7))):
+        mx, my = mean[:, ix], mean[:, iy]
+        sxx = sums[:, kxx] - cnt * mx * mx
+        sxy = sums[:, kxx + 1] - cnt * mx * my
+        syy = sums[:, kxx + 2] - cnt * my * my
+        angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)     # orbit.principal_angle, on arrays
+        ux, uy = np.cos(angle), np.sin(angle)
+        # The projection is taken about the whole record's centre instead of each
+        # window's mean: extremes and their parabolas shift together, max - min does not.
+        xs = np.ascontiguousarray(c[:, ix])
+        ys = np.ascontiguousarray(c[:, iy])
+        if pad:
+            xs = np.concatenate((np.zeros(pad), xs))
+            ys = np.concatenate((np.zeros(pad), ys))
+        swx = np.lib.stride_tricks.sliding_window_view(xs, L)
+        swy = np.lib.stride_tricks.sliding_window_view(ys, L)
+        kmax = np.empty(e.size, dtype=np.intp)
+        kmin = np.empty(e.size, dtype=np.intp)
+        # Windows usually start a fixed number of samples apart (the substeps per step):
+        # then a block of them is a strided view of the sliding view, with no copy.
+        stride = int(start[1] - start[0]) if e.size > 1 else 1
+        regular = stride > 0 and bool(np.all(np.diff(start) == stride))
+        for b0 in range(0, e.size, block):
+            b1 = min(b0 + block, e.size)
+            if regular:
+                s0 = int(start[b0])
+                rows_x = swx[s0:s0 + stride * (b1 - b0):stride]
+                rows_y = swy[s0:s0 + stride * (b1 - b0):stride]
+            else:
+                rows_x, rows_y = swx[start[b0:b1]], swy[start[b0:b1]]
+            proj = rows_x * ux[b0:b1, None]
+            proj += rows_y * uy[b0:b1, None]
+            sk = skip[b0:b1]
+            if any_skip and sk.any():
+                rows = np.arange(b1 - b0)
+                first = proj[rows, sk]
+                proj = np.where(np.arange(L) < sk[:, None], first[:, None], proj)
+            kmax[b0:b1] = np.argmax(proj, axis=1)
+            kmin[b0:b1] = np.argmin(proj, axis=1)
+        out[idx_full, col] = (_refined_extremes(xs, ys, ux, uy, start, kmax, skip, L, lead, 1.0)
+                              - _refined_extremes(xs, ys, ux, uy, start, kmin, skip, L, lead, -1.0))
+        if col == 0:
+            out[idx_full, 2] = angle % math.pi
+    return out, firsts
+
+
+def _refined_extremes(xs, ys, ux, uy, start, k, skip, L, lead, sign):
+    """orbit.refined_extreme of each window, found at column k, on arrays.
+
+    Window j is samples start[j] .. start[j] + L - 1 of (xs, ys) projected on (ux, uy)[j],
+    its first skip[j] columns outside the window; an extreme found there is the window's
+    first sample. The same rule as orbit.refined_extreme: centred where both neighbours
+    exist (before the first sample only where ``lead``: StrokeWindow keeps that sample, and
+    only if the first sample is an extreme of the three), else the three nearest samples
+    inside the window.
+    """
+    k = np.maximum(k, skip)
+    i0 = start + k
+    y0 = xs[i0] * ux + ys[i0] * uy       # the same arithmetic as the block projections
+    y_before = xs[i0 - 1] * ux + ys[i0 - 1] * uy
+    centred = ((k > skip) | (lead & (sign * (y0 - y_before) >= 0.0))) & (k < L - 1)
+    step = np.where(k == skip, 1, -1)          # an uncentred extreme: inward from its edge
+    im = np.where(centred, i0 - 1, i0 + step)
+    ip = np.where(centred, i0 + 1, i0 + 2 * step)
+    ym = xs[im] * ux + ys[im] * uy
+    yp = xs[ip] * ux + ys[ip] * uy
+    curv = ym - 2.0 * y0 + yp
+    ok = centred & (curv != 0.0)
+    safe = np.where(ok, curv, 1.0)
+    edge = orbit.edge_extremes(y0, ym, yp, sign)
+    return np.where(ok, y0 - 0.125 * (yp - ym) ** 2 / safe, np.where(centred, y0, edge))

@@ -344,6 +344,13 @@ class _SingleThreadedBlas:
     of 0.25 ms for 2048 substeps). The previous thread count is restored on exit, so the
     host's own numpy work is unaffected outside the block. Where numpy's OpenBLAS cannot be
     found (another BLAS, another platform) this does nothing.
+
+    Kept instead of threadpoolctl (measured 2026-12-14 on this machine, one ``with`` block
+    with nothing inside, best of 5 x 200): this switch 0.42 us; threadpoolctl's
+    ``threadpool_limits(1, "blas")`` 559 us (it scans the loaded libraries at every call);
+    a cached ``ThreadpoolController().limit`` 6.7 us (plus 0.34 ms to build it). Both do
+    the job; threadpoolctl would also be one more package every host's Python must carry
+    (a C host provides the FMU's numpy through PYTHONPATH) for no gain on OpenBLAS.
     """
 
     _get = _set = None

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["peak_to_peak", "stroke", "strokes", "principal_angle", "refined_extreme",
+__all__ = ["peak_to_peak", "stroke", "strokes", "principal_angle", "refined_extreme", "parabola_vertex",
            "edge_extreme", "edge_extremes", "theta_amplitude", "last_whole_periods",
            "amplitude_spectrum", "harmonic_amplitude"]
 
@@ -32,16 +32,19 @@ def refined_extreme(y, k: int, sign: float, before: float | None = None) -> floa
     # transient the orbit still grows or shrinks past the window's edge).
     if 0 < k < n - 1 or (k == 0 and before is not None and n > 1
                          and sign * (y[0] - before) >= 0.0):
-        ym = y[k - 1] if k > 0 else before
-        y0, yp = y[k], y[k + 1]
-        curv = ym - 2.0 * y0 + yp
-        if curv != 0.0:
-            return float(y0 - 0.125 * (yp - ym) ** 2 / curv)
-        return float(y0)
+        return parabola_vertex(float(y[k - 1] if k > 0 else before), float(y[k]),
+                               float(y[k + 1]))
     if n < 3:
         return float(y[k])
     step = 1 if k == 0 else -1
     return edge_extreme(float(y[k]), float(y[k + step]), float(y[k + 2 * step]), sign)
+
+
+def parabola_vertex(ym: float, y0: float, yp: float) -> float:
+    """The extreme of the parabola through three equally spaced samples (y0 if they lie on
+    a line), plain floats."""
+    curv = ym - 2.0 * y0 + yp
+    return y0 - 0.125 * (yp - ym) ** 2 / curv if curv != 0.0 else y0
 
 
 def edge_extreme(y0: float, y1: float, y2: float, sign: float) -> float:

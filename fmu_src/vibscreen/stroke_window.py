@@ -54,6 +54,7 @@ class StrokeWindow:
     def _clear(self):
         self._phase: list = []
         self._buf = np.empty((256, 4))
+        self._flat = self._buf.reshape(-1)      # a view, for writing rows as one flat list
         self._first = self._lo = self._end = 0
         self._centre = (0.0, 0.0, 0.0, 0.0)
         self._sums = [0.0] * 10
@@ -92,7 +93,10 @@ class StrokeWindow:
         if self._end + k > self._buf.shape[0]:
             self._make_room(k)
         end = self._end
-        self._buf[end:end + k] = points
+        if isinstance(points, np.ndarray):
+            self._buf[end:end + k] = points
+        else:                         # a step's few rows: one flat list is cheaper to write
+            self._flat[4 * end:4 * (end + k)] = [c for p in points for c in p]
         self._phase[end:] = phases.tolist() if isinstance(phases, np.ndarray) else phases
         self._end = end + k
         if self._end == k:                         # first samples: centre the sums on them
@@ -115,7 +119,7 @@ class StrokeWindow:
             size = max(2 * size, 2 * (n + k))
         buf = np.empty((size, 4))
         buf[:n] = self._buf[f:e]
-        self._buf = buf
+        self._buf, self._flat = buf, buf.reshape(-1)
         self._phase = self._phase[f:e]
         self._lo -= f
         self._first, self._end = 0, n
@@ -195,25 +199,28 @@ class StrokeWindow:
         ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
         ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
         proj = self._buf[start:end] @ self._axes4
-        k = proj[1:].argmax(axis=0).tolist() if lead else proj.argmax(axis=0).tolist()
-        off = 1 if lead else 0
-        last = n - 1
-        if 0 < min(k) and max(k) < last:
-            # every extreme has both neighbours: their 12 values in one call
-            rows = [(j + off + d) * 4 + col for col, j in enumerate(k) for d in (-1, 0, 1)]
-            v = proj.take(rows).tolist()
-            ext = []
-            for c in (0, 3, 6, 9):
-                ym, y0, yp = v[c], v[c + 1], v[c + 2]
-                curv = ym - 2.0 * y0 + yp
-                ext.append(y0 - 0.125 * (yp - ym) ** 2 / curv if curv != 0.0 else y0)
-            return (ext[0] + ext[2], ext[1] + ext[3], angle_a % math.pi)
+        k0, k1, k2, k3 = (proj[1:] if lead else proj).argmax(axis=0).tolist()
+        if 0 < min(k0, k1, k2, k3) and max(k0, k1, k2, k3) < n - 1:
+            # every extreme has both neighbours: their 12 values in one call (flat
+            # indices of rows k - 1, k, k + 1 of each column)
+            b0, b1 = 4 * (k0 + lead), 4 * (k1 + lead) + 1
+            b2, b3 = 4 * (k2 + lead) + 2, 4 * (k3 + lead) + 3
+            (m0, y0, p0, m1, y1, p1, m2, y2, p2, m3, y3, p3) = proj.take(
+                (b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
+                 b3 - 4, b3, b3 + 4)).tolist()
+            return (orbit.parabola_vertex(m0, y0, p0) + orbit.parabola_vertex(m2, y2, p2),
+                    orbit.parabola_vertex(m1, y1, p1) + orbit.parabola_vertex(m3, y3, p3), angle_a % math.pi)
+        # An extreme at an edge of the period (common in transients): orbit's edge rules,
+        # on the few samples around it as plain floats.
         out = []
-        for col in (0, 1):
-            y = proj[off:, col]
+        for col, k_max, k_min in ((0, k0, k2), (1, k1, k3)):
             before = float(proj[0, col]) if lead else None
-            out.append(orbit.refined_extreme(y, k[col], 1.0, before)
-                       - orbit.refined_extreme(y, k[col + 2], -1.0, before))
+            ext = []
+            for k, sign in ((k_max, 1.0), (k_min, -1.0)):
+                a, b = max(0, k - 2), min(n, k + 3)
+                y = proj[a + lead:b + lead, col].tolist()
+                ext.append(orbit.refined_extreme(y, k - a, sign, before if a == 0 else None))
+            out.append(ext[0] - ext[1])
         return (out[0], out[1], angle_a % math.pi)
 
     # ---------------------------------------------------------------- state
@@ -238,6 +245,7 @@ class StrokeWindow:
         n = len(snap["phase"])
         self._clear()
         self._buf = np.empty((max(256, 2 * n), 4))
+        self._flat = self._buf.reshape(-1)
         self._buf[:n] = np.asarray(snap["points"], dtype=float).reshape(n, 4)
         self._phase = [float(p) for p in snap["phase"]]
         self._first, self._lo, self._end = 0, int(snap["lo"]), n

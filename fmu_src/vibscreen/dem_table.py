@@ -44,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "FORMAT_NAME",
+__all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "DemTableFamily",
+           "FORMAT_NAME",
            "FORMAT_VERSION", "COLUMNS", "tables_dir", "available_tables", "find_table",
            "load_table", "load_replay", "default_table_path", "write_table"]
 
@@ -237,9 +238,21 @@ class DemTableReplay:
         self.table = table
         table_scale = float(table.metadata["dem_scale"])
         self.factor = float(scale) / table_scale
+        self.scale = float(scale)
         self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
         self._inv_omega = 1.0 / self.omega_table
         self._vectorised = self._build_arrays()
+
+    @property
+    def holdup_kg(self) -> float:
+        """Ore on the decks in the table's steady window (its simulated size classes),
+        rescaled to the machine (slice mass x scale)."""
+        return self.scale * _metadata_number(self.table, ("loop", "mean_ore_mass_kg"))
+
+    @property
+    def feed_kg_s(self) -> float:
+        """The run's feed of its simulated size classes, rescaled to the machine."""
+        return self.scale * _metadata_number(self.table, ("run", "feed_kg_s"))
 
     def _build_arrays(self) -> bool:
         t = self.table
@@ -289,6 +302,21 @@ class DemTableReplay:
 
     def mean_force(self) -> np.ndarray:
         return self.factor * np.asarray(self.table.mean_force(), dtype=float)
+
+
+def _metadata_number(table, keys) -> float:
+    node = table.metadata
+    try:
+        for k in keys:
+            node = node[k]
+        value = float(node)
+    except (KeyError, TypeError, ValueError):
+        raise TableError(f"{table.source}: metadata {'.'.join(keys)} is missing or not a "
+                         "number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise TableError(f"{table.source}: metadata {'.'.join(keys)} = {value!r}; expected a "
+                         "positive number")
+    return value
 
 
 def _read_metadata(path: Path) -> dict:
@@ -443,3 +471,90 @@ def _write_files(tmp: Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg, met
             w.writerow([dem[0], repr(-s * fx), repr(s * fy), repr(-s * mz)] + dem[1:])
     (tmp / _META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
 
+
+
+class DemTableFamily:
+    """DEM tables of one set-up run at several feed rates, and the ore force at any ore
+    holdup between them (Case 2 in a plant, where the load follows the feeder).
+
+    Each member is a replay (``DemTableReplay``) with the ore its run held on the decks in
+    its steady window (``holdup_kg``, the simulated size classes, full machine) at its feed
+    (``feed_kg_s``, the same classes). The empty deck is the zero member: no ore, no force.
+    The force at a holdup m is the linear interpolation, at the same exciter phase, between
+    the two members whose holdups bracket m:
+
+        F(phase, m) = (1 - w) F_i(phase) + w F_j(phase),  w = (m - m_i) / (m_j - m_i)
+
+    so it is each member's force exactly at that member's holdup, and goes to zero with the
+    ore at an empty deck (F = (m / m_1) F_1 below the lightest member). Above the heaviest
+    member it is that member's force scaled by m / m_last (the weight, and to first order
+    the dynamic force, grow with the ore on the decks); ``beyond_largest`` says so, for the
+    caller to warn once.
+    """
+
+    def __init__(self, members, source: str = "<memory>"):
+        members = sorted(members, key=lambda r: r.holdup_kg)
+        if not members:
+            raise TableError(f"{source}: a family needs at least one table")
+        for a, b in zip(members, members[1:]):
+            if not (b.holdup_kg > a.holdup_kg and b.feed_kg_s > a.feed_kg_s):
+                raise TableError(
+                    f"{source}: the steady holdup must grow with the feed; "
+                    f"{a.table.source} holds {a.holdup_kg:.1f} kg at {a.feed_kg_s:.3f} kg/s "
+                    f"and {b.table.source} {b.holdup_kg:.1f} kg at {b.feed_kg_s:.3f} kg/s")
+        freqs = {round(r.table.frequency_hz, 9) for r in members}
+        if len(freqs) != 1:
+            raise TableError(f"{source}: the tables were run at different frequencies {freqs}")
+        self.source = source
+        self.members = tuple(members)
+        self.holdups_kg = tuple(r.holdup_kg for r in members)
+        self.feeds_kg_s = tuple(r.feed_kg_s for r in members)
+
+    @property
+    def largest_holdup_kg(self) -> float:
+        return self.holdups_kg[-1]
+
+    def bracket(self, holdup_kg: float) -> tuple:
+        """(i, w_i, j, w_j): the force is w_i F_i + w_j F_j (i = -1: the empty deck)."""
+        m = holdup_kg
+        hs = self.holdups_kg
+        if m >= hs[-1]:
+            return (len(hs) - 1, m / hs[-1], len(hs) - 1, 0.0)
+        j = 0
+        while hs[j] <= m:
+            j += 1
+        lo = hs[j - 1] if j else 0.0
+        w = (m - lo) / (hs[j] - lo)
+        return (j - 1, 1.0 - w, j, w)
+
+    def beyond_largest(self, holdup_kg: float) -> bool:
+        return holdup_kg > self.holdups_kg[-1]
+
+    def force(self, phase, holdup_kg: float) -> np.ndarray:
+        """(N, 3) forces at exciter phases for one holdup (held over a step)."""
+        i, wi, j, wj = self.bracket(holdup_kg)
+        out = self.members[j].force(phase) * wj if wj else None
+        if i >= 0 and wi:
+            fi = self.members[i].force(phase) * wi
+            out = fi if out is None else out + fi
+        if out is None:
+            return np.zeros((np.size(phase), 3))
+        return out
+
+    def force_at_phase(self, phase: float, holdup_kg: float) -> tuple:
+        i, wi, j, wj = self.bracket(holdup_kg)
+        fx = fy = m = 0.0
+        if wj:
+            a = self.members[j].force_at_phase(phase)
+            fx, fy, m = wj * a[0], wj * a[1], wj * a[2]
+        if i >= 0 and wi:
+            a = self.members[i].force_at_phase(phase)
+            fx, fy, m = fx + wi * a[0], fy + wi * a[1], m + wi * a[2]
+        return (fx, fy, m)
+
+    def mean_force(self, holdup_kg: float) -> np.ndarray:
+        i, wi, j, wj = self.bracket(holdup_kg)
+        out = wj * self.members[j].mean_force()
+        if i >= 0:
+            out = out + wi * self.members[i].mean_force()
+        return out

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["ProductSplit", "ScreenHoldup", "PRODUCT_NAMES"]
+__all__ = ["ProductSplit", "ScreenHoldup", "FamilyHoldup", "PRODUCT_NAMES"]
 
 # The screen's product streams, in the order ProductSplit.shares and ScreenHoldup.rates give.
 PRODUCT_NAMES = ("oversize", "middlings", "undersize", "unsimulated")
@@ -111,3 +111,145 @@ class ScreenHoldup:
         """Mass flow of each product now (kg/s), in PRODUCT_NAMES order."""
         out = self.mass_kg / self._tau
         return [out * s for s in self.split.shares]
+
+
+class FamilyHoldup:
+    """The ore on the decks as a state driven by the feed, with the holdup-outflow law the
+    DEM runs measured: each run at feed Q_i held M_i on the decks in its steady window, so
+    the outflow is the piecewise-linear Q(m) through (0, 0) and every (M_i, Q_i), and
+
+        dm/dt = feed_simulated - Q(m).
+
+    On each piece the outflow is a + b m, so the holdup relaxes exponentially (time
+    constant 1/b = dM/dQ there) toward the steady holdup of the feed, or runs to the next
+    piece; ``advance`` is exact for a feed held over the step, piece by piece. An empty
+    deck empties with the lightest run's residence time M_1 / Q_1. Above the heaviest run
+    the last piece is extended (``beyond_largest``).
+
+    The feed's size classes the runs did not simulate have no measured law: they go through
+    a holdup of their own, ``unsimulated_kg``, with the residence time of the simulated ore
+    at its present holdup (m / Q(m)), and are never added to ``mass_kg``, the ore whose
+    force is applied.
+    """
+
+    def __init__(self, splits, holdups_kg, feeds_kg_s, mass_kg: float = 0.0,
+                 unsimulated_kg: float = 0.0):
+        if not (len(splits) == len(holdups_kg) == len(feeds_kg_s) >= 1):
+            raise ValueError("FamilyHoldup needs one split, holdup and feed per run")
+        self._m = [0.0] + [float(v) for v in holdups_kg]
+        self._q = [0.0] + [float(v) for v in feeds_kg_s]
+        for k in range(1, len(self._m)):
+            if not (self._m[k] > self._m[k - 1] and self._q[k] > self._q[k - 1]):
+                raise ValueError(f"holdups {holdups_kg} kg at feeds {feeds_kg_s} kg/s: the "
+                                 "steady holdup must grow with the feed")
+        self._b = [(self._q[k + 1] - self._q[k]) / (self._m[k + 1] - self._m[k])
+                   for k in range(len(self._m) - 1)]
+        self.splits = tuple(splits)
+        unsim = {round(sp.unsimulated, 12) for sp in splits}
+        if len(unsim) != 1:
+            raise ValueError(f"the runs simulated different shares of the feed: {sorted(unsim)}")
+        self.simulated_share = 1.0 - splits[0].unsimulated
+        self.mass_kg = _mass("holdup mass_kg", mass_kg)
+        self.unsimulated_kg = _mass("unsimulated holdup", unsimulated_kg)
+
+    # ---- the measured law
+    def _piece(self, m: float, rising: bool) -> int:
+        ms = self._m
+        k = 0
+        while k + 1 < len(self._b) and (ms[k + 1] < m or (ms[k + 1] == m and rising)):
+            k += 1
+        return k
+
+    def outflow_kg_s(self, m: float) -> float:
+        k = self._piece(m, False)
+        return self._q[k] + self._b[k] * (m - self._m[k])
+
+    def steady_mass_kg(self, feed_simulated_kg_s: float) -> float:
+        """The holdup at which the outflow equals this feed (of the simulated classes)."""
+        f = feed_simulated_kg_s
+        k = 0
+        while k + 1 < len(self._b) and self._q[k + 1] < f:
+            k += 1
+        return self._m[k] + (f - self._q[k]) / self._b[k]
+
+    def residence_time_s(self, m: float) -> float:
+        return m / self.outflow_kg_s(m) if m > 0.0 else 1.0 / self._b[0]
+
+    @property
+    def largest_holdup_kg(self) -> float:
+        return self._m[-1]
+
+    def beyond_largest(self) -> bool:
+        return self.mass_kg > self._m[-1]
+
+    def start_steady(self, feed_kg_s: float) -> None:
+        """Decks at the steady state of this feed (all classes, as the input feed_rate)."""
+        f = _feed(feed_kg_s)
+        self.mass_kg = self.steady_mass_kg(self.simulated_share * f)
+        self.unsimulated_kg = (1.0 - self.simulated_share) * f * self.residence_time_s(self.mass_kg)
+
+    # ---- stepping
+    def advance(self, H: float, feed_kg_s: float) -> None:
+        """Hold the feed (all classes, kg/s) over H seconds."""
+        f = _feed(feed_kg_s)
+        tau = self.residence_time_s(self.mass_kg)
+        f_sim = self.simulated_share * f
+        self.mass_kg = self._advance_simulated(self.mass_kg, H, f_sim)
+        fu = f - f_sim
+        self.unsimulated_kg = fu * tau + (self.unsimulated_kg - fu * tau) * math.exp(-H / tau)
+
+    def _advance_simulated(self, m: float, H: float, f: float) -> float:
+        left = H
+        while True:
+            rising = f > self.outflow_kg_s(m)
+            k = self._piece(m, rising)
+            b, lo = self._b[k], self._m[k]
+            hi = self._m[k + 1] if k + 1 < len(self._b) else math.inf
+            target = lo + (f - self._q[k]) / b          # where this piece's outflow is f
+            if lo <= target <= hi or target == m:
+                return target + (m - target) * math.exp(-b * left)
+            edge = hi if target > hi else lo
+            t_edge = math.log((m - target) / (edge - target)) / b
+            if t_edge >= left:
+                return target + (m - target) * math.exp(-b * left)
+            m, left = edge, left - t_edge
+
+    # ---- products
+    def shares(self) -> tuple[float, float, float]:
+        """(oversize, middlings, undersize) shares of the simulated outflow, interpolated
+        between the runs bracketing the holdup as the force is."""
+        ms = self._m
+        m = self.mass_kg
+        j = 1
+        while j < len(ms) - 1 and ms[j] < m:
+            j += 1
+        if j == 1 or m >= ms[-1]:
+            sp = [self.splits[0 if j == 1 and m < ms[-1] else len(self.splits) - 1]]
+            w = [1.0]
+        else:
+            wj = (m - ms[j - 1]) / (ms[j] - ms[j - 1])
+            sp, w = [self.splits[j - 2], self.splits[j - 1]], [1.0 - wj, wj]
+        out = [0.0, 0.0, 0.0]
+        for s_, w_ in zip(sp, w):
+            for k in range(3):
+                out[k] += w_ * s_.shares[k] / self.simulated_share
+        return tuple(out)
+
+    def rates(self) -> list[float]:
+        """Mass flow of each product now (kg/s), in PRODUCT_NAMES order."""
+        q = self.outflow_kg_s(self.mass_kg)
+        over, mid, under = self.shares()
+        return [q * over, q * mid, q * under,
+                self.unsimulated_kg / self.residence_time_s(self.mass_kg)]
+
+
+def _mass(name: str, value: float) -> float:
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name} = {value!r} kg is invalid: expected a finite mass >= 0 kg")
+    return float(value)
+
+
+def _feed(value: float) -> float:
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"feed rate {value!r} kg/s is invalid: expected a finite rate >= 0")
+    return float(value)

@@ -67,3 +67,40 @@ def test_toml_round_trip(tmp_path):
     for g, w in zip(cfg.motion_harmonics, hs):
         assert g.x_amplitude_m == pytest.approx(w.x_amplitude_m, rel=1e-8)
         assert g.theta_phase_rad == pytest.approx(w.theta_phase_rad, rel=1e-8)
+
+
+def test_relaxation_moves_part_of_the_way_on_complex_amplitudes():
+    from vibscreen.dem.twoway import relax
+    a = (MotionHarmonic(1, 1e-3, 0.0, 2e-3, 0.0, 1e-4, 0.0),)
+    b = (MotionHarmonic(1, 1e-3, math.pi / 2, 4e-3, 0.0, 1e-4, math.pi),)
+    half = relax(a, b, 0.5)[0]
+    assert half.x_amplitude_m == pytest.approx(1e-3 * math.sqrt(0.5), rel=1e-12)
+    assert half.x_phase_rad == pytest.approx(math.pi / 4, rel=1e-12)
+    assert half.y_amplitude_m == pytest.approx(3e-3, rel=1e-12)
+    assert half.theta_amplitude_rad == pytest.approx(0.0, abs=1e-18)
+    assert relax(a, b, 1.0)[0].y_amplitude_m == pytest.approx(4e-3, rel=1e-12)
+
+
+def test_twoway_configuration_is_the_base_with_the_new_motion(tmp_path):
+    from pathlib import Path
+    from vibscreen.dem.config import load_config
+    from vibscreen.dem.twoway import _config_text
+    configs = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
+    base = load_config(configs / "production.toml")
+    hs = (MotionHarmonic(1, 4.2e-3, 1.59, 3.65e-3, 1.70, 2.0e-4, -1.45),
+          MotionHarmonic(2, 9e-6, 0.34, 3.3e-5, -0.16, 1.8e-6, 2.9))
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    (ck / "checkpoint.json").write_text("{}")
+    text = _config_text((configs / "production.toml").read_text(), hs, name="twoway_k01",
+                        end_s=140.0, checkpoint_rel="ck", cfg=base, source="test")
+    path = tmp_path / "twoway_k01.toml"
+    path.write_text(text)
+    cfg = load_config(path)
+    assert cfg.name == "twoway_k01" and cfg.simulated_time_s == 140.0
+    assert cfg.start_checkpoint == str(ck.resolve())
+    assert [h.order for h in cfg.motion_harmonics] == [1, 2]
+    assert cfg.motion_harmonics[0].theta_phase_rad == pytest.approx(-1.45, rel=1e-9)
+    # everything else is the base's
+    for name in ("size_classes", "dt_s", "youngs_wall_pa", "mass_flow_kg_s", "dem_scale", "upper"):
+        assert getattr(cfg, name) == getattr(base, name)

@@ -119,12 +119,16 @@ class SteadyWindow:
 
 def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                        band: float = 0.03, max_accumulation: float = 0.05,
-                       min_periods: int = 32, require_steady: bool = True) -> SteadyWindow:
+                       min_periods: int = 32, require_steady: bool = True,
+                       not_before_s: float | None = None) -> SteadyWindow:
     """Earliest whole-period window, running to the last whole period, over which the ore
     on the decks is steady: every per-period mean within +-band of the window's mean, and
     the fitted rate of change of the mass below max_accumulation times the feed rate
     (outflow balances inflow; a band alone would pass a short window of a filling deck).
-    Periods start at whole multiples of the period in DEM time.
+    Periods start at whole multiples of the period in DEM time. ``not_before_s``: the
+    window starts no earlier (a run continued from another state with a new feed or
+    motion: the bed needs about a residence time to adapt, which a band can miss when the
+    change is small).
     """
     per = steps_per_period // data.nout
     if per * data.nout != steps_per_period:
@@ -135,6 +139,8 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
     # sample k covers steps (step_k - nout, step_k]; a period starts where step_k - nout is
     # a multiple of steps_per_period
     starts = np.flatnonzero((data.step - data.nout) % steps_per_period == 0)
+    if not_before_s is not None:
+        starts = starts[(data.step[starts] - data.nout) * data.dt_s >= not_before_s - 1e-9]
     if starts.size == 0:
         raise NotSteadyError("no whole excitation period in the data")
     first = int(starts[0])
@@ -458,7 +464,8 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
 def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                max_accumulation: float = 0.05, min_periods: int = 32,
                require_steady: bool = True, allow_unfinished: bool = False,
-               cut_at_s: float | None = None, cut_reason: str | None = None) -> dict:
+               cut_at_s: float | None = None, cut_reason: str | None = None,
+               not_before_s: float | None = None) -> dict:
     """Post-process a run into a table folder; return its metadata.
 
     ``allow_unfinished`` takes a run that was stopped before its configured end (its data
@@ -477,7 +484,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     data = read_run(run_dir, cut_at_s)
     win = find_steady_window(data, cfg.steps_per_period, cfg.mass_flow_kg_s, band=band,
                              max_accumulation=max_accumulation, min_periods=min_periods,
-                             require_steady=require_steady)
+                             require_steady=require_steady, not_before_s=not_before_s)
     sl = slice(win.first_sample, win.first_sample + win.n_samples)
     h = data.nout * data.dt_s
     t_table = (np.arange(win.n_samples) + 0.5) * h
@@ -532,7 +539,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
             **_table2_form(cfg),
             cm_x_dem_m=cfg.cm_x_m, cm_y_dem_m=cfg.cm_y_m),
         loop=dict(n_periods=win.n_periods, start_in_run_s=win.start_s, end_in_run_s=t_end,
-                  steady=win.steady, band=band,
+                  steady=win.steady, band=band, not_before_s=not_before_s,
                   criterion=(f"per-period mean ore mass on the decks within +-{band:.0%} of its "
                              f"window mean, and its fitted rate of change below "
                              f"{max_accumulation:.0%} of the feed rate"),
@@ -599,12 +606,15 @@ def main(argv=None) -> int:
     p.add_argument("--cut-at", type=float, default=None,
                    help="drop the data after this simulated time (s); needs --cut-reason")
     p.add_argument("--cut-reason", default=None)
+    p.add_argument("--not-before", type=float, default=None,
+                   help="the window starts no earlier than this simulated time (s): a run "
+                        "from a checkpoint with a new feed or motion adapts first")
     a = p.parse_args(argv)
     meta = make_table(a.run_dir, a.out_dir, band=a.band, max_accumulation=a.max_accumulation,
                       min_periods=a.min_periods,
                       require_steady=not a.allow_unsteady,
                       allow_unfinished=a.allow_unfinished, cut_at_s=a.cut_at,
-                      cut_reason=a.cut_reason)
+                      cut_reason=a.cut_reason, not_before_s=a.not_before)
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
                           checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
     return 0

@@ -9,14 +9,29 @@
    UnitDefinitions with display units (mm, deg, kN, Hz, ...), unit / displayUnit / min /
    max / description on the variables from the slave's INTERFACE table (whose screen
    values come from vibscreen.parameters.field_info), and InitialUnknowns.
-3. fmpy.validation.validate_fmu must report no problem, else the build fails (exit 1).
+3. The FMU is made fit for hosts that pythonfmu 0.7.0's own files are not fit for
+   (docs/fmu.md, "Hosts"):
+   - binaries/linux64/<model>.so is the loader compiled here from
+     fmu_src/native/pythonfmu_loader.c (a C compiler is needed: gcc, cc or $CC), with
+     pythonfmu's binary beside it as libpythonfmu-export.so: the loader finds and loads
+     libpython itself (resources/python_runtime.txt records the building Python) and
+     keeps pythonfmu's exit-time double free from happening;
+   - resources/slavemodule.txt names resources/<model>_fmu_<digest>.py, written from
+     fmu_src/fmu_entry.py: it loads the slave and its library under names of their own
+     (the digest of the FMU's Python sources), so two FMUs, or one FMU unpacked twice, in
+     one process each run their own code, whatever folder an importer has deleted.
+4. fmpy.validation.validate_fmu must report no problem, else the build fails (exit 1).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import os
+import re
+import shlex
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -28,6 +43,11 @@ ROOT = Path(__file__).resolve().parent
 SRC = ROOT / "fmu_src"
 SLAVE = SRC / "VibratingScreen.py"
 TABLES = ROOT / "dem_tables"
+LOADER_SOURCE = SRC / "native" / "pythonfmu_loader.c"
+ENTRY_TEMPLATE = SRC / "fmu_entry.py"
+REAL_BINARY = "libpythonfmu-export.so"     # pythonfmu's binary, beside the loader
+# The slave class's declaration (as pythonfmu's examples write it).
+CLASS_LINE = re.compile(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
 
 # name: (SI base-unit exponents, {display unit: factor}) with display = factor * value.
 UNITS = {
@@ -68,8 +88,14 @@ def _fmu_unit(unit):
 def _stage(stage: Path) -> list[Path]:
     """Copy what the FMU needs at run time into stage/; return the project files."""
     lib = stage / "vibscreen"
-    shutil.copytree(SRC / "vibscreen", lib,
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+
+    def ignore(folder, names):
+        # vibscreen.dem runs LIGGGHTS; the FMU only reads the tables it made.
+        extra = {"dem"} if Path(folder) == SRC / "vibscreen" else set()
+        return set(skip(folder, names)) | extra
+
+    shutil.copytree(SRC / "vibscreen", lib, ignore=ignore)
     files = [lib]
     tables = [d for d in sorted(TABLES.iterdir()) if d.is_dir() and d.name != "configs"] \
         if TABLES.is_dir() else []
@@ -153,11 +179,17 @@ def build(dest: Path = ROOT / "dist") -> Path:
                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
 
-def build_slave(slave: Path, interface, dest: Path, stage=None, **capabilities) -> Path:
+def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy",),
+                **capabilities) -> Path:
     """Build any pythonfmu slave whose variables an INTERFACE table describes (the screen's
-    or the plant examples'), complete its modelDescription, validate it and install it at
-    dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them."""
+    or the plant examples'), complete its modelDescription, make it fit for hosts (the
+    loader and the entry module, module docstring), validate it and install it at
+    dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them;
+    ``require`` are the modules the loader checks in an interpreter it starts itself."""
     from pythonfmu.builder import FmuBuilder
+    if sys.platform != "linux":
+        raise SystemExit(f"build_fmu: builds on Linux only (sys.platform is {sys.platform!r}): "
+                         "the FMU's linux64 loader is compiled here")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     name = Path(slave).stem
@@ -166,6 +198,7 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, **capabilities) 
         stage_dir = tmp / "stage"
         stage_dir.mkdir()
         project_files = stage(stage_dir) if stage is not None else []
+        loader = compile_loader(tmp / "loader")
         raw = FmuBuilder.build_FMU(slave, dest=tmp / "raw", project_files=project_files,
                                    canHandleVariableCommunicationStepSize=True,
                                    canInterpolateInputs=False, **capabilities)
@@ -173,11 +206,31 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, **capabilities) 
         # build leaves the previous FMU (or none), never a half-written or invalid one.
         staged = tmp / f"{name}.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zout:
+            entry_name, entry_text = entry_module(zin, name)
+            binaries = [n for n in zin.namelist()
+                        if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            if len(binaries) != 1:
+                raise SystemExit(f"build_fmu: expected one binaries/linux64/*.so in "
+                                 f"pythonfmu's {name}.fmu, found {binaries}")
             for item in zin.infolist():
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, interface)
+                elif item.filename == "resources/slavemodule.txt":
+                    data = (entry_name + "\n").encode()
+                elif item.filename == binaries[0]:
+                    real = zipfile.ZipInfo(f"binaries/linux64/{REAL_BINARY}", item.date_time)
+                    real.external_attr = item.external_attr
+                    real.compress_type = zipfile.ZIP_DEFLATED
+                    zout.writestr(real, data)
+                    data = loader
                 zout.writestr(item, data)
+            for path, text in ((f"resources/{entry_name}.py", entry_text),
+                               ("resources/python_runtime.txt", python_runtime_text(require))):
+                info = zipfile.ZipInfo(path, zin.getinfo("modelDescription.xml").date_time)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zout.writestr(info, text)
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(staged))
         if problems:
@@ -188,6 +241,95 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, **capabilities) 
         shutil.copyfile(staged, partial)      # same folder as the target: the rename is atomic
         os.replace(partial, out)
     return out
+
+
+def compile_loader(folder: Path) -> bytes:
+    """fmu_src/native/pythonfmu_loader.c compiled into a shared library (its bytes)."""
+    cc = shlex.split(os.environ.get("CC", "")) or \
+        [shutil.which("gcc") or shutil.which("cc") or ""]
+    if not cc[0] or shutil.which(cc[0]) is None:
+        raise SystemExit("build_fmu: a C compiler is needed for the FMU's loader "
+                         f"({LOADER_SOURCE.relative_to(ROOT)}): install gcc, or set CC "
+                         f"(CC is {os.environ.get('CC')!r})")
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / "pythonfmu_loader.so"
+    cmd = cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", f"-I{headers}",
+                str(LOADER_SOURCE), "-o", str(out), "-ldl", "-lpthread"]
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    if run.returncode != 0 or not out.is_file():
+        raise SystemExit(f"build_fmu: compiling the loader failed (exit {run.returncode}):\n  "
+                         + " ".join(cmd) + "\n" + run.stdout + run.stderr)
+    return out.read_bytes()
+
+
+def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
+    """(module name, source) of the FMU's entry module (fmu_src/fmu_entry.py): named after
+    a digest of every Python source in the resources and the template, so that each build
+    has names of its own in a process."""
+    resources = [n for n in fmu.namelist() if n.startswith("resources/") and n != "resources/"]
+    sources = sorted(n for n in resources if n.endswith(".py"))
+    template = ENTRY_TEMPLATE.read_text(encoding="utf-8")
+    digest = hashlib.sha256(template.encode())
+    for n in sources:
+        digest.update(n.encode() + b"\0" + fmu.read(n) + b"\0")
+    module = f"{name}_fmu_{digest.hexdigest()[:12]}"
+    slave_text = fmu.read(f"resources/{name}.py").decode("utf-8")
+    classes = CLASS_LINE.findall(slave_text)
+    if not classes:
+        raise SystemExit(f"build_fmu: {name}.py has no line 'class <Name>(Fmi2Slave):' "
+                         "declaring the slave class")
+    tops = sorted({n.split("/")[1] for n in resources if n.count("/") >= 2 or n.endswith(".py")})
+    packages = [t for t in tops if f"resources/{t}/__init__.py" in resources]
+    modules = [t[:-3] for t in tops if t.endswith(".py") and t[:-3] != name]
+    config = dict(slave=name, cls=classes[0], isolate=packages + modules,
+                  # pythonfmu's package is imported as its __init__ does (its __main__ and
+                  # csvbuilder import pythonfmu by its plain name); every other package whole.
+                  walk=[p for p in packages if p != "pythonfmu"])
+    text, n_config = re.subn(r"^_CONFIG = \{\}  # build_fmu.py writes this line$",
+                             f"_CONFIG = {config!r}", template, flags=re.MULTILINE)
+    text, n_class = re.subn(r"^SlaveClass = _SLAVE_CLASS ", f"{classes[0]} = _SLAVE_CLASS ",
+                            text, flags=re.MULTILINE)
+    if (n_config, n_class) != (1, 1):
+        raise SystemExit(f"build_fmu: {ENTRY_TEMPLATE.relative_to(ROOT)} lost its marked lines "
+                         f"(found {n_config} _CONFIG and {n_class} SlaveClass lines, expected 1 each)")
+    return module, text
+
+
+def python_runtime_text(require=("numpy",)) -> str:
+    """resources/python_runtime.txt: the building Python, for the loader in a host that has
+    no Python (fmu_src/native/pythonfmu_loader.c reads it)."""
+    import importlib.util
+    import site
+    import sysconfig
+    version = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    soname = sysconfig.get_config_var("INSTSONAME") or ""
+    if ".so" not in soname:       # a static build names its .a here
+        soname = f"libpython{version}{getattr(sys, 'abiflags', '')}.so.1.0"
+    libpython = ""
+    for folder in (sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LIBPL")):
+        if folder and os.path.isfile(os.path.join(folder, soname)):
+            libpython = os.path.join(folder, soname)
+            break
+    sitedirs = [p for p in site.getsitepackages() if os.path.isdir(p)]
+    for module in require:
+        spec = importlib.util.find_spec(module)
+        if spec is None:
+            raise SystemExit(f"build_fmu: {module} (needed by the FMU at run time) is not "
+                             f"importable by the building Python {sys.executable}")
+        if spec.submodule_search_locations:      # a package: the folder that holds it
+            where = os.path.dirname(os.path.abspath(spec.submodule_search_locations[0]))
+        else:
+            where = os.path.dirname(os.path.abspath(spec.origin))
+        if where not in sitedirs:
+            sitedirs.append(where)
+    lines = ["# The Python that built this FMU, for its loader (binaries/linux64) in a host",
+             "# without Python: see docs/fmu.md. PYTHONFMU_LIBPYTHON overrides libpython.",
+             f"version={version}", f"libpython={libpython}", f"soname={soname}",
+             f"home={sys.base_prefix}"]
+    lines += [f"sitedir={p}" for p in sitedirs] + [f"require={m}" for m in require]
+    return "\n".join(lines) + "\n"
 
 
 def interface_markdown() -> str:

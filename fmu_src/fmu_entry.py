@@ -17,9 +17,9 @@ FMU's, and one folder per instance piles up on sys.path.
 This module is named after a digest of all the Python sources in the resources and this
 template (build_fmu.py), so each build has its own, and loads the FMU's code as its
 submodules, from its own folder: ``<this module>.vibscreen.*``, ``<this module>.pythonfmu``,
-``<this module>.<slave>``. The slave's absolute imports of those names (``from
-vibscreen.simulation import ...``, also inside functions) are mapped to them by the
-``__import__`` in the slave's builtins; the library imports itself relatively. Every module
+``<this module>.<slave>``. Absolute imports of those names in them (``from
+vibscreen.simulation import ...`` in the slave, ``from pythonfmu import Real`` in a helper
+module, also inside functions) are mapped to them by the ``__import__`` in their builtins. Every module
 of the library is imported now, while the folder exists, so nothing is looked for on disk
 later; data (DEM tables) is read through the instance's own ``resources``. Instances of the
 same build from other folders share this code, each reading its own resources. When
@@ -28,6 +28,7 @@ sys.path again and names the class.
 """
 import builtins
 import importlib
+import importlib.machinery
 import importlib.util
 import os
 import pkgutil
@@ -53,26 +54,39 @@ if "_SLAVE_CLASS" not in globals():
                 return module if fromlist else sys.modules[_ISOLATED[top]]
         return _builtin_import(name, globals, locals, fromlist, level)
 
+    _MODULE_BUILTINS = dict(builtins.__dict__)
+    _MODULE_BUILTINS["__import__"] = _import
+
+    class _Loader(importlib.machinery.SourceFileLoader):
+        """Executes a module of the FMU with the mapping ``__import__`` in its builtins."""
+
+        def exec_module(self, module):
+            module.__builtins__ = _MODULE_BUILTINS
+            super().exec_module(module)
+
+    class _Finder:
+        """Finds this module's submodules (the resources' modules) for _Loader."""
+
+        @staticmethod
+        def find_spec(fullname, path=None, target=None):
+            if not fullname.startswith(__name__ + "."):
+                return None
+            spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+            if spec is None or not isinstance(spec.loader, importlib.machinery.SourceFileLoader):
+                return spec
+            return importlib.util.spec_from_file_location(
+                fullname, spec.origin, loader=_Loader(fullname, spec.origin),
+                submodule_search_locations=spec.submodule_search_locations)
+
     def _load():
+        sys.meta_path.insert(0, _Finder)
         for top in _CONFIG["isolate"]:
             module = importlib.import_module(_ISOLATED[top])
             if top in _CONFIG["walk"]:
                 for info in pkgutil.walk_packages(module.__path__, module.__name__ + "."):
                     importlib.import_module(info.name)
-        name = f"{__name__}.{_CONFIG['slave']}"
-        spec = importlib.util.spec_from_file_location(
-            name, os.path.join(_HERE, _CONFIG["slave"] + ".py"))
-        module = importlib.util.module_from_spec(spec)
-        slave_builtins = dict(builtins.__dict__)
-        slave_builtins["__import__"] = _import
-        module.__builtins__ = slave_builtins
-        sys.modules[name] = module
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            sys.modules.pop(name, None)
-            raise
-        return getattr(module, _CONFIG["cls"])
+        slave = importlib.import_module(f"{__name__}.{_CONFIG['slave']}")
+        return getattr(slave, _CONFIG["cls"])
 
     def _forget_resources_folder():
         """Take the folder pythonfmu's binary has just put first on sys.path off again."""

@@ -7,7 +7,6 @@ process (the tests pin it to one core with taskset): libcosim unpacks its own co
 FMU binary, and its threads' speed depends on the core they land on.
 """
 import json
-import os
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
@@ -58,7 +57,3 @@ def main():
 
 if __name__ == "__main__":
     main()
-    # pythonfmu 0.7's binaries free their interpreter state twice at process exit
-    # (docs/fmu.md, "What a C/C++ host needs"): leave without running the destructors.
-    sys.stdout.flush()
-    os._exit(0)

@@ -53,36 +53,41 @@ def test_libcosim_runs_the_fmu_with_fmpys_result(case):
     assert _rel_err(a, b) < 1e-12
 
 
-def _host_env():
-    """What the embedded interpreter of the pythonfmu binary needs in a C process."""
+def c_host_env():
+    """A C host's environment: nothing set up for Python (the FMU's loader finds libpython
+    and numpy itself). Skips where the building Python has no shared libpython."""
     libdir = sysconfig.get_config_var("LIBDIR")
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
     libpython = os.path.join(libdir, soname)
     if not os.path.exists(libpython):
         pytest.skip(f"no shared libpython at {libpython} (a static Python cannot host the FMU)")
-    env = dict(os.environ)
-    env["LD_PRELOAD"] = libpython
-    env["PYTHONHOME"] = sys.base_prefix
-    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p.endswith("site-packages"))
-    return env
+    return {k: v for k, v in os.environ.items()
+            if k not in ("LD_PRELOAD", "LD_LIBRARY_PATH", "PYTHONHOME", "PYTHONPATH")
+            and not k.startswith("PYTHONFMU_")}
 
 
-def test_c_host_runs_the_fmu(tmp_path):
+def compile_c_host(folder: Path) -> Path:
+    """tests/c_host/fmi2_host.c compiled with gcc against fmpy's FMI 2 headers."""
     gcc = shutil.which("gcc")
     if gcc is None:
         pytest.skip("gcc is not installed")
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"
-    exe = tmp_path / "fmi2_host"
+    exe = folder / "fmi2_host"
     subprocess.run([gcc, "-std=c99", "-D_GNU_SOURCE", "-Wall", "-Wextra", "-Werror", "-O1",
                     f"-I{headers}", str(HERE / "c_host" / "fmi2_host.c"), "-ldl", "-o", str(exe)],
                    check=True, capture_output=True, text=True)
+    return exe
+
+
+def test_c_host_runs_the_fmu(tmp_path):
+    exe = compile_c_host(tmp_path)
     unzipdir, md = unzipped_fmu()
     vr = {v.name: v.valueReference for v in md.modelVariables}
     params = dict(ore_mode=1, nonlinear=True)
     args = [str(exe), unzipdir, md.coSimulation.modelIdentifier, md.guid, "0.4", "0.001",
             f"i:{vr['ore_mode']}=1", f"b:{vr['nonlinear']}=1"] + [f"o:{vr[n]}" for n in NAMES]
-    out = subprocess.run(args, env=_host_env(), capture_output=True, text=True, timeout=300)
+    out = subprocess.run(args, env=c_host_env(), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "state-replay identical" in out.stderr
     assert "zero step rejected" in out.stderr and "step size 0.0 s is invalid" in out.stderr

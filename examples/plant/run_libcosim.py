@@ -6,7 +6,6 @@ NAMES are "simulator.variable" (Real); they are sampled every EVERY base steps, 
 step. Run in a process of its own: libcosim loads its own copies of the FMUs' binaries.
 """
 import json
-import os
 import sys
 
 
@@ -52,7 +51,3 @@ def main():
 
 if __name__ == "__main__":
     main()
-    # pythonfmu 0.7's binaries free their interpreter state twice at process exit
-    # (docs/fmu.md, "What a C/C++ host needs"): leave without running the destructors.
-    sys.stdout.flush()
-    os._exit(0)

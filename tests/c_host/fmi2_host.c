@@ -1,8 +1,9 @@
 /* A minimal FMI 2.0 co-simulation host in C: loads an FMU's binary with dlopen and runs it.
  *
- * It is not a Python process: it proves that VibratingScreen.fmu works for any C/C++
- * importer that provides what the pythonfmu binary needs (libpython's symbols, and an
- * interpreter that finds numpy; see docs/fmu.md).
+ * It is not a Python process and sets nothing up for Python: it proves that
+ * VibratingScreen.fmu works for a plain C/C++ importer (the FMU's loader finds libpython
+ * and numpy itself; docs/fmu.md, "Hosts"), and that such a host can return from main
+ * normally (no _exit around pythonfmu's exit-time double free).
  *
  * usage: fmi2_host UNZIPDIR MODEL_IDENTIFIER GUID STOP_TIME STEP [r:VR=VALUE | i:VR=VALUE |
  *                  b:VR=0/1 | o:VR]...
@@ -20,7 +21,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -85,7 +85,7 @@ static int run(const Api *api, fmi2Component c, double t0, double h, int n,
     return 0;
 }
 
-static int host_main(int argc, char **argv) {
+int main(int argc, char **argv) {
     if (argc < 6) {
         fprintf(stderr, "usage: %s UNZIPDIR MODEL_IDENTIFIER GUID STOP_TIME STEP [r:VR=V|i:VR=V|"
                         "b:VR=V|o:VR]...\n", argv[0]);
@@ -192,16 +192,4 @@ static int host_main(int argc, char **argv) {
     free(rows);
     free(again);
     return 0;
-}
-
-/* pythonfmu 0.7.0's binary frees its interpreter state twice when the process exits (a
- * namespace-scope shared_ptr is destroyed by the C++ static destructors, then its
- * library-unload destructor assigns to it again): depending on the heap's layout the
- * process then aborts in free() after all work is done. A host that must exit cleanly
- * leaves without running those destructors. */
-int main(int argc, char **argv) {
-    int status = host_main(argc, argv);
-    fflush(stdout);
-    fflush(stderr);
-    _exit(status);
 }

@@ -276,6 +276,19 @@ def test_fmpy_command_line_under_valgrind_touches_no_freed_memory(tmp_path):
     print(f"valgrind, fmpy simulate 0.2 s: exit {out.returncode}, {errors} errors")
 
 
+def test_runs_in_one_process_under_valgrind_touch_no_freed_memory():
+    """Under valgrind, three simulate_fmu runs in one process (fmpy unloads the binary after
+    each, so the loader's unload path runs twice and its exit path once): no invalid
+    access."""
+    out, errors = _valgrind([sys.executable, "-c", textwrap.dedent(SWEEP), str(built_fmu()),
+                             "3"])
+    assert "finalizePythonInterpreter" not in out.stderr, out.stderr[-6000:]
+    assert out.returncode == 0 and errors == 0, out.stderr[-6000:]
+    runs = json.loads(out.stdout.strip().splitlines()[-1])["runs"]
+    assert [status for _, status, _, _ in runs] == ["ok"] * 3, runs
+    print(f"valgrind, 3 simulate_fmu runs in one process: exit {out.returncode}, {errors} errors")
+
+
 def test_c_host_under_valgrind_touches_no_freed_memory(tmp_path):
     """The C host, nothing set up for Python, returning from main normally, under valgrind:
     no invalid access (pythonfmu 0.7's binary alone: abort in free() at exit, 4 of 4)."""

@@ -46,6 +46,7 @@ TABLES = ROOT / "dem_tables"
 LOADER_SOURCE = SRC / "native" / "pythonfmu_loader.c"
 ENTRY_TEMPLATE = SRC / "fmu_entry.py"
 REAL_BINARY = "libpythonfmu-export.so"     # pythonfmu's binary, beside the loader
+PYTHONFMU_VERSION = "0.7.0"
 # The slave class's declaration (as pythonfmu's examples write it).
 CLASS_LINE = re.compile(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
 
@@ -186,7 +187,14 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
     loader and the entry module, module docstring), validate it and install it at
     dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them;
     ``require`` are the modules the loader checks in an interpreter it starts itself."""
+    import pythonfmu
     from pythonfmu.builder import FmuBuilder
+    if pythonfmu.__version__ != PYTHONFMU_VERSION:
+        # The loader and the entry module are written around this version's binary (its
+        # finalizePythonInterpreter, the way it finds the slave class and its references).
+        raise SystemExit(f"build_fmu: pythonfmu {pythonfmu.__version__} is installed; the "
+                         f"FMU's loader and entry module are written for pythonfmu "
+                         f"{PYTHONFMU_VERSION} (pyproject.toml pins it)")
     if sys.platform != "linux":
         raise SystemExit(f"build_fmu: builds on Linux only (sys.platform is {sys.platform!r}): "
                          "the FMU's linux64 loader is compiled here")

@@ -49,8 +49,8 @@ SWEEP = """
         mode = (1, 2)[k % 2]
         try:
             r = simulate_fmu(fmu, stop_time=0.05, output_interval=1e-3,
-                             start_values={"ore_mode": mode}, output=["x", "F_ore_y"])
-            runs.append([mode, "ok", r["x"].tolist(), r["F_ore_y"].tolist()])
+                             start_values={"ore_mode": mode}, output=["x", "F_load_y"])
+            runs.append([mode, "ok", r["x"].tolist(), r["F_load_y"].tolist()])
         except Exception as e:
             runs.append([mode, f"{type(e).__name__}: {e}", None, None])
     print(json.dumps({"runs": runs, "sys_path_added": [p for p in sys.path if p not in path0]}))

@@ -114,6 +114,10 @@ class DemConfig:
     gravity_m_s2: float
     # contact and boundaries (optional sections; the defaults are the production set-up)
     limit_force: bool          # LIGGGHTS' limitForce: no attractive normal force at separation
+    # the coefficients LIGGGHTS is given; the materials' values are the targets. With
+    # limitForce the measured restitution exceeds the coefficient (vibscreen.dem.restitution)
+    liggghts_restitution_pp: float
+    liggghts_restitution_pw: float
     decks: tuple[str, ...]     # ("upper", "lower"), or ("upper",) for single-deck tests
     side_boundaries: str       # "walls" (the slice's side walls) or "periodic" (no walls)
     # feed
@@ -249,6 +253,14 @@ def _start_checkpoint(raw: dict, path: Path) -> str | None:
     return str(folder)
 
 
+def _liggghts_coefficient(raw: dict, name: str) -> float:
+    """[contact] liggghts_<name> if given, else the material's own value."""
+    contact = raw.get("contact", {})
+    if f"liggghts_{name}" in contact:
+        return _get(contact, f"liggghts_{name}", "contact", positive=True)
+    return _get(raw["materials"], name, "materials", positive=True)
+
+
 def _size_classes(feed: dict) -> tuple[SizeClass, ...]:
     d = feed.get("diameters_mm")
     pct = feed.get("mass_percent")
@@ -341,6 +353,8 @@ def load_config(path: str | Path) -> DemConfig:
                               allow_zero=True),
         gravity_m_s2=_get(mat, "gravity_m_s2", "materials", positive=True),
         limit_force=_get_bool(raw.get("contact", {}), "limit_force", "contact", False),
+        liggghts_restitution_pp=_liggghts_coefficient(raw, "restitution_pp"),
+        liggghts_restitution_pw=_liggghts_coefficient(raw, "restitution_pw"),
         decks=_decks(geo),
         side_boundaries=_choice(geo, "side_boundaries", "geometry", ("walls", "periodic"),
                                 "walls"),
@@ -362,4 +376,7 @@ def load_config(path: str | Path) -> DemConfig:
     for name in ("restitution_pp", "restitution_pw"):
         if not 0 < getattr(cfg, name) <= 1:
             raise ConfigError(f"[materials] {name} = {getattr(cfg, name)}; expected (0, 1]")
+        if not 0.05 < getattr(cfg, "liggghts_" + name) <= 1:
+            raise ConfigError(f"[contact] liggghts_{name} = {getattr(cfg, 'liggghts_' + name)}; "
+                              "expected (0.05, 1] (LIGGGHTS refuses coefficients <= 0.05)")
     return cfg

@@ -82,8 +82,8 @@ def materials_block(cfg: DemConfig, dt_s: float) -> str:
     """The MATERIALS lines for a configuration's Table 1 values and a time step."""
     return MATERIALS.substitute(
         E_p=f"{cfg.youngs_particle_pa:.9g}", E_w=f"{cfg.youngs_wall_pa:.9g}",
-        nu=f"{cfg.poisson:.9g}", e_pp=f"{cfg.restitution_pp:.9g}",
-        e_pw=f"{cfg.restitution_pw:.9g}", mu_pp=f"{cfg.friction_pp:.9g}",
+        nu=f"{cfg.poisson:.9g}", e_pp=f"{cfg.liggghts_restitution_pp:.9g}",
+        e_pw=f"{cfg.liggghts_restitution_pw:.9g}", mu_pp=f"{cfg.friction_pp:.9g}",
         mu_pw=f"{cfg.friction_pw:.9g}", mur=f"{cfg.rolling_friction:.9g}", dt=f"{dt_s:.12g}",
         contact=contact_model(cfg))
 

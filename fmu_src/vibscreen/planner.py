@@ -167,11 +167,19 @@ class Stepper:
 
     MAX_PLAN_STEPS = 1024      # steps planned ahead at most (memory: 1024 x 23 floats)
     MAX_PLAN_SUBSTEPS = 8192   # substeps in a plan at most
-    # Step sizes within this relative difference count as equal, and a step may start this
-    # far (relative to the step) from where the last one ended: importers that compute steps
-    # as differences of times (fmpy: start + k H) jitter by a few ulps of t. A difference of
-    # 1e-8 H in time changes the state by about 1e-8 H |v|, some 1e-12 m here.
+    # Step sizes within this relative difference count as equal: importers that compute
+    # steps as differences of times jitter by a few ulps of t. A difference of 1e-8 H in
+    # time changes the state by about 1e-8 H |v|, some 1e-12 m here.
     H_REL_TOL = 1e-8
+    # FMI's communication point is the importer's time, and the FMU follows it. Importers
+    # form it as a running sum (t += H), as t0 + k H or from integer nanoseconds; each is the
+    # last step's end t_prev + H up to the rounding of an addition or a product, at most
+    # 2.5 ulp(t) (t0 + k H), where ulp(t) is the spacing of doubles at t. A step may
+    # therefore start TIME_ULPS ulp(|t|) + H_REL_TOL H from where the last one ended: the
+    # tolerance grows with |t| as the doubles thin out, so runs of days (ulp(3 days) =
+    # 2.9e-11 s) keep their steps, and stays a small fraction of any step H that |t| can
+    # still resolve.
+    TIME_ULPS = 4.0
 
     def __init__(self, sim: ScreenSimulation, holdup=None):
         self.sim = sim
@@ -200,7 +208,13 @@ class Stepper:
         self._plan_inputs = list(plan.inputs)
         self._H = plan.H
         self._H_tol = self.H_REL_TOL * plan.H
-        self._t_tol = self.H_REL_TOL * plan.H + 4.0 * math.ulp(abs(float(plan.t[-1])))
+        ulp = math.ulp(max(abs(plan.t_start), abs(float(plan.t[-1]))))
+        self._t_tol = self.H_REL_TOL * plan.H + self.TIME_ULPS * ulp
+        # While the plan is handed out the simulation's clock is the plan's grid
+        # t_start + j H and the importer's clock the sum of its own steps; per step they
+        # can part by the step-size jitter, the start tolerance and the rounding of the
+        # grid. Both are put together again (snap_time) at the next step taken alone.
+        self._drift_per_step = self._H_tol + self._t_tol + ulp
 
     def _flow_row(self) -> list:
         holdup = self.holdup
@@ -238,11 +252,15 @@ class Stepper:
         if not (math.isfinite(H) and H > 0.0):
             raise StepRejected(f"doStep rejected: communication step size {H!r} s is invalid: "
                                "expected a finite step > 0 s")
-        tol = self.H_REL_TOL * H + 4.0 * math.ulp(abs(self._t))
+        tol = self.H_REL_TOL * H + self.TIME_ULPS * math.ulp(abs(self._t))
         if not (math.isfinite(t) and abs(t - self._t) <= tol):
             raise StepRejected(f"doStep rejected: currentCommunicationPoint = {t!r} s, but the "
                                f"FMU is at t = {self._t!r} s (a step must start where the last "
-                               "one ended)")
+                               f"one ended, within {tol:.3g} s)")
+        if not t + H > t:
+            raise StepRejected(f"doStep at t = {t!r} s rejected: communication step size {H!r} s "
+                               f"is invalid: expected a step that advances the time (doubles at "
+                               f"t are {math.ulp(t):.3g} s apart)")
         if self.holdup is not None and not (0.0 <= feed_kg_s < math.inf):
             self._reject_feed(t, feed_kg_s)
         try:
@@ -260,12 +278,17 @@ class Stepper:
         consumed = old is None or self._k == old.n
         same = last is not None and consumed and H == last[0] and last[1] == held
         k_taken = self._k
+        drift = 0.0
+        if old is not None and k_taken > 0:
+            drift = k_taken * self._drift_per_step
         self._drop_plan()
         try:
             if old is not None and k_taken > 0:
                 commit(sim, old, k_taken)
-            # Relabel the state with the importer's time (they differ by round-off at most).
-            sim.snap_time(t, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
+            # Relabel the state with the importer's time: they differ by what the steps
+            # since the last relabelling were allowed to drift (the plan's steps) and by
+            # this step's start tolerance, i.e. by round-off.
+            sim.snap_time(t, drift + 2.0 * tol + self.TIME_ULPS * math.ulp(abs(sim.t)))
             n = min(2 * self._next_n, self.MAX_PLAN_STEPS) if same else 1
             # Long communication steps have many substeps each: bound the plan's memory
             # (9 floats per substep, plus the stroke window) by its substeps, not its steps.

@@ -101,3 +101,70 @@ def test_fmu_follows_a_master_that_adds_up_its_time():
     assert not refused, (refused[:3], [m for s, m in a.messages if s >= 2][:2])
     assert np.all(np.isfinite(a.get(list(OUTPUT_NAMES))))
     a.free()
+
+
+# ---------------------------------------------------------------------- 4: memory per step
+_MEMORY_SCRIPT = r'''
+import json, resource, sys
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+unzipdir = sys.argv[1]
+md = read_model_description(unzipdir)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                modelIdentifier=md.coSimulation.modelIdentifier, instanceName="memory")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.setInteger([vr["ore_mode"]], [0])
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+
+def peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+def step(t, H):
+    try:
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+        return 0
+    except FMICallException as e:
+        return e.status
+
+out = {}
+out["warm-up"] = (step(0.0, 1e-3), peak_mb())
+out["10 s"] = (step(1e-3, 10.0), peak_mb())
+out["100 s"] = (step(10.001, 100.0), peak_mb())
+# Steps of 1e2 and 1e4 s that diverge in their first chunk of substeps (an input of 1e30
+# N): whatever a step allocates before its substeps run is measured without running
+# 2e7 substeps. The state stays at 110.001 s.
+fmu.setReal([vr["F_x_ext"]], [1e30])
+out["100 s, diverging"] = (step(110.001, 100.0), peak_mb())
+out["1e4 s, diverging"] = (step(110.001, 1e4), peak_mb())
+print(json.dumps(out))
+'''
+
+
+def test_memory_per_step_is_bounded_whatever_the_step_size():
+    """doStep(0, 1e4 s) peaked at 4.7 GB: the substep grid of a step was held as two lists
+    of m floats (2e7 substeps at h_max = 0.5 ms). The peak RSS of one process (through the
+    FMU) after steps of 10 s and 100 s, then after steps of 1e2 and 1e4 s that stop in
+    their first chunk, must not grow with H."""
+    from fmu_support import unzipped_fmu
+    unzipdir, _ = unzipped_fmu()
+    run = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, unzipdir], capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    status = {k: v[0] for k, v in out.items()}
+    peak = {k: v[1] for k, v in out.items()}
+    assert status == {"warm-up": 0, "10 s": 0, "100 s": 0, "100 s, diverging": 2,
+                      "1e4 s, diverging": 2}, status
+    grow_real = peak["100 s"] - peak["10 s"]
+    grow_short = peak["1e4 s, diverging"] - peak["100 s"]
+    print(f"peak RSS: {peak['warm-up']:.1f} MB after one 1 ms step; +{peak['10 s'] - peak['warm-up']:.1f}"
+          f" MB for 10 s, +{grow_real:.1f} MB more for 100 s, +{grow_short:.1f} MB more for "
+          f"1e4 s (diverging in its first chunk)")
+    # A 100 s step's grid as lists was 13 MB (2 x 2e5 floats), a 1e4 s step's 1.3 GB; what
+    # a step holds now is one chunk of 4096 substeps (~1 MB of rows) and the stroke window
+    # of one period. 4 MB leaves room for the allocator's slack.
+    assert grow_real < 4.0 and grow_short < 4.0

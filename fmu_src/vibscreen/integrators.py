@@ -162,6 +162,35 @@ class Load:
         return np.asarray(self.extra_force(t), dtype=float).reshape(t.size, 3)
 
 
+# Grids of steps with more substeps than this are computed when sliced (_SubstepOffsets).
+LAZY_GRID_SUBSTEPS = 4096
+
+
+class _SubstepOffsets:
+    """The offsets (k + 1 - shift) h, k = 0 .. m - 1, of a step's substeps, computed when
+    indexed or sliced: the same floats as the list ``substep_grid`` builds for short steps
+    (the same two operations on the same integers), without holding m of them."""
+
+    __slots__ = ("m", "h", "shift")
+
+    def __init__(self, m: int, h: float, shift: float):
+        self.m, self.h, self.shift = m, h, shift
+
+    def __len__(self):
+        return self.m
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            start, stop, stride = i.indices(self.m)
+            k = np.arange(start + 1, stop + 1, stride, dtype=float)
+            return ((k - self.shift) * self.h).tolist()
+        if i < 0:
+            i += self.m
+        if not 0 <= i < self.m:
+            raise IndexError(f"substep {i} of {self.m}")
+        return (float(i + 1) - self.shift) * self.h
+
+
 def substep_count(H: float, h_max: float) -> int:
     """ceil(H / h_max), forgiving the last bits of round-off in H / h_max."""
     ratio = H / h_max
@@ -254,8 +283,14 @@ class Integrator:
         if cached is None:
             m = substep_count(H, self.h_max)
             h = H / m
-            k = np.arange(1, m + 1, dtype=float)
-            cached = (m, h, ((k - self.scheme.alpha_f) * h).tolist(), (k * h).tolist())
+            if m > LAZY_GRID_SUBSTEPS:
+                # A step of very many substeps is taken in chunks: its grid is computed
+                # chunk by chunk when sliced, not held as m floats (1.8 GB for H = 1e4 s).
+                cached = (m, h, _SubstepOffsets(m, h, self.scheme.alpha_f),
+                          _SubstepOffsets(m, h, 0.0))
+            else:
+                k = np.arange(1, m + 1, dtype=float)
+                cached = (m, h, ((k - self.scheme.alpha_f) * h).tolist(), (k * h).tolist())
             if len(self._grids) > 16:
                 self._grids.clear()
             self._grids[H] = cached

@@ -168,3 +168,239 @@ def test_memory_per_step_is_bounded_whatever_the_step_size():
     # a step holds now is one chunk of 4096 substeps (~1 MB of rows) and the stroke window
     # of one period. 4 MB leaves room for the allocator's slack.
     assert grow_real < 4.0 and grow_short < 4.0
+
+
+# ---------------------------------------------------------------------- in-process slave
+def slave(params=None, start_time=0.0, initialise=True):
+    """The FMU's slave class driven in-process (the resources are the repository: its
+    dem_tables/); its log is ``messages(s)``."""
+    import VibratingScreen
+    s = VibratingScreen.VibratingScreen(instance_name="in-process", resources=str(ROOT))
+    vr = {spec["name"]: i for i, spec in enumerate(VibratingScreen.INTERFACE)}
+    s.vr = vr
+    s.setup_experiment(start_time)
+    s.enter_initialization_mode()
+    for name, value in (params or {}).items():
+        set_value(s, name, value)
+    if initialise:
+        s.exit_initialization_mode()
+    return s
+
+
+def set_value(s, name, value):
+    import VibratingScreen
+    spec = VibratingScreen.INTERFACE[s.vr[name]]
+    setter = {"Real": s.set_real, "Integer": s.set_integer, "Boolean": s.set_boolean,
+              "String": s.set_string}[spec["type"]]
+    setter([s.vr[name]], [value])
+
+
+def messages(s):
+    return [m.msg for m in s.log_queue]
+
+
+def outputs(s):
+    return np.array([s._values[vr] for vr in s._out_vrs])
+
+
+# ---------------------------------------------------------------------- 3: state as data
+class _Evil:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (Path(self.marker), "the state ran code"))
+
+
+def test_a_crafted_state_is_refused_and_runs_nothing(tmp_path):
+    """fmi2DeSerializeFMUstate unpickled its bytes: a crafted pickle ran its code and
+    returned fmi2OK. The bytes are JSON now, read as data and checked."""
+    import pickle
+    from fmpy.fmi1 import FMICallException
+    marker = tmp_path / "ran"
+    a = Instance("crafted", {"ore_mode": 0})
+    with pytest.raises(FMICallException) as info:
+        a.fmu.deSerializeFMUstate(pickle.dumps(_Evil(str(marker))))
+    assert not marker.exists()
+    assert info.value.status == 4            # pythonfmu 0.7: a refusal is fmi2Fatal
+    assert any("fmi2DeSerializeFMUstate refused" in m and "not a vibscreen-fmu-state" in m
+               for _, m in a.messages), a.messages
+
+
+def test_serialised_state_is_versioned_json_data():
+    import VibratingScreen
+    s = slave({"ore_mode": 2, "nonlinear": True})
+    for k in range(300):
+        assert s.do_step(k * 1e-3, 1e-3)
+    state = s._get_fmu_state()
+    blob = VibratingScreen.VibratingScreen._fmu_state_to_bytes(state)
+    assert blob == VibratingScreen.VibratingScreen._fmu_state_to_bytes(state)   # size, then bytes
+    data = json.loads(blob)
+    assert (data["format"], data["version"], data["fmi_state"]) == \
+        ("vibscreen-fmu-state", 1, "stepComplete")
+    assert data["variables"] == [spec["name"] for spec in VibratingScreen.INTERFACE]
+    assert data == json.loads(json.dumps(state))          # nothing but data in it
+    again = VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+    assert again == data
+    print(f"serialised state after 300 steps (ore_mode 2, nonlinear): {len(blob)} bytes")
+
+
+def _mutations():
+    """(what, change to the decoded state, words the refusal must contain)."""
+    def setter(path, value):
+        def change(d):
+            node = d
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = value
+        return change
+
+    def drop(key):
+        return lambda d: d.pop(key)
+    import VibratingScreen
+    index = {spec["name"]: i for i, spec in enumerate(VibratingScreen.INTERFACE)}
+    return [
+        ("format", setter(["format"], "pickle"), ["format", "vibscreen-fmu-state"]),
+        ("version", setter(["version"], 2), ["version", "2"]),
+        ("variables", setter(["variables", 0], "G"), ["variables", "another build"]),
+        ("missing field", drop("stepper"), ["missing stepper"]),
+        ("fmi_state", setter(["fmi_state"], "running"), ["fmi_state", "'running'"]),
+        ("start_time", setter(["start_time"], math.nan), ["start_time", "finite"]),
+        ("value type", setter(["values", 0], "1e6"), ["values[0] (F)", "a number"]),
+        ("Integer type", setter(["values", index["ore_mode"]], 2.5), ["ore_mode", "integer"]),
+        ("Boolean type", setter(["values", index["nonlinear"]], 1), ["nonlinear", "true or false"]),
+        ("state length", setter(["stepper", "sim", "z"], [0.0] * 8),
+         ["stepper.sim.z", "9 finite"]),
+        ("state finite", setter(["stepper", "sim", "z", 0], math.inf),
+         ["stepper.sim.z[0]", "finite"]),
+        ("window index", setter(["stepper", "sim", "window", "lo"], 10 ** 6),
+         ["stepper.sim.window.lo", "integer in"]),
+        ("window order", setter(["stepper", "sim", "window", "phase", 0], 1e9),
+         ["window.phase", "increasing"]),
+        ("plan length", setter(["stepper", "plan"], [1e-3, 10 ** 9, ZEROS]),
+         ["stepper.plan[1] (n)", "[1, 1024]"]),
+        ("unknown field", setter(["stepper", "sim", "code"], "__import__('os')"),
+         ["stepper.sim", "unknown code"]),
+        ("holdup", setter(["stepper", "holdup_kg"], -1.0), ["holdup_kg", "[0.0, inf]"]),
+    ]
+
+
+@pytest.mark.parametrize("what,change,words", _mutations(), ids=[m[0] for m in _mutations()])
+def test_a_malformed_state_is_refused_naming_its_field(what, change, words):
+    import VibratingScreen
+    from vibscreen.fmu_state import StateRejected
+    s = slave({"ore_mode": 2})
+    for k in range(50):
+        assert s.do_step(k * 1e-3, 1e-3)
+    data = json.loads(VibratingScreen.VibratingScreen._fmu_state_to_bytes(s._get_fmu_state()))
+    change(data)
+    blob = json.dumps(data).encode()
+    with pytest.raises(StateRejected) as info:
+        VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+    text = str(info.value)
+    assert text.startswith("fmi2DeSerializeFMUstate refused the bytes: ")
+    assert all(w in text for w in words), text
+    # the same object handed to fmi2SetFMUstate is refused before anything changes
+    before = outputs(s)
+    with pytest.raises(StateRejected):
+        s._set_fmu_state(data)
+    assert np.array_equal(outputs(s), before) and s.do_step(50e-3, 1e-3)
+
+
+@pytest.mark.parametrize("blob", [b"", b"\xff\xfe", b"{", b"[1, 2]", b"null", b"1e999999",
+                                  b"[" * 100000 + b"]" * 100000, b"\x80\x04K\x01."])
+def test_bytes_that_are_not_json_are_refused(blob):
+    import VibratingScreen
+    from vibscreen.fmu_state import StateRejected
+    with pytest.raises(StateRejected, match="fmi2DeSerializeFMUstate refused"):
+        VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+
+
+# ---------------------------------------------------------------------- 8: call sequence
+def test_do_step_after_terminate_is_refused_through_the_fmu():
+    """doStep after fmi2Terminate returned fmi2OK and stepped on."""
+    a = Instance("terminated", {"ore_mode": 0})
+    assert a.step(1e-3) == 0
+    a.fmu.terminate()
+    assert a.step(1e-3) == 2                                    # fmi2Discard
+    assert any("fmi2DoStep is not allowed: the FMU is terminated" in m and "stepComplete" in m
+               for s, m in a.messages if s == 3), a.messages
+    a.fmu.freeInstance()
+
+
+def _in_state(name):
+    """A slave in the FMI state ``name``."""
+    import VibratingScreen
+    s = VibratingScreen.VibratingScreen(instance_name="seq", resources=str(ROOT))
+    s.vr = {spec["name"]: i for i, spec in enumerate(VibratingScreen.INTERFACE)}
+    if name != "instantiated":
+        s.setup_experiment(0.0)
+        s.enter_initialization_mode()
+        set_value(s, "ore_mode", 0)
+    if name in ("stepComplete", "terminated"):
+        s.exit_initialization_mode()
+        assert s.do_step(0.0, 1e-3)
+    if name == "terminated":
+        s.terminate()
+    return s
+
+
+_CALLS = {
+    "fmi2SetupExperiment": lambda s: s.setup_experiment(0.0),
+    "fmi2EnterInitializationMode": lambda s: s.enter_initialization_mode(),
+    "fmi2ExitInitializationMode": lambda s: s.exit_initialization_mode(),
+    "fmi2DoStep": lambda s: s.do_step(1e-3, 1e-3),
+    "fmi2Terminate": lambda s: s.terminate(),
+    "fmi2Set* (parameter)": lambda s: set_value(s, "K_ax", 2.1e6),
+    "fmi2Set* (input)": lambda s: set_value(s, "F_y_ext", -100.0),
+    "fmi2Get*": lambda s: s.get_real([s.vr["x"]]),
+    "fmi2GetFMUstate": lambda s: s._get_fmu_state(),
+    "fmi2SetFMUstate": lambda s: s._set_fmu_state(s._get_fmu_state()),
+}
+
+
+@pytest.mark.parametrize("state", ["instantiated", "initializationMode", "stepComplete",
+                                   "terminated"])
+def test_every_call_is_legal_exactly_in_the_states_of_the_table(state):
+    """The slave's one table of legal calls per FMI state (the Reference FMUs' pattern) is
+    what it does: a legal call runs, any other is refused naming the call and the state
+    (doStep with fmi2Discard, every other call by raising: fmi2Fatal in pythonfmu 0.7)."""
+    import VibratingScreen
+    bit = VibratingScreen._STATE_OF_NAME[state]
+    assert set(_CALLS) == set(VibratingScreen._ALLOWED)
+    for call, run in _CALLS.items():
+        s = _in_state(state)
+        legal = bool(VibratingScreen._ALLOWED[call] & bit)
+        try:
+            result = run(s)
+            refused = call == "fmi2DoStep" and result is False
+        except (RuntimeError, ValueError):
+            refused = True
+        assert refused != legal, (call, state)
+        if refused:
+            assert any(call in m and f"the FMU is {state}" in m for m in messages(s)), \
+                (call, messages(s))
+
+
+def test_fmu_state_with_a_nan_feed_held_sets_into_an_instance_with_other_parameters():
+    """A state taken while a NaN feed was held: setting it into an instance with other
+    parameters rebuilt the screen with the held feed and failed (fmi2Fatal)."""
+    names = list(OUTPUT_NAMES) + ["ore_holdup"]
+    a = Instance("nan-feed", {"ore_mode": 2})
+    a.set({"feed_rate": 150.0})
+    for _ in range(100):
+        assert a.step(1e-3) == 0
+    a.set({"feed_rate": math.nan})
+    assert a.step(1e-3) == 2                                   # the bad feed is discarded
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    b = Instance("other", {"ore_mode": 0, "K_ax": 3e6})
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    b.t = a.t
+    assert np.array_equal(a.get(names), b.get(names))
+    for inst in (a, b):
+        inst.set({"feed_rate": 150.0})
+    for _ in range(50):
+        assert a.step(1e-3) == 0 and b.step(1e-3) == 0
+    assert np.array_equal(a.get(names), b.get(names))
+    a.free()
+    b.free()

@@ -294,11 +294,11 @@ def test_get_set_and_serialize_state_reproduce_exactly(params):
 
 # ---------------------------------------------------------------------------- errors
 @pytest.mark.parametrize("name,value,expect", [
-    ("K_ax", -1.0, ["K_ax", "-1", "(0, inf)"]),
-    ("alpha", 4.0, ["alpha", "4", "(0, 3.14159)"]),
+    ("K_ax", -1.0, ["K_ax", "-1", "[1, 1e+13] N/m"]),
+    ("alpha", 4.0, ["alpha", "4", "[0, 3.14159]"]),
     ("ore_mode", 7, ["ore_mode", "7", "0 (empty)"]),
     ("newmark_gamma", 0.3, ["newmark_gamma", "0.3", "[0.5, 1]"]),
-    ("h_max", 0.0, ["h_max", "0", "(0, 0.1]"]),
+    ("h_max", 0.0, ["h_max", "0", "[1e-10, 0.1]"]),
 ])
 def test_invalid_parameter_fails_initialisation_with_message(name, value, expect):
     from fmpy.fmi1 import FMICallException

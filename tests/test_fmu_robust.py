@@ -404,3 +404,121 @@ def test_fmu_state_with_a_nan_feed_held_sets_into_an_instance_with_other_paramet
     assert np.array_equal(a.get(names), b.get(names))
     a.free()
     b.free()
+
+
+# ---------------------------------------------------------------------- 5: the start
+def _init_error(params, start_time=0.0):
+    """The message that refuses initialisation (in-process), or None if it is accepted."""
+    s = slave(params, start_time=start_time, initialise=False)
+    try:
+        s.exit_initialization_mode()
+    except Exception:                              # noqa: BLE001 - any refusal, its message
+        return messages(s)[-1]
+    assert np.all(np.isfinite(outputs(s))), params
+    return None
+
+
+def _write_table(folder, force_n=None, metadata=None):
+    """A small synthetic DEM table (4 periods of a 100 kg weight on the slice), or with
+    every force ``force_n``; ``metadata`` replaces metadata.json's content afterwards."""
+    from vibscreen.dem_table import write_table
+    f_hz, spp, periods = 15.75, 32, 4
+    n = spp * periods
+    h = 1.0 / f_hz / spp
+    t = [(k + 0.5) * h for k in range(n)]
+    fy = [-100 * 9.81 if force_n is None else force_n] * n
+    meta = dict(dem_scale=12.0, loop=dict(n_periods=periods),
+                excitation=dict(frequency_hz=f_hz, exciter_angle_at_t0_rad=0.0))
+    path = write_table(folder, t, [0.0] * n, fy, [0.0] * n, [100.0] * n, meta)
+    if metadata is not None:
+        (path / "metadata.json").write_text(json.dumps(metadata))
+    return path
+
+
+def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
+    """F = 1e300 (or C_ay, K_ax 1e300, a table of 1e299 forces) initialised with fmi2OK and
+    x = 2.7e289 m, then every step was discarded. 1e300 is outside the declared ranges now;
+    within them, the start state gets the checks of every step's end (on the supports,
+    finite outputs), and the message names the parameter that sets it and its limit."""
+    text = _init_error({"F": 1e13})
+    assert "parameter F = 10000000000000.0 is invalid: expected at most 3.07e+08 N" in text, text
+    assert "or start_steady = false" in text
+    assert _init_error({"F": 1e13, "start_steady": False}) is None       # at rest: on them
+    assert _init_error({"F": 3.0e8}) is None
+    text = _init_error({"dem_scale": 1e8})
+    assert "parameter dem_scale = 100000000.0 is invalid: expected at most 2.69e+03" in text
+    huge = _write_table(tmp_path / "huge", force_n=1e299)
+    text = _init_error({"ore_mode": 2, "dem_table": str(huge)})
+    assert "parameter dem_scale = 12.0 is invalid" in text and str(huge) in text, text
+    for name in ("F", "C_ay", "K_ax"):
+        text = _init_error({name: 1e300})
+        assert f"parameter {name} = 1e+300 is invalid: expected a finite number in [" in text
+
+
+@pytest.mark.parametrize("t0", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_start_time_is_refused(t0):
+    """setupExperiment with a NaN or infinite start time initialised with NaN outputs."""
+    import VibratingScreen
+    s = VibratingScreen.VibratingScreen(instance_name="t0", resources=str(ROOT))
+    with pytest.raises(ValueError):
+        s.setup_experiment(t0)
+    assert f"startTime = {t0!r} s is invalid: expected a finite time" in messages(s)[-1]
+
+
+def test_a_start_time_no_step_can_leave_is_refused():
+    text = _init_error({}, start_time=1e300)
+    assert "startTime = 1e+300 s is invalid: expected a time at which a step of h_max" in text
+    assert _init_error({"ore_mode": 0}, start_time=30 * DAY) is None
+
+
+def test_an_absurd_start_through_the_fmu():
+    from fmpy.fmi1 import FMICallException
+    a = Instance("absurd", initialise=False)
+    with pytest.raises(FMICallException):
+        a.initialise({"F": 1e300})
+    assert any("parameter F = 1e+300 is invalid" in m for s, m in a.messages if s == 3)
+    b = Instance("nan-start", initialise=False)
+    with pytest.raises(FMICallException):
+        b.fmu.setupExperiment(startTime=math.nan)
+    assert any("startTime = nan s is invalid" in m for s, m in b.messages if s == 3)
+
+
+# ---------------------------------------------------------------------- 6: messages
+@pytest.mark.parametrize("params,words", [
+    ({"h_em": 1e300}, ["parameter h_em = 1e+300", "[-1e+07, 1e+07] m"]),
+    ({"f": 1e300}, ["parameter f = 1e+300", "[0.001, 1e+08] Hz"]),
+    ({"a_em": 1e300}, ["parameter a_em = 1e+300"]),
+    ({"b_em": 1e300}, ["parameter b_em = 1e+300"]),
+    ({"a_ore": 1e300, "ore_mode": 1}, ["parameter a_ore = 1e+300"]),
+    ({"h_ore": 1e300, "ore_mode": 1}, ["parameter h_ore = 1e+300"]),
+    ({"K_ay": 1e300}, ["parameter K_ay = 1e+300", "[1, 1e+13] N/m"]),
+    ({"F": 0.0, "exciter": 1}, ["parameter m_e = 0.0", "F = 0.0 N", "F / (2 pi f)^2"]),
+    ({"b_em": -3.896}, ["a_em + b_em = -1.842", "a_em = 2.054 m", "b_em = -3.896 m",
+                        "at least 1e-06 m"]),
+])
+def test_messages_name_the_variable_its_value_and_what_is_expected(params, words):
+    """These gave OverflowError (h_em, f, a_em, b_em, a_ore, h_ore = 1e300), LinAlgError
+    (K_ay), 'm_e = 0.0' (F = 0) and 'a + b' (b_em = -3.896)."""
+    text = _init_error(params)
+    assert text is not None and all(w in text for w in words), text
+
+
+def test_f_zero_excitation_is_a_screen_at_rest():
+    """F = 0 with the constant-speed exciter is no excitation (declared min 0), not an
+    unbalance error."""
+    assert _init_error({"F": 0.0, "ore_mode": 0}) is None
+
+
+@pytest.mark.parametrize("metadata,words", [
+    ([1, 2, 3], ["metadata.json", "is a JSON list", "expected an object"]),
+    ({"format": "vibscreen-dem-force-table", "format_version": 1, "units": [], "excitation": {},
+      "dem_scale": 12, "loop": {}}, ["metadata.json", "'units' is a JSON list"]),
+    ({"format": "vibscreen-dem-force-table", "format_version": 1, "units": {},
+      "excitation": "15.75 Hz", "dem_scale": 12, "loop": {}}, ["'excitation' is a JSON str"]),
+])
+def test_a_malformed_table_is_named_by_its_file(tmp_path, metadata, words):
+    """A table folder whose metadata.json is a list gave AttributeError."""
+    folder = _write_table(tmp_path / "bad", metadata=metadata)
+    text = _init_error({"ore_mode": 2, "dem_table": str(folder)})
+    assert f"parameter dem_table = {str(folder)!r} is invalid" in text, text
+    assert all(w in text for w in words), text

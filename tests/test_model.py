@@ -15,7 +15,7 @@ LOADED = loaded_screen(EMPTY, TABLE4_ORE)
 
 @pytest.mark.parametrize("name,value", [
     ("M", 0.0), ("M", -1.0), ("I", float("nan")), ("K_ax", 0.0), ("K_by", -5.0),
-    ("C_ay", -1.0), ("alpha", 0.0), ("alpha", math.pi), ("beta", math.pi / 2),
+    ("C_ay", -1.0), ("alpha", -1e-9), ("alpha", math.pi + 1e-9), ("beta", -1.6),
     ("f", 0.0), ("F", -1.0), ("a", float("inf")),
 ])
 def test_invalid_parameter_is_named(name, value):
@@ -28,6 +28,25 @@ def test_invalid_parameter_is_named(name, value):
 def test_supports_must_be_apart():
     with pytest.raises(ParameterError, match="a \\+ b"):
         reference_empty_screen(a=-2.0, b=1.0)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3, math.pi / 2, math.radians(135.0), math.pi])
+@pytest.mark.parametrize("beta", [-math.pi / 2, 0.0, math.pi / 2])
+def test_angles_at_the_ends_of_their_ranges_give_the_geometrys_moment_arm(alpha, beta):
+    """alpha in [0, pi] and beta in [-pi/2, pi/2], ends included (issue 14: they were
+    declared but refused). The loaded screen's exciter moment arm is the geometry's: the
+    line of action through (a, h + p) of the empty screen (AB frame, from A), direction
+    (cos alpha, sin alpha), about the loaded cm (a', h')."""
+    empty = reference_empty_screen(alpha=alpha, beta=beta)
+    loaded = loaded_screen(empty, TABLE4_ORE)
+    arm = -loaded.p * math.cos(alpha)                    # ScreenModel's moment arm
+    geometric = ((empty.a - loaded.a) * math.sin(alpha)
+                 - (empty.h + empty.p - loaded.h) * math.cos(alpha))
+    # p' carries (a' - a) tan(alpha), 1.6e16 x 0.12 m at alpha = pi/2: times cos(alpha) it
+    # comes back to 0.12 m to a few ulps of p' cos(alpha)
+    assert arm == pytest.approx(geometric, rel=1e-12, abs=1e-15)
+    model = ScreenModel(loaded)
+    assert np.all(np.isfinite(model.K)) and np.all(np.isfinite(model.force_direction))
 
 
 def test_table4_reproduced_from_table3_and_ore():

@@ -323,9 +323,14 @@ def _read_metadata(path: Path) -> dict:
     if not path.is_file():
         raise TableError(f"{path}: metadata file is missing")
     try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, RecursionError) as exc:      # JSONDecodeError, UnicodeDecodeError
         raise TableError(f"{path}: not valid JSON ({exc})") from None
+    # Every level is checked for its type before it is read: a list where an object is
+    # expected is a malformed table, not an AttributeError.
+    if not isinstance(meta, dict):
+        raise TableError(f"{path}: the metadata is a JSON {type(meta).__name__}; expected an "
+                         "object with format, format_version, units, excitation, dem_scale, loop")
     if meta.get("format") != FORMAT_NAME:
         raise TableError(f"{path}: format {meta.get('format')!r}; expected {FORMAT_NAME!r}")
     version = meta.get("format_version")
@@ -335,6 +340,10 @@ def _read_metadata(path: Path) -> dict:
     for key in ("units", "excitation", "dem_scale", "loop"):
         if key not in meta:
             raise TableError(f"{path}: metadata has no '{key}'")
+    for key in ("units", "excitation", "loop"):
+        if not isinstance(meta[key], dict):
+            raise TableError(f"{path}: metadata '{key}' is a JSON {type(meta[key]).__name__}; "
+                             "expected an object")
     units = meta["units"]
     for col, unit in COLUMNS.items():
         if col not in units:
@@ -345,13 +354,13 @@ def _read_metadata(path: Path) -> dict:
     exc = meta["excitation"]
     for key in ("frequency_hz", "exciter_angle_at_t0_rad"):
         v = exc.get(key)
-        if not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             raise TableError(f"{path}: excitation.{key} = {v!r}; expected a finite number")
     if not exc["frequency_hz"] > 0:
         raise TableError(f"{path}: excitation.frequency_hz = {exc['frequency_hz']}; expected > 0")
     s = meta["dem_scale"]
-    if not isinstance(s, (int, float)) or not s > 0:
-        raise TableError(f"{path}: dem_scale = {s!r}; expected a positive number")
+    if not isinstance(s, (int, float)) or isinstance(s, bool) or not (0 < s < math.inf):
+        raise TableError(f"{path}: dem_scale = {s!r}; expected a finite positive number")
     return meta
 
 

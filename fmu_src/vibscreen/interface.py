@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from . import dem_table
 from .fmi_variables import check_parameters, problem, variable
-from .integrators import Scheme
+from .integrators import DivergenceError, Scheme
 from .loading import TABLE4_ORE, OreProperties
 from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
 from .planner import Stepper
 from .products import PRODUCT_NAMES, ProductSplit, ScreenHoldup
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenSimulation, SimulationConfig
+from .steady_state import periodic_steady_state
 
 __all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid",
            "config_from_parameters", "build_stepper", "parameter_defaults"]
@@ -35,16 +38,52 @@ _ORE_MODES = {0: "empty", 1: "ore with the screen", 2: "DEM table", 3: "inputs o
 _EXCITERS = {0: "constant speed f", 1: "unbalanced mass, speed input"}
 
 
+def _decades(ref_low, ref_high=None, zero=False):
+    """[min, max] six decades beyond the reference values, rounded out to powers of ten (0
+    as min where 0 is a value the model takes: no damping, no unbalance given)."""
+    lo = 0.0 if zero else float(f"1e{math.floor(math.log10(ref_low)) - 6}")
+    return lo, float(f"1e{math.ceil(math.log10(ref_high or ref_low)) + 6}")
+
+
+# Declared ranges. FMI 2 bounds are inclusive and the FMU accepts exactly what it declares
+# (issue 14: min 0 was declared where 0 was refused). A quantity the model needs positive
+# (a mass, a stiffness, a frequency, a step) gets a positive floor and every parameter a
+# ceiling, six decades either side of the reference screen's value (Table 3 and 4), rounded
+# out to powers of ten: far beyond any vibrating screen either way, and near enough that
+# the model's products of parameters (K a^2 up to 1e27, (2 pi f)^2 M up to 4e28, F / M up
+# to 1e15) stay far from overflow and underflow, so no value in range makes the arithmetic
+# fail. What a combination gives is checked where it shows: the supports' distance
+# (a_em + b_em), the start state (on its supports, finite outputs), every step.
+_LENGTH = 10.0 ** (math.ceil(math.log10(_REF.a + _REF.b)) + 6)       # 1e7 m
+_RANGE = {
+    "F": _decades(_REF.F, zero=True),
+    # one excitation period must fit the stroke window's 65 536 substeps at h_max <= 0.1 s
+    # (f >= 1.6e-4 Hz), so the floor is 1e-3 Hz rather than six decades down (1e-5 Hz)
+    "f": (1e-3, _decades(_REF.f)[1]),
+    "alpha": (0.0, math.pi), "beta": (-math.pi / 2, math.pi / 2),
+    "M_em": _decades(_REF.M), "I_em": _decades(_REF.I),
+    **{n: (-_LENGTH, _LENGTH) for n in ("h_em", "a_em", "b_em", "p_em", "a_ore", "h_ore")},
+    "c": (0.0, _LENGTH), "d": (0.0, _LENGTH),
+    **{n: _decades(_REF.K_ax, _REF.K_ay) for n in ("K_ax", "K_bx", "K_ay", "K_by")},
+    **{n: _decades(_REF.C_ay, zero=True) for n in ("C_ax", "C_bx", "C_ay", "C_by")},
+    "M_ore": _decades(TABLE4_ORE.M_ore), "I_ore": _decades(TABLE4_ORE.I_ore, zero=True),
+    "dem_scale": _decades(12.0), "m_e": _decades(_REF.unbalance_kg_m, zero=True),
+    "h_max": (_decades(5e-4)[0], 0.1),
+}
+# The supports must be apart: a_em + b_em at least this (six decades below the reference's
+# 5.95 m), else the screen turns freely about one point and K is singular.
+_MIN_SUPPORT_DISTANCE = float(f"1e{math.floor(math.log10(_REF.a + _REF.b)) - 6}")
+
+
 def _from_library(name, cls, field, start, prefix="", suffix=" (parameter card, Table 3)",
                   display=None):
-    """A parameter whose unit, range and description are the library field's."""
+    """A parameter whose unit and description are the library field's, with its declared
+    range (_RANGE)."""
     meta = field_info(cls, field)
-    low, high = meta["low"], meta["high"]
+    low, high = _RANGE[name]
     return variable(name, "Real", "parameter", start,
                     f"{prefix}{meta['description']}{suffix}",
-                    _LIB_UNIT.get(meta["unit"], meta["unit"]), display,
-                    None if low == -math.inf else low, None if high == math.inf else high,
-                    meta["low_open"], meta["high_open"])
+                    _LIB_UNIT.get(meta["unit"], meta["unit"]), display, low, high)
 
 
 def _screen(name, prefix="", display=None):
@@ -52,7 +91,9 @@ def _screen(name, prefix="", display=None):
                          getattr(_REF, _SCREEN_FIELD[name]), prefix, display=display)
 
 
-def _p(name, type_, start, description, unit=None, **kw):
+def _p(name, type_, start, description, unit=None, range_of=None, **kw):
+    if range_of is not None:
+        kw["min"], kw["max"] = _RANGE[range_of]
     return variable(name, type_, "parameter", start, description, unit, **kw)
 
 
@@ -67,13 +108,13 @@ INTERFACE = (
     + [_screen(n, display=("kN/mm" if n.startswith("K") else None))
        for n in ("K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by")]
     + [_p("M_ore", "Real", TABLE4_ORE.M_ore, "Case 1: mass of the ore on the decks, full machine "
-          "(Table 4)", "kg", min=0.0, min_open=True),
+          "(Table 4)", "kg", range_of="M_ore"),
        _p("I_ore", "Real", TABLE4_ORE.I_ore, "Case 1: moment of inertia of the ore about its own "
-          "cm, full machine (Table 4)", "kg.m2", min=0.0),
+          "cm, full machine (Table 4)", "kg.m2", range_of="I_ore"),
        _p("a_ore", "Real", TABLE4_ORE.a_ore, "Case 1: distance along AB from support A to the "
-          "foot of the ore's cm (Table 4)", "m"),
+          "foot of the ore's cm (Table 4)", "m", range_of="a_ore"),
        _p("h_ore", "Real", TABLE4_ORE.h_ore, "Case 1: height of the ore's cm above the line AB "
-          "(Table 4)", "m"),
+          "(Table 4)", "m", range_of="h_ore"),
        _p("nonlinear", "Boolean", False, "true: exact rotation of the support points and of the "
           "exciter force (nonlinear model); false: the consistent linearisation"),
        _p("ore_mode", "Integer", 2, "ore: 0 empty screen, 1 ore moving with the screen (Case 1, "
@@ -83,15 +124,14 @@ INTERFACE = (
        _p("dem_table", "String", "production", "ore_mode 2: name of a DEM force table shipped in "
           "the FMU's resources (dem_tables/<name>) or a path to one"),
        _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
-          "machine's (the slice is 1/12 of the width)", "1", min=0.0, min_open=True),
+          "machine's (the slice is 1/12 of the width)", "1", range_of="dem_scale"),
        _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "
           "mass m_e driven by the input exciter_speed, force m_e exciter_speed^2 sin(phase)",
           min=0, max=1, choices=_EXCITERS),
        _p("m_e", "Real", 0.0, "exciter 1: unbalance m_u e; 0 means derive it as F / (2 pi f)^2 "
-          "(135.0 kg m for the reference screen)", "kg.m", min=0.0),
+          "(135.0 kg m for the reference screen)", "kg.m", range_of="m_e"),
        _p("h_max", "Real", 5e-4, "largest internal Newmark step; each doStep takes "
-          "ceil(step / h_max) equal substeps", "s", display="ms", min=0.0, max=0.1,
-          min_open=True),
+          "ceil(step / h_max) equal substeps", "s", display="ms", range_of="h_max"),
        _p("newmark_gamma", "Real", 0.5, "Newmark gamma (1/2: no numerical damping; above 1/2 "
           "the scheme damps and is first order)", "1", min=0.5, max=1.0),
        _p("newmark_beta", "Real", 0.25, "Newmark beta (1/4 average acceleration, 1/6 linear "
@@ -194,12 +234,29 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
     FMU's resources; default the repository's dem_tables/).
 
     Raises ParametersInvalid listing every value outside INTERFACE's ranges, or
-    ParameterError naming the FMU variable for what the library refuses (a + b <= 0, an
-    unknown or malformed table).
+    ParameterError naming the FMU variables for what a combination of them gives (the
+    supports' distance a_em + b_em, the derived unbalance, an unknown or malformed table).
     """
     problems = check_parameters(INTERFACE, lambda name: values[name])
+    t0 = values.get("start_time", 0.0)
+    if not (isinstance(t0, (int, float)) and math.isfinite(t0)):
+        problems.append(f"fmi2SetupExperiment startTime = {t0!r} s is invalid: expected a "
+                        "finite time")
     if problems:
         raise ParametersInvalid(problems)
+    h_max = values["h_max"]
+    if not t0 + h_max > t0:
+        # Every step must advance the clock (Stepper); at startTime a step of h_max must.
+        raise ParametersInvalid([
+            f"fmi2SetupExperiment startTime = {t0!r} s is invalid: expected a time at which a "
+            f"step of h_max = {h_max!r} s advances the clock (|startTime| below about "
+            f"{h_max * 2.0 ** 52:.2g} s; the doubles at {t0!r} s are {math.ulp(t0):.3g} s "
+            "apart)"])
+    a, b = values["a_em"], values["b_em"]
+    if not a + b >= _MIN_SUPPORT_DISTANCE:
+        raise ParameterError("a_em + b_em", a + b,
+                             f"at least {_MIN_SUPPORT_DISTANCE:g} m, the distance along AB "
+                             f"between the supports A and B (a_em = {a!r} m, b_em = {b!r} m)")
     field_of = {v: k for k, v in _SCREEN_FIELD.items()}
     try:
         screen = ScreenParameters(**{lib: values[fmu] for fmu, lib in _SCREEN_FIELD.items()})
@@ -208,16 +265,23 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
     ore = OreProperties(M_ore=values["M_ore"], I_ore=values["I_ore"], a_ore=values["a_ore"],
                         h_ore=values["h_ore"])
     ore_mode = OreMode(values["ore_mode"])
+    exciter = ExciterMode(values["exciter"])
+    m_e = float(values["m_e"])
+    if exciter == ExciterMode.UNBALANCED_INPUT and m_e == 0.0:
+        derived = screen.unbalance_kg_m
+        if not (math.isfinite(derived) and derived > 0.0):
+            raise ParameterError("m_e", m_e, f"an unbalance > 0 kg m for exciter 1, or 0 with "
+                                 f"F > 0 to derive it as F / (2 pi f)^2 (F = {screen.F!r} N, f = "
+                                 f"{screen.f!r} Hz give {derived!r} kg m)")
     table = None
     if ore_mode == OreMode.DEM_TABLE:
         table = load_dem_table(values["dem_table"], float(values["dem_scale"]), tables_dir)
-    m_e = float(values["m_e"])
     return SimulationConfig(
         screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table,
-        nonlinear=bool(values["nonlinear"]), exciter=ExciterMode(values["exciter"]),
+        nonlinear=bool(values["nonlinear"]), exciter=exciter,
         unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
         scheme=Scheme.newmark(float(values["newmark_gamma"]), float(values["newmark_beta"])),
-        start_steady=bool(values["start_steady"]), t0=float(values.get("start_time", 0.0)))
+        start_steady=bool(values["start_steady"]), t0=float(t0))
 
 
 def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
@@ -233,23 +297,107 @@ def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
 def build_stepper(values: dict, feed_kg_s: float = 0.0, tables_dir=None):
     """(Stepper, warnings) for the FMU's parameter values and the feed held at
     initialisation: the simulation, and in ore_mode 2 the product holdup of the table's
-    partition (warnings: why the flows stay 0 when the table has none)."""
+    partition (warnings: why the flows stay 0 when the table has none).
+
+    The start state gets the checks every step's end gets: a screen on its supports, with
+    finite outputs; ParameterError names the parameters that put it elsewhere."""
     cfg = config_from_parameters(values, tables_dir)
-    sim = ScreenSimulation(cfg)
+    try:
+        # Overflow to inf or NaN shows in the start state, which is checked next.
+        with np.errstate(all="ignore"):
+            sim = ScreenSimulation(cfg)
+    except (ArithmeticError, np.linalg.LinAlgError) as e:
+        # Not expected within the declared ranges; if a combination gets there, say so
+        # with the parameters that were changed.
+        raise ParameterError("(combination)", _changed(values),
+                             f"parameters for which the model's arithmetic is defined "
+                             f"({type(e).__name__}: {e})") from None
+    _check_start(sim, cfg, values)
     holdup, warnings = None, []
     if cfg.dem_table is not None:
         try:
             split = ProductSplit.from_table(cfg.dem_table.table, float(values["dem_scale"]))
-        except ValueError as e:
+        except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
             # A table without partition data still gives Case 2's force; only the split
             # of the feed is unknown.
-            warnings.append(f"no product flows: {e}; the *_rate outputs and ore_holdup stay 0")
+            why = str(e) if isinstance(e, ValueError) else \
+                f"{cfg.dem_table.table.source}: malformed partition metadata ({type(e).__name__}: {e})"
+            warnings.append(f"no product flows: {why}; the *_rate outputs and ore_holdup stay 0")
         else:
-            text = problem(_SPEC["feed_rate"], feed_kg_s)
-            if text is not None:
-                raise ParameterError("feed_rate", feed_kg_s, "a finite feed rate >= 0 kg/s")
+            if problem(_SPEC["feed_rate"], feed_kg_s) is not None:
+                raise ParametersInvalid([
+                    f"input feed_rate = {feed_kg_s!r} kg/s is invalid: expected a finite feed "
+                    "rate >= 0 kg/s (the feed held at initialisation sets the decks' start "
+                    "holdup)"])
             # Starting in the periodic steady state means the decks carry the held feed's
             # steady holdup too; starting at rest means empty decks.
             start = feed_kg_s * split.residence_time_s if values["start_steady"] else 0.0
             holdup = ScreenHoldup(split, start)
     return Stepper(sim, holdup), warnings
+
+
+def _changed(values: dict) -> str:
+    """The parameters that differ from their start values, as 'name = value' text."""
+    spec = {v["name"]: v for v in INTERFACE if v["causality"] == "parameter"}
+    diff = [f"{n} = {v!r}" for n, v in values.items() if n in spec and v != spec[n]["start"]]
+    if values.get("start_time", 0.0) != 0.0:
+        diff.append(f"startTime = {values['start_time']!r}")
+    return ", ".join(diff) or "all at their start values"
+
+
+def _vec(v, units=("m", "m", "rad")) -> str:
+    return ", ".join(f"{x:.3g} {u}" for x, u in zip(v, units))
+
+
+def _check_start(sim: ScreenSimulation, cfg: SimulationConfig, values: dict):
+    z = sim.state.as_vector().tolist()
+    integ = sim.integrator
+    off = not all(math.isfinite(x) for x in z) or max(abs(z[0]), abs(z[1])) > \
+        integ.max_displacement_m or abs(z[2]) > integ.max_rotation_rad
+    row = [] if off else sim.output_row()
+    bad = [n for n, x in zip(OUTPUT_NAMES, row) if not math.isfinite(x)]
+    if off or bad:
+        raise _start_error(sim, cfg, values, z, bad)
+
+
+def _start_error(sim, cfg, values, z, bad_outputs) -> ParameterError:
+    """Why the start state fails the checks of every step's end, naming the parameter that
+    sets it: the steady response to the exciter (proportional to F), or the static offset
+    of the DEM table's mean force (proportional to dem_scale); else the parameters changed."""
+    integ, model, body = sim.integrator, sim.model, sim.body
+    limits = np.array([integ.max_displacement_m, integ.max_displacement_m,
+                       integ.max_rotation_rad])
+    if bad_outputs:
+        where = f"the start state gives non-finite outputs {', '.join(bad_outputs)}"
+    else:
+        where = (f"the start state x, y, theta = {_vec(z[:3])} is off the supports (beyond "
+                 f"{limits[0]:g} m or {limits[2]:g} rad)")
+    changed = f" (parameters changed from their start values: {_changed(values)})"
+    dem = cfg.dem_table if cfg.ore_mode == OreMode.DEM_TABLE else None
+    static = np.zeros(3)
+    with np.errstate(all="ignore"):
+        if cfg.start_steady and dem is not None:
+            static = np.linalg.solve(model.K, dem.mean_force())
+            if not np.all(np.abs(static) <= limits):
+                scale = float(values["dem_scale"])
+                ratio = np.min(limits / np.maximum(np.abs(static), 1e-300))
+                return ParameterError(
+                    "dem_scale", scale,
+                    f"at most {scale * ratio:.3g} with the table {values['dem_table']!r} on these "
+                    f"supports, or start_steady = false: the table's mean force at this scale, "
+                    f"{_vec(dem.mean_force(), ('N', 'N', 'N m'))}, moves the screen by "
+                    f"{_vec(static)}, and {where}{changed}")
+        if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED and body.F > 0.0:
+            amplitude = np.abs(periodic_steady_state(model, body.F, body.omega, 0.0).Q)
+            room = limits - np.abs(static)
+            ratio = np.min(np.where(amplitude > 0, room / np.maximum(amplitude, 1e-300),
+                                    np.inf))
+            if math.isfinite(ratio) and ratio < 1.0:
+                return ParameterError(
+                    "F", values["F"],
+                    f"at most {body.F * ratio:.3g} N for these supports, masses and f = "
+                    f"{body.f:g} Hz, or start_steady = false: the steady response to F has the "
+                    f"amplitudes {_vec(amplitude)}, and {where}{changed}")
+    return ParameterError("(combination)", _changed(values),
+                          f"parameters whose start state is on the supports with finite "
+                          f"outputs: {where}")

@@ -101,11 +101,11 @@ def loaded_screen(empty: ScreenParameters, ore: OreProperties) -> ScreenParamete
     I = (empty.I + ore.I_ore
          + empty.M * ((empty.h - h) ** 2 + (empty.a - a) ** 2)
          + ore.M_ore * ((ore.h_ore - h) ** 2 + (ore.a_ore - a) ** 2))          # (2e)
-    # (2f)-(2g): the exciter's line of action is fixed to the body; d_tilde locates
-    # where it crosses AB, so p follows the cm when the cm moves.
-    tan_alpha = math.tan(empty.alpha)
-    d_tilde = (empty.p + empty.h) / tan_alpha - empty.a                        # (2f)
-    p = (d_tilde + a) * tan_alpha - h                                          # (2g)
+    # (2f)-(2g): the exciter's line of action is fixed to the body; d_tilde = (p + h) /
+    # tan(alpha) - a locates where it crosses AB, so p follows the cm when the cm moves:
+    # p = (d_tilde + a_new) tan(alpha) - h_new. Multiplied out, it divides by nothing, so
+    # a line of action along AB (alpha = 0 or pi, where d_tilde is at infinity) is fine.
+    p = empty.p + empty.h - h + (a - empty.a) * math.tan(empty.alpha)          # (2f)-(2g)
     return empty.replace(M=M, I=I, a=a, b=b, h=h, p=p)
 
 

@@ -91,10 +91,13 @@ class ScreenParameters:
     b: float = _p("m", "distance along AB from the foot of the cm to support B")
     h: float = _p("m", "height of the cm above the line AB")
     p: float = _p("m", "moment arm of the exciter force (line of action crosses cm + p n)")
+    # Closed ranges: every line of action is some alpha in [0, pi] (alpha + pi is the same
+    # line with the force reversed), and every slope some beta in [-pi/2, pi/2]; the model
+    # is defined at the ends too (loading.loaded_screen divides by nothing).
     alpha: float = _p("rad", "exciter force direction measured from the line AB",
-                      0.0, math.pi, low_open=True, high_open=True)
+                      0.0, math.pi)
     beta: float = _p("rad", "slope of the line AB (rises from A to B)",
-                     -math.pi / 2, math.pi / 2, low_open=True, high_open=True)
+                     -math.pi / 2, math.pi / 2)
     F: float = _p("N", "exciter force amplitude at the nominal speed", 0.0)
     f: float = _p("Hz", "nominal excitation frequency", 0.0, low_open=True)
     K_ax: float = _p("N/m", "horizontal stiffness of support A", 0.0, low_open=True)

@@ -304,8 +304,12 @@ class Stepper:
         except (SimulationError, ValueError) as e:
             self._next_n = 1
             self._last = None
-            raise StepRejected(f"doStep from t = {t!r} s with step {H!r} s failed: {e}; the "
-                               "state is kept at the last good step") from None
+            # Name the inputs that act on the step: a force of 1e30 N diverges the state,
+            # and the message should say which input did it.
+            acting = [f"{n} = {v!r}" for n, v in zip(INPUT_NAMES, held) if v != 0.0]
+            under = f" under the inputs {', '.join(acting)}" if acting else ""
+            raise StepRejected(f"doStep from t = {t!r} s with step {H!r} s failed{under}: {e}; "
+                               "the state is kept at the last good step") from None
         self._last = (H, held)
         if n == 1:
             self._next_n = 1

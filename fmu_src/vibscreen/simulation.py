@@ -107,11 +107,11 @@ class SimulationConfig:
 
 def make_exciter(config: SimulationConfig, body: ScreenParameters):
     """The exciter of a configuration (each has the interface of vibscreen.excitation)."""
+    if config.exciter == ExciterMode.CONSTANT_SPEED:
+        return ConstantSpeedExciter(body.F, body.omega)    # F = 0: no excitation, allowed
     unbalance = body.unbalance_kg_m if config.unbalance_kg_m is None else config.unbalance_kg_m
     if not (math.isfinite(unbalance) and unbalance > 0):
         raise ParameterError("unbalance_kg_m", unbalance, "an unbalance > 0 kg m")
-    if config.exciter == ExciterMode.CONSTANT_SPEED:
-        return ConstantSpeedExciter(body.F, body.omega)
     if config.exciter == ExciterMode.UNBALANCED_INPUT:
         return HeldSpeedExciter(unbalance, t0=config.t0)
     if config.exciter == ExciterMode.UNBALANCED_PROFILE:

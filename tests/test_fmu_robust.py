@@ -522,3 +522,165 @@ def test_a_malformed_table_is_named_by_its_file(tmp_path, metadata, words):
     text = _init_error({"ore_mode": 2, "dem_table": str(folder)})
     assert f"parameter dem_table = {str(folder)!r} is invalid" in text, text
     assert all(w in text for w in words), text
+
+
+# ---------------------------------------------------------------------- 7: declared ranges
+def _real_parameters():
+    import VibratingScreen
+    return [s for s in VibratingScreen.INTERFACE
+            if s["causality"] == "parameter" and s["type"] == "Real"]
+
+
+def _where_it_acts(name):
+    """Start values under which the parameter is used (Case 1 ore, exciter 1's unbalance,
+    the DEM table's scale)."""
+    if name in ("M_ore", "I_ore", "a_ore", "h_ore"):
+        return {"ore_mode": 1}
+    if name == "m_e":
+        return {"exciter": 1}
+    return {}
+
+
+def test_declared_ranges_are_what_is_accepted():
+    """f, alpha, M_em, I_em, K_*, M_ore, dem_scale and h_max declared min 0 and refused 0;
+    alpha = pi and beta = +-pi/2 were declared and refused. Every bound is inclusive now,
+    as FMI 2 declares them: the range check takes each bound and refuses the next double
+    beyond it; initialisation at a bound (the other parameters at their start values) is
+    accepted, or refused by a combination check, never by the variable's own range."""
+    from vibscreen.fmi_variables import problem
+    for spec in _real_parameters():
+        name, lo, hi = spec["name"], spec["min"], spec["max"]
+        assert not spec["min_open"] and not spec["max_open"], name
+        assert lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi), name
+        for bound, beyond in ((lo, math.nextafter(lo, -math.inf)),
+                              (hi, math.nextafter(hi, math.inf))):
+            assert problem(spec, bound) is None, (name, bound)
+            assert f"parameter {name} = {beyond!r} is invalid" in problem(spec, beyond)
+            text = _init_error({**_where_it_acts(name), name: bound})
+            assert text is None or "expected a finite number in [" not in text, (name, text)
+
+
+def test_model_description_declares_the_ranges():
+    import zipfile
+    from xml.etree import ElementTree as ET
+    from fmu_support import built_fmu
+    root = ET.fromstring(zipfile.ZipFile(built_fmu()).read("modelDescription.xml"))
+    declared = {sv.get("name"): sv[0] for sv in root.find("ModelVariables")}
+    for spec in _real_parameters():
+        typed = declared[spec["name"]]
+        assert (float(typed.get("min")), float(typed.get("max"))) == (spec["min"], spec["max"])
+    assert declared["ore_mode"].get("start") == "2"
+
+
+def test_docs_variable_table_is_the_interface():
+    """docs/fmu.md's variable table is what build_fmu.py --interface-md prints (ranges,
+    start values: it said ore_mode starts at 1 after the default became 2)."""
+    sys.path.insert(0, str(ROOT))
+    import build_fmu
+    table = build_fmu.interface_markdown()
+    docs = (ROOT / "docs" / "fmu.md").read_text()
+    assert table in docs
+
+
+# ---------------------------------------------------------------------- fuzz
+_BASES = {
+    # the default: Case 2 on the production table, linear, constant speed
+    "default": {},
+    # Case 1, nonlinear, the unbalanced-mass exciter on its speed input
+    "case1-nonlinear-exciter1": {"ore_mode": 1, "nonlinear": True, "exciter": 1,
+                                 "exciter_speed": 99.0},
+}
+_REAL_WALK = (math.nan, math.inf, -math.inf, 0.0, -1.0, 1e300)
+_INPUT_WALK = (math.nan, math.inf, -math.inf, 1e30)
+
+
+def _names(text, name):
+    import re
+    return re.search(rf"(?<![\w.]){re.escape(name)}(?![\w])", text) is not None
+
+
+def _walk_values(spec, bad_table):
+    kind = spec["type"]
+    if kind == "Real":
+        return _REAL_WALK
+    if kind == "Integer":
+        return (0, -1, 2 ** 31 - 1)
+    if kind == "String":
+        return ("", "no_such_table", str(bad_table))
+    return ()                                   # a Boolean has no value to refuse
+
+
+def _verdict(base, name, value, *, is_input):
+    """("refused" or "taken", None) if the FMU refused the value naming the variable, or
+    took it with finite outputs; else (.., what went wrong)."""
+    params = {k: v for k, v in base.items() if k != "exciter_speed"}
+    s = slave(params if is_input else {**params, name: value}, initialise=False)
+    if "exciter_speed" in base:
+        set_value(s, "exciter_speed", base["exciter_speed"])
+    try:
+        s.exit_initialization_mode()
+    except Exception:                              # noqa: BLE001 - refused: is it named?
+        text = messages(s)[-1]
+        return "refused", None if _names(text, name) else f"refused without naming it: {text[:300]}"
+    if not np.all(np.isfinite(outputs(s))):
+        return "taken", "initialised with non-finite outputs"
+    if is_input:
+        set_value(s, name, value)
+    if s.do_step(0.0, 1e-3):
+        return "taken", None if np.all(np.isfinite(outputs(s))) else "stepped to non-finite outputs"
+    text = messages(s)[-1]
+    return "refused", None if _names(text, name) else f"step discarded without naming it: {text[:300]}"
+
+
+@pytest.mark.parametrize("base", sorted(_BASES))
+def test_fuzz_every_parameter_and_input(base, tmp_path):
+    """Every parameter through NaN, +-inf, 0, -1 and 1e300 (Integers through 0, -1 and
+    2^31 - 1, the table name through empty, unknown and a malformed folder), every input
+    through NaN, +-inf and 1e30, each alone on the base configuration, driven in-process
+    through the slave: refused with the variable named, or taken with finite outputs
+    (initialisation, then one 1 ms step, which may be discarded naming the variable)."""
+    import time
+    import VibratingScreen
+    bad_table = _write_table(tmp_path / "bad", metadata=[1, 2])
+    assert _verdict(_BASES[base], "F_x_ext", 0.0, is_input=True) == ("taken", None)
+    started = time.perf_counter()
+    failures, outcome = [], {"refused": 0, "taken": 0}
+    for spec in VibratingScreen.INTERFACE:
+        if spec["causality"] == "output":
+            continue
+        is_input = spec["causality"] == "input"
+        for value in (_INPUT_WALK if is_input else _walk_values(spec, bad_table)):
+            what, problem = _verdict(_BASES[base], spec["name"], value, is_input=is_input)
+            outcome[what] += 1
+            if problem is not None:
+                failures.append(f"{spec['name']} = {value!r}: {problem}")
+    assert not failures, "\n".join(failures)
+    print(f"fuzz on {base}: {sum(outcome.values())} cases, {outcome['refused']} refused naming "
+          f"the variable, {outcome['taken']} taken with finite outputs "
+          f"({time.perf_counter() - started:.1f} s)")
+
+
+@pytest.mark.parametrize("start,inputs,name,status", [
+    ({"F": 1e300}, {}, "F", "fatal"),
+    ({"K_ay": math.nan}, {}, "K_ay", "fatal"),
+    ({"ore_mode": 7}, {}, "ore_mode", "fatal"),
+    ({"dem_table": "no_such_table"}, {}, "dem_table", "fatal"),
+    ({}, {"F_x_ext": math.nan}, "F_x_ext", "discard"),
+    ({}, {"feed_rate": -math.inf}, "feed_rate", "discard"),
+    ({"exciter": 1, "ore_mode": 1}, {"exciter_speed": 1e30}, "exciter_speed", "discard"),
+])
+def test_fuzz_sample_through_the_fmu(start, inputs, name, status):
+    """A sample of the walk through the built FMU: the status an importer gets and the
+    message its logger receives."""
+    from fmpy.fmi1 import FMICallException
+    a = Instance("fuzz", initialise=False)
+    if status == "fatal":
+        with pytest.raises(FMICallException) as info:
+            a.initialise(start)
+        assert info.value.status == 4
+    else:
+        a.initialise(start)
+        a.set(inputs)
+        assert a.step(1e-3) == 2
+    errors = [m for s, m in a.messages if s == 3]
+    assert errors and _names(errors[0], name), a.messages

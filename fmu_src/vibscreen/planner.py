@@ -229,7 +229,7 @@ class Stepper:
         if (rows is not None and inputs == self._plan_inputs
                 and abs(H - self._H) <= self._H_tol and abs(t - self._t) <= self._t_tol):
             holdup = self.holdup
-            if holdup is not None and not (0.0 <= feed_kg_s < math.inf):
+            if not (0.0 <= feed_kg_s < math.inf):      # every input finite, in any mode
                 self._reject_feed(t, feed_kg_s)
             row = next(rows, None)
             if row is not None:
@@ -261,7 +261,7 @@ class Stepper:
             raise StepRejected(f"doStep at t = {t!r} s rejected: communication step size {H!r} s "
                                f"is invalid: expected a step that advances the time (doubles at "
                                f"t are {math.ulp(t):.3g} s apart)")
-        if self.holdup is not None and not (0.0 <= feed_kg_s < math.inf):
+        if not (0.0 <= feed_kg_s < math.inf):
             self._reject_feed(t, feed_kg_s)
         try:
             held = check_inputs(inputs)

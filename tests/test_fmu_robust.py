@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +23,7 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import Instance  # noqa: E402
 from vibscreen.interface import build_stepper, parameter_defaults  # noqa: E402
-from vibscreen.planner import StepRejected, Stepper  # noqa: E402
+from vibscreen.planner import StepRejected  # noqa: E402
 from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
 
 REPO_TABLES = ROOT / "dem_tables"

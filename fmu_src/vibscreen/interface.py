@@ -15,7 +15,7 @@ import numpy as np
 
 from . import dem_table
 from .fmi_variables import check_parameters, problem, variable
-from .integrators import DivergenceError, Scheme
+from .integrators import Scheme
 from .loading import TABLE4_ORE, OreProperties
 from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
 from .planner import Stepper

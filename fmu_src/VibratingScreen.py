@@ -253,6 +253,7 @@ class VibratingScreen(Fmi2Slave):
     def _set_fmu_state(self, state):
         """Make ``state`` (of this instance, of another, or deserialised) the current one.
         Nothing changes unless all of it can be set."""
+        backup = None
         try:
             state = fmu_state.check(state, INTERFACE)
             values = list(state["values"])
@@ -263,6 +264,7 @@ class VibratingScreen(Fmi2Slave):
                 built_from = self._parameter_values(values, start_time)
                 if self._stepper is not None and built_from == self._built_from:
                     stepper = self._stepper
+                    backup = stepper.snapshot()     # put back if the restore fails
                 else:
                     # A state of another instance (deserialised) or with other parameters:
                     # the screen of the parameters the state carries. The holdup's start
@@ -271,6 +273,8 @@ class VibratingScreen(Fmi2Slave):
                     stepper = self._build_from(built_from, 0.0)
                 stepper.restore(snap)
         except (ValueError, TypeError, KeyError, IndexError) as e:
+            if backup is not None:
+                self._stepper.restore(backup)
             self._fail(f"fmi2SetFMUstate refused: {type(e).__name__}: {e}")
             raise
         self._state = _STATE_OF_NAME[state["fmi_state"]]

@@ -682,3 +682,26 @@ def test_fuzz_sample_through_the_fmu(start, inputs, name, status):
         assert a.step(1e-3) == 2
     errors = [m for s, m in a.messages if s == 3]
     assert errors and _names(errors[0], name), a.messages
+
+
+def test_a_state_whose_restore_fails_leaves_the_fmu_as_it_was():
+    """A state that passes the layout check but not the restore (an exciter state of the
+    wrong length for this exciter) changes nothing: the FMU goes on as a twin that never
+    saw it, bitwise."""
+    s, twin = slave({"ore_mode": 0}), slave({"ore_mode": 0})
+
+    def step(k):
+        for fmu in (s, twin):     # an input changing every step: each step taken alone
+            set_value(fmu, "F_y_ext", 100.0 * (k % 3))
+            assert fmu.do_step(k * 1e-3, 1e-3)
+    for k in range(40):
+        step(k)
+        if k == 19:
+            data = json.loads(json.dumps(s._get_fmu_state()))     # a state 20 steps back
+    data["stepper"]["sim"]["exciter"] = [1.0, 2.0]
+    with pytest.raises(ValueError):
+        s._set_fmu_state(data)
+    assert "fmi2SetFMUstate refused" in messages(s)[-1]
+    for k in range(40, 100):
+        step(k)
+    assert np.array_equal(outputs(s), outputs(twin))

@@ -11,8 +11,8 @@ from vibscreen.dem.input_deck import deck_frame_commands, moving_mesh_commands, 
 CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
 
 
-def _edited(tmp_path, old, new, name="c.toml"):
-    text = (CONFIGS / "production.toml").read_text()
+def _edited(tmp_path, old, new, name="c.toml", base="production.toml"):
+    text = (CONFIGS / base).read_text()
     assert old in text, old
     path = tmp_path / name
     path.write_text(text.replace(old, new, 1))
@@ -131,11 +131,11 @@ def test_fourier_motion_with_table2_values_renders_the_table2_input(tmp_path):
     table2 = load_config(CONFIGS / "production.toml")
     text = (CONFIGS / "production.toml").read_text()
     head, motion = text.split("[motion]")
-    kept = [ln for ln in motion.splitlines()
+    end = motion.index("\n[")                        # the section after [motion]
+    kept = [ln for ln in motion[:end].splitlines()
             if not re.match(r"(x|y|theta)_peak_to_peak|phase_(x|y|theta)_deg", ln)]
-    body = "\n".join(kept).replace("[scale]", TABLE2_FOURIER + "\n[scale]")
     path = tmp_path / "fourier.toml"
-    path.write_text(head + "[motion]" + body)
+    path.write_text(head + "[motion]" + "\n".join(kept) + "\n" + TABLE2_FOURIER + motion[end:])
     fourier = load_config(path)
     assert len(fourier.motion_harmonics) == 1
     assert _rendered(fourier) == _rendered(table2)
@@ -167,7 +167,9 @@ y_phase_deg = 45.0
 theta_amplitude_rad = 0.0
 theta_phase_deg = 0.0
 """
-    text = (CONFIGS / "production.toml").read_text().replace("[scale]", harmonics + "\n[scale]")
+    text = (CONFIGS / "production.toml").read_text()
+    end = text.index("\n[", text.index("[motion]"))
+    text = text[:end] + "\n" + harmonics + text[end:]
     text = re.sub(r"\n(x|y|theta)_peak_to_peak\S* = \S+|\nphase_(x|y|theta)_deg = \S+", "", text)
     path = tmp_path / "f.toml"
     path.write_text(text)
@@ -196,31 +198,31 @@ def _reorder(tmp_path, text):
 
 def test_probe_options_render_what_they_say(tmp_path):
     """Rolling friction 0, the upper deck alone, periodic sides and limitForce."""
-    path = _edited(tmp_path, "rolling_friction = 0.01", "rolling_friction = 0.0")
+    path = _edited(tmp_path, "rolling_friction = 0.01", "rolling_friction = 0.0", base="smoke.toml")
     path.write_text(path.read_text().replace("[scale]", "[contact]\nlimit_force = true\n[scale]"))
     cfg = load_config(path)
     text = render_input(cfg, "seg00", None, 1.0)
     assert cfg.rolling_friction == 0.0
     assert "pair_style gran model hertz tangential history rolling_friction cdt limitForce on" in text
     assert re.search(r"fix screen all wall/gran .* meshes upper lower walls limitForce on\n", text)
-    path = _edited(tmp_path, "n_modules = 27", 'n_modules = 27\ndecks = ["upper"]\n'
-                   'side_boundaries = "periodic"', "single.toml")
+    path = _edited(tmp_path, "n_modules = 2 ", 'decks = ["upper"]\n'
+                   'side_boundaries = "periodic"\nn_modules = 2 ', "single.toml", base="smoke.toml")
     single = load_config(path)
     text = render_input(single, "seg00", None, 1.0)
     assert "boundary        f f p" in text
-    assert "meshes/lower.stl" not in text and "n_meshes 2 meshes upper walls\n" in text
+    assert "meshes/lower.stl" not in text and "n_meshes 2 meshes upper walls" in text
     assert "v_nolower v_nolower v_nolower" in text
     from vibscreen.dem.input_deck import write_meshes
     counts = write_meshes(single, tmp_path / "meshes")
     assert "lower" not in counts
-    both = write_meshes(load_config(CONFIGS / "production.toml"), tmp_path / "m2")
+    both = write_meshes(load_config(CONFIGS / "smoke.toml"), tmp_path / "m2")
     assert counts["walls"] < both["walls"]   # the back wall only
     for old, new, message in (
             ("rolling_friction = 0.01", "rolling_friction = -0.01", "rolling_friction = -0.01"),
-            ("n_modules = 27", 'n_modules = 27\ndecks = ["lower"]', r"decks = \['lower'\]"),
-            ("n_modules = 27", 'n_modules = 27\nside_boundaries = "open"', "side_boundaries = 'open'")):
+            ("n_modules = 2 ", 'decks = ["lower"]\nn_modules = 2 ', r"decks = \['lower'\]"),
+            ("n_modules = 2 ", 'side_boundaries = "open"\nn_modules = 2 ', "side_boundaries = 'open'")):
         with pytest.raises(ConfigError, match=message):
-            load_config(_edited(tmp_path, old, new, "bad.toml"))
+            load_config(_edited(tmp_path, old, new, "bad.toml", base="smoke.toml"))
 
 
 def test_launcher_is_taken_as_given():

@@ -234,3 +234,26 @@ def test_launcher_is_taken_as_given():
         launch_command(2, ["sh"])
     with pytest.raises(RunError, match="'no-such-launcher' is not on PATH"):
         launch_command(1, ["no-such-launcher", "-n", "64"])
+
+
+def test_a_configuration_can_be_another_with_some_values_changed(tmp_path):
+    """A feed-family member is the production set-up with its feed, name, end and start
+    changed; everything else comes from the base file."""
+    import shutil
+    base = tmp_path / "production.toml"
+    shutil.copy(CONFIGS / "production.toml", base)
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    (ck / "checkpoint.json").write_text("{}")
+    (tmp_path / "half.toml").write_text(
+        'base = "production.toml"\n[run]\nname = "half"\nsimulated_time_s = 160.0\n'
+        '[feed]\nmass_flow_t_per_h = 39.1155\n[start]\ncheckpoint = "ck"\n')
+    half, prod = load_config(tmp_path / "half.toml"), load_config(base)
+    assert half.name == "half" and half.simulated_time_s == 160.0
+    assert half.mass_flow_kg_s == pytest.approx(0.5 * prod.mass_flow_kg_s, rel=1e-12)
+    assert half.start_checkpoint == str(ck.resolve())
+    assert half.steps_per_period == prod.steps_per_period and half.upper == prod.upper
+    assert half.raw["materials"] == prod.raw["materials"] and "base" not in half.raw
+    (tmp_path / "loop.toml").write_text('base = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="form a loop"):
+        load_config(tmp_path / "loop.toml")

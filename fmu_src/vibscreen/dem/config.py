@@ -12,7 +12,8 @@ from pathlib import Path
 
 from .geometry import DeckSpec, SlotPattern, slot_pattern
 
-__all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config"]
+__all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config", "read_raw",
+           "merged"]
 
 
 class ConfigError(ValueError):
@@ -279,8 +280,21 @@ def _size_classes(feed: dict) -> tuple[SizeClass, ...]:
     return tuple(classes)
 
 
-def load_config(path: str | Path) -> DemConfig:
-    path = Path(path)
+def merged(base: dict, over: dict) -> dict:
+    """``over`` laid on ``base``, as a new dict (neither is changed): tables merge key by
+    key, any other value replaces."""
+    out = {k: merged(v, {}) if isinstance(v, dict) else v for k, v in base.items()}
+    for k, v in over.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_raw(path: str | Path, _seen=()) -> dict:
+    """The configuration's tables; a file with ``base = "other.toml"`` (relative to it) is
+    that configuration with this file's values laid over it (a feed or a start changed)."""
+    path = Path(path).resolve()
+    if path in _seen:
+        raise ConfigError(f"{path}: its base configurations form a loop")
     try:
         with open(path, "rb") as fh:
             raw = tomllib.load(fh)
@@ -288,6 +302,21 @@ def load_config(path: str | Path) -> DemConfig:
         raise ConfigError(f"configuration file {path} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path} is not valid TOML: {exc}") from None
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: base = {base!r}; expected the path of a configuration")
+    start = raw.get("start", {}).get("checkpoint")
+    if isinstance(start, str):
+        # a checkpoint path is relative to the file that names it
+        raw["start"]["checkpoint"] = str((path.parent / start).resolve())
+    return merged(read_raw(path.parent / base, _seen + (path,)), raw)
+
+
+def load_config(path: str | Path) -> DemConfig:
+    path = Path(path)
+    raw = read_raw(path)
     for section in ("run", "geometry", "materials", "feed", "motion", "scale"):
         if section not in raw:
             raise ConfigError(f"{path}: section [{section}] is missing")

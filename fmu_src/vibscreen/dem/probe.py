@@ -14,7 +14,6 @@ next to PROBES.toml as <stem>_results.json (every number, every setting) and
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import os
@@ -25,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, DemConfig, load_config
+from .config import ConfigError, DemConfig, load_config, merged, read_raw
 from .postprocess import (_dump_files, _segment_outlets, read_dump, read_run,
                           spectrum_multiples, weight_check)
 from .runner import DONE_FILE, RunError, run
@@ -62,16 +61,20 @@ def toml_text(data: dict, prefix: str = "") -> str:
 
 
 def _override(raw: dict, dotted: dict, where: str) -> dict:
-    out = copy.deepcopy(raw)
+    nested: dict = {}
     for key, value in dotted.items():
         parts = key.split(".")
-        node = out
+        node = nested
         for p in parts[:-1]:
             node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    for key in dotted:
+        node = raw
+        for p in key.split(".")[:-1]:
+            node = node.get(p, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"{where}: '{key}' goes through a value, not a table")
-        node[parts[-1]] = value
-    return out
+    return merged(raw, nested)
 
 
 def load_probes(path: str | Path) -> tuple[dict, list[dict]]:
@@ -82,8 +85,7 @@ def load_probes(path: str | Path) -> tuple[dict, list[dict]]:
         if key not in spec:
             raise ConfigError(f"{path}: '{key}' is missing")
     base = (path.parent / spec["base"]).resolve()
-    with open(base, "rb") as fh:
-        base_raw = tomllib.load(fh)
+    base_raw = read_raw(base)
     variants = []
     names = set()
     for k, v in enumerate(spec["variant"]):

@@ -39,6 +39,9 @@ class ProductSplit:
     residence_time_s: float
     feed_kg_s: float         # the run's feed of the simulated classes, full machine
     smallest_simulated_mm: float
+    # per simulated size class: (diameter mm, oversize, middlings, undersize), each a share
+    # of the whole feed; summed over the classes they are the three products' shares
+    classes: tuple = ()
 
     @property
     def shares(self) -> tuple[float, float, float, float]:
@@ -62,6 +65,7 @@ class ProductSplit:
         total_percent = sum(percent.values())
         shares = [0.0, 0.0, 0.0]
         simulated = 0.0
+        per_class = []
         for c in classes:
             d = float(c["diameter_mm"])
             counts = (c["left_over_upper"], c["left_over_lower"], c["passed_lower"])
@@ -74,6 +78,7 @@ class ProductSplit:
                                  "its split is unknown")
             w = percent[d] / total_percent
             simulated += w
+            per_class.append((d,) + tuple(w * counts[k] / n for k in range(3)))
             for k in range(3):
                 shares[k] += w * counts[k] / n
         if not (ore_mass_kg > 0.0 and feed_kg_s > 0.0):
@@ -81,7 +86,8 @@ class ProductSplit:
                              f"{feed_kg_s!r} kg/s must be positive for a residence time")
         return cls(*shares, unsimulated=1.0 - simulated,
                    residence_time_s=ore_mass_kg / feed_kg_s, feed_kg_s=scale * feed_kg_s,
-                   smallest_simulated_mm=min(float(c["diameter_mm"]) for c in classes))
+                   smallest_simulated_mm=min(float(c["diameter_mm"]) for c in classes),
+                   classes=tuple(per_class))
 
 
 class ScreenHoldup:
@@ -146,8 +152,10 @@ class FamilyHoldup:
                    for k in range(len(self._m) - 1)]
         self.splits = tuple(splits)
         unsim = {round(sp.unsimulated, 12) for sp in splits}
-        if len(unsim) != 1:
-            raise ValueError(f"the runs simulated different shares of the feed: {sorted(unsim)}")
+        sizes = {tuple(c[0] for c in sp.classes) for sp in splits}
+        if len(unsim) != 1 or len(sizes) != 1:
+            raise ValueError(f"the runs simulated different size classes: {sorted(sizes)} "
+                             f"({sorted(unsim)} of the feed unsimulated)")
         self.simulated_share = 1.0 - splits[0].unsimulated
         self.mass_kg = _mass("holdup mass_kg", mass_kg)
         self.unsimulated_kg = _mass("unsimulated holdup", unsimulated_kg)
@@ -215,24 +223,27 @@ class FamilyHoldup:
             m, left = edge, left - t_edge
 
     # ---- products
-    def shares(self) -> tuple[float, float, float]:
-        """(oversize, middlings, undersize) shares of the simulated outflow, interpolated
-        between the runs bracketing the holdup as the force is."""
+    def _weighted_splits(self):
+        """[(split, weight)] of the runs bracketing the holdup, as the force is weighted
+        (the lightest run's split below it, the heaviest's above it)."""
         ms = self._m
         m = self.mass_kg
-        j = 1
-        while j < len(ms) - 1 and ms[j] < m:
+        if m <= ms[1]:
+            return [(self.splits[0], 1.0)]
+        if m >= ms[-1]:
+            return [(self.splits[-1], 1.0)]
+        j = 2
+        while ms[j] < m:
             j += 1
-        if j == 1 or m >= ms[-1]:
-            sp = [self.splits[0 if j == 1 and m < ms[-1] else len(self.splits) - 1]]
-            w = [1.0]
-        else:
-            wj = (m - ms[j - 1]) / (ms[j] - ms[j - 1])
-            sp, w = [self.splits[j - 2], self.splits[j - 1]], [1.0 - wj, wj]
+        wj = (m - ms[j - 1]) / (ms[j] - ms[j - 1])
+        return [(self.splits[j - 2], 1.0 - wj), (self.splits[j - 1], wj)]
+
+    def shares(self) -> tuple[float, float, float]:
+        """(oversize, middlings, undersize) shares of the simulated outflow."""
         out = [0.0, 0.0, 0.0]
-        for s_, w_ in zip(sp, w):
+        for sp, w in self._weighted_splits():
             for k in range(3):
-                out[k] += w_ * s_.shares[k] / self.simulated_share
+                out[k] += w * sp.shares[k] / self.simulated_share
         return tuple(out)
 
     def rates(self) -> list[float]:
@@ -241,6 +252,18 @@ class FamilyHoldup:
         over, mid, under = self.shares()
         return [q * over, q * mid, q * under,
                 self.unsimulated_kg / self.residence_time_s(self.mass_kg)]
+
+    def class_rates(self) -> dict:
+        """{diameter_mm: (oversize, middlings, undersize) kg/s} of each simulated class now;
+        they sum to ``rates()``' first three."""
+        q = self.outflow_kg_s(self.mass_kg) / self.simulated_share
+        out: dict = {}
+        for sp, w in self._weighted_splits():
+            for d, *parts in sp.classes:
+                acc = out.setdefault(d, [0.0, 0.0, 0.0])
+                for k in range(3):
+                    acc[k] += q * w * parts[k]
+        return {d: tuple(v) for d, v in out.items()}
 
 
 def _mass(name: str, value: float) -> float:

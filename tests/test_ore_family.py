@@ -1,0 +1,138 @@
+"""Case 2 in a plant: the ore force at any holdup between DEM runs at several feeds, and
+the holdup driven by the feed with the holdup-outflow law the runs measured (synthetic
+tables here; the shipped family is checked in test_dem_family.py)."""
+import math
+
+import numpy as np
+import pytest
+
+from vibscreen.dem_table import DemTableFamily, DemTableReplay, TableError, load_table, write_table
+from vibscreen.products import FamilyHoldup, ProductSplit
+
+F_HZ = 15.75
+SPP = 16
+
+
+def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3, periods=3):
+    """A run whose slice carried mass_slice_kg at feed_slice_kg_s: its force is the weight
+    plus a 1X and a 2X component of the given amplitude (DEM frame)."""
+    n = SPP * periods
+    h = 1.0 / F_HZ / SPP
+    t = [(k + 0.5) * h for k in range(n)]
+    ph = [2 * math.pi * (k + 0.5) / SPP for k in range(n)]
+    fy = [-9.81 * mass_slice_kg + amplitude * (math.sin(p) + 0.3 * math.cos(2 * p)) for p in ph]
+    fx = [0.2 * amplitude * math.cos(p) for p in ph]
+    mz = [3.0 * amplitude * math.sin(p + 0.4) for p in ph]
+    meta = dict(dem_scale=12.0, loop=dict(n_periods=periods, mean_ore_mass_kg=mass_slice_kg),
+                excitation=dict(frequency_hz=F_HZ, exciter_angle_at_t0_rad=angle),
+                run=dict(feed_kg_s=feed_slice_kg_s,
+                         config_values=dict(feed=dict(diameters_mm=[76.0, 45.0, 21.0, 19.0],
+                                                      mass_percent=[10.0, 40.0, 10.0, 40.0]))),
+                partition=dict(classes=[
+                    dict(diameter_mm=76.0, left_over_upper=10, left_over_lower=0, passed_lower=0),
+                    dict(diameter_mm=45.0, left_over_upper=90, left_over_lower=10, passed_lower=0),
+                    dict(diameter_mm=21.0, left_over_upper=5, left_over_lower=40, passed_lower=5)]))
+    return load_table(write_table(tmp_path / name, t, fx, fy, [m for m in mz],
+                                  [mass_slice_kg] * n, meta))
+
+
+@pytest.fixture
+def family_tables(tmp_path):
+    # holdup grows faster than the feed (deeper beds move slower), as the probes measured
+    return [_table(tmp_path, "half", 200.0, 5.0, 300.0, angle=0.1),
+            _table(tmp_path, "full", 450.0, 10.0, 600.0, angle=0.5),
+            _table(tmp_path, "more", 800.0, 15.0, 850.0, angle=1.2)]
+
+
+def test_force_is_each_tables_own_at_its_holdup_and_zero_at_an_empty_deck(family_tables):
+    replays = [DemTableReplay(t, 12.0) for t in family_tables]
+    fam = DemTableFamily(replays)
+    phases = np.linspace(0.0, 7.0, 101)
+    for r in replays:
+        assert r.holdup_kg == 12.0 * r.table.metadata["loop"]["mean_ore_mass_kg"]
+        assert np.array_equal(fam.force(phases, r.holdup_kg), r.force(phases))
+        assert fam.force_at_phase(1.234, r.holdup_kg) == r.force_at_phase(1.234)
+    assert not fam.force(phases, 0.0).any()
+    # between two tables: linear in the holdup at the same exciter phase
+    a, b = replays[0], replays[1]
+    m = 0.25 * a.holdup_kg + 0.75 * b.holdup_kg
+    assert np.allclose(fam.force(phases, m), 0.25 * a.force(phases) + 0.75 * b.force(phases),
+                       rtol=1e-13, atol=1e-9)
+    # below the lightest: that table scaled down to zero; above the heaviest: scaled up
+    assert np.allclose(fam.force(phases, 0.4 * a.holdup_kg), 0.4 * a.force(phases), rtol=1e-13)
+    top = replays[-1]
+    assert not fam.beyond_largest(top.holdup_kg) and fam.beyond_largest(1.01 * top.holdup_kg)
+    assert np.allclose(fam.force(phases, 1.2 * top.holdup_kg), 1.2 * top.force(phases), rtol=1e-13)
+    assert np.allclose(fam.mean_force(m), 0.25 * a.mean_force() + 0.75 * b.mean_force(), rtol=1e-13)
+
+
+def test_a_family_whose_holdup_does_not_grow_with_the_feed_is_refused(tmp_path):
+    bad = [_table(tmp_path, "x", 300.0, 5.0, 1.0), _table(tmp_path, "y", 250.0, 10.0, 1.0)]
+    with pytest.raises(TableError, match="the steady holdup must grow with the feed"):
+        DemTableFamily([DemTableReplay(t, 12.0) for t in bad])
+
+
+def _holdup(family_tables):
+    splits = [ProductSplit.from_table(t, 12.0) for t in family_tables]
+    reps = [DemTableReplay(t, 12.0) for t in family_tables]
+    return FamilyHoldup(splits, [r.holdup_kg for r in reps], [r.feed_kg_s for r in reps]), reps
+
+
+def test_steady_holdup_of_each_runs_feed_is_its_measured_holdup(family_tables):
+    h, reps = _holdup(family_tables)
+    assert h.simulated_share == pytest.approx(0.6)
+    for r in reps:
+        h.start_steady(r.feed_kg_s / h.simulated_share)
+        assert h.mass_kg == pytest.approx(r.holdup_kg, rel=1e-14)
+        assert h.outflow_kg_s(h.mass_kg) == pytest.approx(r.feed_kg_s, rel=1e-14)
+        # at steady state a held feed keeps the holdup where it is
+        m = h.mass_kg
+        h.advance(0.001, r.feed_kg_s / h.simulated_share)
+        assert h.mass_kg == pytest.approx(m, rel=1e-14)
+    h.start_steady(0.0)
+    assert h.mass_kg == 0.0 and h.unsimulated_kg == 0.0 and h.rates() == [0.0, 0.0, 0.0, 0.0]
+
+
+def test_holdup_is_exact_for_a_held_feed_whatever_the_step(family_tables):
+    h, reps = _holdup(family_tables)
+    feed = 1.3 * reps[-1].feed_kg_s / h.simulated_share   # crosses every piece, past the last
+    for steps in (1, 7, 3000):
+        h.mass_kg, h.unsimulated_kg = 10.0, 0.0
+        for _ in range(steps):
+            h.advance(3000.0 / steps, feed)
+        if steps == 1:
+            once = h.mass_kg
+        assert h.mass_kg == pytest.approx(once, rel=1e-12)
+    assert h.beyond_largest()
+    assert h.mass_kg == pytest.approx(h.steady_mass_kg(h.simulated_share * feed), rel=1e-9)
+
+
+def test_a_trip_empties_the_decks_with_the_measured_residence_times(family_tables):
+    """Feed stopped at the heaviest run's steady state: the holdup falls along the measured
+    law, and on the last piece (below the lightest run) as exp(-t / tau_1)."""
+    h, reps = _holdup(family_tables)
+    h.start_steady(reps[-1].feed_kg_s / h.simulated_share)
+    tau1 = reps[0].holdup_kg / reps[0].feed_kg_s
+    t, dt = 0.0, 0.01
+    while h.mass_kg > reps[0].holdup_kg:
+        m0 = h.mass_kg
+        h.advance(dt, 0.0)
+        t += dt
+        # the outflow law itself: dm/dt = -Q(m), to the step's second order
+        assert (h.mass_kg - m0) / dt == pytest.approx(-h.outflow_kg_s(0.5 * (m0 + h.mass_kg)), rel=1e-3)
+    m1 = h.mass_kg
+    h.advance(3 * tau1, 0.0)
+    assert h.mass_kg == pytest.approx(m1 * math.exp(-3.0), rel=1e-12)
+
+
+def test_class_flows_sum_to_the_products_and_to_the_feed_at_steady_state(family_tables):
+    h, reps = _holdup(family_tables)
+    feed = 0.5 * (reps[0].feed_kg_s + reps[1].feed_kg_s) / h.simulated_share
+    h.start_steady(feed)
+    rates = h.rates()
+    per_class = h.class_rates()
+    for k in range(3):
+        assert sum(v[k] for v in per_class.values()) == pytest.approx(rates[k], rel=1e-13)
+    assert sum(rates) == pytest.approx(feed, rel=1e-12)   # at steady state out = in
+    assert sorted(per_class) == [21.0, 45.0, 76.0]
+    assert rates[3] == pytest.approx(0.4 * feed, rel=1e-12)   # the 19 mm class, unsimulated

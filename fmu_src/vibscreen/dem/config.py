@@ -90,6 +90,9 @@ class DemConfig:
     thermo_every_steps: int
     neighbor_skin_m: float
     seed: int
+    # MPI processor grid (Px, Py, Pz), or None for LIGGGHTS' choice. LIGGGHTS 3.8 has no
+    # load balancing; its own choice cuts the long deck in x, where the bed is uneven
+    processors: tuple[int, int, int] | None
     # geometry
     width_m: float
     module_length_m: float
@@ -254,6 +257,16 @@ def _start_checkpoint(raw: dict, path: Path) -> str | None:
     return str(folder)
 
 
+def _processors(run: dict):
+    grid = run.get("processors")
+    if grid is None:
+        return None
+    if (not isinstance(grid, list) or len(grid) != 3
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in grid)):
+        raise ConfigError(f"[run] processors = {grid!r}; expected [Px, Py, Pz], positive integers")
+    return tuple(grid)
+
+
 def _liggghts_coefficient(raw: dict, name: str) -> float:
     """[contact] liggghts_<name> if given, else the material's own value."""
     contact = raw.get("contact", {})
@@ -364,6 +377,7 @@ def load_config(path: str | Path) -> DemConfig:
         restart_interval_s=_get(run, "restart_interval_s", "run", positive=True),
         thermo_every_steps=_get(run, "thermo_every_steps", "run", int, positive=True),
         neighbor_skin_m=_get(run, "neighbor_skin_m", "run", positive=True),
+        processors=_processors(run),
         seed=_get(run, "seed", "run", int, positive=True),
         width_m=width, module_length_m=module, n_modules=n_modules, slope_rad=slope,
         deck_thickness_m=thickness, upper=upper, lower=lower, chute_y_m=chute_y,

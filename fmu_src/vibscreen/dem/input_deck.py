@@ -327,6 +327,8 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     header = _HEADER.substitute(
         config_path=cfg.source_path, name=cfg.name,
         preamble=granular_preamble("f f p" if cfg.side_boundaries == "periodic" else "f f f"))
+    if cfg.processors is not None:
+        header += "processors      {} {} {}\n".format(*cfg.processors)
     if restart_file is None:
         start = _CREATE.substitute(**{k: f"{v:.9g}" for k, v in box.items()})
     else:

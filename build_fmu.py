@@ -88,6 +88,8 @@ def _fmu_unit(unit):
 
 def _stage(stage: Path) -> list[Path]:
     """Copy what the FMU needs at run time into stage/; return the project files."""
+    sys.path.insert(0, str(SRC))
+    from vibscreen.dem_table import FAMILIES_FILE, available_tables
     lib = stage / "vibscreen"
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
 
@@ -98,13 +100,16 @@ def _stage(stage: Path) -> list[Path]:
 
     shutil.copytree(SRC / "vibscreen", lib, ignore=ignore)
     files = [lib]
-    tables = [d for d in sorted(TABLES.iterdir()) if d.is_dir() and d.name != "configs"] \
-        if TABLES.is_dir() else []
+    # the table folders (data and metadata) and the families naming them; not the run
+    # configurations, probes, checkpoints or the two-way iterations' working tables
+    tables = [TABLES / name for name in available_tables(TABLES)]
     if tables:
         dest = stage / "dem_tables"
         dest.mkdir()
         for d in tables:
             shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns("__pycache__"))
+        if (TABLES / FAMILIES_FILE).is_file():
+            shutil.copy(TABLES / FAMILIES_FILE, dest / FAMILIES_FILE)
         files.append(dest)
     return files
 

@@ -233,6 +233,10 @@ class VibratingScreen(Fmi2Slave):
             self._fail(str(e))
             return False
         v[self._out1:self._flow1] = stepper.flows
+        if stepper.warnings:
+            for text in stepper.warnings:
+                self.log(text, Fmi2Status.warning)
+            stepper.warnings.clear()
         return True
 
     def terminate(self):

@@ -21,6 +21,7 @@ from vibscreen.simulation import OUTPUT_NAMES, Inputs, ScreenSimulation  # noqa:
 import VibratingScreen as slave  # noqa: E402  (the INTERFACE table: defaults of the FMU)
 
 DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
+DEFAULTS_FEED_KG_S = next(s["start"] for s in slave.INTERFACE if s["name"] == "feed_rate")
 REPO_TABLES = Path(__file__).resolve().parents[1] / "dem_tables"
 STATE_COLS = ["x", "y", "theta", "v_x", "v_y", "v_theta", "A.x", "A.y", "B.x", "B.y"]
 
@@ -214,10 +215,14 @@ def test_case2_dem_table(tmp_path, table):
     else:
         name, tables_dir = table, str(REPO_TABLES)
     params = dict(ore_mode=2, dem_table=name, dem_scale=10.0, start_steady=True)
-    res = simulate(params, stop_time=0.5)
+    # a machine of 10 slices fed as the 12 of the production run per slice: its holdup is
+    # the reference table's at this scale (to round-off), so its force is that table's
+    feed = 10.0 / 12.0 * DEFAULTS_FEED_KG_S
+    res = simulate({**params, "feed_rate": feed}, stop_time=0.5)
     lib = library_run(params, 500, 1e-3, tables_dir=tables_dir)
     assert rel_err(columns(res), lib).max() < 1e-10
-    replay = load_dem_table(name, 10.0, tables_dir)
+    family = load_dem_table(name, 10.0, tables_dir)
+    replay = family.reference
     want = replay.force(2 * math.pi * 15.75 * res["time"])
     got = np.column_stack([res[k] for k in ("F_load_x", "F_load_y", "M_load_z")])
     assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
@@ -466,37 +471,43 @@ def test_default_ore_mode_follows_the_production_table():
 
 # ---------------------------------------------------------------------------- products
 def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
-    """ore_mode 2: the feed is split by the table's partition through a holdup with its
-    residence time (closed form for a held feed); the plan path is not disturbed; a bad
-    feed is discarded; the FMU state carries the holdup."""
-    from vibscreen.dem_table import available_tables, load_table
-    from vibscreen.products import ProductSplit
-    name = "production"
-    split = ProductSplit.from_table(load_table(name), 12.0)
+    """ore_mode 2: the feed drives the ore holdup by the runs' holdup-outflow law (the
+    library's FamilyHoldup, exact for a held feed) and the holdup sets the ore force: at the
+    production run's own feed the decks stay at its steady holdup and the force is its
+    table's; another feed moves both. The FMU state carries the holdup; a bad feed is
+    discarded."""
+    from vibscreen.interface import build_stepper
     flows = list(slave._FLOW_OUTPUTS)
-    a = Instance("a", {"ore_mode": 2, "dem_table": name})
-    b = Instance("b", {"ore_mode": 2, "dem_table": name})
+    a = Instance("a", {"ore_mode": 2})
+    b = Instance("b", {"ore_mode": 2})
+    ref, _ = build_stepper({**DEFAULTS, "ore_mode": 2}, DEFAULTS_FEED_KG_S, REPO_TABLES)
+    holdup = ref.holdup
     feed = 200.0
     a.set({"feed_rate": feed})
+    m0 = holdup.mass_kg
     for _ in range(500):
         assert a.step(1e-3) == 0
         b.step(1e-3)
-    # feed changes do not touch the dynamics
-    assert np.array_equal(a.get(list(OUTPUT_NAMES)), b.get(list(OUTPUT_NAMES)))
-    holdup = feed * split.residence_time_s * (1.0 - math.exp(-0.5 / split.residence_time_s))
+    holdup.mass_kg, holdup.unsimulated_kg = m0, ref.holdup.unsimulated_kg
+    want = holdup.masses_after(1e-3, feed, 500)[-1]
     got = dict(zip(flows, a.get(flows)))
-    print(f"holdup after 0.5 s of {feed} kg/s: {got['ore_holdup']:.6f} kg (closed form "
-          f"{holdup:.6f}); oversize share {split.oversize:.4f}, tau {split.residence_time_s:.2f} s")
-    # 500 exact updates, each rounding a few ulps: 1e-10 covers their sum with margin
-    assert got["ore_holdup"] == pytest.approx(holdup, rel=1e-10)
-    assert got["oversize_rate"] == pytest.approx(split.oversize * holdup / split.residence_time_s,
-                                                 rel=1e-10)
+    steady_b = dict(zip(flows, b.get(flows)))
+    print(f"holdup after 0.5 s of {feed} kg/s from the production run's steady state: "
+          f"{got['ore_holdup']:.6f} kg (the law, stepped alone: {want:.6f}); at the default "
+          f"feed {steady_b['ore_holdup']:.6f} kg throughout")
+    assert got["ore_holdup"] == want                       # the same exact steps
+    assert steady_b["ore_holdup"] == m0                    # the fixed point stays put
+    # the feed now moves the force: below the run's holdup the force is its table's scaled
+    # by the holdup (a family of one table and the empty deck), at the same exciter phase
+    ratio = got["ore_holdup"] / m0
+    for name in ("F_load_x", "F_load_y", "M_load_z"):
+        assert a.get([name])[0] == pytest.approx(ratio * b.get([name])[0], rel=1e-12)
     state = a.fmu.getFMUstate()
     t_saved = a.t
-    first = [a.get(flows) for _ in range(30) if a.step(1e-3) == 0]
+    first = [a.get(flows + list(OUTPUT_NAMES)) for _ in range(30) if a.step(1e-3) == 0]
     a.fmu.setFMUstate(state)
     a.t = t_saved
-    again = [a.get(flows) for _ in range(30) if a.step(1e-3) == 0]
+    again = [a.get(flows + list(OUTPUT_NAMES)) for _ in range(30) if a.step(1e-3) == 0]
     assert np.array_equal(np.array(first), np.array(again))
     before = a.get(flows)
     for bad in (-1.0, math.nan):

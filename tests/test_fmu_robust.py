@@ -275,11 +275,11 @@ def _mutations():
          ["stepper.sim.window.lo", "integer in"]),
         ("window order", setter(["stepper", "sim", "window", "phase", 0], 1e9),
          ["window.phase", "increasing"]),
-        ("plan length", setter(["stepper", "plan"], [1e-3, 10 ** 9, ZEROS]),
+        ("plan length", setter(["stepper", "plan"], [1e-3, 10 ** 9, ZEROS, 260.0, None]),
          ["stepper.plan[1] (n)", "[1, 1024]"]),
         ("unknown field", setter(["stepper", "sim", "code"], "__import__('os')"),
          ["stepper.sim", "unknown code"]),
-        ("holdup", setter(["stepper", "holdup_kg"], -1.0), ["holdup_kg", "[0.0, inf]"]),
+        ("holdup", setter(["stepper", "holdup_kg"], [-1.0, 0.0]), ["holdup_kg[0]", "[0.0, inf]"]),
     ]
 
 
@@ -443,7 +443,9 @@ def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
     assert "or start_steady = false" in text
     assert _init_error({"F": 1e13, "start_steady": False}) is None       # at rest: on them
     assert _init_error({"F": 3.0e8}) is None
-    text = _init_error({"dem_scale": 1e8})
+    # a machine 1e8 slices wide fed as the production run per slice: its ore's weight
+    # (fed 260.8 kg/s, the decks of so wide a machine would be all but empty)
+    text = _init_error({"dem_scale": 1e8, "feed_rate": 1e8 / 12.0 * 12.0 * 78.231 / 3.6})
     assert "parameter dem_scale = 100000000.0 is invalid: expected at most 2.69e+03" in text
     huge = _write_table(tmp_path / "huge", force_n=1e299)
     text = _init_error({"ore_mode": 2, "dem_table": str(huge)})

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "DemTableFamily",
-           "FORMAT_NAME",
+           "FAMILIES_FILE", "families", "load_family", "FORMAT_NAME",
            "FORMAT_VERSION", "COLUMNS", "tables_dir", "available_tables", "find_table",
            "load_table", "load_replay", "default_table_path", "write_table"]
 
@@ -63,6 +63,10 @@ COLUMNS = {
     "ore_mass_kg": "kg",
 }
 DEFAULT_TABLE_NAME = "production"
+# Families: tables of one set-up at several feeds under one name (the ore force then
+# follows the ore holdup). [name] tables = [...]; the member of the family's own name is
+# its reference table.
+FAMILIES_FILE = "families.toml"
 _DATA_FILE = "forces.csv"
 _META_FILE = "metadata.json"
 
@@ -121,6 +125,40 @@ def find_table(name_or_path: str | Path, folder: str | Path | None = None) -> Pa
 def load_table(name_or_path: str | Path, folder: str | Path | None = None) -> "DemForceTable":
     """Load a table by name (a folder of ``folder``, default dem_tables/) or by path."""
     return DemForceTable.from_folder(find_table(name_or_path, folder))
+
+
+def families(folder: str | Path | None = None) -> dict:
+    """{family name: [member table names]} of dem_tables/families.toml (or the folder's)."""
+    import tomllib
+    root = Path(folder) if folder is not None else tables_dir()
+    path = root / FAMILIES_FILE
+    if not path.is_file():
+        return {}
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise TableError(f"{path}: not valid TOML: {e}") from None
+    out = {}
+    for name, spec in raw.items():
+        tables = spec.get("tables") if isinstance(spec, dict) else None
+        if not (isinstance(tables, list) and tables and all(isinstance(t, str) for t in tables)):
+            raise TableError(f"{path}: [{name}] tables = {tables!r}; expected a list of table names")
+        out[name] = tables
+    return out
+
+
+def load_family(name_or_path: str | Path, scale: float,
+                folder: str | Path | None = None) -> "DemTableFamily":
+    """The family of that name (families.toml), or one table (by name or path) as a family
+    of one: what a Case 2 screen in a plant applies at its ore holdup."""
+    fams = families(folder) if not Path(name_or_path).is_dir() else {}
+    name = str(name_or_path)
+    if name not in fams:
+        return load_replay(name_or_path, scale, folder).family()
+    members = [load_replay(m, scale, folder) for m in fams[name]]
+    ref = fams[name].index(name) if name in fams[name] else 0
+    return DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])})",
+                          reference=ref)
 
 
 def load_replay(name_or_path: str | Path, scale: float,
@@ -242,6 +280,10 @@ class DemTableReplay:
         self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
         self._inv_omega = 1.0 / self.omega_table
         self._vectorised = self._build_arrays()
+
+    def family(self) -> "DemTableFamily":
+        """This table alone as a family (its force scaled with the holdup)."""
+        return DemTableFamily([self], source=str(self.table.source))
 
     @property
     def holdup_kg(self) -> float:
@@ -501,10 +543,22 @@ class DemTableFamily:
     caller to warn once.
     """
 
-    def __init__(self, members, source: str = "<memory>"):
-        members = sorted(members, key=lambda r: r.holdup_kg)
+    def __init__(self, members, source: str = "<memory>", reference: int = 0):
         if not members:
             raise TableError(f"{source}: a family needs at least one table")
+        ref_member = members[reference]
+        self.fixed_reason = None
+        if len(members) == 1:
+            try:
+                members[0].holdup_kg, members[0].feed_kg_s
+            except TableError as e:
+                # one table without its run's holdup and feed: its force as it is, held
+                self.fixed_reason = str(e)
+        if self.fixed_reason is not None:
+            self.source, self.members, self.reference = source, tuple(members), ref_member
+            self.holdups_kg = self.feeds_kg_s = ()
+            return
+        members = sorted(members, key=lambda r: r.holdup_kg)
         for a, b in zip(members, members[1:]):
             if not (b.holdup_kg > a.holdup_kg and b.feed_kg_s > a.feed_kg_s):
                 raise TableError(
@@ -518,6 +572,17 @@ class DemTableFamily:
         self.members = tuple(members)
         self.holdups_kg = tuple(r.holdup_kg for r in members)
         self.feeds_kg_s = tuple(r.feed_kg_s for r in members)
+        # the table the family is named after: its holdup is where a screen without a feed
+        # input (the library's own runs) sits
+        self.reference = ref_member
+        self._nodes = np.array((0.0,) + self.holdups_kg)
+
+    @property
+    def reference_holdup_kg(self) -> float:
+        return 0.0 if self.fixed_reason is not None else self.reference.holdup_kg
+
+    def family(self) -> "DemTableFamily":
+        return self
 
     @property
     def largest_holdup_kg(self) -> float:
@@ -527,6 +592,8 @@ class DemTableFamily:
         """(i, w_i, j, w_j): the force is w_i F_i + w_j F_j (i = -1: the empty deck)."""
         m = holdup_kg
         hs = self.holdups_kg
+        if not hs:                      # a table without holdup data: its force, held
+            return (0, 1.0, 0, 0.0)
         if m >= hs[-1]:
             return (len(hs) - 1, m / hs[-1], len(hs) - 1, 0.0)
         j = 0
@@ -537,17 +604,41 @@ class DemTableFamily:
         return (j - 1, 1.0 - w, j, w)
 
     def beyond_largest(self, holdup_kg: float) -> bool:
-        return holdup_kg > self.holdups_kg[-1]
+        return bool(self.holdups_kg) and holdup_kg > self.holdups_kg[-1]
 
-    def force(self, phase, holdup_kg: float) -> np.ndarray:
-        """(N, 3) forces at exciter phases for one holdup (held over a step)."""
-        i, wi, j, wj = self.bracket(holdup_kg)
-        out = self.members[j].force(phase) * wj if wj else None
-        if i >= 0 and wi:
-            fi = self.members[i].force(phase) * wi
-            out = fi if out is None else out + fi
-        if out is None:
-            return np.zeros((np.size(phase), 3))
+    def force(self, phase, holdup_kg) -> np.ndarray:
+        """(N, 3) forces at exciter phases, for one holdup (held over a step) or one holdup
+        per phase (a plan's steps)."""
+        if np.ndim(holdup_kg) == 0 or not self.holdups_kg:
+            i, wi, j, wj = self.bracket(float(np.ravel(holdup_kg)[0]) if np.ndim(holdup_kg)
+                                        else float(holdup_kg))
+            out = self.members[j].force(phase) * wj if wj else None
+            if i >= 0 and wi:
+                fi = self.members[i].force(phase) * wi
+                out = fi if out is None else out + fi
+            return np.zeros((np.size(phase), 3)) if out is None else out
+        m = np.asarray(holdup_kg, dtype=float)
+        weights = self._weights(m)
+        out = np.zeros((m.size, 3))
+        for member, w in zip(self.members, weights):
+            if w.any():
+                out += w[:, None] * member.force(phase)
+        return out
+
+    def _weights(self, m: np.ndarray) -> list:
+        """Each member's weight at holdups m: the hat functions of linear interpolation on
+        the nodes (0, m_1, ..., m_last), the last member's growing as m / m_last beyond."""
+        nodes = self._nodes
+        out = []
+        for k in range(1, nodes.size):
+            lo, at = nodes[k - 1], nodes[k]
+            w = np.where((m > lo) & (m <= at), (m - lo) / (at - lo), 0.0)
+            if k + 1 < nodes.size:
+                hi = nodes[k + 1]
+                w = np.where((m > at) & (m < hi), (hi - m) / (hi - at), w)
+            else:
+                w = np.where(m > at, m / at, w)
+            out.append(w)
         return out
 
     def force_at_phase(self, phase: float, holdup_kg: float) -> tuple:

@@ -37,7 +37,7 @@ FMI_STATES = ("instantiated", "initializationMode", "stepComplete", "terminated"
 MAX_BYTES = 64 * 2 ** 20
 _WINDOW_CAP = 65536
 _MAX_PLAN_STEPS = 1024
-_N_STATE, _N_INPUTS, _N_OUTPUTS, _N_FLOWS = 9, 4, 23, 5
+_N_STATE, _N_INPUTS, _N_OUTPUTS = 9, 4, 23   # the flows: the interface's other outputs
 
 
 class StateRejected(ValueError):
@@ -171,42 +171,52 @@ def check(state, interface) -> dict:
         if stepper is not None:
             _fail("stepper", "an object", f"null in fmi_state {state['fmi_state']}")
     else:
-        _check_stepper("stepper", stepper)
+        n_flows = sum(spec["causality"] == "output" for spec in interface) - _N_OUTPUTS
+        _check_stepper("stepper", stepper, n_flows)
     return state
 
 
-def _check_stepper(path, snap):
+def _check_stepper(path, snap, n_flows):
     _dict(path, snap, ("version", "sim", "t", "plan", "k", "next_n", "last", "holdup_kg",
-                       "row", "flows"))
-    _version(path, snap, 1)
+                       "warned_beyond", "row", "flows"))
+    _version(path, snap, 2)
     _check_simulation(f"{path}.sim", snap["sim"])
     _number(f"{path}.t", snap["t"])
     plan = snap["plan"]
     n = 0
     if plan is not None:
-        if not (isinstance(plan, list) and len(plan) == 3):
-            _fail(f"{path}.plan", plan, "null or [H, n, inputs]")
+        if not (isinstance(plan, list) and len(plan) == 5):
+            _fail(f"{path}.plan", plan, "null or [H, n, inputs, feed, holdup at its start]")
         _number(f"{path}.plan[0] (H)", plan[0], low=5e-324)
         _integer(f"{path}.plan[1] (n)", plan[1], 1, _MAX_PLAN_STEPS)
         _numbers(f"{path}.plan[2] (inputs)", plan[2], _N_INPUTS)
+        _number(f"{path}.plan[3] (feed)", plan[3], low=0.0)
+        if plan[4] is not None:
+            _number(f"{path}.plan[4] (holdup)", plan[4], low=0.0)
         n = plan[1]
     _integer(f"{path}.k", snap["k"], 0, n)
     _integer(f"{path}.next_n", snap["next_n"], 1, _MAX_PLAN_STEPS)
     last = snap["last"]
     if last is not None:
-        if not (isinstance(last, list) and len(last) == 2):
-            _fail(f"{path}.last", last, "null or [H, inputs]")
+        if not (isinstance(last, list) and len(last) == 3):
+            _fail(f"{path}.last", last, "null or [H, inputs, feed]")
         _number(f"{path}.last[0] (H)", last[0], low=5e-324)
         _numbers(f"{path}.last[1] (inputs)", last[1], _N_INPUTS)
+        _number(f"{path}.last[2] (feed)", last[2], low=0.0)
     if snap["holdup_kg"] is not None:
-        _number(f"{path}.holdup_kg", snap["holdup_kg"], low=0.0)
+        _numbers(f"{path}.holdup_kg", snap["holdup_kg"], 2)
+        for i, v in enumerate(snap["holdup_kg"]):
+            _number(f"{path}.holdup_kg[{i}]", v, low=0.0)
+    if not isinstance(snap["warned_beyond"], bool):
+        _fail(f"{path}.warned_beyond", snap["warned_beyond"], "true or false")
     _numbers(f"{path}.row", snap["row"], _N_OUTPUTS)
-    _numbers(f"{path}.flows", snap["flows"], _N_FLOWS)
+    _numbers(f"{path}.flows", snap["flows"], n_flows)
 
 
 def _check_simulation(path, snap):
-    _dict(path, snap, ("version", "t", "z", "inputs", "exciter", "window"))
-    _version(path, snap, 1)
+    _dict(path, snap, ("version", "t", "z", "inputs", "exciter", "ore_holdup_kg", "window"))
+    _version(path, snap, 2)
+    _number(f"{path}.ore_holdup_kg", snap["ore_holdup_kg"], low=0.0)
     _number(f"{path}.t", snap["t"])
     _numbers(f"{path}.z", snap["z"], _N_STATE)
     _numbers(f"{path}.inputs", snap["inputs"], _N_INPUTS)

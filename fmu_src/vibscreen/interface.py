@@ -19,11 +19,11 @@ from .integrators import Scheme
 from .loading import TABLE4_ORE, OreProperties
 from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
 from .planner import Stepper
-from .products import PRODUCT_NAMES, ProductSplit, ScreenHoldup
+from .products import PRODUCT_NAMES, FamilyHoldup, ProductSplit
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenSimulation, SimulationConfig
 from .steady_state import periodic_steady_state
 
-__all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid",
+__all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid", "CLASS_SIZES_MM",
            "config_from_parameters", "build_stepper", "parameter_defaults"]
 
 _REF = reference_empty_screen()
@@ -98,6 +98,12 @@ def _p(name, type_, start, description, unit=None, range_of=None, **kw):
 
 
 _DEPENDS = "(0 in other ore modes)"
+# The production run's feed, all size classes: Table 1's 78.231 t/h of the 1/12 slice,
+# 938.8 t/h for the machine (the FMU's default feed_rate: the paper's Case 2).
+_PRODUCTION_FEED_KG_S = 12.0 * 78.231 / 3.6
+# The size classes of Table 1's feed; the per-class product flows are declared for each
+# (those a DEM run did not simulate stay 0: their feed is in unsimulated_rate).
+CLASS_SIZES_MM = (76.0, 45.0, 21.0, 19.0, 12.0, 10.0)
 
 INTERFACE = (
     [_screen("F"), _screen("f"), _screen("alpha", display="deg"), _screen("beta", display="deg")]
@@ -148,12 +154,12 @@ INTERFACE = (
         ("M_ext", "N.m", "kN.m", None, "external moment about the cm, counter-clockwise (held "
                                        "over a step); reported in M_load_z"),
         ("exciter_speed", "rad/s", "Hz", 0.0, "exciter 1: exciter shaft speed (held over a "
-                                              "step); ignored with exciter 0"),
-        ("feed_rate", "kg/s", "t/h", 0.0, "ore_mode 2: feed reaching the screen, full machine "
-                                          "(held over a step); split into the product rates "
-                                          "by the DEM run's partition through a holdup with "
-                                          "its residence time; it does not change the ore "
-                                          "force, which stays the table's"))]
+                                              "step); ignored with exciter 0"))]
+    + [variable("feed_rate", "Real", "input", _PRODUCTION_FEED_KG_S,
+                "ore_mode 2: feed reaching the screen, all size classes, full machine (held over "
+                "a step; default: the production DEM run's, 938.8 t/h); its simulated classes "
+                "fill the ore holdup, whose mass sets the DEM tables' ore force; the others go "
+                "to unsimulated_holdup", "kg/s", "t/h", min=0.0)]
     + [variable(n, "Real", "output", None, d, u, dsp, min=lo, max=hi) for n, u, dsp, lo, hi, d in (
         ("x", "m", "mm", None, None, "horizontal displacement of the cm from static "
                                      "equilibrium (positive from A toward B)"),
@@ -200,14 +206,24 @@ INTERFACE = (
            "oversize: ore leaving over the upper deck's end",
            "middlings: ore through the upper deck, leaving over the lower deck's end",
            "undersize: ore through both decks",
-           "feed size classes the DEM run did not simulate (below its smallest size): their "
-           "split is unknown, so they are passed on as one stream"))]
-    + [variable("ore_holdup", "Real", "output", None, "ore_mode 2: ore on the decks of the "
-                "feed_rate holdup " + _DEPENDS, "kg", min=0.0)]
+           "feed size classes the DEM runs did not simulate (below their smallest size), "
+           "leaving unsplit: the runs do not say where they go"))]
+    + [variable("ore_holdup", "Real", "output", None,
+                "ore_mode 2: ore of the simulated size classes on the decks: the ore whose DEM "
+                "force is applied " + _DEPENDS, "kg", min=0.0),
+       variable("unsimulated_holdup", "Real", "output", None,
+                "ore_mode 2: feed of the size classes the DEM runs did not simulate, on the decks "
+                "(residence time of the simulated ore at its holdup); no force of it is applied "
+                + _DEPENDS, "kg", min=0.0)]
+    + [variable(f"{product}_{d:g}mm_rate", "Real", "output", None,
+                f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if the DEM runs did "
+                f"not simulate it) {_DEPENDS}", "kg/s", "t/h", min=0.0)
+       for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM]
 )
 
 OUTPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "output")
-FLOW_OUTPUTS = tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup",)
+FLOW_OUTPUTS = (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
+                + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM))
 INPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "input")
 assert OUTPUTS == OUTPUT_NAMES + FLOW_OUTPUTS, "outputs: the library's order, then the flows"
 assert INPUTS == INPUT_NAMES + ("feed_rate",), "inputs: the dynamics' order, then the feed"
@@ -285,23 +301,55 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
 
 
 def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
-    """dem_table.load_replay, its failures as ParameterError naming the FMU's dem_table."""
+    """dem_table.load_family (a family of tables, or one table), its failures as
+    ParameterError naming the FMU's dem_table."""
     try:
-        return dem_table.load_replay(name_or_path, scale, tables_dir)
+        return dem_table.load_family(name_or_path, scale, tables_dir)
     except dem_table.TableNotFound as e:
         raise ParameterError("dem_table", name_or_path, e.expected) from None
-    except dem_table.TableError as e:
+    except (dem_table.TableError, OSError) as e:
         raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
 
 
-def build_stepper(values: dict, feed_kg_s: float = 0.0, tables_dir=None):
+def _ore_holdup(family, values: dict, feed_kg_s: float):
+    """(FamilyHoldup or None, warnings) of a family's runs, started for the feed held at
+    initialisation: its steady holdup with start_steady, empty decks at rest."""
+    scale = float(values["dem_scale"])
+    try:
+        if family.fixed_reason is not None:
+            raise ValueError(family.fixed_reason)
+        splits = [ProductSplit.from_table(r.table, scale) for r in family.members]
+        holdup = FamilyHoldup(splits, family.holdups_kg, family.feeds_kg_s)
+    except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
+        # A table without partition data still gives Case 2's force (its own, at its own
+        # holdup); only the feed's fate is unknown.
+        why = str(e) if isinstance(e, ValueError) else \
+            f"{family.source}: malformed partition metadata ({type(e).__name__}: {e})"
+        return None, [f"no product flows and no ore holdup: {why}; the ore force is the "
+                      "table's own, the *_rate and *_holdup outputs stay 0"]
+    if problem(_SPEC["feed_rate"], feed_kg_s) is not None:
+        raise ParametersInvalid([
+            f"input feed_rate = {feed_kg_s!r} kg/s is invalid: expected a finite feed rate "
+            ">= 0 kg/s (the feed held at initialisation sets the decks' start holdup)"])
+    if values["start_steady"]:
+        holdup.start_steady(feed_kg_s)
+    return holdup, []
+
+
+def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables_dir=None):
     """(Stepper, warnings) for the FMU's parameter values and the feed held at
-    initialisation: the simulation, and in ore_mode 2 the product holdup of the table's
-    partition (warnings: why the flows stay 0 when the table has none).
+    initialisation: the simulation, and in ore_mode 2 the ore holdup the feed drives, whose
+    mass sets the tables' force (warnings: why there is none, if the tables lack partition
+    data).
 
     The start state gets the checks every step's end gets: a screen on its supports, with
     finite outputs; ParameterError names the parameters that put it elsewhere."""
     cfg = config_from_parameters(values, tables_dir)
+    holdup, warnings = None, []
+    if cfg.ore_mode == OreMode.DEM_TABLE:
+        holdup, warnings = _ore_holdup(cfg.dem_table, values, feed_kg_s)
+        if holdup is not None:
+            cfg.ore_holdup_kg = holdup.mass_kg
     try:
         # Overflow to inf or NaN shows in the start state, which is checked next.
         with np.errstate(all="ignore"):
@@ -313,27 +361,7 @@ def build_stepper(values: dict, feed_kg_s: float = 0.0, tables_dir=None):
                              f"parameters for which the model's arithmetic is defined "
                              f"({type(e).__name__}: {e})") from None
     _check_start(sim, cfg, values)
-    holdup, warnings = None, []
-    if cfg.dem_table is not None:
-        try:
-            split = ProductSplit.from_table(cfg.dem_table.table, float(values["dem_scale"]))
-        except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
-            # A table without partition data still gives Case 2's force; only the split
-            # of the feed is unknown.
-            why = str(e) if isinstance(e, ValueError) else \
-                f"{cfg.dem_table.table.source}: malformed partition metadata ({type(e).__name__}: {e})"
-            warnings.append(f"no product flows: {why}; the *_rate outputs and ore_holdup stay 0")
-        else:
-            if problem(_SPEC["feed_rate"], feed_kg_s) is not None:
-                raise ParametersInvalid([
-                    f"input feed_rate = {feed_kg_s!r} kg/s is invalid: expected a finite feed "
-                    "rate >= 0 kg/s (the feed held at initialisation sets the decks' start "
-                    "holdup)"])
-            # Starting in the periodic steady state means the decks carry the held feed's
-            # steady holdup too; starting at rest means empty decks.
-            start = feed_kg_s * split.residence_time_s if values["start_steady"] else 0.0
-            holdup = ScreenHoldup(split, start)
-    return Stepper(sim, holdup), warnings
+    return Stepper(sim, holdup, CLASS_SIZES_MM), warnings
 
 
 def _changed(values: dict) -> str:
@@ -377,7 +405,7 @@ def _start_error(sim, cfg, values, z, bad_outputs) -> ParameterError:
     static = np.zeros(3)
     with np.errstate(all="ignore"):
         if cfg.start_steady and dem is not None:
-            static = np.linalg.solve(model.K, dem.mean_force())
+            static = np.linalg.solve(model.K, dem.mean_force(sim.ore_holdup_kg))
             if not np.all(np.abs(static) <= limits):
                 scale = float(values["dem_scale"])
                 ratio = np.min(limits / np.maximum(np.abs(static), 1e-300))
@@ -385,7 +413,7 @@ def _start_error(sim, cfg, values, z, bad_outputs) -> ParameterError:
                     "dem_scale", scale,
                     f"at most {scale * ratio:.3g} with the table {values['dem_table']!r} on these "
                     f"supports, or start_steady = false: the table's mean force at this scale, "
-                    f"{_vec(dem.mean_force(), ('N', 'N', 'N m'))}, moves the screen by "
+                    f"{_vec(dem.mean_force(sim.ore_holdup_kg), ('N', 'N', 'N m'))}, moves the screen by "
                     f"{_vec(static)}, and {where}{changed}")
         if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED and body.F > 0.0:
             amplitude = np.abs(periodic_steady_state(model, body.F, body.omega, 0.0).Q)

@@ -26,7 +26,7 @@ from .stroke_window import window_strokes
 
 __all__ = ["Plan", "compute_plan", "commit", "Stepper", "StepRejected"]
 
-_SNAPSHOT_VERSION = 1
+_SNAPSHOT_VERSION = 2
 
 
 @dataclass
@@ -50,16 +50,22 @@ class Plan:
     win_points: np.ndarray
     ends: np.ndarray
     firsts: np.ndarray
+    # ore holdup (ore_mode 2) at the start of each step and after the last: step j applies
+    # the tables' force at holdups[j], the outputs after it report holdups[j + 1]; None when
+    # the holdup is the simulation's own, held
+    holdups: list | None = None
 
 
-def compute_plan(sim: ScreenSimulation, H: float, n: int, inputs=None) -> Plan:
+def compute_plan(sim: ScreenSimulation, H: float, n: int, inputs=None,
+                 holdups_kg=None) -> Plan:
     """The next n communication steps of H seconds with the inputs held, in one go.
 
     The result is what n calls of ``sim.step(H, inputs)`` would give (to round-off: the
     time grid is t + j H instead of a running sum, and the linear recurrence runs in
     blocks), but the work is vectorised over all steps. Nothing in ``sim`` changes.
     Raises like ``step`` if the first step fails; a failure later in the plan shortens
-    it (``plan.n``) to the steps before it.
+    it (``plan.n``) to the steps before it. ``holdups_kg`` (n + 1 values): the ore holdup
+    at the start of each step and after the last, when the feed moves it (``Stepper``).
     """
     if not (math.isfinite(H) and H > 0):
         raise ValueError(f"step H = {H!r} is invalid: expected a finite step > 0 s")
@@ -67,11 +73,14 @@ def compute_plan(sim: ScreenSimulation, H: float, n: int, inputs=None) -> Plan:
         raise ValueError(f"plan length n = {n!r} is invalid: expected >= 1 steps")
     held = sim.inputs if inputs is None else check_inputs(inputs)
     changed = tuple(held) != tuple(sim.inputs)
+    if holdups_kg is not None and len(holdups_kg) != n + 1:
+        raise ValueError(f"holdups_kg has {len(holdups_kg)} values; expected n + 1 = {n + 1}")
     with _SingleThreadedBlas(), sim.trial(held):
-        return _plan(sim, H, n, tuple(held), changed)
+        return _plan(sim, H, n, tuple(held), changed, holdups_kg)
 
 
-def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -> Plan:
+def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
+          holdups=None) -> Plan:
     integ, model, ex = sim.integrator, sim.model, sim.exciter
     t_start = sim.t
     exciter_start = ex.state()
@@ -89,7 +98,10 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -
     ex.begin_step(t_start, held[3], 0.0)
     z0 = sim.start_of_step(changed)
     F_t = sim.load.exciter(t_load)
-    extra = sim.load.extra(t_load)
+    if holdups is None:
+        extra = sim.load.extra(t_load)
+    else:
+        extra = sim.applied_forces(t_load, np.repeat(np.asarray(holdups[:n], dtype=float), m))
     if not (np.all(np.isfinite(F_t)) and np.all(np.isfinite(extra))):
         raise SimulationError(f"the load is not finite in the steps from t = {t_start:.9g} s")
     if sim.nonlinear:
@@ -101,7 +113,7 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -
             # Plan fewer steps (half, recursively, down to one): the caller reaches the
             # failing step one step at a time and gets the error with the state before
             # it intact.
-            return _plan(sim, H, max(1, n // 2), held, changed)
+            return _plan(sim, H, max(1, n // 2), held, changed, _cut(holdups, max(1, n // 2)))
     else:
         forces = F_t[:, None] * model.force_direction + extra
         Z = integ._run_linear(np.array(z0), h, forces, True)
@@ -117,7 +129,7 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -
         if first_bad == 0:
             integ.check_state(float(t_comm[0]), Zc[0].tolist())     # raises its message
             raise DivergenceError(t_comm[0], "non-finite or off the supports")
-        return _plan(sim, H, first_bad, held, changed)
+        return _plan(sim, H, first_bad, held, changed, _cut(holdups, first_bad))
     nonlinear = sim.nonlinear
     motion_sub = model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
     pts_sub = np.hstack((motion_sub["A"][0], motion_sub["B"][0]))
@@ -131,12 +143,18 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool) -
     q, v, a = Zc[:, 0:3], Zc[:, 3:6], Zc[:, 6:9]
     motion = model.support_motion(q, v, nonlinear)
     forces_fdn = model.support_forces_on_foundation(q, v, nonlinear, motion)
-    applied = sim.applied_forces(t_comm)
+    applied = sim.applied_forces(t_comm, None if holdups is None else
+                                 np.asarray(holdups[1:n + 1], dtype=float))
     cols = np.column_stack((q, v, a, motion["A"][0], motion["B"][0], forces_fdn["A"],
                             forces_fdn["B"], applied, strokes))
     return Plan(H=H, n=n, inputs=held, t_start=t_start, exciter_start=exciter_start,
                 t=t_comm, Z=Zc, rows=cols.tolist(), win_phase=win_phase,
-                win_points=win_points, ends=ends, firsts=firsts)
+                win_points=win_points, ends=ends, firsts=firsts,
+                holdups=None if holdups is None else list(holdups[:n + 1]))
+
+
+def _cut(holdups, n):
+    return None if holdups is None else holdups[:n + 1]
 
 
 def commit(sim: ScreenSimulation, plan: Plan, k: int):
@@ -145,6 +163,8 @@ def commit(sim: ScreenSimulation, plan: Plan, k: int):
         raise ValueError(f"commit k = {k!r} is invalid: expected 1 <= k <= {plan.n}")
     j = k - 1
     sim.set_state(float(plan.t[j]), plan.Z[j].tolist(), plan.inputs)
+    if plan.holdups is not None:
+        sim.ore_holdup_kg = plan.holdups[k]
     ex = sim.exciter
     ex.set_state(plan.exciter_start)
     ex.begin_step(plan.t_start, plan.inputs[3], 0.0)
@@ -181,11 +201,18 @@ class Stepper:
     # still resolve.
     TIME_ULPS = 4.0
 
-    def __init__(self, sim: ScreenSimulation, holdup=None):
+    def __init__(self, sim: ScreenSimulation, holdup=None, class_sizes_mm=()):
         self.sim = sim
+        # ore_mode 2: the ore on the decks (products.FamilyHoldup), driven by the feed; the
+        # tables' force is applied at its mass (sim.ore_holdup_kg follows it step by step)
         self.holdup = holdup
+        self.class_sizes_mm = tuple(class_sizes_mm)   # the per-class flows' order
+        self.warnings: list[str] = []   # for the FMU to log (and clear)
+        self._warned_beyond = False
+        if holdup is not None:
+            sim.ore_holdup_kg = holdup.mass_kg
         self._t = sim.t                 # the importer's time at the end of the last step
-        self._last = None               # (H, inputs) of the last step taken
+        self._last = None               # (H, inputs, feed) of the last step taken
         self._next_n = 1                # length of the next plan if the assumption holds
         self._drop_plan()
         self.row = sim.output_row()
@@ -206,6 +233,7 @@ class Stepper:
         self._k = k
         self._rows = iter(plan.rows[k:])
         self._plan_inputs = list(plan.inputs)
+        self._plan_feed = self._feed_key(self._planned_feed)
         self._H = plan.H
         self._H_tol = self.H_REL_TOL * plan.H
         ulp = math.ulp(max(abs(plan.t_start), abs(float(plan.t[-1]))))
@@ -216,11 +244,42 @@ class Stepper:
         # grid. Both are put together again (snap_time) at the next step taken alone.
         self._drift_per_step = self._H_tol + self._t_tol + ulp
 
+    def _feed_key(self, feed_kg_s: float) -> float:
+        # the feed moves the dynamics only through the holdup
+        return feed_kg_s if self.holdup is not None else 0.0
+
     def _flow_row(self) -> list:
+        """The product flows, the two holdups and the per-class flows (FLOW_OUTPUTS order)."""
         holdup = self.holdup
         if holdup is None:
-            return [0.0, 0.0, 0.0, 0.0, 0.0]
-        return holdup.rates() + [holdup.mass_kg]
+            return [0.0] * (6 + 3 * len(self.class_sizes_mm))
+        by_class = holdup.class_rates()
+        row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg]
+        for k in range(3):
+            row += [by_class.get(d, (0.0, 0.0, 0.0))[k] for d in self.class_sizes_mm]
+        return row
+
+    def _advance_holdup(self, H: float, feed_kg_s: float, sync_sim: bool) -> None:
+        """Advance the holdup over a step just taken; ``sync_sim``: the simulation is at the
+        step's end (not at a plan's origin, whose commit sets its holdup) and applies the
+        new holdup from now on."""
+        holdup = self.holdup
+        if holdup is None or (feed_kg_s == 0.0 and holdup.mass_kg == 0.0
+                              and holdup.unsimulated_kg == 0.0):
+            return
+        before = (holdup.mass_kg, holdup.unsimulated_kg)
+        holdup.advance(H, feed_kg_s)
+        if sync_sim:
+            self.sim.ore_holdup_kg = holdup.mass_kg
+        if (holdup.mass_kg, holdup.unsimulated_kg) != before:
+            self.flows = self._flow_row()
+            if holdup.mass_kg > holdup.largest_holdup_kg and not self._warned_beyond:
+                self._warned_beyond = True
+                self.warnings.append(
+                    f"ore holdup {holdup.mass_kg:.0f} kg at t = {self._t:.6g} s exceeds the "
+                    f"heaviest DEM run's {holdup.largest_holdup_kg:.0f} kg (feed above the "
+                    "measured range): the ore force is that run's scaled by the holdup ratio, "
+                    "and the holdup follows the heaviest runs' holdup-outflow slope; said once")
 
     def step(self, t: float, H: float, inputs, feed_kg_s: float = 0.0) -> list:
         """Take the step [t, t + H] with ``inputs`` (the 4 of INPUT_NAMES, a list) held.
@@ -228,18 +287,17 @@ class Stepper:
         rows = self._rows
         if (rows is not None and inputs == self._plan_inputs
                 and abs(H - self._H) <= self._H_tol and abs(t - self._t) <= self._t_tol):
-            holdup = self.holdup
             if not (0.0 <= feed_kg_s < math.inf):      # every input finite, in any mode
                 self._reject_feed(t, feed_kg_s)
-            row = next(rows, None)
-            if row is not None:
-                self._k += 1
-                self._t = t + H
-                if holdup is not None and (feed_kg_s != 0.0 or holdup.mass_kg != 0.0):
-                    holdup.advance(H, feed_kg_s)
-                    self.flows = self._flow_row()
-                self.row = row
-                return row
+            if self._feed_key(feed_kg_s) == self._plan_feed:
+                row = next(rows, None)
+                if row is not None:
+                    self._k += 1
+                    self._t = t + H
+                    # the plan's H: the holdup then follows the trajectory it was planned on
+                    self._advance_holdup(self._H, feed_kg_s, False)
+                    self.row = row
+                    return row
         return self._slow_step(t, H, inputs, feed_kg_s)
 
     def _reject_feed(self, t, feed):
@@ -275,8 +333,10 @@ class Stepper:
             # Treat a step differing by round-off as the same step: same substep size,
             # same cached recurrence in the integrator.
             H = last[0]
+        feed_key = self._feed_key(feed_kg_s)
         consumed = old is None or self._k == old.n
-        same = last is not None and consumed and H == last[0] and last[1] == held
+        same = (last is not None and consumed and H == last[0] and last[1] == held
+                and last[2] == feed_key)
         k_taken = self._k
         drift = 0.0
         if old is not None and k_taken > 0:
@@ -297,10 +357,10 @@ class Stepper:
                 # One step (inputs changing every step, e.g. a run-up): the simulation's
                 # own step, in plain floats, is cheaper than a plan of one.
                 sim.step(H, held)
-                row = sim.output_row()
             else:
-                plan = compute_plan(sim, H, n, held)
-                row = plan.rows[0]
+                holdups = (None if self.holdup is None else
+                           self.holdup.masses_after(H, feed_kg_s, n))
+                plan = compute_plan(sim, H, n, held, holdups)
         except (SimulationError, ValueError) as e:
             self._next_n = 1
             self._last = None
@@ -310,17 +370,17 @@ class Stepper:
             under = f" under the inputs {', '.join(acting)}" if acting else ""
             raise StepRejected(f"doStep from t = {t!r} s with step {H!r} s failed{under}: {e}; "
                                "the state is kept at the last good step") from None
-        self._last = (H, held)
+        self._last = (H, held, feed_key)
+        self._t = t + H_importer
+        self._advance_holdup(H, feed_kg_s, n == 1)
         if n == 1:
             self._next_n = 1
+            row = sim.output_row()          # with the holdup after the step
         else:
             self._next_n = plan.n
+            self._planned_feed = feed_kg_s
             self._use_plan(plan, 1)
-        holdup = self.holdup
-        if holdup is not None and (feed_kg_s != 0.0 or holdup.mass_kg != 0.0):
-            holdup.advance(H_importer, feed_kg_s)
-            self.flows = self._flow_row()
-        self._t = t + H_importer
+            row = plan.rows[0]
         self.row = row
         return row
 
@@ -333,13 +393,16 @@ class Stepper:
         and rebuilt from the origin on restore, so the rows are bitwise the same.
         """
         plan = self._plan
+        holdup = self.holdup
         return dict(
             version=_SNAPSHOT_VERSION, sim=self.sim.snapshot(), t=self._t,
-            plan=None if plan is None else [plan.H, plan.n, list(plan.inputs)], k=self._k,
-            next_n=self._next_n,
-            last=None if self._last is None else [self._last[0], list(self._last[1])],
-            holdup_kg=None if self.holdup is None else self.holdup.mass_kg,
-            row=list(self.row), flows=list(self.flows))
+            plan=None if plan is None else [plan.H, plan.n, list(plan.inputs), self._planned_feed,
+                                            None if plan.holdups is None else plan.holdups[0]],
+            k=self._k, next_n=self._next_n,
+            last=None if self._last is None else [self._last[0], list(self._last[1]),
+                                                  self._last[2]],
+            holdup_kg=None if holdup is None else [holdup.mass_kg, holdup.unsimulated_kg],
+            warned_beyond=self._warned_beyond, row=list(self.row), flows=list(self.flows))
 
     def restore(self, snap: dict):
         if snap.get("version") != _SNAPSHOT_VERSION:
@@ -349,14 +412,19 @@ class Stepper:
         self._t = float(snap["t"])
         self._next_n = int(snap["next_n"])
         last = snap["last"]
-        self._last = None if last is None else (float(last[0]), tuple(last[1]))
-        if self.holdup is not None and snap["holdup_kg"] is not None:
-            self.holdup.mass_kg = float(snap["holdup_kg"])
+        self._last = None if last is None else (float(last[0]), tuple(last[1]), float(last[2]))
+        holdup = self.holdup
+        if holdup is not None and snap["holdup_kg"] is not None:
+            holdup.mass_kg, holdup.unsimulated_kg = (float(v) for v in snap["holdup_kg"])
+        self._warned_beyond = bool(snap["warned_beyond"])
         self.row, self.flows = list(snap["row"]), list(snap["flows"])
         self._drop_plan()
         if snap["plan"] is not None:
-            H, n, inputs = snap["plan"]
-            self._use_plan(compute_plan(self.sim, H, n, inputs), int(snap["k"]))
+            H, n, inputs, feed, origin_kg = snap["plan"]
+            holdups = (None if origin_kg is None or holdup is None else
+                       holdup.masses_after(H, feed, n, start_kg=origin_kg))
+            self._planned_feed = float(feed)
+            self._use_plan(compute_plan(self.sim, H, n, inputs, holdups), int(snap["k"]))
 
 
 assert len(INPUT_NAMES) == 4 and len(OUTPUT_NAMES) == 23

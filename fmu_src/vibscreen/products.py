@@ -206,6 +206,17 @@ class FamilyHoldup:
         fu = f - f_sim
         self.unsimulated_kg = fu * tau + (self.unsimulated_kg - fu * tau) * math.exp(-H / tau)
 
+    def masses_after(self, H: float, feed_kg_s: float, n: int, start_kg=None) -> list:
+        """The holdup now (or ``start_kg``) and after each of n steps of H with the feed
+        held: what n calls of ``advance`` give, without changing the state."""
+        f_sim = self.simulated_share * _feed(feed_kg_s)
+        m = self.mass_kg if start_kg is None else float(start_kg)
+        out = [m]
+        for _ in range(n):
+            m = self._advance_simulated(m, H, f_sim)
+            out.append(m)
+        return out
+
     def _advance_simulated(self, m: float, H: float, f: float) -> float:
         left = H
         while True:

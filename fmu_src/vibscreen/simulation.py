@@ -41,7 +41,7 @@ INPUT_NAMES = ("F_x_ext", "F_y_ext", "M_ext", "exciter_speed")
 # A step's substeps are taken in chunks of at most this many, so that one step's memory
 # (its substep rows) is bounded whatever the step size.
 _CHUNK_SUBSTEPS = 4096
-_SNAPSHOT_VERSION = 1
+_SNAPSHOT_VERSION = 2
 
 
 class OreMode(enum.IntEnum):
@@ -88,7 +88,11 @@ class SimulationConfig:
     screen: ScreenParameters = field(default_factory=reference_empty_screen)
     ore_mode: OreMode = OreMode.WITH_SCREEN
     ore: OreProperties = TABLE4_ORE
-    dem_table: Optional[object] = None      # a dem_table.DemTableReplay (ore_mode 2)
+    # ore_mode 2: a dem_table.DemTableFamily (tables at several feeds), or one
+    # DemTableReplay (a family of one); the force applied is the family's at the holdup
+    # ore_holdup_kg (default: that of the table the family is named after)
+    dem_table: Optional[object] = None
+    ore_holdup_kg: Optional[float] = None
     nonlinear: bool = False
     exciter: ExciterMode = ExciterMode.CONSTANT_SPEED
     unbalance_kg_m: Optional[float] = None  # m_u e of exciters 1, 2; default F / (2 pi f)^2
@@ -139,7 +143,13 @@ class ScreenSimulation:
                                      nonlinear=config.nonlinear)
         self.nonlinear = bool(config.nonlinear)
         self.exciter = make_exciter(config, self.body)
-        self._dem = config.dem_table if config.ore_mode == OreMode.DEM_TABLE else None
+        self._dem = None
+        self.ore_holdup_kg = 0.0      # ore whose force is applied (ore_mode 2), kg
+        if config.ore_mode == OreMode.DEM_TABLE:
+            dem = config.dem_table
+            self._dem = dem.family()
+            self.ore_holdup_kg = float(self._dem.reference_holdup_kg
+                                       if config.ore_holdup_kg is None else config.ore_holdup_kg)
         # Newmark's a_n is an equilibrium acceleration, taken again after a jump of the
         # held inputs (start_of_step); generalised-alpha's is not.
         self._restart_acceleration = not (config.scheme.alpha_m or config.scheme.alpha_f)
@@ -156,11 +166,11 @@ class ScreenSimulation:
         q0 = np.zeros(3)
         v0 = np.zeros(3)
         if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED:
-            static = None if self._dem is None else self._dem.mean_force()
+            static = None if self._dem is None else self._dem.mean_force(self.ore_holdup_kg)
             ss = periodic_steady_state(self.model, self.body.F, self.body.omega, 0.0, static)
             q0, v0 = ss.q(t0), ss.v(t0)
         elif cfg.start_steady and self._dem is not None:
-            q0 = np.linalg.solve(self.model.K, self._dem.mean_force())
+            q0 = np.linalg.solve(self.model.K, self._dem.mean_force(self.ore_holdup_kg))
         return self.integrator.initial_state(t0, q0, v0, self.load)
 
     # ---------------------------------------------------------------- state
@@ -199,13 +209,14 @@ class ScreenSimulation:
         """Everything that evolves, as plain data (floats, lists; versioned)."""
         return dict(version=_SNAPSHOT_VERSION, t=self._t, z=list(self._z),
                     inputs=list(self._held), exciter=list(self.exciter.state()),
-                    window=self.stroke_window.snapshot())
+                    ore_holdup_kg=self.ore_holdup_kg, window=self.stroke_window.snapshot())
 
     def restore(self, snap: dict):
         if snap.get("version") != _SNAPSHOT_VERSION:
             raise ValueError(f"simulation snapshot version {snap.get('version')!r} is "
                              f"invalid: expected {_SNAPSHOT_VERSION}")
         self.set_state(snap["t"], snap["z"], snap["inputs"])
+        self.ore_holdup_kg = float(snap["ore_holdup_kg"])
         self.exciter.set_state(tuple(snap["exciter"]))
         self.stroke_window.restore(snap["window"])
 
@@ -222,12 +233,14 @@ class ScreenSimulation:
             self.exciter.set_state(saved_exciter)
 
     # ---------------------------------------------------------------- loads
-    def applied_forces(self, t: np.ndarray) -> np.ndarray:
+    def applied_forces(self, t: np.ndarray, holdup_kg=None) -> np.ndarray:
         """(N, 3) forces at the cm besides the exciter at times t (exciter phases valid):
-        the DEM table's (ore_mode 2) plus the held external inputs (N, N, N m)."""
+        the DEM tables' at the ore holdup (ore_mode 2; ``holdup_kg`` one per t, default
+        the current one) plus the held external inputs (N, N, N m)."""
         fx, fy, m, _ = self._held
         if self._dem is not None:
-            f = self._dem.force(self.exciter.phase(t))
+            f = self._dem.force(self.exciter.phase(t),
+                                self.ore_holdup_kg if holdup_kg is None else holdup_kg)
         else:
             f = np.zeros((np.size(t), 3))
         if fx or fy or m:
@@ -237,7 +250,7 @@ class ScreenSimulation:
     def _applied_force_at(self, t: float, held) -> tuple:
         if self._dem is None:
             return (held[0], held[1], held[2])
-        f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t))
+        f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self.ore_holdup_kg)
         return (f0 + held[0], f1 + held[1], f2 + held[2])
 
     def applied_force_now(self) -> tuple:

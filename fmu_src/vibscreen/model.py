@@ -233,16 +233,20 @@ class ScreenModel:
             out[sp.name] = (u, w)
         return out
 
-    def support_points_at(self, q, nonlinear: bool) -> tuple:
-        """(A.x, A.y, B.x, B.y) of one state q, plain floats: ``support_motion``'s
-        displacements, as the stroke window samples them at every substep."""
-        x, y, th = q[0], q[1], q[2]
+    def support_points_at(self, rows, nonlinear: bool) -> list:
+        """(A.x, A.y, B.x, B.y) of each state in ``rows`` (q first: x, y, theta, ...),
+        plain floats: ``support_motion``'s displacements, as the stroke window samples
+        them at every substep of a step (one call for the step's few rows)."""
         (ra_x, ra_y, *_), (rb_x, rb_y, *_) = self._support_values
         if nonlinear:
-            c, s = math.cos(th), math.sin(th)
-            return (x + ((c * ra_x - s * ra_y) - ra_x), y + ((s * ra_x + c * ra_y) - ra_y),
-                    x + ((c * rb_x - s * rb_y) - rb_x), y + ((s * rb_x + c * rb_y) - rb_y))
-        return (x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th)
+            out = []
+            for x, y, th, *_ in rows:
+                c, s = math.cos(th), math.sin(th)
+                out.append((x + ((c * ra_x - s * ra_y) - ra_x), y + ((s * ra_x + c * ra_y) - ra_y),
+                            x + ((c * rb_x - s * rb_y) - rb_x), y + ((s * rb_x + c * rb_y) - rb_y)))
+            return out
+        return [(x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th)
+                for x, y, th, *_ in rows]
 
     def support_readout_at(self, q, v, nonlinear: bool) -> tuple:
         """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state, plain floats: the

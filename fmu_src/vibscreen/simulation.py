@@ -273,12 +273,12 @@ class ScreenSimulation:
         if not (H > 0.0 and H < math.inf):
             raise ValueError(f"step H = {H!r} is invalid: expected a finite step > 0 s")
         held = self._held if inputs is None else check_inputs(inputs)
+        grid = self.integrator.substep_grid(H)
         saved_inputs, saved_exciter = self._held, self.exciter.state()
-        m = substep_count(H, self.integrator.h_max)
-        saved_window = self.stroke_window.snapshot() if m > _CHUNK_SUBSTEPS else None
+        saved_window = self.stroke_window.snapshot() if grid[0] > _CHUNK_SUBSTEPS else None
         try:
             self._held = held
-            self._advance(H, held != saved_inputs or exciter_rate != 0.0, exciter_rate)
+            self._advance(H, grid, held != saved_inputs or exciter_rate != 0.0, exciter_rate)
         except Exception:
             self._held = saved_inputs
             self.exciter.set_state(saved_exciter)
@@ -286,35 +286,36 @@ class ScreenSimulation:
                 self.stroke_window.restore(saved_window)
             raise
 
-    def _advance(self, H: float, jumped: bool, exciter_rate: float):
+    def _advance(self, H: float, grid, jumped: bool, exciter_rate: float):
         t0 = self._t
-        ex = self.exciter
-        ex.begin_step(t0, self._held[3], exciter_rate)
+        ex, integ, held = self.exciter, self.integrator, self._held
+        ex.begin_step(t0, held[3], exciter_rate)
         z = self.start_of_step(jumped)
-        integ = self.integrator
-        m, h, load_offsets, end_offsets = integ.substep_grid(H)
-        force_at, phase_at, held = ex.force_at, ex.phase_at, self._held
-        points_at, nonlinear = self.model.support_points_at, self.nonlinear
+        m, h, load_offsets, end_offsets = grid
+        force_at, phase_at = ex.force_at, ex.phase_at
+        support_points, nonlinear = self.model.support_points_at, self.nonlinear
         for c0 in range(0, m, _CHUNK_SUBSTEPS):
             c1 = min(m, c0 + _CHUNK_SUBSTEPS)
-            t_load = [t0 + o for o in load_offsets[c0:c1]]
+            if c1 - c0 < m:
+                loads, ends = load_offsets[c0:c1], end_offsets[c0:c1]
+            else:
+                loads, ends = load_offsets, end_offsets
+            t_load = [t0 + o for o in loads]
             if self._dem is None:
                 extra = [(held[0], held[1], held[2])] * (c1 - c0)
             else:
                 extra = [self._applied_force_at(t, held) for t in t_load]
-            F = [force_at(t) for t in t_load]
-            rows = integ.run_substeps(z, h, F, extra, t_load)
+            rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]
-            integ.check_state(t0 + end_offsets[c1 - 1], z)
-            phases = [phase_at(t0 + o) for o in end_offsets[c0:c1]]
-            points = [points_at(r, nonlinear) for r in rows]
+            integ.check_state(t0 + ends[-1], z)
+            phases = [phase_at(t0 + o) for o in ends]
             if m <= _CHUNK_SUBSTEPS:
                 # all good: only now does anything change
                 ex.end_step(t0 + H)
                 self._t, self._z = t0 + H, z
-                self.stroke_window.add(phases, points)
+                self.stroke_window.add(phases, support_points(rows, nonlinear))
                 return
-            self.stroke_window.add(phases, points)
+            self.stroke_window.add(phases, support_points(rows, nonlinear))
         ex.end_step(t0 + H)
         self._t, self._z = t0 + H, z
 

@@ -248,25 +248,23 @@ class ScreenModel:
         return [(x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th)
                 for x, y, th, *_ in rows]
 
-    def support_readout_at(self, q, v, nonlinear: bool) -> tuple:
-        """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state, plain floats: the
-        support motion and ``support_forces_on_foundation`` (m, N) as outputs read them."""
-        x, y, th = q[0], q[1], q[2]
-        vx, vy, w = v[0], v[1], v[2]
+    def support_readout_at(self, z, nonlinear: bool) -> tuple:
+        """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state z (q, then v: x,
+        y, theta, v_x, v_y, v_theta, ...), plain floats: the support motion and
+        ``support_forces_on_foundation`` (m, N) as outputs read them."""
+        x, y, th, vx, vy, w = z[0], z[1], z[2], z[3], z[4], z[5]
+        (ra_x, ra_y, Ka_x, Ka_y, Ca_x, Ca_y), (rb_x, rb_y, Kb_x, Kb_y, Cb_x, Cb_y) = \
+            self._support_values
         if nonlinear:
             c, s = math.cos(th), math.sin(th)
-        out_u, out_f = [], []
-        for r_x, r_y, K_x, K_y, C_x, C_y in self._support_values:
-            if nonlinear:
-                sx, sy = c * r_x - s * r_y, s * r_x + c * r_y
-                ux, uy = x + (sx - r_x), y + (sy - r_y)
-            else:
-                sx, sy = r_x, r_y
-                ux, uy = x - r_y * th, y + r_x * th
-            wx, wy = vx - w * sy, vy + w * sx
-            out_u += (ux, uy)
-            out_f += (ux * K_x + wx * C_x, uy * K_y + wy * C_y)
-        return tuple(out_u + out_f)
+            sax, say, sbx, sby = c * ra_x - s * ra_y, s * ra_x + c * ra_y, c * rb_x - s * rb_y, s * rb_x + c * rb_y
+            uax, uay, ubx, uby = x + (sax - ra_x), y + (say - ra_y), x + (sbx - rb_x), y + (sby - rb_y)
+        else:
+            sax, say, sbx, sby = ra_x, ra_y, rb_x, rb_y
+            uax, uay, ubx, uby = x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th
+        return (uax, uay, ubx, uby,
+                uax * Ka_x + (vx - w * say) * Ca_x, uay * Ka_y + (vy + w * sax) * Ca_y,
+                ubx * Kb_x + (vx - w * sby) * Cb_x, uby * Kb_y + (vy + w * sbx) * Cb_y)
 
     def support_forces_on_foundation(self, q, v, nonlinear: bool, motion=None):
         """Dynamic force each support passes to the foundation (preload excluded), N.

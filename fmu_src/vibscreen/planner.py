@@ -260,16 +260,20 @@ class Stepper:
         consumed = old is None or self._k == old.n
         same = last is not None and consumed and H == last[0] and last[1] == held
         k_taken = self._k
-        self._drop_plan()
+        if old is not None:
+            self._drop_plan()
         try:
             if old is not None and k_taken > 0:
                 commit(sim, old, k_taken)
             # Relabel the state with the importer's time (they differ by round-off at most).
             sim.snap_time(t, 2.0 * tol + 4.0 * math.ulp(abs(sim.t)))
-            n = min(2 * self._next_n, self.MAX_PLAN_STEPS) if same else 1
-            # Long communication steps have many substeps each: bound the plan's memory
-            # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
-            n = max(1, min(n, self.MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
+            n = 1
+            if same:
+                # Long communication steps have many substeps each: bound the plan's memory
+                # (9 floats per substep, plus the stroke window) by its substeps, not its
+                # steps.
+                n = max(1, min(2 * self._next_n, self.MAX_PLAN_STEPS,
+                               self.MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
             if n == 1:
                 # One step (inputs changing every step, e.g. a run-up): the simulation's
                 # own step, in plain floats, is cheaper than a plan of one.

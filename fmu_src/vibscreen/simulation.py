@@ -334,8 +334,8 @@ class ScreenSimulation:
     def output_row(self) -> list:
         """The current outputs as plain floats, in the order of OUTPUT_NAMES (SI units)."""
         z = self._z
-        return [*z, *self.model.support_readout_at(z[0:3], z[3:6], self.nonlinear),
-                *self.applied_force_now(), *self.stroke_window.strokes()]
+        return [*z, *self.model.support_readout_at(z, self.nonlinear),
+                *self._applied_force_at(self._t, self._held), *self.stroke_window.strokes()]
 
     def outputs(self) -> dict:
         """``output_row`` by name."""

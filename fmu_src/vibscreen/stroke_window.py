@@ -144,10 +144,12 @@ class StrokeWindow:
         # keep the sample just before the first one within WINDOW_KEEP_RAD of the last
         while first + 1 < end and ph[first + 1] < keep_from:
             first += 1
-        self._first = first = max(first, end - WINDOW_CAP)
+        if first < end - WINDOW_CAP:
+            first = end - WINDOW_CAP
+        self._first = first
         period_from = last - TWO_PI
         old_lo = self._lo
-        lo = max(old_lo, first)                    # the cap may cut into the period
+        lo = old_lo if old_lo > first else first   # the cap may cut into the period
         while ph[lo] < period_from:                # stops at the last sample at the latest
             lo += 1
         self._lo = lo
@@ -209,36 +211,39 @@ class StrokeWindow:
         angle_b = orbit.principal_angle(s[7] - s[5] * s[5] * inv, s[8] - s[5] * s[6] * inv,
                                         s[9] - s[6] * s[6] * inv)
         ua, va, ub, vb = math.cos(angle_a), math.sin(angle_a), math.cos(angle_b), math.sin(angle_b)
-        lead = lo > self._first                   # the sample before the period is kept
-        start = lo - 1 if lead else lo
         # Columns: projection on A's axis, on B's, and their negatives, so that one argmax
         # finds all four extremes. Projections are about the origin: a constant shift of
         # each column, which moves both extremes and their parabolas alike.
         ax = self._axes
         ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
         ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
-        proj = self._buf[start:end] @ self._axes4
-        k0, k1, k2, k3 = (proj[1:] if lead else proj).argmax(axis=0).tolist()
-        if 0 < min(k0, k1, k2, k3) and max(k0, k1, k2, k3) < n - 1:
+        proj = self._buf[lo:end] @ self._axes4
+        k0, k1, k2, k3 = proj.argmax(0).tolist()
+        last = n - 1
+        if 0 < k0 < last and 0 < k1 < last and 0 < k2 < last and 0 < k3 < last:
             # every extreme has both neighbours: their 12 values in one call (flat
             # indices of rows k - 1, k, k + 1 of each column)
-            b0, b1 = 4 * (k0 + lead), 4 * (k1 + lead) + 1
-            b2, b3 = 4 * (k2 + lead) + 2, 4 * (k3 + lead) + 3
+            b0, b1, b2, b3 = 4 * k0, 4 * k1 + 1, 4 * k2 + 2, 4 * k3 + 3
             (m0, y0, p0, m1, y1, p1, m2, y2, p2, m3, y3, p3) = proj.take(
                 (b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
                  b3 - 4, b3, b3 + 4)).tolist()
             return (orbit.parabola_vertex(m0, y0, p0) + orbit.parabola_vertex(m2, y2, p2),
                     orbit.parabola_vertex(m1, y1, p1) + orbit.parabola_vertex(m3, y3, p3), angle_a % math.pi)
         # An extreme at an edge of the period (common in transients): orbit's edge rules,
-        # on the few samples around it as plain floats.
+        # on the few samples around it as plain floats, with the sample before the period
+        # where the window keeps it.
+        before = None
+        if lo > self._first:
+            x0, y0, x1, y1 = self._pts[lo - 1]
+            before = (x0 * ua + y0 * va, x1 * ub + y1 * vb)
         out = []
         for col, k_max, k_min in ((0, k0, k2), (1, k1, k3)):
-            before = float(proj[0, col]) if lead else None
             ext = []
             for k, sign in ((k_max, 1.0), (k_min, -1.0)):
                 a, b = max(0, k - 2), min(n, k + 3)
-                y = proj[a + lead:b + lead, col].tolist()
-                ext.append(orbit.refined_extreme(y, k - a, sign, before if a == 0 else None))
+                y = proj[a:b, col].tolist()
+                ext.append(orbit.refined_extreme(y, k - a, sign,
+                                                 before[col] if a == 0 and before else None))
             out.append(ext[0] - ext[1])
         return (out[0], out[1], angle_a % math.pi)
 

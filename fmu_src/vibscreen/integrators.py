@@ -274,6 +274,10 @@ class Integrator:
         """Raise DivergenceError if z (q, v, a) is not finite or the screen is off its
         supports: the criterion of every stepping path."""
         x, y, th = z[0], z[1], z[2]
+        d, r = self.max_displacement_m, self.max_rotation_rad
+        # chained comparisons, not abs and max: this runs at every step
+        if -d <= x <= d and -d <= y <= d and -r <= th <= r and math.isfinite(sum(z)):
+            return
         if not math.isfinite(sum(z)):     # one sum catches NaN and inf
             raise DivergenceError(t, "non-finite state")
         if max(abs(x), abs(y)) > self.max_displacement_m or abs(th) > self.max_rotation_rad:
@@ -511,9 +515,10 @@ class Integrator:
                 r0 = cm * m0 * a10 + cf * f1[0] - e0 + c0
                 r1 = cm * m1 * a11 + cf * f1[1] - e1 + c1
                 r2 = cm * m2 * a12 + cf * f1[2] - e2 + c2
-                res = max(abs(r0), abs(r1), abs(r2))
-                if res <= tol:
+                # |r| <= tol as chained comparisons (no abs and max calls: the hot loop)
+                if -tol <= r0 <= tol and -tol <= r1 <= tol and -tol <= r2 <= tol:
                     break
+                res = max(abs(r0), abs(r1), abs(r2))
                 if not math.isfinite(res):
                     raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
                 if not tangent:

@@ -155,6 +155,8 @@ class StrokeWindow:
         self._lo = lo
         cx0, cy0, cx1, cy1 = self._centre
         sx0, sy0, sxx0, sxy0, syy0, sx1, sy1, sxx1, sxy1, syy1 = self._sums
+        # The same terms added for the samples that entered and taken out for those that
+        # left, written twice: one loop weighted by a sign costs 2 % more per step.
         for x0, y0, x1, y1 in entered:
             x0 -= cx0
             y0 -= cy0

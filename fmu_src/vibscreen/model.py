@@ -238,15 +238,19 @@ class ScreenModel:
         plain floats: ``support_motion``'s displacements, as the stroke window samples
         them at every substep of a step (one call for the step's few rows)."""
         (ra_x, ra_y, *_), (rb_x, rb_y, *_) = self._support_values
+        out = []
+        # rows are read by index: star-unpacking them would build a list per row
         if nonlinear:
-            out = []
-            for x, y, th, *_ in rows:
+            for r in rows:
+                x, y, th = r[0], r[1], r[2]
                 c, s = math.cos(th), math.sin(th)
                 out.append((x + ((c * ra_x - s * ra_y) - ra_x), y + ((s * ra_x + c * ra_y) - ra_y),
                             x + ((c * rb_x - s * rb_y) - rb_x), y + ((s * rb_x + c * rb_y) - rb_y)))
-            return out
-        return [(x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th)
-                for x, y, th, *_ in rows]
+        else:
+            for r in rows:
+                x, y, th = r[0], r[1], r[2]
+                out.append((x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th))
+        return out
 
     def support_readout_at(self, z, nonlinear: bool) -> tuple:
         """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state z (q, then v: x,

@@ -220,34 +220,41 @@ class StrokeWindow:
         ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
         ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
         proj = self._buf[lo:end] @ self._axes4
-        k0, k1, k2, k3 = proj.argmax(0).tolist()
+        ks = proj.argmax(0).tolist()
+        # The three samples around each extreme (flat indices of rows c - 1, c, c + 1 of
+        # its column), read in one call; at an edge of the period, the three nearest
+        # inside it, which orbit's edge rule uses.
         last = n - 1
-        if 0 < k0 < last and 0 < k1 < last and 0 < k2 < last and 0 < k3 < last:
-            # every extreme has both neighbours: their 12 values in one call (flat
-            # indices of rows k - 1, k, k + 1 of each column)
-            b0, b1, b2, b3 = 4 * k0, 4 * k1 + 1, 4 * k2 + 2, 4 * k3 + 3
-            (m0, y0, p0, m1, y1, p1, m2, y2, p2, m3, y3, p3) = proj.take(
-                (b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
-                 b3 - 4, b3, b3 + 4)).tolist()
-            return (orbit.parabola_vertex(m0, y0, p0) + orbit.parabola_vertex(m2, y2, p2),
-                    orbit.parabola_vertex(m1, y1, p1) + orbit.parabola_vertex(m3, y3, p3), angle_a % math.pi)
+        k0, k1, k2, k3 = ks
+        c0 = k0 if 0 < k0 < last else (1 if k0 == 0 else last - 1)
+        c1 = k1 if 0 < k1 < last else (1 if k1 == 0 else last - 1)
+        c2 = k2 if 0 < k2 < last else (1 if k2 == 0 else last - 1)
+        c3 = k3 if 0 < k3 < last else (1 if k3 == 0 else last - 1)
+        b0, b1, b2, b3 = 4 * c0, 4 * c1 + 1, 4 * c2 + 2, 4 * c3 + 3
+        v = proj.take((b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
+                       b3 - 4, b3, b3 + 4)).tolist()
+        vertex = orbit.parabola_vertex
+        if c0 == k0 and c1 == k1 and c2 == k2 and c3 == k3:
+            # every extreme has both neighbours (the common case)
+            return (vertex(v[0], v[1], v[2]) + vertex(v[6], v[7], v[8]),
+                    vertex(v[3], v[4], v[5]) + vertex(v[9], v[10], v[11]), angle_a % math.pi)
         # An extreme at an edge of the period (common in transients): orbit's edge rules,
-        # on the few samples around it as plain floats, with the sample before the period
-        # where the window keeps it.
+        # with the sample before the period where the window keeps it. Every column is a
+        # maximum (the minima's columns are negated), so the strokes are sums.
         before = None
         if lo > self._first:
             x0, y0, x1, y1 = self._pts[lo - 1]
-            before = (x0 * ua + y0 * va, x1 * ub + y1 * vb)
-        out = []
-        for col, k_max, k_min in ((0, k0, k2), (1, k1, k3)):
-            ext = []
-            for k, sign in ((k_max, 1.0), (k_min, -1.0)):
-                a, b = max(0, k - 2), min(n, k + 3)
-                y = proj[a:b, col].tolist()
-                ext.append(orbit.refined_extreme(y, k - a, sign,
-                                                 before[col] if a == 0 and before else None))
-            out.append(ext[0] - ext[1])
-        return (out[0], out[1], angle_a % math.pi)
+            ba, bb = x0 * ua + y0 * va, x1 * ub + y1 * vb
+            before = (ba, bb, -ba, -bb)
+        ext = []
+        for j, (k, c) in enumerate(((k0, c0), (k1, c1), (k2, c2), (k3, c3))):
+            y = v[3 * j:3 * j + 3]
+            if k == c:
+                ext.append(vertex(y[0], y[1], y[2]))
+            else:
+                ext.append(orbit.refined_extreme(y, k - c + 1, 1.0,
+                                                 before[j] if k == 0 and before else None))
+        return (ext[0] + ext[2], ext[1] + ext[3], angle_a % math.pi)
 
     # ---------------------------------------------------------------- state
     def set_samples(self, phases, points):

@@ -220,12 +220,11 @@ class StrokeWindow:
         ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
         ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
         proj = self._buf[lo:end] @ self._axes4
-        ks = proj.argmax(0).tolist()
+        k0, k1, k2, k3 = proj.argmax(0).tolist()
         # The three samples around each extreme (flat indices of rows c - 1, c, c + 1 of
         # its column), read in one call; at an edge of the period, the three nearest
         # inside it, which orbit's edge rule uses.
         last = n - 1
-        k0, k1, k2, k3 = ks
         c0 = k0 if 0 < k0 < last else (1 if k0 == 0 else last - 1)
         c1 = k1 if 0 < k1 < last else (1 if k1 == 0 else last - 1)
         c2 = k2 if 0 < k2 < last else (1 if k2 == 0 else last - 1)

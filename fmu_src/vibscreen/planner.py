@@ -341,7 +341,8 @@ class Stepper:
         drift = 0.0
         if old is not None and k_taken > 0:
             drift = k_taken * self._drift_per_step
-        self._drop_plan()
+        if old is not None:
+            self._drop_plan()
         try:
             if old is not None and k_taken > 0:
                 commit(sim, old, k_taken)
@@ -349,10 +350,13 @@ class Stepper:
             # since the last relabelling were allowed to drift (the plan's steps) and by
             # this step's start tolerance, i.e. by round-off.
             sim.snap_time(t, drift + 2.0 * tol + self.TIME_ULPS * math.ulp(abs(sim.t)))
-            n = min(2 * self._next_n, self.MAX_PLAN_STEPS) if same else 1
-            # Long communication steps have many substeps each: bound the plan's memory
-            # (9 floats per substep, plus the stroke window) by its substeps, not its steps.
-            n = max(1, min(n, self.MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
+            n = 1
+            if same:
+                # Long communication steps have many substeps each: bound the plan's memory
+                # (9 floats per substep, plus the stroke window) by its substeps, not its
+                # steps.
+                n = max(1, min(2 * self._next_n, self.MAX_PLAN_STEPS,
+                               self.MAX_PLAN_SUBSTEPS // substep_count(H, sim.integrator.h_max)))
             if n == 1:
                 # One step (inputs changing every step, e.g. a run-up): the simulation's
                 # own step, in plain floats, is cheaper than a plan of one.

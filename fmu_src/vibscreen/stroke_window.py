@@ -43,9 +43,11 @@ _SNAPSHOT_VERSION = 1
 class StrokeWindow:
     """Samples (phase, A.x, A.y, B.x, B.y) over the last period, and the strokes they give.
 
-    The samples live in rows [first, end) of one buffer (phases also in a list, for cheap
-    comparisons); rows [lo, end) span the last whole period. Sums over [lo, end) of the
-    points about ``centre`` (x, y, xx, xy, yy per support) give the scatter at once.
+    The samples live at indices [first, end) of two lists (phases; points as 4-tuples,
+    cheap to append and to read back when they leave the sums) and of one buffer (the
+    points as an array, for the pass over the window); [lo, end) spans the last whole
+    period. Sums over [lo, end) of the points about ``centre`` (x, y, xx, xy, yy per
+    support) give the scatter at once.
     """
 
     def __init__(self):
@@ -53,6 +55,7 @@ class StrokeWindow:
 
     def _clear(self):
         self._phase: list = []
+        self._pts: list = []
         self._buf = np.empty((256, 4))
         self._flat = self._buf.reshape(-1)      # a view, for writing rows as one flat list
         self._first = self._lo = self._end = 0
@@ -85,33 +88,39 @@ class StrokeWindow:
 
     # ---------------------------------------------------------------- adding
     def add(self, phases, points):
-        """Append samples (phases (k,) rad; points (k, 4) m, rows of A.x, A.y, B.x, B.y;
-        lists or arrays) and update the strokes."""
+        """Append samples (phases (k,) rad; points (k, 4) m, rows of A.x, A.y, B.x, B.y:
+        lists of 4-tuples, or arrays) and update the strokes."""
         k = len(phases)
         if k == 0:
             return
-        if self._end + k > self._buf.shape[0]:
-            self._make_room(k)
-        end = self._end
         if isinstance(points, np.ndarray):
-            self._buf[end:end + k] = points
-        else:                         # a step's few rows: one flat list is cheaper to write
-            self._flat[4 * end:4 * (end + k)] = [c for p in points for c in p]
-        self._phase[end:] = phases.tolist() if isinstance(phases, np.ndarray) else phases
-        self._end = end + k
-        if self._end == k:                         # first samples: centre the sums on them
-            self._resum()
+            points = [tuple(p) for p in points.tolist()]
+        if isinstance(phases, np.ndarray):
+            phases = phases.tolist()
+        end = self._end
+        if end + k > self._buf.shape[0]:
+            self._make_room(k)
+            end = self._end
+        if k == 2:                    # a step of two substeps, the common case
+            self._flat[4 * end:4 * end + 8] = (*points[0], *points[1])
         else:
-            self._add_sums(points)
+            self._flat[4 * end:4 * (end + k)] = [c for p in points for c in p]
+        self._phase += phases
+        self._pts += points
+        self._end = end + k
+        if end == 0:                               # first samples: centre the sums on them
+            self._resum()
+            self._trim(())
+        else:
+            self._trim(points)
         self._since_resum += k
-        self._trim()
         if self._since_resum >= _RESUM_EVERY:
             self._resum()
         self._strokes = self._compute() if self.full() else (0.0, 0.0, 0.0)
 
     def _make_room(self, k: int):
-        """Move the window to the buffer's start, growing the buffer if half of it would
-        not hold the window: amortised O(1) per sample."""
+        """Move the window to the start of the lists and the buffer, growing the buffer if
+        half of it would not hold the window: amortised O(1) per sample."""
         f, e = self._first, self._end
         n = e - f
         size = self._buf.shape[0]
@@ -120,31 +129,65 @@ class StrokeWindow:
         buf = np.empty((size, 4))
         buf[:n] = self._buf[f:e]
         self._buf, self._flat = buf, buf.reshape(-1)
-        self._phase = self._phase[f:e]
+        del self._phase[:f], self._pts[:f]
         self._lo -= f
         self._first, self._end = 0, n
 
-    def _add_sums(self, points, sign=1.0):
-        """Add samples to the running sums (sign -1: take them out)."""
+    def _trim(self, entered):
+        """Drop what the window no longer keeps, move lo to the last whole period, and
+        update the running sums: add the samples ``entered``, take out those that left."""
+        ph = self._phase
+        end = self._end
+        last = ph[end - 1]
+        keep_from = last - WINDOW_KEEP_RAD
+        first = self._first
+        # keep the sample just before the first one within WINDOW_KEEP_RAD of the last
+        while first + 1 < end and ph[first + 1] < keep_from:
+            first += 1
+        if first < end - WINDOW_CAP:
+            first = end - WINDOW_CAP
+        self._first = first
+        period_from = last - TWO_PI
+        old_lo = self._lo
+        lo = old_lo if old_lo > first else first   # the cap may cut into the period
+        while ph[lo] < period_from:                # stops at the last sample at the latest
+            lo += 1
+        self._lo = lo
         cx0, cy0, cx1, cy1 = self._centre
         sx0, sy0, sxx0, sxy0, syy0, sx1, sy1, sxx1, sxy1, syy1 = self._sums
-        for p in (points.tolist() if isinstance(points, np.ndarray) else points):
-            x0, y0, x1, y1 = p[0] - cx0, p[1] - cy0, p[2] - cx1, p[3] - cy1
-            wx0, wy0, wx1, wy1 = sign * x0, sign * y0, sign * x1, sign * y1
-            sx0 += wx0
-            sy0 += wy0
-            sxx0 += wx0 * x0
-            sxy0 += wx0 * y0
-            syy0 += wy0 * y0
-            sx1 += wx1
-            sy1 += wy1
-            sxx1 += wx1 * x1
-            sxy1 += wx1 * y1
-            syy1 += wy1 * y1
+        # The same terms added for the samples that entered and taken out for those that
+        # left, written twice: one loop weighted by a sign costs 2 % more per step.
+        for x0, y0, x1, y1 in entered:
+            x0 -= cx0
+            y0 -= cy0
+            x1 -= cx1
+            y1 -= cy1
+            sx0 += x0
+            sy0 += y0
+            sxx0 += x0 * x0
+            sxy0 += x0 * y0
+            syy0 += y0 * y0
+            sx1 += x1
+            sy1 += y1
+            sxx1 += x1 * x1
+            sxy1 += x1 * y1
+            syy1 += y1 * y1
+        for x0, y0, x1, y1 in self._pts[old_lo:lo]:
+            x0 -= cx0
+            y0 -= cy0
+            x1 -= cx1
+            y1 -= cy1
+            sx0 -= x0
+            sy0 -= y0
+            sxx0 -= x0 * x0
+            sxy0 -= x0 * y0
+            syy0 -= y0 * y0
+            sx1 -= x1
+            sy1 -= y1
+            sxx1 -= x1 * x1
+            sxy1 -= x1 * y1
+            syy1 -= y1 * y1
         self._sums = [sx0, sy0, sxx0, sxy0, syy0, sx1, sy1, sxx1, sxy1, syy1]
-
-    def _drop_sums(self, rows):
-        self._add_sums(rows, -1.0)
 
     def _resum(self):
         """Sums over [lo, end) recomputed about the samples' mean."""
@@ -158,26 +201,6 @@ class StrokeWindow:
             x1.sum(), y1.sum(), x1 @ x1, x1 @ y1, y1 @ y1)]
         self._since_resum = 0
 
-    def _trim(self):
-        """Drop what the window no longer keeps; move lo to the last whole period."""
-        ph = self._phase
-        end = self._end
-        last = ph[end - 1]
-        keep_from = last - WINDOW_KEEP_RAD
-        first = self._first
-        # keep the sample just before the first one within WINDOW_KEEP_RAD of the last
-        while first + 1 < end and ph[first + 1] < keep_from:
-            first += 1
-        self._first = first = max(first, end - WINDOW_CAP)
-        period_from = last - TWO_PI
-        old_lo = self._lo
-        lo = max(old_lo, first)                    # the cap may cut into the period
-        while ph[lo] < period_from:                # stops at the last sample at the latest
-            lo += 1
-        if lo > old_lo:
-            self._drop_sums(self._buf[old_lo:lo].tolist())
-        self._lo = lo
-
     def _compute(self):
         lo, end = self._lo, self._end
         n = end - lo
@@ -190,38 +213,47 @@ class StrokeWindow:
         angle_b = orbit.principal_angle(s[7] - s[5] * s[5] * inv, s[8] - s[5] * s[6] * inv,
                                         s[9] - s[6] * s[6] * inv)
         ua, va, ub, vb = math.cos(angle_a), math.sin(angle_a), math.cos(angle_b), math.sin(angle_b)
-        lead = lo > self._first                   # the sample before the period is kept
-        start = lo - 1 if lead else lo
         # Columns: projection on A's axis, on B's, and their negatives, so that one argmax
         # finds all four extremes. Projections are about the origin: a constant shift of
         # each column, which moves both extremes and their parabolas alike.
         ax = self._axes
         ax[0], ax[4], ax[9], ax[13] = ua, va, ub, vb
         ax[2], ax[6], ax[11], ax[15] = -ua, -va, -ub, -vb
-        proj = self._buf[start:end] @ self._axes4
-        k0, k1, k2, k3 = (proj[1:] if lead else proj).argmax(axis=0).tolist()
-        if 0 < min(k0, k1, k2, k3) and max(k0, k1, k2, k3) < n - 1:
-            # every extreme has both neighbours: their 12 values in one call (flat
-            # indices of rows k - 1, k, k + 1 of each column)
-            b0, b1 = 4 * (k0 + lead), 4 * (k1 + lead) + 1
-            b2, b3 = 4 * (k2 + lead) + 2, 4 * (k3 + lead) + 3
-            (m0, y0, p0, m1, y1, p1, m2, y2, p2, m3, y3, p3) = proj.take(
-                (b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
-                 b3 - 4, b3, b3 + 4)).tolist()
-            return (orbit.parabola_vertex(m0, y0, p0) + orbit.parabola_vertex(m2, y2, p2),
-                    orbit.parabola_vertex(m1, y1, p1) + orbit.parabola_vertex(m3, y3, p3), angle_a % math.pi)
+        proj = self._buf[lo:end] @ self._axes4
+        k0, k1, k2, k3 = proj.argmax(0).tolist()
+        # The three samples around each extreme (flat indices of rows c - 1, c, c + 1 of
+        # its column), read in one call; at an edge of the period, the three nearest
+        # inside it, which orbit's edge rule uses.
+        last = n - 1
+        c0 = k0 if 0 < k0 < last else (1 if k0 == 0 else last - 1)
+        c1 = k1 if 0 < k1 < last else (1 if k1 == 0 else last - 1)
+        c2 = k2 if 0 < k2 < last else (1 if k2 == 0 else last - 1)
+        c3 = k3 if 0 < k3 < last else (1 if k3 == 0 else last - 1)
+        b0, b1, b2, b3 = 4 * c0, 4 * c1 + 1, 4 * c2 + 2, 4 * c3 + 3
+        v = proj.take((b0 - 4, b0, b0 + 4, b1 - 4, b1, b1 + 4, b2 - 4, b2, b2 + 4,
+                       b3 - 4, b3, b3 + 4)).tolist()
+        vertex = orbit.parabola_vertex
+        if c0 == k0 and c1 == k1 and c2 == k2 and c3 == k3:
+            # every extreme has both neighbours (the common case)
+            return (vertex(v[0], v[1], v[2]) + vertex(v[6], v[7], v[8]),
+                    vertex(v[3], v[4], v[5]) + vertex(v[9], v[10], v[11]), angle_a % math.pi)
         # An extreme at an edge of the period (common in transients): orbit's edge rules,
-        # on the few samples around it as plain floats.
-        out = []
-        for col, k_max, k_min in ((0, k0, k2), (1, k1, k3)):
-            before = float(proj[0, col]) if lead else None
-            ext = []
-            for k, sign in ((k_max, 1.0), (k_min, -1.0)):
-                a, b = max(0, k - 2), min(n, k + 3)
-                y = proj[a + lead:b + lead, col].tolist()
-                ext.append(orbit.refined_extreme(y, k - a, sign, before if a == 0 else None))
-            out.append(ext[0] - ext[1])
-        return (out[0], out[1], angle_a % math.pi)
+        # with the sample before the period where the window keeps it. Every column is a
+        # maximum (the minima's columns are negated), so the strokes are sums.
+        before = None
+        if lo > self._first:
+            x0, y0, x1, y1 = self._pts[lo - 1]
+            ba, bb = x0 * ua + y0 * va, x1 * ub + y1 * vb
+            before = (ba, bb, -ba, -bb)
+        ext = []
+        for j, (k, c) in enumerate(((k0, c0), (k1, c1), (k2, c2), (k3, c3))):
+            y = v[3 * j:3 * j + 3]
+            if k == c:
+                ext.append(vertex(y[0], y[1], y[2]))
+            else:
+                ext.append(orbit.refined_extreme(y, k - c + 1, 1.0,
+                                                 before[j] if k == 0 and before else None))
+        return (ext[0] + ext[2], ext[1] + ext[3], angle_a % math.pi)
 
     # ---------------------------------------------------------------- state
     def set_samples(self, phases, points):
@@ -247,6 +279,7 @@ class StrokeWindow:
         self._buf = np.empty((max(256, 2 * n), 4))
         self._flat = self._buf.reshape(-1)
         self._buf[:n] = np.asarray(snap["points"], dtype=float).reshape(n, 4)
+        self._pts = [tuple(p) for p in self._buf[:n].tolist()]
         self._phase = [float(p) for p in snap["phase"]]
         self._first, self._lo, self._end = 0, int(snap["lo"]), n
         self._centre = tuple(float(c) for c in snap["centre"])

@@ -6,17 +6,18 @@ screen (Case 2) -> crusher, the feeder interlocked on the screen's stroke.
 The system is examples/plant/OspSystemStructure.xml, run twice from the same file: by the
 fmpy master of examples/plant/master.py (Jacobi, a loop of a dozen lines) and by libcosim
 (libcosimpy, fixed-step). The feeder starts stopped and ramps to 939 t/h in 5 s; the
-screen (ore_mode 2: the DEM table's ore force, constant speed, starting in its periodic
-steady state) splits the feed by the DEM run's partition through a holdup with the run's
-residence time (vibscreen.products); its oversize feeds the crusher, whose power follows
-Bond's law. The screen's stroke at A goes back to the feeder: out of its band, the
+screen (ore_mode 2, constant speed, starting in the empty screen's steady state: its feed
+at initialisation is the stopped feeder's) fills its decks with the feed by the DEM runs'
+holdup-outflow law, and the ore force it carries follows the ore on the decks
+(vibscreen.products, vibscreen.dem_table.DemTableFamily); it splits its outflow by the
+runs' partition; its oversize feeds the crusher, whose power follows Bond's law. The screen's stroke at A goes back to the feeder: out of its band, the
 feeder trips (tests/test_plant.py trips it). A second fmpy run with the vertical spring
 at A weakened to 40 % shows what a plant would see of that damage: the stroke hardly
 moves (the interlock stays blind), the dynamic force at A drops.
 
 What the screen cannot honestly give, it does not: the DEM run simulated only the feed's
 classes of 21 mm and up, so the 48 % below are passed on as one stream (unsimulated_rate)
-instead of being split; the ore force does not follow the feed rate (it is the table's).
+instead of being split, and carry no force.
 """
 from __future__ import annotations
 

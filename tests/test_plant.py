@@ -20,7 +20,6 @@ sys.path.insert(0, str(ROOT / "examples" / "plant"))
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import built_fmu  # noqa: E402
-from vibscreen.products import ProductSplit  # noqa: E402
 from vibscreen.interface import config_from_parameters  # noqa: E402
 from vibscreen.simulation import Inputs, ScreenSimulation  # noqa: E402
 
@@ -130,9 +129,11 @@ def circuit(plant_dir):
     return crushing_circuit.run(12.0, 10, TABLE, plant_dir, echo=print)
 
 
-def _split():
-    from vibscreen.dem_table import load_table
-    return ProductSplit.from_table(load_table(TABLE), 12.0)
+def _holdup():
+    """The screen's ore holdup law for the table the circuit runs (vibscreen.interface)."""
+    from vibscreen.interface import build_stepper, parameter_defaults
+    stepper, _ = build_stepper({**parameter_defaults(), "dem_table": TABLE, "ore_mode": 2}, 0.0)
+    return stepper.holdup
 
 
 def test_circuit_fmpy_and_libcosim_agree(circuit):
@@ -149,14 +150,17 @@ def test_circuit_holdup_and_crusher_follow_their_odes(circuit):
     import Feeder
     feeder = {s["name"]: s["start"] for s in Feeder.INTERFACE if s["causality"] == "parameter"}
     crusher = {s["name"]: s["start"] for s in Crusher.INTERFACE if s["causality"] == "parameter"}
-    split = _split()
-    tau, tc = split.residence_time_s, crusher["chamber_time"]
+    law = _holdup()
+    share = law.simulated_share
+    over = law.shares()[0]
+    tc = crusher["chamber_time"]
     rate, ramp = feeder["rate_nominal"], feeder["ramp_time"]
 
     def rhs(t, z):
         feed = rate * min(t / ramp, 1.0)
         m, c = z
-        return [feed - m / tau, split.oversize * m / tau - c / tc]
+        q = law.outflow_kg_s(max(m, 0.0))
+        return [share * feed - q, over * q - c / tc]
     res = circuit["fmpy"]
     t = res["time"]
     sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-11, atol=1e-9,
@@ -167,15 +171,16 @@ def test_circuit_holdup_and_crusher_follow_their_odes(circuit):
     power = crusher["power_idle"] + energy * sol.y[1] / tc
     power_err = np.abs(res["crusher.power"] - power).max() / (power.max() - crusher["power_idle"])
     print(f"holdup vs ODE {holdup_err:.1e}, crusher power vs ODE {power_err:.1e} (one 1 ms "
-          f"step of delay per connection); oversize share {split.oversize:.4f}, residence "
-          f"time {tau:.2f} s")
+          f"step of delay per connection); oversize share of the outflow {over:.4f}, "
+          f"residence time at an empty deck {law.residence_time_s(0.0):.2f} s")
     # each connection delays its signal by one 1 ms step (Jacobi); the feed ramp's slope
     # makes that a relative error of about H / t ~ 1e-3 early in the ramp, less later
     assert holdup_err < 2e-3
     assert power_err < 3e-3
-    # mass balance of the split: the products add up to the holdup's outflow
-    total = sum(res[f"screen.{p}_rate"] for p in ("oversize", "middlings", "undersize", "unsimulated"))
-    np.testing.assert_allclose(total, res["screen.ore_holdup"] / tau, rtol=1e-12)
+    # mass balance of the split: the simulated products add up to the holdup's outflow
+    total = sum(res[f"screen.{p}_rate"] for p in ("oversize", "middlings", "undersize"))
+    outflow = np.array([law.outflow_kg_s(m) for m in res["screen.ore_holdup"]])
+    np.testing.assert_allclose(total, outflow, rtol=1e-12)
 
 
 def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
@@ -194,16 +199,16 @@ def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
         res = system.run(6.0, step, ["feeder.feed_rate", "feeder.tripped", "screen.ore_holdup"])
     finally:
         system.close()
-    split = _split()
-    tau = split.residence_time_s
+    law = _holdup()
+    share = law.simulated_share
     t = res["time"]
     trip = t[np.argmax(res["feeder.tripped"] > 0.5)]
     stop = t[np.argmax(res["feeder.feed_rate"] <= 0.0)]
     # held at nominal until the bypass ends (1 s), then down linearly over stop_time (1 s)
-    m0 = nominal * tau
+    m0 = law.steady_mass_kg(share * nominal)
     def rhs(tt, m):
         feed = nominal * min(1.0, max(0.0, 1.0 - (tt - 1.0) / feeder["stop_time"]))
-        return [feed - m[0] / tau]
+        return [share * feed - law.outflow_kg_s(max(m[0], 0.0))]
     ref = solve_ivp(rhs, (0.0, t[-1]), [m0], rtol=1e-11, atol=1e-9, max_step=0.1).y[0, -1]
     got = res["screen.ore_holdup"][-1]
     print(f"tripped at {trip:.3f} s, feed stopped at {stop:.3f} s; holdup {m0:.0f} -> {got:.1f} kg "

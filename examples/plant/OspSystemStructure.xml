@@ -17,6 +17,8 @@
       <InitialValues>
         <InitialValue variable="ore_mode"><Integer value="2"/></InitialValue>
         <InitialValue variable="dem_table"><String value="production"/></InitialValue>
+        <!-- the feeder starts stopped: so do the screen's decks (its steady state at no feed) -->
+        <InitialValue variable="feed_rate"><Real value="0.0"/></InitialValue>
       </InitialValues>
     </Simulator>
     <Simulator name="crusher" source="Crusher.fmu"/>

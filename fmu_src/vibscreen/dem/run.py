@@ -28,6 +28,9 @@ def main(argv=None) -> int:
     parser.add_argument("--from-checkpoint", default=None, dest="checkpoint",
                         help="start a new run folder from this checkpoint "
                              "(python -m vibscreen.dem.checkpoint) instead of empty decks")
+    parser.add_argument("--processors", type=int, nargs=3, default=None, metavar=("PX", "PY", "PZ"),
+                        help="MPI processor grid of this segment (LIGGGHTS 3.8 has no load "
+                             "balancing; on the slice's periodic width 1 1 2 splits the bed evenly)")
     parser.add_argument("--extend", action="store_true",
                         help="continue a finished run whose configuration now asks for "
                              "a longer simulated time")
@@ -37,7 +40,7 @@ def main(argv=None) -> int:
     try:
         run(args.config, args.run_dir, np_procs=args.np_procs,
             launcher=shlex.split(args.launcher) if args.launcher else None,
-            extend=args.extend, checkpoint=args.checkpoint,
+            extend=args.extend, checkpoint=args.checkpoint, processors=args.processors,
             echo=lambda s: print(s, flush=True))
     except (RunError, ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -8,6 +8,7 @@ is never overwritten.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -101,7 +102,7 @@ def launch_command(np_procs: int = 1, launcher: list[str] | None = None) -> list
 
 def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
         launcher: list[str] | None = None, allow_resume: bool = True, extend: bool = False,
-        checkpoint: str | Path | None = None, echo=print) -> Path:
+        checkpoint: str | Path | None = None, processors=None, echo=print) -> Path:
     """Run (or resume) the configuration in run_dir; return run_dir once finished.
 
     ``extend`` continues a finished run from its final restart file when the configuration
@@ -109,9 +110,13 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     extension is a new segment). ``checkpoint`` (or the configuration's [start]
     checkpoint) starts a new run folder from a checkpoint's state instead of empty decks
     (vibscreen.dem.checkpoint): another feed or motion from a steady bed, or the same run
-    continued in a later session.
+    continued in a later session. ``processors`` (Px, Py, Pz) sets the MPI grid of this
+    segment (a matter of speed, not of the result's physics; the configuration's own, if
+    any, otherwise).
     """
     cfg: DemConfig = load_config(config_path)
+    if processors is not None:
+        cfg = dataclasses.replace(cfg, processors=tuple(int(v) for v in processors))
     run_dir = Path(run_dir)
     prefix = launch_command(np_procs, launcher)
     extending = False
@@ -178,6 +183,7 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     cmd = prefix + cmd
     log_path = run_dir / f"seg{segment:02d}" / "liggghts.log"
     meta = dict(segment=segment, command=cmd, input=in_path.name, input_sha256=digest,
+                processors=list(cfg.processors) if cfg.processors else None,
                 restart_file=restart_file, start_step=start_step,
                 liggghts_version=liggghts_version(), started_utc=_utc_now())
     _write_json(run_dir / f"seg{segment:02d}" / "segment.json", meta)

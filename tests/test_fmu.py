@@ -215,14 +215,15 @@ def test_case2_dem_table(tmp_path, table):
     else:
         name, tables_dir = table, str(REPO_TABLES)
     params = dict(ore_mode=2, dem_table=name, dem_scale=10.0, start_steady=True)
-    # a machine of 10 slices fed as the 12 of the production run per slice: its holdup is
-    # the reference table's at this scale (to round-off), so its force is that table's
-    feed = 10.0 / 12.0 * DEFAULTS_FEED_KG_S
+    family = load_dem_table(name, 10.0, tables_dir)
+    replay = family.reference
+    # a machine of 10 slices fed as the table's run per slice: its holdup is the table's at
+    # this scale (to round-off), so its force is that table's (a table without holdup
+    # data applies its force whatever the feed)
+    feed = 0.0 if family.fixed_reason else replay.feed_kg_s / family.simulated_share
     res = simulate({**params, "feed_rate": feed}, stop_time=0.5)
     lib = library_run(params, 500, 1e-3, tables_dir=tables_dir)
     assert rel_err(columns(res), lib).max() < 1e-10
-    family = load_dem_table(name, 10.0, tables_dir)
-    replay = family.reference
     want = replay.force(2 * math.pi * 15.75 * res["time"])
     got = np.column_stack([res[k] for k in ("F_load_x", "F_load_y", "M_load_z")])
     assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
@@ -488,7 +489,7 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
     for _ in range(500):
         assert a.step(1e-3) == 0
         b.step(1e-3)
-    holdup.mass_kg, holdup.unsimulated_kg = m0, ref.holdup.unsimulated_kg
+    holdup.mass_kg = m0
     want = holdup.masses_after(1e-3, feed, 500)[-1]
     got = dict(zip(flows, a.get(flows)))
     steady_b = dict(zip(flows, b.get(flows)))

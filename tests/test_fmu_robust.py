@@ -275,11 +275,11 @@ def _mutations():
          ["stepper.sim.window.lo", "integer in"]),
         ("window order", setter(["stepper", "sim", "window", "phase", 0], 1e9),
          ["window.phase", "increasing"]),
-        ("plan length", setter(["stepper", "plan"], [1e-3, 10 ** 9, ZEROS, 260.0, None]),
+        ("plan length", setter(["stepper", "plan"], [1e-3, 10 ** 9, ZEROS]),
          ["stepper.plan[1] (n)", "[1, 1024]"]),
         ("unknown field", setter(["stepper", "sim", "code"], "__import__('os')"),
          ["stepper.sim", "unknown code"]),
-        ("holdup", setter(["stepper", "holdup_kg"], [-1.0, 0.0]), ["holdup_kg[0]", "[0.0, inf]"]),
+        ("holdup", setter(["stepper", "holdup_kg"], -1.0), ["holdup_kg", "[0.0, inf]"]),
     ]
 
 

@@ -25,7 +25,7 @@ def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3,
     mz = [3.0 * amplitude * math.sin(p + 0.4) for p in ph]
     meta = dict(dem_scale=12.0, loop=dict(n_periods=periods, mean_ore_mass_kg=mass_slice_kg),
                 excitation=dict(frequency_hz=F_HZ, exciter_angle_at_t0_rad=angle),
-                run=dict(feed_kg_s=feed_slice_kg_s,
+                run=dict(feed_kg_s=feed_slice_kg_s, size_classes_mm=[76.0, 45.0, 21.0],
                          config_values=dict(feed=dict(diameters_mm=[76.0, 45.0, 21.0, 19.0],
                                                       mass_percent=[10.0, 40.0, 10.0, 40.0]))),
                 partition=dict(classes=[
@@ -64,6 +64,9 @@ def test_force_is_each_tables_own_at_its_holdup_and_zero_at_an_empty_deck(family
     assert not fam.beyond_largest(top.holdup_kg) and fam.beyond_largest(1.01 * top.holdup_kg)
     assert np.allclose(fam.force(phases, 1.2 * top.holdup_kg), 1.2 * top.force(phases), rtol=1e-13)
     assert np.allclose(fam.mean_force(m), 0.25 * a.mean_force() + 0.75 * b.mean_force(), rtol=1e-13)
+    # one weighting: a step's scalar holdup and a plan's holdup per substep give the same bits
+    for m in np.linspace(0.0, 1.3 * top.holdup_kg, 41).tolist() + [r.holdup_kg for r in replays]:
+        assert np.array_equal(fam.force(phases, m), fam.force(phases, np.full(phases.size, m)))
 
 
 def test_a_family_whose_holdup_does_not_grow_with_the_feed_is_refused(tmp_path):
@@ -73,9 +76,9 @@ def test_a_family_whose_holdup_does_not_grow_with_the_feed_is_refused(tmp_path):
 
 
 def _holdup(family_tables):
-    splits = [ProductSplit.from_table(t, 12.0) for t in family_tables]
     reps = [DemTableReplay(t, 12.0) for t in family_tables]
-    return FamilyHoldup(splits, [r.holdup_kg for r in reps], [r.feed_kg_s for r in reps]), reps
+    fam = DemTableFamily(reps)
+    return FamilyHoldup(fam, [ProductSplit.from_table(r.table, 12.0) for r in fam.members]), reps
 
 
 def test_steady_holdup_of_each_runs_feed_is_its_measured_holdup(family_tables):
@@ -91,13 +94,14 @@ def test_steady_holdup_of_each_runs_feed_is_its_measured_holdup(family_tables):
         assert h.mass_kg == pytest.approx(m, rel=1e-14)
     h.start_steady(0.0)
     assert h.mass_kg == 0.0 and h.unsimulated_kg == 0.0 and h.rates() == [0.0, 0.0, 0.0, 0.0]
+    assert h.masses_after(1e-3, 0.0, 10) is None         # empty and unfed: a fixed point
 
 
 def test_holdup_is_exact_for_a_held_feed_whatever_the_step(family_tables):
     h, reps = _holdup(family_tables)
     feed = 1.3 * reps[-1].feed_kg_s / h.simulated_share   # crosses every piece, past the last
     for steps in (1, 7, 3000):
-        h.mass_kg, h.unsimulated_kg = 10.0, 0.0
+        h.mass_kg = 10.0
         for _ in range(steps):
             h.advance(3000.0 / steps, feed)
         if steps == 1:
@@ -136,3 +140,37 @@ def test_class_flows_sum_to_the_products_and_to_the_feed_at_steady_state(family_
     assert sum(rates) == pytest.approx(feed, rel=1e-12)   # at steady state out = in
     assert sorted(per_class) == [21.0, 45.0, 76.0]
     assert rates[3] == pytest.approx(0.4 * feed, rel=1e-12)   # the 19 mm class, unsimulated
+
+
+def test_a_feed_equal_to_a_runs_feed_reaches_its_holdup_without_hanging(family_tables):
+    """The feed of a run exactly (or an ulp off it) puts the steady holdup on a node of the
+    law: the step must end there, from below, from above and starting on the node (a
+    review found the piece walk looping forever in that case)."""
+    import signal
+    h, reps = _holdup(family_tables)
+    old = signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("hang")))
+    signal.alarm(10)
+    try:
+        for r in reps:
+            for eps in (0.0, 1e-16, -1e-16):
+                feed = r.feed_kg_s * (1.0 + eps) / h.simulated_share
+                for start in (0.0, r.holdup_kg, 2.0 * reps[-1].holdup_kg):
+                    for H in (0.01, 37.0, 5000.0):
+                        h.mass_kg = start
+                        h.advance(H, feed)
+                        assert math.isfinite(h.mass_kg)
+                h.mass_kg = 0.0
+                h.advance(1e5, feed)
+                assert h.mass_kg == pytest.approx(r.holdup_kg, rel=1e-12)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_unsimulated_ore_keeps_the_feeds_proportion(family_tables):
+    h, reps = _holdup(family_tables)
+    c = (1.0 - h.simulated_share) / h.simulated_share
+    h.start_steady(reps[1].feed_kg_s / h.simulated_share)
+    h.advance(60.0, 0.0)                       # a trip
+    assert h.unsimulated_kg == pytest.approx(c * h.mass_kg, rel=1e-15)
+    assert h.rates()[3] == pytest.approx(c * h.outflow_kg_s(h.mass_kg), rel=1e-15)

@@ -151,9 +151,9 @@ def load_family(name_or_path: str | Path, scale: float,
                 folder: str | Path | None = None) -> "DemTableFamily":
     """The family of that name (families.toml), or one table (by name or path) as a family
     of one: what a Case 2 screen in a plant applies at its ore holdup."""
-    fams = families(folder) if not Path(name_or_path).is_dir() else {}
+    fams = families(folder)
     name = str(name_or_path)
-    if name not in fams:
+    if name not in fams:          # a family's name wins over a folder of that name here
         return load_replay(name_or_path, scale, folder).family()
     members = [load_replay(m, scale, folder) for m in fams[name]]
     ref = fams[name].index(name) if name in fams[name] else 0
@@ -295,6 +295,25 @@ class DemTableReplay:
     def feed_kg_s(self) -> float:
         """The run's feed of its simulated size classes, rescaled to the machine."""
         return self.scale * _metadata_number(self.table, ("run", "feed_kg_s"))
+
+    @property
+    def simulated_share(self) -> float:
+        """The mass share of the whole feed (Table 1's classes) that the run simulated."""
+        try:
+            feed = self.table.metadata["run"]["config_values"]["feed"]
+            simulated = {float(d) for d in self.table.metadata["run"]["size_classes_mm"]}
+            share = dict(zip((float(d) for d in feed["diameters_mm"]),
+                             (float(p) for p in feed["mass_percent"])))
+            total = sum(share.values())
+            value = sum(p for d, p in share.items() if d in simulated) / total
+        except (KeyError, TypeError, ValueError, ZeroDivisionError, AttributeError):
+            raise TableError(f"{self.table.source}: metadata run.config_values.feed and "
+                             "run.size_classes_mm are missing or malformed: the share of the "
+                             "feed the run simulated is unknown") from None
+        if not 0.0 < value <= 1.0:
+            raise TableError(f"{self.table.source}: the run simulated {value!r} of the feed; "
+                             "expected a share in (0, 1]")
+        return value
 
     def _build_arrays(self) -> bool:
         t = self.table
@@ -540,95 +559,95 @@ class DemTableFamily:
     ore at an empty deck (F = (m / m_1) F_1 below the lightest member). Above the heaviest
     member it is that member's force scaled by m / m_last (the weight, and to first order
     the dynamic force, grow with the ore on the decks); ``beyond_largest`` says so, for the
-    caller to warn once.
+    caller to warn once. ``weights`` is the one weighting of the members, used for the
+    force (scalar or per-element holdups) and by the products (vibscreen.products).
+
+    A single table whose metadata lacks its run's holdup or feed is a family that cannot
+    follow a holdup (``fixed_reason`` says why): its own force, whatever the holdup.
     """
+
+    BEYOND_REL_TOL = 1e-9      # a holdup this close above the heaviest run's is at it
 
     def __init__(self, members, source: str = "<memory>", reference: int = 0):
         if not members:
             raise TableError(f"{source}: a family needs at least one table")
-        ref_member = members[reference]
+        self.source = source
+        self.reference = members[reference]
         self.fixed_reason = None
-        if len(members) == 1:
-            try:
-                members[0].holdup_kg, members[0].feed_kg_s
-            except TableError as e:
-                # one table without its run's holdup and feed: its force as it is, held
-                self.fixed_reason = str(e)
-        if self.fixed_reason is not None:
-            self.source, self.members, self.reference = source, tuple(members), ref_member
+        try:
+            laws = [(r.holdup_kg, r.feed_kg_s, r.simulated_share) for r in members]
+        except TableError as e:
+            if len(members) > 1:
+                raise
+            # one table without its run's holdup, feed or feed composition: its force as
+            # it is, held
+            self.fixed_reason = str(e)
+            self.members = tuple(members)
             self.holdups_kg = self.feeds_kg_s = ()
+            self.simulated_share = None
             return
-        members = sorted(members, key=lambda r: r.holdup_kg)
-        for a, b in zip(members, members[1:]):
-            if not (b.holdup_kg > a.holdup_kg and b.feed_kg_s > a.feed_kg_s):
+        order = sorted(range(len(members)), key=lambda k: laws[k][0])
+        members = [members[k] for k in order]
+        laws = [laws[k] for k in order]
+        for a, b, la, lb in zip(members, members[1:], laws, laws[1:]):
+            if not (lb[0] > la[0] and lb[1] > la[1]):
                 raise TableError(
                     f"{source}: the steady holdup must grow with the feed; "
-                    f"{a.table.source} holds {a.holdup_kg:.1f} kg at {a.feed_kg_s:.3f} kg/s "
-                    f"and {b.table.source} {b.holdup_kg:.1f} kg at {b.feed_kg_s:.3f} kg/s")
+                    f"{a.table.source} holds {la[0]:.1f} kg at {la[1]:.3f} kg/s "
+                    f"and {b.table.source} {lb[0]:.1f} kg at {lb[1]:.3f} kg/s")
+        shares = {round(law[2], 12) for law in laws}
+        if len(shares) != 1:
+            raise TableError(f"{source}: the runs simulated different shares of the feed "
+                             f"{sorted(shares)}; a family shares its set-up but the feed")
         freqs = {round(r.table.frequency_hz, 9) for r in members}
         if len(freqs) != 1:
             raise TableError(f"{source}: the tables were run at different frequencies {freqs}")
-        self.source = source
         self.members = tuple(members)
-        self.holdups_kg = tuple(r.holdup_kg for r in members)
-        self.feeds_kg_s = tuple(r.feed_kg_s for r in members)
-        # the table the family is named after: its holdup is where a screen without a feed
-        # input (the library's own runs) sits
-        self.reference = ref_member
-        self._nodes = np.array((0.0,) + self.holdups_kg)
-
-    @property
-    def reference_holdup_kg(self) -> float:
-        return 0.0 if self.fixed_reason is not None else self.reference.holdup_kg
+        self.holdups_kg = tuple(law[0] for law in laws)
+        self.feeds_kg_s = tuple(law[1] for law in laws)
+        self.simulated_share = laws[0][2]
+        self._nodes_kg = (0.0,) + self.holdups_kg
+        self._nodes_array = np.array(self._nodes_kg)
 
     def family(self) -> "DemTableFamily":
         return self
 
     @property
+    def reference_holdup_kg(self) -> float:
+        return 0.0 if self.fixed_reason is not None else self.reference.holdup_kg
+
+    @property
     def largest_holdup_kg(self) -> float:
         return self.holdups_kg[-1]
 
-    def bracket(self, holdup_kg: float) -> tuple:
-        """(i, w_i, j, w_j): the force is w_i F_i + w_j F_j (i = -1: the empty deck)."""
-        m = holdup_kg
-        hs = self.holdups_kg
-        if not hs:                      # a table without holdup data: its force, held
-            return (0, 1.0, 0, 0.0)
-        if m >= hs[-1]:
-            return (len(hs) - 1, m / hs[-1], len(hs) - 1, 0.0)
-        j = 0
-        while hs[j] <= m:
-            j += 1
-        lo = hs[j - 1] if j else 0.0
-        w = (m - lo) / (hs[j] - lo)
-        return (j - 1, 1.0 - w, j, w)
-
     def beyond_largest(self, holdup_kg: float) -> bool:
-        return bool(self.holdups_kg) and holdup_kg > self.holdups_kg[-1]
+        return (bool(self.holdups_kg)
+                and holdup_kg > self.holdups_kg[-1] * (1.0 + self.BEYOND_REL_TOL))
 
-    def force(self, phase, holdup_kg) -> np.ndarray:
-        """(N, 3) forces at exciter phases, for one holdup (held over a step) or one holdup
-        per phase (a plan's steps)."""
-        if np.ndim(holdup_kg) == 0 or not self.holdups_kg:
-            i, wi, j, wj = self.bracket(float(np.ravel(holdup_kg)[0]) if np.ndim(holdup_kg)
-                                        else float(holdup_kg))
-            out = self.members[j].force(phase) * wj if wj else None
-            if i >= 0 and wi:
-                fi = self.members[i].force(phase) * wi
-                out = fi if out is None else out + fi
-            return np.zeros((np.size(phase), 3)) if out is None else out
-        m = np.asarray(holdup_kg, dtype=float)
-        weights = self._weights(m)
-        out = np.zeros((m.size, 3))
-        for member, w in zip(self.members, weights):
-            if w.any():
-                out += w[:, None] * member.force(phase)
+    def weights(self, holdup_kg: float) -> list[float]:
+        """Each member's weight at this holdup: the hat functions of linear interpolation
+        on the nodes (0, m_1, ..., m_last), the last member's growing as m / m_last beyond."""
+        if not self.holdups_kg:
+            return [1.0]
+        m, nodes = holdup_kg, self._nodes_kg
+        out = []
+        for k in range(1, len(nodes)):
+            lo, at = nodes[k - 1], nodes[k]
+            if lo < m <= at:
+                w = (m - lo) / (at - lo)
+            elif k + 1 < len(nodes):
+                hi = nodes[k + 1]
+                w = (hi - m) / (hi - at) if at < m < hi else 0.0
+            else:
+                w = m / at if m > at else 0.0
+            out.append(w)
         return out
 
-    def _weights(self, m: np.ndarray) -> list:
-        """Each member's weight at holdups m: the hat functions of linear interpolation on
-        the nodes (0, m_1, ..., m_last), the last member's growing as m / m_last beyond."""
-        nodes = self._nodes
+    def _weights_array(self, m: np.ndarray) -> list:
+        """``weights`` for an array of holdups, by the same expressions."""
+        if not self.holdups_kg:
+            return [np.ones(m.size)]
+        nodes = self._nodes_array
         out = []
         for k in range(1, nodes.size):
             lo, at = nodes[k - 1], nodes[k]
@@ -641,20 +660,32 @@ class DemTableFamily:
             out.append(w)
         return out
 
+    def force(self, phase, holdup_kg) -> np.ndarray:
+        """(N, 3) forces at exciter phases, for one holdup (held over a step) or one holdup
+        per phase (a plan's steps)."""
+        n = np.size(phase)
+        out = np.zeros((n, 3))
+        if np.ndim(holdup_kg) == 0:
+            for member, w in zip(self.members, self.weights(float(holdup_kg))):
+                if w:
+                    out += w * member.force(phase)
+            return out
+        for member, w in zip(self.members, self._weights_array(np.asarray(holdup_kg, dtype=float))):
+            if w.any():
+                out += w[:, None] * member.force(phase)
+        return out
+
     def force_at_phase(self, phase: float, holdup_kg: float) -> tuple:
-        i, wi, j, wj = self.bracket(holdup_kg)
         fx = fy = m = 0.0
-        if wj:
-            a = self.members[j].force_at_phase(phase)
-            fx, fy, m = wj * a[0], wj * a[1], wj * a[2]
-        if i >= 0 and wi:
-            a = self.members[i].force_at_phase(phase)
-            fx, fy, m = fx + wi * a[0], fy + wi * a[1], m + wi * a[2]
+        for member, w in zip(self.members, self.weights(holdup_kg)):
+            if w:
+                a = member.force_at_phase(phase)
+                fx, fy, m = fx + w * a[0], fy + w * a[1], m + w * a[2]
         return (fx, fy, m)
 
     def mean_force(self, holdup_kg: float) -> np.ndarray:
-        i, wi, j, wj = self.bracket(holdup_kg)
-        out = wj * self.members[j].mean_force()
-        if i >= 0:
-            out = out + wi * self.members[i].mean_force()
+        out = np.zeros(3)
+        for member, w in zip(self.members, self.weights(holdup_kg)):
+            if w:
+                out = out + w * member.mean_force()
         return out

@@ -185,14 +185,11 @@ def _check_stepper(path, snap, n_flows):
     plan = snap["plan"]
     n = 0
     if plan is not None:
-        if not (isinstance(plan, list) and len(plan) == 5):
-            _fail(f"{path}.plan", plan, "null or [H, n, inputs, feed, holdup at its start]")
+        if not (isinstance(plan, list) and len(plan) == 3):
+            _fail(f"{path}.plan", plan, "null or [H, n, inputs]")
         _number(f"{path}.plan[0] (H)", plan[0], low=5e-324)
         _integer(f"{path}.plan[1] (n)", plan[1], 1, _MAX_PLAN_STEPS)
         _numbers(f"{path}.plan[2] (inputs)", plan[2], _N_INPUTS)
-        _number(f"{path}.plan[3] (feed)", plan[3], low=0.0)
-        if plan[4] is not None:
-            _number(f"{path}.plan[4] (holdup)", plan[4], low=0.0)
         n = plan[1]
     _integer(f"{path}.k", snap["k"], 0, n)
     _integer(f"{path}.next_n", snap["next_n"], 1, _MAX_PLAN_STEPS)
@@ -204,9 +201,7 @@ def _check_stepper(path, snap, n_flows):
         _numbers(f"{path}.last[1] (inputs)", last[1], _N_INPUTS)
         _number(f"{path}.last[2] (feed)", last[2], low=0.0)
     if snap["holdup_kg"] is not None:
-        _numbers(f"{path}.holdup_kg", snap["holdup_kg"], 2)
-        for i, v in enumerate(snap["holdup_kg"]):
-            _number(f"{path}.holdup_kg[{i}]", v, low=0.0)
+        _number(f"{path}.holdup_kg", snap["holdup_kg"], low=0.0)
     if not isinstance(snap["warned_beyond"], bool):
         _fail(f"{path}.warned_beyond", snap["warned_beyond"], "true or false")
     _numbers(f"{path}.row", snap["row"], _N_OUTPUTS)

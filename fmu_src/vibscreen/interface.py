@@ -127,8 +127,9 @@ INTERFACE = (
           "added to the body), 2 force replayed from the DEM table dem_table (Case 2, "
           "empty-screen body), 3 ore force from the inputs F_x_ext, F_y_ext, M_ext only",
           min=0, max=3, choices=_ORE_MODES),
-       _p("dem_table", "String", "production", "ore_mode 2: name of a DEM force table shipped in "
-          "the FMU's resources (dem_tables/<name>) or a path to one"),
+       _p("dem_table", "String", "production", "ore_mode 2: name of a DEM force table or of a "
+          "family of tables at several feeds (dem_tables/families.toml) shipped in the FMU's "
+          "resources (dem_tables/<name>), or a path to a table folder"),
        _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
           "machine's (the slice is 1/12 of the width)", "1", range_of="dem_scale"),
        _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "
@@ -313,27 +314,30 @@ def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
 
 def _ore_holdup(family, values: dict, feed_kg_s: float):
     """(FamilyHoldup or None, warnings) of a family's runs, started for the feed held at
-    initialisation: its steady holdup with start_steady, empty decks at rest."""
-    scale = float(values["dem_scale"])
-    try:
-        if family.fixed_reason is not None:
-            raise ValueError(family.fixed_reason)
-        splits = [ProductSplit.from_table(r.table, scale) for r in family.members]
-        holdup = FamilyHoldup(splits, family.holdups_kg, family.feeds_kg_s)
-    except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
-        # A table without partition data still gives Case 2's force (its own, at its own
-        # holdup); only the feed's fate is unknown.
-        why = str(e) if isinstance(e, ValueError) else \
-            f"{family.source}: malformed partition metadata ({type(e).__name__}: {e})"
-        return None, [f"no product flows and no ore holdup: {why}; the ore force is the "
-                      "table's own, the *_rate and *_holdup outputs stay 0"]
+    initialisation: its steady holdup with start_steady, empty decks at rest. The holdup
+    needs the runs' holdups and feeds; the products need their partition data too."""
     if problem(_SPEC["feed_rate"], feed_kg_s) is not None:
         raise ParametersInvalid([
             f"input feed_rate = {feed_kg_s!r} kg/s is invalid: expected a finite feed rate "
             ">= 0 kg/s (the feed held at initialisation sets the decks' start holdup)"])
+    if family.fixed_reason is not None:
+        return None, [f"no ore holdup and no product flows: {family.fixed_reason}; the ore "
+                      "force is the table's own whatever the feed, the *_rate and "
+                      "unsimulated_holdup outputs stay 0"]
+    scale = float(values["dem_scale"])
+    warnings = []
+    try:
+        splits = [ProductSplit.from_table(r.table, scale) for r in family.members]
+    except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
+        why = str(e) if isinstance(e, ValueError) else \
+            f"{family.source}: malformed partition metadata ({type(e).__name__}: {e})"
+        splits = None
+        warnings.append(f"no product split: {why}; the ore holdup follows the feed, the "
+                        "oversize, middlings and undersize flows stay 0")
+    holdup = FamilyHoldup(family, splits)
     if values["start_steady"]:
         holdup.start_steady(feed_kg_s)
-    return holdup, []
+    return holdup, warnings
 
 
 def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables_dir=None):

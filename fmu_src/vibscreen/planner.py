@@ -51,9 +51,9 @@ class Plan:
     ends: np.ndarray
     firsts: np.ndarray
     # ore holdup (ore_mode 2) at the start of each step and after the last: step j applies
-    # the tables' force at holdups[j], the outputs after it report holdups[j + 1]; None when
-    # the holdup is the simulation's own, held
-    holdups: list | None = None
+    # the tables' force at holdups_kg[j], the outputs after it report holdups_kg[j + 1];
+    # None when the holdup is the simulation's own, held
+    holdups_kg: list | None = None
 
 
 def compute_plan(sim: ScreenSimulation, H: float, n: int, inputs=None,
@@ -150,7 +150,7 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
     return Plan(H=H, n=n, inputs=held, t_start=t_start, exciter_start=exciter_start,
                 t=t_comm, Z=Zc, rows=cols.tolist(), win_phase=win_phase,
                 win_points=win_points, ends=ends, firsts=firsts,
-                holdups=None if holdups is None else list(holdups[:n + 1]))
+                holdups_kg=None if holdups is None else list(holdups[:n + 1]))
 
 
 def _cut(holdups, n):
@@ -163,8 +163,8 @@ def commit(sim: ScreenSimulation, plan: Plan, k: int):
         raise ValueError(f"commit k = {k!r} is invalid: expected 1 <= k <= {plan.n}")
     j = k - 1
     sim.set_state(float(plan.t[j]), plan.Z[j].tolist(), plan.inputs)
-    if plan.holdups is not None:
-        sim.ore_holdup_kg = plan.holdups[k]
+    if plan.holdups_kg is not None:
+        sim.ore_holdup_kg = plan.holdups_kg[k]
     ex = sim.exciter
     ex.set_state(plan.exciter_start)
     ex.begin_step(plan.t_start, plan.inputs[3], 0.0)
@@ -211,6 +211,7 @@ class Stepper:
         self._warned_beyond = False
         if holdup is not None:
             sim.ore_holdup_kg = holdup.mass_kg
+            self._check_beyond(sim.t)
         self._t = sim.t                 # the importer's time at the end of the last step
         self._last = None               # (H, inputs, feed) of the last step taken
         self._next_n = 1                # length of the next plan if the assumption holds
@@ -233,7 +234,8 @@ class Stepper:
         self._k = k
         self._rows = iter(plan.rows[k:])
         self._plan_inputs = list(plan.inputs)
-        self._plan_feed = self._feed_key(self._planned_feed)
+        self._plan_feed_kg_s = self._feed_key(self._planned_feed_kg_s)
+        self._plan_holdups = plan.holdups_kg
         self._H = plan.H
         self._H_tol = self.H_REL_TOL * plan.H
         ulp = math.ulp(max(abs(plan.t_start), abs(float(plan.t[-1]))))
@@ -252,34 +254,37 @@ class Stepper:
         """The product flows, the two holdups and the per-class flows (FLOW_OUTPUTS order)."""
         holdup = self.holdup
         if holdup is None:
-            return [0.0] * (6 + 3 * len(self.class_sizes_mm))
+            # no holdup law (other ore modes, or tables without holdup data): the ore whose
+            # force is applied is the simulation's, held
+            return ([0.0] * 4 + [self.sim.ore_holdup_kg]
+                    + [0.0] * (1 + 3 * len(self.class_sizes_mm)))
         by_class = holdup.class_rates()
         row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg]
         for k in range(3):
             row += [by_class.get(d, (0.0, 0.0, 0.0))[k] for d in self.class_sizes_mm]
         return row
 
-    def _advance_holdup(self, H: float, feed_kg_s: float, sync_sim: bool) -> None:
-        """Advance the holdup over a step just taken; ``sync_sim``: the simulation is at the
-        step's end (not at a plan's origin, whose commit sets its holdup) and applies the
-        new holdup from now on."""
+    def _check_beyond(self, t: float) -> None:
         holdup = self.holdup
-        if holdup is None or (feed_kg_s == 0.0 and holdup.mass_kg == 0.0
-                              and holdup.unsimulated_kg == 0.0):
-            return
-        before = (holdup.mass_kg, holdup.unsimulated_kg)
-        holdup.advance(H, feed_kg_s)
-        if sync_sim:
-            self.sim.ore_holdup_kg = holdup.mass_kg
-        if (holdup.mass_kg, holdup.unsimulated_kg) != before:
+        if not self._warned_beyond and holdup.beyond_largest():
+            self._warned_beyond = True
+            self.warnings.append(
+                f"ore holdup {holdup.mass_kg:.0f} kg at t = {t:.6g} s exceeds the heaviest DEM "
+                f"run's {holdup.largest_holdup_kg:.0f} kg (a feed above the measured range): the "
+                "ore force is that run's scaled by the holdup ratio, and the holdup follows the "
+                "heaviest runs' holdup-outflow slope; said once")
+
+    def _set_holdup(self, mass_kg: float, sync_sim: bool) -> None:
+        """The holdup after a step just taken; ``sync_sim``: the simulation is at the
+        step's end (not at a plan's origin, whose commit sets its holdup) and applies it
+        from now on."""
+        holdup = self.holdup
+        if mass_kg != holdup.mass_kg:
+            holdup.mass_kg = mass_kg
             self.flows = self._flow_row()
-            if holdup.mass_kg > holdup.largest_holdup_kg and not self._warned_beyond:
-                self._warned_beyond = True
-                self.warnings.append(
-                    f"ore holdup {holdup.mass_kg:.0f} kg at t = {self._t:.6g} s exceeds the "
-                    f"heaviest DEM run's {holdup.largest_holdup_kg:.0f} kg (feed above the "
-                    "measured range): the ore force is that run's scaled by the holdup ratio, "
-                    "and the holdup follows the heaviest runs' holdup-outflow slope; said once")
+            self._check_beyond(self._t)
+        if sync_sim:
+            self.sim.ore_holdup_kg = mass_kg
 
     def step(self, t: float, H: float, inputs, feed_kg_s: float = 0.0) -> list:
         """Take the step [t, t + H] with ``inputs`` (the 4 of INPUT_NAMES, a list) held.
@@ -289,13 +294,13 @@ class Stepper:
                 and abs(H - self._H) <= self._H_tol and abs(t - self._t) <= self._t_tol):
             if not (0.0 <= feed_kg_s < math.inf):      # every input finite, in any mode
                 self._reject_feed(t, feed_kg_s)
-            if self._feed_key(feed_kg_s) == self._plan_feed:
+            if self._feed_key(feed_kg_s) == self._plan_feed_kg_s:
                 row = next(rows, None)
                 if row is not None:
                     self._k += 1
                     self._t = t + H
-                    # the plan's H: the holdup then follows the trajectory it was planned on
-                    self._advance_holdup(self._H, feed_kg_s, False)
+                    if self._plan_holdups is not None:      # the trajectory it planned
+                        self._set_holdup(self._plan_holdups[self._k], False)
                     self.row = row
                     return row
         return self._slow_step(t, H, inputs, feed_kg_s)
@@ -365,6 +370,9 @@ class Stepper:
                 holdups = (None if self.holdup is None else
                            self.holdup.masses_after(H, feed_kg_s, n))
                 plan = compute_plan(sim, H, n, held, holdups)
+            after = None
+            if self.holdup is not None:
+                after = self.holdup.masses_after(H, feed_kg_s, 1) if n == 1 else holdups
         except (SimulationError, ValueError) as e:
             self._next_n = 1
             self._last = None
@@ -376,13 +384,14 @@ class Stepper:
                                "the state is kept at the last good step") from None
         self._last = (H, held, feed_key)
         self._t = t + H_importer
-        self._advance_holdup(H, feed_kg_s, n == 1)
+        if after is not None:
+            self._set_holdup(after[1], n == 1)
         if n == 1:
             self._next_n = 1
             row = sim.output_row()          # with the holdup after the step
         else:
             self._next_n = plan.n
-            self._planned_feed = feed_kg_s
+            self._planned_feed_kg_s = feed_kg_s
             self._use_plan(plan, 1)
             row = plan.rows[0]
         self.row = row
@@ -400,12 +409,11 @@ class Stepper:
         holdup = self.holdup
         return dict(
             version=_SNAPSHOT_VERSION, sim=self.sim.snapshot(), t=self._t,
-            plan=None if plan is None else [plan.H, plan.n, list(plan.inputs), self._planned_feed,
-                                            None if plan.holdups is None else plan.holdups[0]],
+            plan=None if plan is None else [plan.H, plan.n, list(plan.inputs)],
             k=self._k, next_n=self._next_n,
             last=None if self._last is None else [self._last[0], list(self._last[1]),
                                                   self._last[2]],
-            holdup_kg=None if holdup is None else [holdup.mass_kg, holdup.unsimulated_kg],
+            holdup_kg=None if holdup is None else holdup.mass_kg,
             warned_beyond=self._warned_beyond, row=list(self.row), flows=list(self.flows))
 
     def restore(self, snap: dict):
@@ -419,15 +427,18 @@ class Stepper:
         self._last = None if last is None else (float(last[0]), tuple(last[1]), float(last[2]))
         holdup = self.holdup
         if holdup is not None and snap["holdup_kg"] is not None:
-            holdup.mass_kg, holdup.unsimulated_kg = (float(v) for v in snap["holdup_kg"])
+            holdup.mass_kg = float(snap["holdup_kg"])
         self._warned_beyond = bool(snap["warned_beyond"])
         self.row, self.flows = list(snap["row"]), list(snap["flows"])
         self._drop_plan()
         if snap["plan"] is not None:
-            H, n, inputs, feed, origin_kg = snap["plan"]
-            holdups = (None if origin_kg is None or holdup is None else
-                       holdup.masses_after(H, feed, n, start_kg=origin_kg))
-            self._planned_feed = float(feed)
+            H, n, inputs = snap["plan"]
+            # the plan's feed is the last step's, and its holdup trajectory starts at the
+            # simulation's (the plan's origin): computed again as it was
+            feed = self._last[2]
+            holdups = (None if holdup is None else
+                       holdup.masses_after(H, feed, n, start_kg=self.sim.ore_holdup_kg))
+            self._planned_feed_kg_s = feed
             self._use_plan(compute_plan(self.sim, H, n, inputs, holdups), int(snap["k"]))
 
 

@@ -1,31 +1,31 @@
-"""Where the screen's feed goes: the split of a DEM run, applied to a feed rate, with holdup.
+"""Where the screen's feed goes and how much ore it carries: the ore holdup driven by the
+feed with the law the DEM runs measured, and the split of its outflow into products.
 
-A plant model needs the screen's products (the oversize a crusher receives, the fines a
-conveyor carries). The dynamics cannot give them; the DEM run behind a Case 2 table can,
-within what it simulated:
+A plant model needs the screen's load (the ore whose force the supports carry) and its
+products (the oversize a crusher receives, the fines a conveyor carries). The DEM runs
+behind a Case 2 family give both, within what they simulated:
 
-- the shares come from the run's partition counts (particles of each size class leaving
-  over the upper deck's end, over the lower deck's end, or through the lower deck) weighted
-  by the feed's mass shares; size classes the run dropped from its feed (below its smallest
-  simulated size) are *not* split: they are reported as their own stream, ``unsimulated``,
-  because the run says nothing about where they go;
-- the ore on the decks is one well-mixed holdup with the run's mean residence time
-  (mean ore mass on the decks in the steady window / the simulated feed rate), so a change
-  of feed reaches the products after about that time, not at once. All products share that
-  one time constant: the run gives the total holdup, not one per product.
-
-The split is the run's, measured at the run's feed rate; the ore *force* of Case 2 stays
-the table's whatever the feed rate is. Far from the table's feed both are extrapolations
-(``ProductSplit.feed_kg_s`` tells the caller what the run used).
+- the holdup: each run kept its steady holdup M_i on the decks at its feed Q_i (the size
+  classes it simulated); the outflow is the piecewise-linear law Q(m) through (0, 0) and
+  every (M_i, Q_i), and dm/dt = s feed - Q(m) with s the simulated share of the feed
+  (``FamilyHoldup``, exact for a held feed);
+- the shares come from the runs' partition counts (particles of each size class leaving
+  over the upper deck's end, over the lower deck's end, or through the lower deck)
+  weighted by the feed's mass shares, mixed between runs as the force is; size classes the
+  runs dropped from their feed are *not* split: they are their own stream,
+  ``unsimulated``, because the runs say nothing about where they go. Their ore on the
+  decks (``unsimulated_kg``) leaves at the simulated ore's rate Q(m) / m: the feed's
+  composition is fixed, so it is (1 - s) / s times the simulated holdup at every time from
+  either start the FMU uses (empty decks, or the steady state of a feed).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-__all__ = ["ProductSplit", "ScreenHoldup", "FamilyHoldup", "PRODUCT_NAMES"]
+__all__ = ["ProductSplit", "FamilyHoldup", "PRODUCT_NAMES"]
 
-# The screen's product streams, in the order ProductSplit.shares and ScreenHoldup.rates give.
+# The screen's product streams, in the order ProductSplit.shares and FamilyHoldup.rates give.
 PRODUCT_NAMES = ("oversize", "middlings", "undersize", "unsimulated")
 
 
@@ -90,186 +90,163 @@ class ProductSplit:
                    classes=tuple(per_class))
 
 
-class ScreenHoldup:
-    """The ore on the decks as one well-mixed holdup: dm/dt = feed - m / tau.
-
-    ``advance`` is exact for a feed held over the step (the form the FMU's inputs have), so
-    the result does not depend on the step size.
-    """
-
-    def __init__(self, split: ProductSplit, mass_kg: float = 0.0):
-        if not (math.isfinite(mass_kg) and mass_kg >= 0.0):
-            raise ValueError(f"holdup mass_kg = {mass_kg!r}; expected a finite mass >= 0 kg")
-        self.split = split
-        self.mass_kg = float(mass_kg)
-        self._tau = split.residence_time_s
-        self._decay_h = None      # (H, exp(-H / tau)) of the last step size
-
-    def advance(self, H: float, feed_kg_s: float) -> None:
-        if not (math.isfinite(feed_kg_s) and feed_kg_s >= 0.0):
-            raise ValueError(f"feed rate {feed_kg_s!r} kg/s; expected a finite rate >= 0")
-        if self._decay_h is None or self._decay_h[0] != H:
-            self._decay_h = (H, math.exp(-H / self._tau))
-        steady = feed_kg_s * self._tau
-        self.mass_kg = steady + (self.mass_kg - steady) * self._decay_h[1]
-
-    def rates(self) -> list[float]:
-        """Mass flow of each product now (kg/s), in PRODUCT_NAMES order."""
-        out = self.mass_kg / self._tau
-        return [out * s for s in self.split.shares]
-
-
 class FamilyHoldup:
     """The ore on the decks as a state driven by the feed, with the holdup-outflow law the
-    DEM runs measured: each run at feed Q_i held M_i on the decks in its steady window, so
-    the outflow is the piecewise-linear Q(m) through (0, 0) and every (M_i, Q_i), and
+    DEM runs of a family measured (``dem_table.DemTableFamily``): run i held M_i on the
+    decks at the feed Q_i (its simulated classes), so the outflow is the piecewise-linear
+    Q(m) through (0, 0) and every (M_i, Q_i), and
 
-        dm/dt = feed_simulated - Q(m).
+        dm/dt = s feed - Q(m)          (s: the share of the feed the runs simulated)
 
-    On each piece the outflow is a + b m, so the holdup relaxes exponentially (time
-    constant 1/b = dM/dQ there) toward the steady holdup of the feed, or runs to the next
-    piece; ``advance`` is exact for a feed held over the step, piece by piece. An empty
-    deck empties with the lightest run's residence time M_1 / Q_1. Above the heaviest run
-    the last piece is extended (``beyond_largest``).
-
-    The feed's size classes the runs did not simulate have no measured law: they go through
-    a holdup of their own, ``unsimulated_kg``, with the residence time of the simulated ore
-    at its present holdup (m / Q(m)), and are never added to ``mass_kg``, the ore whose
-    force is applied.
+    On each piece the outflow is linear in m, so the holdup relaxes exponentially (time
+    constant dM/dQ there) toward the feed's steady holdup, or runs to the next piece;
+    ``advance`` is exact for a feed held over the step, piece by piece. An empty deck
+    empties with the lightest run's residence time M_1 / Q_1. Above the heaviest run the
+    last piece is extended. ``splits`` (ProductSplit per member, or None when the runs lack
+    partition data) give the products.
     """
 
-    def __init__(self, splits, holdups_kg, feeds_kg_s, mass_kg: float = 0.0,
-                 unsimulated_kg: float = 0.0):
-        if not (len(splits) == len(holdups_kg) == len(feeds_kg_s) >= 1):
-            raise ValueError("FamilyHoldup needs one split, holdup and feed per run")
-        self._m = [0.0] + [float(v) for v in holdups_kg]
-        self._q = [0.0] + [float(v) for v in feeds_kg_s]
-        for k in range(1, len(self._m)):
-            if not (self._m[k] > self._m[k - 1] and self._q[k] > self._q[k - 1]):
-                raise ValueError(f"holdups {holdups_kg} kg at feeds {feeds_kg_s} kg/s: the "
-                                 "steady holdup must grow with the feed")
-        self._b = [(self._q[k + 1] - self._q[k]) / (self._m[k + 1] - self._m[k])
-                   for k in range(len(self._m) - 1)]
-        self.splits = tuple(splits)
-        unsim = {round(sp.unsimulated, 12) for sp in splits}
-        sizes = {tuple(c[0] for c in sp.classes) for sp in splits}
-        if len(unsim) != 1 or len(sizes) != 1:
-            raise ValueError(f"the runs simulated different size classes: {sorted(sizes)} "
-                             f"({sorted(unsim)} of the feed unsimulated)")
-        self.simulated_share = 1.0 - splits[0].unsimulated
+    def __init__(self, family, splits=None, mass_kg: float = 0.0):
+        if family.fixed_reason is not None:
+            raise ValueError(family.fixed_reason)
+        self.family = family
+        self.simulated_share = family.simulated_share
+        self._m_kg = (0.0,) + tuple(family.holdups_kg)
+        self._q_kg_s = (0.0,) + tuple(family.feeds_kg_s)
+        # slope of each piece (1/s); the last one extends beyond the heaviest run
+        self._b_per_s = tuple((self._q_kg_s[k + 1] - self._q_kg_s[k])
+                              / (self._m_kg[k + 1] - self._m_kg[k])
+                              for k in range(len(self._m_kg) - 1))
+        if splits is not None and len(splits) != len(family.members):
+            raise ValueError(f"{len(splits)} splits for {len(family.members)} runs")
+        self.splits = None if splits is None else tuple(splits)
         self.mass_kg = _mass("holdup mass_kg", mass_kg)
-        self.unsimulated_kg = _mass("unsimulated holdup", unsimulated_kg)
 
     # ---- the measured law
-    def _piece(self, m: float, rising: bool) -> int:
-        ms = self._m
+    def _piece_below(self, m: float) -> int:
+        """The piece [M_k, M_k+1] holding m (the lower one at a node); the last is open."""
         k = 0
-        while k + 1 < len(self._b) and (ms[k + 1] < m or (ms[k + 1] == m and rising)):
+        while k + 1 < len(self._b_per_s) and self._m_kg[k + 1] < m:
             k += 1
         return k
 
     def outflow_kg_s(self, m: float) -> float:
-        k = self._piece(m, False)
-        return self._q[k] + self._b[k] * (m - self._m[k])
+        k = self._piece_below(m)
+        return self._q_kg_s[k] + self._b_per_s[k] * (m - self._m_kg[k])
 
     def steady_mass_kg(self, feed_simulated_kg_s: float) -> float:
         """The holdup at which the outflow equals this feed (of the simulated classes)."""
         f = feed_simulated_kg_s
         k = 0
-        while k + 1 < len(self._b) and self._q[k + 1] < f:
+        while k + 1 < len(self._b_per_s) and self._q_kg_s[k + 1] < f:
             k += 1
-        return self._m[k] + (f - self._q[k]) / self._b[k]
+        return self._m_kg[k] + (f - self._q_kg_s[k]) / self._b_per_s[k]
 
     def residence_time_s(self, m: float) -> float:
-        return m / self.outflow_kg_s(m) if m > 0.0 else 1.0 / self._b[0]
+        return m / self.outflow_kg_s(m) if m > 0.0 else 1.0 / self._b_per_s[0]
 
     @property
     def largest_holdup_kg(self) -> float:
-        return self._m[-1]
+        return self._m_kg[-1]
 
     def beyond_largest(self) -> bool:
-        return self.mass_kg > self._m[-1]
+        return self.family.beyond_largest(self.mass_kg)
+
+    @property
+    def unsimulated_kg(self) -> float:
+        """The unsimulated classes' ore on the decks: (1 - s) / s of the simulated."""
+        return (1.0 - self.simulated_share) / self.simulated_share * self.mass_kg
 
     def start_steady(self, feed_kg_s: float) -> None:
         """Decks at the steady state of this feed (all classes, as the input feed_rate)."""
-        f = _feed(feed_kg_s)
-        self.mass_kg = self.steady_mass_kg(self.simulated_share * f)
-        self.unsimulated_kg = (1.0 - self.simulated_share) * f * self.residence_time_s(self.mass_kg)
+        self.mass_kg = self.steady_mass_kg(self.simulated_share * _feed(feed_kg_s))
 
     # ---- stepping
     def advance(self, H: float, feed_kg_s: float) -> None:
         """Hold the feed (all classes, kg/s) over H seconds."""
-        f = _feed(feed_kg_s)
-        tau = self.residence_time_s(self.mass_kg)
-        f_sim = self.simulated_share * f
-        self.mass_kg = self._advance_simulated(self.mass_kg, H, f_sim)
-        fu = f - f_sim
-        self.unsimulated_kg = fu * tau + (self.unsimulated_kg - fu * tau) * math.exp(-H / tau)
+        self.mass_kg = self._advanced(self.mass_kg, H, self.simulated_share * _feed(feed_kg_s))
 
-    def masses_after(self, H: float, feed_kg_s: float, n: int, start_kg=None) -> list:
+    def masses_after(self, H: float, feed_kg_s: float, n: int, start_kg=None):
         """The holdup now (or ``start_kg``) and after each of n steps of H with the feed
-        held: what n calls of ``advance`` give, without changing the state."""
+        held, as n calls of ``advance`` give them; None when the holdup does not move
+        (it sits at the feed's steady holdup, or the decks are empty and unfed)."""
         f_sim = self.simulated_share * _feed(feed_kg_s)
         m = self.mass_kg if start_kg is None else float(start_kg)
-        out = [m]
-        for _ in range(n):
-            m = self._advance_simulated(m, H, f_sim)
-            out.append(m)
+        out = [m, self._advanced(m, H, f_sim)]
+        if out[1] == m:                 # a fixed point: every later step keeps it
+            return None
+        for _ in range(n - 1):
+            out.append(self._advanced(out[-1], H, f_sim))
         return out
 
-    def _advance_simulated(self, m: float, H: float, f: float) -> float:
+    def _advanced(self, m: float, H: float, f: float) -> float:
+        """The holdup after H seconds at the simulated feed f, exact: piece by piece toward
+        the feed's steady holdup m*, which the last piece visited contains."""
+        target = self.steady_mass_kg(f)
+        if m == target:
+            return m
+        step = 1 if target > m else -1
+        k = self._piece_below(m) if step < 0 or m == 0.0 else self._piece_containing(m, step)
         left = H
         while True:
-            rising = f > self.outflow_kg_s(m)
-            k = self._piece(m, rising)
-            b, lo = self._b[k], self._m[k]
-            hi = self._m[k + 1] if k + 1 < len(self._b) else math.inf
-            target = lo + (f - self._q[k]) / b          # where this piece's outflow is f
-            if lo <= target <= hi or target == m:
-                return target + (m - target) * math.exp(-b * left)
-            edge = hi if target > hi else lo
-            t_edge = math.log((m - target) / (edge - target)) / b
-            if t_edge >= left:
-                return target + (m - target) * math.exp(-b * left)
-            m, left = edge, left - t_edge
+            b = self._b_per_s[k]
+            lo, hi = self._m_kg[k], (self._m_kg[k + 1] if k + 1 < len(self._b_per_s) else math.inf)
+            if lo <= target <= hi:
+                local = target
+            else:
+                # where this piece's linear outflow would equal f (beyond its edge)
+                local = lo + (f - self._q_kg_s[k]) / b
+            edge = hi if step > 0 else lo
+            if lo <= target <= hi or not (min(m, local) < edge < max(m, local)):
+                return local + (m - local) * math.exp(-b * left)
+            t_edge = math.log((m - local) / (edge - local)) / b
+            if not t_edge < left:
+                return local + (m - local) * math.exp(-b * left)
+            m, left, k = edge, left - t_edge, k + step
+
+    def _piece_containing(self, m: float, step: int) -> int:
+        # rising from a node: the piece above it
+        k = self._piece_below(m)
+        if step > 0 and k + 1 < len(self._b_per_s) and m == self._m_kg[k + 1]:
+            k += 1
+        return k
 
     # ---- products
-    def _weighted_splits(self):
-        """[(split, weight)] of the runs bracketing the holdup, as the force is weighted
-        (the lightest run's split below it, the heaviest's above it)."""
-        ms = self._m
-        m = self.mass_kg
-        if m <= ms[1]:
+    def _split_weights(self):
+        """[(split, weight)] with the force's weights, normalised (the lightest run's split
+        at an empty deck)."""
+        w = self.family.weights(self.mass_kg)
+        total = sum(w)
+        if total <= 0.0:
             return [(self.splits[0], 1.0)]
-        if m >= ms[-1]:
-            return [(self.splits[-1], 1.0)]
-        j = 2
-        while ms[j] < m:
-            j += 1
-        wj = (m - ms[j - 1]) / (ms[j] - ms[j - 1])
-        return [(self.splits[j - 2], 1.0 - wj), (self.splits[j - 1], wj)]
+        return [(sp, wk / total) for sp, wk in zip(self.splits, w) if wk]
 
     def shares(self) -> tuple[float, float, float]:
         """(oversize, middlings, undersize) shares of the simulated outflow."""
         out = [0.0, 0.0, 0.0]
-        for sp, w in self._weighted_splits():
+        if self.splits is None:
+            return tuple(out)
+        for sp, w in self._split_weights():
             for k in range(3):
                 out[k] += w * sp.shares[k] / self.simulated_share
         return tuple(out)
 
     def rates(self) -> list[float]:
-        """Mass flow of each product now (kg/s), in PRODUCT_NAMES order."""
+        """Mass flow of each product now (kg/s), in PRODUCT_NAMES order (0 for the three
+        split products when the runs lack partition data)."""
         q = self.outflow_kg_s(self.mass_kg)
         over, mid, under = self.shares()
         return [q * over, q * mid, q * under,
-                self.unsimulated_kg / self.residence_time_s(self.mass_kg)]
+                (1.0 - self.simulated_share) / self.simulated_share * q]
 
     def class_rates(self) -> dict:
         """{diameter_mm: (oversize, middlings, undersize) kg/s} of each simulated class now;
         they sum to ``rates()``' first three."""
+        if self.splits is None:
+            return {}
         q = self.outflow_kg_s(self.mass_kg) / self.simulated_share
         out: dict = {}
-        for sp, w in self._weighted_splits():
+        for sp, w in self._split_weights():
             for d, *parts in sp.classes:
                 acc = out.setdefault(d, [0.0, 0.0, 0.0])
                 for k in range(3):

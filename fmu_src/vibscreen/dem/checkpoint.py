@@ -82,6 +82,7 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
                  liggghts_version=segments[0]["liggghts_version"] if segments else None,
                  commands=[sg["command"] for sg in segments]),
     )
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=str(out_dir.parent), prefix=".tmp_ckpt_"))
     try:
         with open(restart, "rb") as src, gzip.open(tmp / RESTART_NAME, "wb", compresslevel=9) as dst:

@@ -122,6 +122,23 @@ def test_non_finite_value_is_named(tmp_path):
         DemForceTable.from_folder(bad)
 
 
+@pytest.mark.parametrize("edit, message", [
+    (lambda rows: rows[:7] + [rows[7][:-1]] + rows[8:], "line 8 has 7 fields; the header has 8"),
+    (lambda rows: rows[:3] + [[rows[3][0], "12,5"] + rows[3][2:]] + rows[4:],
+     "line 4, column 'Fx_model_N': '12,5' is not a number"),
+    (lambda rows: rows[:2] + [[rows[2][0], "1.0e"] + rows[2][2:]] + rows[3:],
+     "line 3, column 'Fx_model_N': '1.0e' is not a number"),
+])
+def test_malformed_rows_are_named(tmp_path, edit, message):
+    """numpy parses a well-formed table in one call; anything else is read row by row, so
+    the error still names the line and the column."""
+    folder, _ = _synthetic(tmp_path)
+    bad = _copy(tmp_path, folder, "bad")
+    _rewrite_csv(bad / "forces.csv", edit)
+    with pytest.raises(TableError, match=message):
+        DemForceTable.from_folder(bad)
+
+
 def test_unknown_version_and_wrong_units_are_named(tmp_path):
     folder, _ = _synthetic(tmp_path)
     bad = _copy(tmp_path, folder, "bad")

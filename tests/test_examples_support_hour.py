@@ -208,10 +208,11 @@ def test_one_hour_shortened_stroke_does_not_drift(hour):
     # robust to the window-edge dips). Case 1: a time-invariant run from its steady state
     # repeats itself every period; the first minute's median sits near t = 30 s, where
     # the start-up transient (4e-4 at t = 0, time constant 2.8 s) is below 1e-8; 1e-6 is
-    # 7 times the stroke window's refinement error (1.4e-7). Case 2: the DEM force repeats
-    # every 64 periods (4.06 s), a minute holds 14.8 of those, and the stroke varies by
-    # 3 % within one (measured on production_unsteady), so a minute's median can move by
-    # about 3 % / 14.8 / 2 = 1e-3.
+    # 7 times the stroke window's refinement error (1.4e-7). Case 2: the production table
+    # repeats every 597 periods (37.9 s), a minute holds 1.6 of those, and the per-step
+    # stroke varies by +-2 % with the bed's fluctuations in the table, so two minutes'
+    # medians differ by what the table's slow variation leaves: measured over the full
+    # hour 2.2e-4 (A) and 4.0e-4 (B); bound 1e-3.
     bound = 1e-6 if hour["case"] != 2 else 1e-3
     for name in ("stroke_A", "stroke_B"):
         first, last, _ = m[name]

@@ -192,9 +192,9 @@ class DemForceTable:
         self._h = (t_s[-1] - t_s[0]) / (n - 1)
         self._t0 = float(t_s[0])
         self.period_total_s = n * self._h
-        self._fx = [float(v) for v in fx_n]
-        self._fy = [float(v) for v in fy_n]
-        self._m = [float(v) for v in m_nm]
+        self._fx = np.asarray(fx_n, dtype=float).tolist()
+        self._fy = np.asarray(fy_n, dtype=float).tolist()
+        self._m = np.asarray(m_nm, dtype=float).tolist()
         exc = metadata["excitation"]
         self.frequency_hz = float(exc["frequency_hz"])
         self.exciter_angle_at_t0_rad = float(exc["exciter_angle_at_t0_rad"])
@@ -203,11 +203,15 @@ class DemForceTable:
         self._offset = self._t0 + self._shift_s
         self._inv_h = 1.0 / self._h
         # slopes to the next sample, the last one wrapping to the first (periodic table)
-        self._dfx = [self._fx[(k + 1) % n] - self._fx[k] for k in range(n)]
-        self._dfy = [self._fy[(k + 1) % n] - self._fy[k] for k in range(n)]
-        self._dm = [self._m[(k + 1) % n] - self._m[k] for k in range(n)]
+        self._dfx = [b - a for a, b in zip(self._fx, self._fx[1:] + self._fx[:1])]
+        self._dfy = [b - a for a, b in zip(self._fy, self._fy[1:] + self._fy[:1])]
+        self._dm = [b - a for a, b in zip(self._m, self._m[1:] + self._m[:1])]
 
     # ---- replay ----
+    def samples(self) -> np.ndarray:
+        """(n, 3) array of the samples (F_x N, F_y N, M N m), model frame, full machine."""
+        return np.column_stack((self._fx, self._fy, self._m))
+
     def force_at(self, t: float) -> tuple[float, float, float]:
         """(F_x N, F_y N, M N m) on the screen at the FMU's time t, model frame, full machine."""
         u = (t - self._offset) * self._inv_h
@@ -323,8 +327,8 @@ class DemTableReplay:
         self._offset = 0.5 * h + shift            # first sample: half an interval in
         self._inv_h = 1.0 / h
         self._n = n
-        nodes = self._offset + h * np.arange(n)
-        self._samples = np.array([t.force_at(x) for x in nodes.tolist()], dtype=float)
+        # the nodes are the table's own sample times, so its samples are the values there
+        self._samples = t.samples()
         probe = np.linspace(-0.3, 2.3, 257) * float(t.period_total_s) + 0.1234 * h
         want = np.array([t.force_at(x) for x in probe.tolist()], dtype=float)
         got = self._interp(probe)
@@ -425,9 +429,28 @@ def _read_metadata(path: Path) -> dict:
     return meta
 
 
-def _read_columns(path: Path, meta: dict) -> dict[str, list[float]]:
+def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
+    """The table's columns as float arrays. A well-formed file is parsed by numpy in one
+    call (a long production window is 40 000 rows: the row-by-row reader took 0.3 s of
+    every FMU instantiation); any file numpy does not take as it stands goes through the
+    row-by-row reader, whose errors name the line and the column."""
     if not path.is_file():
         raise TableError(f"{path}: data file is missing")
+    try:
+        with open(path, newline="") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+            if all(c in header for c in COLUMNS):
+                data = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2)
+                if (data.shape[0] >= 1 and data.shape[1] == len(header)
+                        and np.isfinite(data).all()):
+                    return {c: data[:, header.index(c)] for c in COLUMNS}
+    except ValueError:
+        pass
+    cols = _read_columns_by_row(path)
+    return {c: np.asarray(v, dtype=float) for c, v in cols.items()}
+
+
+def _read_columns_by_row(path: Path) -> dict[str, list[float]]:
     with open(path, newline="") as fh:
         reader = csv.reader(fh)
         try:
@@ -460,19 +483,22 @@ def _read_columns(path: Path, meta: dict) -> dict[str, list[float]]:
 
 
 def _check_table(folder: Path, cols: dict, meta: dict) -> None:
-    t = cols["t_s"]
+    t = np.asarray(cols["t_s"], dtype=float)
     n = len(t)
     if n < 2:
         raise TableError(f"{folder}: {n} samples; a table needs at least 2")
-    for k in range(1, n):
-        if not t[k] > t[k - 1]:
-            raise TableError(f"{folder}: time is not increasing at row {k + 1} "
-                             f"(t = {t[k - 1]} then {t[k]} s)")
+    bad = np.flatnonzero(~(np.diff(t) > 0))
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise TableError(f"{folder}: time is not increasing at row {k + 1} "
+                         f"(t = {t[k - 1]} then {t[k]} s)")
     h = (t[-1] - t[0]) / (n - 1)
-    for k in range(n):
-        if abs(t[k] - (t[0] + k * h)) > 1e-6 * h:
-            raise TableError(f"{folder}: samples are not uniform in time: row {k + 2} has "
-                             f"t = {t[k]} s, expected {t[0] + k * h} s (interval {h} s)")
+    expected = t[0] + np.arange(n) * h
+    bad = np.flatnonzero(np.abs(t - expected) > 1e-6 * h)
+    if bad.size:
+        k = int(bad[0])
+        raise TableError(f"{folder}: samples are not uniform in time: row {k + 2} has "
+                         f"t = {t[k]} s, expected {expected[k]} s (interval {h} s)")
     if abs(t[0] - 0.5 * h) > 1e-6 * h:
         raise TableError(f"{folder}: the first sample is at t = {t[0]} s; expected half an "
                          f"interval ({0.5 * h} s) after the window start")
@@ -489,12 +515,14 @@ def _check_table(folder: Path, cols: dict, meta: dict) -> None:
     # the model-frame columns must be the DEM-frame columns converted (catches sign slips)
     for name, dem, sign in (("Fx_model_N", "Fx_dem_N", -1.0), ("Fy_model_N", "Fy_dem_N", 1.0),
                             ("M_model_Nm", "Mz_dem_Nm", -1.0)):
-        ref = max(1.0, max(abs(v) for v in cols[dem]) * s)
-        for k in range(n):
-            if abs(cols[name][k] - sign * s * cols[dem][k]) > 1e-6 * ref:
-                raise TableError(f"{folder}: row {k + 2}: {name} = {cols[name][k]} is not "
-                                 f"{'-' if sign < 0 else ''}{s} x {dem} = "
-                                 f"{sign * s * cols[dem][k]}")
+        model = np.asarray(cols[name], dtype=float)
+        converted = sign * s * np.asarray(cols[dem], dtype=float)
+        ref = max(1.0, float(np.abs(cols[dem]).max()) * s)
+        bad = np.flatnonzero(np.abs(model - converted) > 1e-6 * ref)
+        if bad.size:
+            k = int(bad[0])
+            raise TableError(f"{folder}: row {k + 2}: {name} = {model[k]} is not "
+                             f"{'-' if sign < 0 else ''}{s} x {dem} = {converted[k]}")
 
 
 def write_table(folder: str | Path, t_s, fx_dem_n, fy_dem_n, mz_dem_nm, ore_mass_kg,

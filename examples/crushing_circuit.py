@@ -176,8 +176,9 @@ def plot(result, png):
     ax = axes[1].twinx()
     ax.plot(t, fm["crusher.power"] / 1e3, color="C3", label="crusher power (kW)")
     ax.set_ylabel("crusher (kW)", color="C3")
-    axes[2].plot(t, fm["screen.stroke_A"] * 1e3, label="nominal")
-    axes[2].plot(t, weak["screen.stroke_A"] * 1e3, color="grey", label=share)
+    ok = t > 0.1                  # the first period has no full stroke window (output 0)
+    axes[2].plot(t[ok], fm["screen.stroke_A"][ok] * 1e3, label="nominal")
+    axes[2].plot(t[ok], weak["screen.stroke_A"][ok] * 1e3, color="grey", label=share)
     axes[2].set_ylabel("stroke at A (mm)")
     axes[2].set_ylim(bottom=0.0)
     for res, colour, label in ((fm, "C0", "nominal"), (weak, "grey", share)):

@@ -106,7 +106,15 @@ def plot(res: dict, path: Path, stop_s: float) -> None:
         axes[1, col].plot(t, r["ore_holdup"] / 1e3, lw=1, label="simulated classes (force)")
         axes[1, col].plot(t, r["unsimulated_holdup"] / 1e3, lw=1, ls="--", label="unsimulated")
         axes[1, col].set_ylabel("ore on the decks (t)")
-        axes[2, col].plot(t, r["stroke_A"] * 1e3, lw=1)
+        # the first period has no full stroke window yet (the output starts at 0)
+        ok = t > 0.1
+        axes[2, col].plot(t[ok], r["stroke_A"][ok] * 1e3, lw=0.3, color="C0", alpha=0.4,
+                          label="each step")
+        n_block = 1000                                   # 1 s of 1 ms steps
+        n_full = (ok.sum() // n_block) * n_block
+        tb = t[ok][:n_full].reshape(-1, n_block).mean(axis=1)
+        sb = np.median(r["stroke_A"][ok][:n_full].reshape(-1, n_block), axis=1)
+        axes[2, col].plot(tb, sb * 1e3, lw=1.5, color="C0", label="median of each second")
         axes[2, col].axhline(empty * 1e3, color="gray", ls=":", lw=1, label="empty screen")
         axes[2, col].axhline(loaded * 1e3, color="k", ls="--", lw=0.8, label="loaded (production)")
         axes[2, col].set_ylabel("stroke at A (mm)")

@@ -498,11 +498,15 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
           f"feed {steady_b['ore_holdup']:.6f} kg throughout")
     assert got["ore_holdup"] == want                       # the same exact steps
     assert steady_b["ore_holdup"] == m0                    # the fixed point stays put
-    # the feed now moves the force: below the run's holdup the force is its table's scaled
-    # by the holdup (a family of one table and the empty deck), at the same exciter phase
-    ratio = got["ore_holdup"] / m0
+    # the feed now moves the force: below the run's holdup it is the family's interpolation
+    # at the holdup (between the 50 % run and the production run), as the library steps it
+    lib, _ = build_stepper({**DEFAULTS, "ore_mode": 2}, DEFAULTS_FEED_KG_S, REPO_TABLES)
+    for k in range(500):
+        row = lib.step(k * 1e-3, 1e-3, [0.0, 0.0, 0.0, 0.0], feed)
     for name in ("F_load_x", "F_load_y", "M_load_z"):
-        assert a.get([name])[0] == pytest.approx(ratio * b.get([name])[0], rel=1e-12)
+        want_f = row[OUTPUT_NAMES.index(name)]
+        assert a.get([name])[0] == pytest.approx(want_f, rel=1e-12), name
+        assert a.get([name])[0] != b.get([name])[0]
     state = a.fmu.getFMUstate()
     t_saved = a.t
     first = [a.get(flows + list(OUTPUT_NAMES)) for _ in range(30) if a.step(1e-3) == 0]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -446,7 +447,9 @@ def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
     # a machine 1e8 slices wide fed as the production run per slice: its ore's weight
     # (fed 260.8 kg/s, the decks of so wide a machine would be all but empty)
     text = _init_error({"dem_scale": 1e8, "feed_rate": 1e8 / 12.0 * 12.0 * 78.231 / 3.6})
-    assert "parameter dem_scale = 100000000.0 is invalid: expected at most 2.69e+03" in text
+    # the bound is the table's (its ore's weight per slice against what the supports carry)
+    assert re.search(r"parameter dem_scale = 100000000\.0 is invalid: expected at most "
+                     r"[0-9.]+e\+03 with the table 'production'", text), text
     huge = _write_table(tmp_path / "huge", force_n=1e299)
     text = _init_error({"ore_mode": 2, "dem_table": str(huge)})
     assert "parameter dem_scale = 12.0 is invalid" in text and str(huge) in text, text

@@ -327,8 +327,13 @@ class DemTableReplay:
         self._offset = 0.5 * h + shift            # first sample: half an interval in
         self._inv_h = 1.0 / h
         self._n = n
-        # the nodes are the table's own sample times, so its samples are the values there
-        self._samples = t.samples()
+        samples = getattr(t, "samples", None)
+        if samples is not None:
+            # a DemForceTable's nodes are its own sample times: its samples are the values
+            self._samples = samples()
+        else:
+            nodes = self._offset + h * np.arange(n)
+            self._samples = np.array([t.force_at(x) for x in nodes.tolist()], dtype=float)
         probe = np.linspace(-0.3, 2.3, 257) * float(t.period_total_s) + 0.1234 * h
         want = np.array([t.force_at(x) for x in probe.tolist()], dtype=float)
         got = self._interp(probe)

@@ -43,7 +43,7 @@ def support(tmp_path_factory):
     ws = load_example("weakened_support")
     png = tmp_path_factory.mktemp("weakened_support") / "weakened_support.png"
     # Case 1 explicitly: its closed form and settled periodic orbit are the strong checks
-    # below (the FMU's default, Case 2, replays a DEM force that repeats every 64 periods)
+    # below (the FMU's default, Case 2, replays a DEM force that repeats every 597 periods)
     out = ws.main(["--quick", "--fmu", str(built_fmu()), "--png", str(png), "--set", "ore_mode=1"])
     out["png"] = png
     out["lin"] = [out["rows"][(s, False)] for s in out["shares"]]

@@ -185,7 +185,7 @@ def test_circuit_holdup_and_crusher_follow_their_odes(circuit):
 
 def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
     """A band the screen's stroke is not in: the feeder trips when the bypass ends, stops in
-    stop_time, and the holdup drains with the DEM run's residence time."""
+    stop_time, and the holdup drains along the runs' holdup-outflow law."""
     import crushing_circuit
     from master import system_from_osp
     import Feeder

@@ -409,7 +409,8 @@ def _start_error(sim, cfg, values, z, bad_outputs) -> ParameterError:
     static = np.zeros(3)
     with np.errstate(all="ignore"):
         if cfg.start_steady and dem is not None:
-            static = np.linalg.solve(model.K, dem.mean_force(sim.ore_holdup_kg))
+            mean_force = dem.mean_force(sim.ore_holdup_kg)
+            static = np.linalg.solve(model.K, mean_force)
             if not np.all(np.abs(static) <= limits):
                 scale = float(values["dem_scale"])
                 ratio = np.min(limits / np.maximum(np.abs(static), 1e-300))
@@ -417,7 +418,7 @@ def _start_error(sim, cfg, values, z, bad_outputs) -> ParameterError:
                     "dem_scale", scale,
                     f"at most {scale * ratio:.3g} with the table {values['dem_table']!r} on these "
                     f"supports, or start_steady = false: the table's mean force at this scale, "
-                    f"{_vec(dem.mean_force(sim.ore_holdup_kg), ('N', 'N', 'N m'))}, moves the screen by "
+                    f"{_vec(mean_force, ('N', 'N', 'N m'))}, moves the screen by "
                     f"{_vec(static)}, and {where}{changed}")
         if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED and body.F > 0.0:
             amplitude = np.abs(periodic_steady_state(model, body.F, body.omega, 0.0).Q)

@@ -228,13 +228,14 @@ class Stepper:
         self._k = 0                     # steps of it already taken
         self._rows = None
 
-    def _use_plan(self, plan: Plan, k: int):
-        """Hand out ``plan`` from its step k on (k steps already taken)."""
+    def _use_plan(self, plan: Plan, k: int, feed_key: float):
+        """Hand out ``plan`` from its step k on (k steps already taken); ``feed_key``: the
+        feed it was planned for (``_feed_key``)."""
         self._plan = plan
         self._k = k
         self._rows = iter(plan.rows[k:])
         self._plan_inputs = list(plan.inputs)
-        self._plan_feed_kg_s = self._feed_key(self._planned_feed_kg_s)
+        self._plan_feed_kg_s = feed_key
         self._plan_holdups = plan.holdups_kg
         self._H = plan.H
         self._H_tol = self.H_REL_TOL * plan.H
@@ -391,8 +392,7 @@ class Stepper:
             row = sim.output_row()          # with the holdup after the step
         else:
             self._next_n = plan.n
-            self._planned_feed_kg_s = feed_kg_s
-            self._use_plan(plan, 1)
+            self._use_plan(plan, 1, feed_key)
             row = plan.rows[0]
         self.row = row
         return row
@@ -438,8 +438,7 @@ class Stepper:
             feed = self._last[2]
             holdups = (None if holdup is None else
                        holdup.masses_after(H, feed, n, start_kg=self.sim.ore_holdup_kg))
-            self._planned_feed_kg_s = feed
-            self._use_plan(compute_plan(self.sim, H, n, inputs, holdups), int(snap["k"]))
+            self._use_plan(compute_plan(self.sim, H, n, inputs, holdups), int(snap["k"]), feed)
 
 
 assert len(INPUT_NAMES) == 4 and len(OUTPUT_NAMES) == 23

@@ -186,7 +186,7 @@ class FamilyHoldup:
         if m == target:
             return m
         step = 1 if target > m else -1
-        k = self._piece_below(m) if step < 0 or m == 0.0 else self._piece_containing(m, step)
+        k = self._piece_containing(m, step)
         left = H
         while True:
             b = self._b_per_s[k]
@@ -205,7 +205,8 @@ class FamilyHoldup:
             m, left, k = edge, left - t_edge, k + step
 
     def _piece_containing(self, m: float, step: int) -> int:
-        # rising from a node: the piece above it
+        # falling, or inside a piece: the piece below (``_piece_below``); rising from a node:
+        # the piece above it
         k = self._piece_below(m)
         if step > 0 and k + 1 < len(self._b_per_s) and m == self._m_kg[k + 1]:
             k += 1

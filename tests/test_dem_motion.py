@@ -61,9 +61,12 @@ def test_toml_round_trip(tmp_path):
     head, rest = text.split("[motion]")
     tail = rest[rest.index("[scale]"):]
     path = tmp_path / "m.toml"
+    # the source the first two-way iteration wrote: an apostrophe once broke the TOML
+    source = "the model's settled motion on \"production\" (C:\\runs)"
     path.write_text(head + motion_toml(hs, frequency_hz=F_HZ, cm_x_m=4.942, cm_y_m=1.463,
-                                       source="test") + "\n" + tail)
+                                       source=source) + "\n" + tail)
     cfg = load_config(path)
+    assert cfg.motion_source == source
     for g, w in zip(cfg.motion_harmonics, hs):
         assert g.x_amplitude_m == pytest.approx(w.x_amplitude_m, rel=1e-8)
         assert g.theta_phase_rad == pytest.approx(w.theta_phase_rad, rel=1e-8)

@@ -9,6 +9,7 @@ the deck-frame forces use (vibscreen.dem.config.MotionHarmonic).
 """
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -83,7 +84,8 @@ def orbit_residual(harmonics, frequency_hz: float, t_s, q_dem) -> np.ndarray:
 def motion_toml(harmonics, *, frequency_hz: float, cm_x_m: float, cm_y_m: float,
                 source: str, frame: str = "deck") -> str:
     """The [motion] section of a configuration for these harmonics."""
-    lines = ["[motion]", f"source = {source!r}".replace("'", '"'), 'form = "fourier"',
+    # a JSON string is a TOML basic string: quotes, apostrophes and backslashes escaped
+    lines = ["[motion]", f"source = {json.dumps(source)}", 'form = "fourier"',
              f"frequency_hz = {frequency_hz!r}", f"cm_x_m = {cm_x_m!r}", f"cm_y_m = {cm_y_m!r}",
              f'frame = "{frame}"']
     for h in harmonics:

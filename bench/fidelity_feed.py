@@ -75,7 +75,9 @@ def main(argv=None) -> int:
     law_single = FamilyHoldup(single)
     feeds = np.linspace(0.0, 1.6 * PRODUCTION_FEED_KG_S, a.points)
     member_feeds = [q / law.simulated_share for q in family.feeds_kg_s]
-    feeds = np.unique(np.concatenate([feeds, member_feeds]))
+    # a grid point that is a run's feed to round-off is that run's point, listed once
+    near_run = np.isclose(feeds[:, None], np.array(member_feeds)[None, :], rtol=1e-9).any(axis=1)
+    feeds = np.unique(np.concatenate([feeds[~near_run], member_feeds]))
     rows = []
     for f in feeds:
         m = law.steady_mass_kg(law.simulated_share * f)

@@ -207,3 +207,8 @@ def test_feed_step_between_half_and_one_and_a_half(scenes):
           f"{m1:.0f} kg at {t1:.0f} s, {m2:.0f} kg at {t2:.0f} s")
     assert m0 == pytest.approx(steady_half, rel=1e-6)
     assert m1 > m0 and m2 < m1
+    # 150 % of the production feed is the heaviest run's: the holdup approaches its steady
+    # holdup from below, so the force stays an interpolation between runs (no extrapolation)
+    steady_150 = law.steady_mass_kg(law.simulated_share * 1.5 * PRODUCTION_FEED)
+    assert steady_150 == pytest.approx(FAMILY.members[-1].holdup_kg, rel=1e-9)
+    assert res["step"]["ore_holdup"].max() < FAMILY.members[-1].holdup_kg

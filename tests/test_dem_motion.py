@@ -107,3 +107,35 @@ def test_twoway_configuration_is_the_base_with_the_new_motion(tmp_path):
     # everything else is the base's
     for name in ("size_classes", "dt_s", "youngs_wall_pa", "mass_flow_kg_s", "dem_scale", "upper"):
         assert getattr(cfg, name) == getattr(base, name)
+
+
+def test_converged_table_is_shipped_with_its_history(tmp_path):
+    """The last iteration's table moves to dem_tables/ under the plan's name, loadable by
+    that name, with the iteration in its metadata; a second ship refuses to overwrite."""
+    import json
+    import shutil
+    from pathlib import Path
+    from vibscreen.dem.twoway import ship_converged
+    from vibscreen.dem_table import load_table
+    tables = tmp_path / "dem_tables"
+    here = tables / "twoway"
+    here.mkdir(parents=True)
+    shutil.copytree(Path(__file__).resolve().parents[1] / "dem_tables" / "smoke", here / "twoway_k02")
+    history = [dict(iteration=0, table="../production", model=dict(response=dict(stroke_A_m=0.0104))),
+               dict(iteration=1, table="twoway_k01"), dict(iteration=2, table="twoway_k02")]
+    plan = dict(tolerance=dict(stroke_rel=0.005, direction_deg=0.2, theta_rel=0.01),
+                adapt_s=25.0, window_s=8.0, settle_s=30.0)
+    ship_converged(here, history, tables / "production_twoway", plan)
+    assert not (here / "twoway_k02").exists()
+    assert history[-1]["table"] == "../production_twoway"
+    table = load_table("production_twoway", tables)
+    tw = table.metadata["twoway"]
+    assert table.metadata["name"] == "production_twoway"
+    assert tw["converged_after_iterations"] == 2 and tw["run"] == "twoway_k02"
+    assert [row["table"] for row in tw["history"]] == ["production", "twoway_k01", "twoway_k02"]
+    assert json.loads(json.dumps(tw)) == tw
+    (here / "twoway_k03").mkdir()
+    history.append(dict(iteration=3, table="twoway_k03"))
+    with pytest.raises(FileExistsError, match="production_twoway"):
+        ship_converged(here, history, tables / "production_twoway", plan)
+    assert not any(p.name.startswith(".tmp_") for p in tables.iterdir())

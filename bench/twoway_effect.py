@@ -1,0 +1,137 @@
+"""What two-way coupling changes: the screen on the one-way table (the paper's Case 2: the
+DEM decks moved with Table 2) against the screen on the two-way table (the DEM decks moved
+with the screen's own settled Case 2 motion, iterated to a fixed point: vibscreen.dem.twoway).
+
+    python bench/twoway_effect.py [--one-way production] [--two-way production_twoway]
+        -> docs/twoway_effect.png, docs/twoway_effect.csv, a table
+
+For each table: the linear model of the empty screen with the table's force at the table's
+own holdup, settled and read as bench/fidelity_feed.py reads it (30 s, then medians over
+126 periods): stroke and direction at A, stroke at B, theta amplitude, vertical support
+forces; and from the table itself: the ore on the decks, its residence time and the
+F_y spectrum at 0.5X ... 4X (the window trimmed to an even number of periods so the half
+orders sit on bins). The chart adds the iteration's history (dem_tables/twoway/history.json):
+the stroke and theta the DEM was driven with and the model's answer on each table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from fidelity_feed import QUANTITIES, settled                        # noqa: E402
+from vibscreen.dem.postprocess import spectrum_multiples             # noqa: E402
+from vibscreen.dem.twoway import harmonics_from_rows, response_of     # noqa: E402
+from vibscreen.dem_table import load_family, load_table                          # noqa: E402
+
+DOCS = ROOT / "docs"
+HISTORY = ROOT / "dem_tables" / "twoway" / "history.json"
+ORDERS = (0.5, 1, 1.5, 2, 3, 4)
+
+
+def table_numbers(table) -> dict:
+    meta = table.metadata
+    scale = float(meta["dem_scale"])
+    holdup = float(meta["loop"]["mean_ore_mass_kg"])
+    feed = float(meta["run"]["feed_kg_s"])
+    fy = table.samples()[:, 1]
+    spp = fy.size // table.n_periods
+    even = (table.n_periods // 2) * 2
+    spec = spectrum_multiples(fy[:even * spp], spp, ORDERS)
+    driven = response_of(harmonics_from_rows(meta["deck_motion"]["harmonics"]),
+                         float(meta["excitation"]["frequency_hz"]))
+    out = dict(driven_stroke_A_mm=driven["stroke_A_m"] * 1e3,
+               driven_direction_A_deg=driven["direction_A_deg"],
+               driven_theta_amp_rad=driven["theta_amplitude_rad"],
+               holdup_machine_kg=holdup * scale, residence_s=holdup / feed,
+               weight_error=float(meta["checks"]["weight"]["relative_error"]),
+               periods=table.n_periods)
+    out.update({f"Fy_{o:g}X_kN": spec[f"{o:g}X"] / 1e3 for o in ORDERS})
+    out["Fy_mean_kN"] = spec["mean"] / 1e3
+    return out
+
+
+def model_numbers(table) -> dict:
+    family = load_family(table.source, float(table.metadata["dem_scale"]))
+    row = settled(family, family.reference_holdup_kg)
+    return dict(zip(QUANTITIES, row))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--one-way", default="production")
+    p.add_argument("--two-way", default="production_twoway",
+                   help="a table name under dem_tables/ or a path (e.g. an iteration's table)")
+    a = p.parse_args(argv)
+    tables = {"one-way": load_table(a.one_way), "two-way": load_table(a.two_way)}
+    rows = {}
+    for label, table in tables.items():
+        rows[label] = {**model_numbers(table), **table_numbers(table)}
+    keys = list(rows["one-way"])
+    print(f"{'quantity':22s} {'one-way':>12s} {'two-way':>12s} {'change':>9s}")
+    for k in keys:
+        x, y = rows["one-way"][k], rows["two-way"][k]
+        rel = f"{y / x - 1.0:+8.2%}" if abs(x) > 1e-12 and not k.endswith("_deg") else f"{y - x:+8.3f}"
+        print(f"{k:22s} {x:12.5g} {y:12.5g} {rel:>9s}")
+    DOCS.mkdir(exist_ok=True)
+    with open(DOCS / "twoway_effect.csv", "w") as fh:
+        fh.write(f"# bench/twoway_effect.py: one-way {a.one_way!r}, two-way {a.two_way!r}; "
+                 "model linear, settled 30 s, read over 126 periods; spectra of each table's window\n")
+        fh.write("quantity,one_way,two_way\n")
+        for k in keys:
+            fh.write(f"{k},{rows['one-way'][k]:.6g},{rows['two-way'][k]:.6g}\n")
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4))
+    ax = axes[0]
+    w = 0.38
+    xs = np.arange(len(ORDERS))
+    for i, label in enumerate(rows):
+        ax.bar(xs + (i - 0.5) * w, [rows[label][f"Fy_{o:g}X_kN"] for o in ORDERS], w, label=label)
+    ax.set_xticks(xs, [f"{o:g}X" for o in ORDERS])
+    ax.set_yscale("log")
+    ax.set_ylabel("ore F_y amplitude, machine (kN)")
+    ax.set_title("force spectrum")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    names = ["stroke_A_mm", "stroke_B_mm", "theta_amp_rad", "F_A_y_pp_kN", "F_A_y_mean_kN",
+             "holdup_machine_kg", "residence_s"]
+    change = [100.0 * (rows["two-way"][k] / rows["one-way"][k] - 1.0) for k in names]
+    ax.barh(range(len(names)), change, color=["C2" if c >= 0 else "C3" for c in change])
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("two-way against one-way (%)")
+    ax.set_title("what two-way changes")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax = axes[2]
+    if HISTORY.exists():
+        hist = json.loads(HISTORY.read_text())
+        k = [h["iteration"] for h in hist]
+        driven = [h["driven_response"]["stroke_A_m"] * 1e3 for h in hist]
+        answer = [h["model"]["response"]["stroke_A_m"] * 1e3 if "model" in h else np.nan for h in hist]
+        ax.plot(k, driven, "s--", label="stroke A the DEM was driven with")
+        ax.plot(k, answer, "o-", label="stroke A the model answers on its table")
+        ax.set_xticks(k)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("stroke at A (mm)")
+        ax.legend(fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.set_title("the fixed-point iteration")
+    fig.suptitle("Two-way coupling at steady state against the paper's one-way Case 2")
+    fig.tight_layout()
+    fig.savefig(DOCS / "twoway_effect.png", dpi=110)
+    plt.close(fig)
+    print(f"wrote {DOCS / 'twoway_effect.png'} and {DOCS / 'twoway_effect.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -102,11 +102,13 @@ def main(argv=None) -> int:
     ax.set_title("force spectrum")
     ax.legend(fontsize=8)
     ax = axes[1]
-    names = ["stroke_A_mm", "stroke_B_mm", "theta_amp_rad", "F_A_y_pp_kN", "F_A_y_mean_kN",
-             "holdup_machine_kg", "residence_s"]
+    names = ["stroke_A_mm", "stroke_B_mm", "theta_amp_rad", "F_A_y_pp_kN", "F_B_y_pp_kN",
+             "F_A_y_mean_kN", "F_B_y_mean_kN", "Fy_1X_kN", "Fy_2X_kN", "holdup_machine_kg",
+             "residence_s"]
+    # ratios of magnitudes: a mean support load of -15 kN against -14 kN is 7 % more load
     change = [100.0 * (rows["two-way"][k] / rows["one-way"][k] - 1.0) for k in names]
-    ax.barh(range(len(names)), change, color=["C2" if c >= 0 else "C3" for c in change])
-    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.barh(range(len(names)), change, color="C0")
+    ax.set_yticks(range(len(names)), [n.replace("_mean_kN", " |mean|") for n in names], fontsize=8)
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_xlabel("two-way against one-way (%)")
     ax.set_title("what two-way changes")

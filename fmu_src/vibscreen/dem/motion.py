@@ -74,7 +74,9 @@ def evaluate(harmonics, frequency_hz: float, t_s) -> np.ndarray:
 
 def orbit_residual(harmonics, frequency_hz: float, t_s, q_dem) -> np.ndarray:
     """Largest |run - series| of x, y, theta (about their means) over the samples, divided
-    by each one's peak-to-peak: what the truncation to the fitted orders leaves out."""
+    by each one's peak-to-peak: what the series leaves out, the orders above its last and
+    everything not periodic in the excitation period (on a DEM force nearly all of it: the
+    bed's slow drift and the support modes the force's scatter rings; dem_tables/README)."""
     t, q = _whole_periods(t_s, q_dem, frequency_hz)
     q = q - q.mean(axis=0)
     fit = evaluate(harmonics, frequency_hz, t)

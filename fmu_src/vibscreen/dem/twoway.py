@@ -252,9 +252,10 @@ def main(argv=None) -> int:
             print(f"converged after {last['iteration']} iterations: {ch}", flush=True)
             name = plan.get("converged_table")
             if name and last["table"] != f"../{name}":
+                shipped = last["table"]
                 ship_converged(here, history, repo_tables / name, plan)
                 _write_json(history_path, history)
-                print(f"shipped {last['table']} as {repo_tables / name}", flush=True)
+                print(f"shipped {shipped} as {repo_tables / name}", flush=True)
             return 0
         if a.model_only or last["iteration"] >= a.max_iterations:
             print("stopping without convergence (model only or iteration limit)", flush=True)

@@ -38,23 +38,26 @@ QUANTITIES = ("stroke_A_mm", "direction_A_deg", "stroke_B_mm", "theta_amp_rad",
               "F_A_y_pp_kN", "F_B_y_pp_kN", "F_A_y_mean_kN", "F_B_y_mean_kN")
 
 
-def settled(family, holdup_kg: float) -> list[float]:
-    """Settled for SETTLE_S, then read over READ_S of whole periods: the DEM force is not
-    periodic in one period (the bed fluctuates; a table loops over hundreds of periods),
-    so one period's stroke scatters by a few tenths of a percent; medians of the per-step
-    stroke outputs and means of the per-period amplitudes over 126 periods do not."""
+def settled(family, holdup_kg: float, read_periods: int = READ_PERIODS) -> list[float]:
+    """Settled for SETTLE_S, then read over ``read_periods`` whole periods: the DEM force is
+    not periodic in one period (the bed fluctuates; a table loops over hundreds of
+    periods), so one period's stroke scatters by a few tenths of a percent; medians of the
+    per-step stroke outputs and means of the per-period amplitudes over 126 periods do not.
+    Means over fewer periods than a table's loop carry that part's own mean force (on the
+    production table's last 126 of 597 periods, 1.3 % more than the whole loop's); read a
+    whole loop where the mean load matters."""
     sim = ScreenSimulation(SimulationConfig(ore_mode=OreMode.DEM_TABLE, dem_table=family,
                                             ore_holdup_kg=holdup_kg, h_max=H_MAX))
     period = 1.0 / sim.body.f
     H = period / 64
     n = int(math.ceil(SETTLE_S / period)) * 64
-    n_read = READ_PERIODS * 64
+    n_read = read_periods * 64
     rows = []
     for k in range(n + n_read):
         sim.step(H)
         if k >= n:
             rows.append(sim.outputs())
-    per = lambda name: np.array([r[name] for r in rows]).reshape(READ_PERIODS, 64)
+    per = lambda name: np.array([r[name] for r in rows]).reshape(read_periods, 64)
     fa, fb, theta = per("A.F_y"), per("B.F_y"), per("theta")
     pp = lambda a: float(np.mean(a.max(axis=1) - a.min(axis=1)))
     return [float(np.median(per("stroke_A"))) * 1e3,

@@ -6,12 +6,17 @@ with the screen's own settled Case 2 motion, iterated to a fixed point: vibscree
         -> docs/twoway_effect.png, docs/twoway_effect.csv, a table
 
 For each table: the linear model of the empty screen with the table's force at the table's
-own holdup, settled and read as bench/fidelity_feed.py reads it (30 s, then medians over
-126 periods): stroke and direction at A, stroke at B, theta amplitude, vertical support
-forces; and from the table itself: the ore on the decks, its residence time and the
-F_y spectrum at 0.5X ... 4X (the window trimmed to an even number of periods so the half
-orders sit on bins). The chart adds the iteration's history (dem_tables/twoway/history.json):
-the stroke and theta the DEM was driven with and the model's answer on each table.
+own holdup, settled as bench/fidelity_feed.py settles it (30 s) and read over one whole loop
+of the table (its window: medians of the stroke outputs, means of the per-period
+amplitudes and of the support forces; a part of the loop would carry that part's own mean
+force): stroke and direction at A, stroke at B, theta amplitude, vertical support forces;
+and from the table itself: the ore on the decks, its residence time and the F_y spectrum
+at 0.5X ... 4X. The spectra are compared over pieces of equal length (the shorter table's
+window, even, so that the half orders sit on bins), averaged over the pieces the longer
+table holds, with their spread: a sub-harmonic whose phase wanders looks weaker in one bin
+of a longer window, so windows of unequal length would not compare. The chart adds the
+iteration's history (the two-way table's metadata, else dem_tables/twoway/history.json):
+the stroke the DEM was driven with and the model's answer on each table.
 """
 from __future__ import annotations
 
@@ -35,15 +40,29 @@ HISTORY = ROOT / "dem_tables" / "twoway" / "history.json"
 ORDERS = (0.5, 1, 1.5, 2, 3, 4)
 
 
-def table_numbers(table) -> dict:
+def spectrum_pieces(table, piece_periods: int) -> dict:
+    """F_y amplitudes at ORDERS (kN, machine) over consecutive pieces of ``piece_periods``:
+    their mean, least and largest."""
+    fy = table.samples()[:, 1]
+    spp = fy.size // table.n_periods
+    n = table.n_periods // piece_periods
+    specs = [spectrum_multiples(fy[k * piece_periods * spp:(k + 1) * piece_periods * spp],
+                                spp, ORDERS) for k in range(n)]
+    out = {}
+    for o in ORDERS:
+        amps = np.array([sp[f"{o:g}X"] for sp in specs]) / 1e3
+        out[f"Fy_{o:g}X_kN"] = float(amps.mean())
+        out[f"Fy_{o:g}X_min_kN"] = float(amps.min())
+        out[f"Fy_{o:g}X_max_kN"] = float(amps.max())
+    out["spectrum_pieces"] = n
+    return out
+
+
+def table_numbers(table, piece_periods: int) -> dict:
     meta = table.metadata
     scale = float(meta["dem_scale"])
     holdup = float(meta["loop"]["mean_ore_mass_kg"])
     feed = float(meta["run"]["feed_kg_s"])
-    fy = table.samples()[:, 1]
-    spp = fy.size // table.n_periods
-    even = (table.n_periods // 2) * 2
-    spec = spectrum_multiples(fy[:even * spp], spp, ORDERS)
     driven = response_of(harmonics_from_rows(meta["deck_motion"]["harmonics"]),
                          float(meta["excitation"]["frequency_hz"]))
     out = dict(driven_stroke_A_mm=driven["stroke_A_m"] * 1e3,
@@ -51,15 +70,15 @@ def table_numbers(table) -> dict:
                driven_theta_amp_rad=driven["theta_amplitude_rad"],
                holdup_machine_kg=holdup * scale, residence_s=holdup / feed,
                weight_error=float(meta["checks"]["weight"]["relative_error"]),
-               periods=table.n_periods)
-    out.update({f"Fy_{o:g}X_kN": spec[f"{o:g}X"] / 1e3 for o in ORDERS})
-    out["Fy_mean_kN"] = spec["mean"] / 1e3
+               periods=table.n_periods,
+               Fy_mean_kN=float(table.samples()[:, 1].mean()) / 1e3)
+    out.update(spectrum_pieces(table, piece_periods))
     return out
 
 
 def model_numbers(table) -> dict:
     family = load_family(table.source, float(table.metadata["dem_scale"]))
-    row = settled(family, family.reference_holdup_kg)
+    row = settled(family, family.reference_holdup_kg, read_periods=table.n_periods)
     return dict(zip(QUANTITIES, row))
 
 
@@ -70,19 +89,25 @@ def main(argv=None) -> int:
                    help="a table name under dem_tables/ or a path (e.g. an iteration's table)")
     a = p.parse_args(argv)
     tables = {"one-way": load_table(a.one_way), "two-way": load_table(a.two_way)}
+    piece = min((t.n_periods // 2) * 2 for t in tables.values())
     rows = {}
     for label, table in tables.items():
-        rows[label] = {**model_numbers(table), **table_numbers(table)}
+        rows[label] = {**model_numbers(table), **table_numbers(table, piece)}
     keys = list(rows["one-way"])
+    print(f"spectra over pieces of {piece} periods (mean of the pieces, [least, largest])")
     print(f"{'quantity':22s} {'one-way':>12s} {'two-way':>12s} {'change':>9s}")
     for k in keys:
         x, y = rows["one-way"][k], rows["two-way"][k]
-        rel = f"{y / x - 1.0:+8.2%}" if abs(x) > 1e-12 and not k.endswith("_deg") else f"{y - x:+8.3f}"
-        print(f"{k:22s} {x:12.5g} {y:12.5g} {rel:>9s}")
+        if k.endswith(("_deg", "_error", "periods", "pieces")):
+            change = f"{y - x:+8.3f}"
+        else:
+            change = f"{y / x - 1.0:+8.2%}"
+        print(f"{k:22s} {x:12.5g} {y:12.5g} {change:>9s}")
     DOCS.mkdir(exist_ok=True)
     with open(DOCS / "twoway_effect.csv", "w") as fh:
         fh.write(f"# bench/twoway_effect.py: one-way {a.one_way!r}, two-way {a.two_way!r}; "
-                 "model linear, settled 30 s, read over 126 periods; spectra of each table's window\n")
+                 f"model linear, settled 30 s, read over one loop of each table; spectra over pieces "
+                 f"of {piece} periods (mean, min, max)\n")
         fh.write("quantity,one_way,two_way\n")
         for k in keys:
             fh.write(f"{k},{rows['one-way'][k]:.6g},{rows['two-way'][k]:.6g}\n")
@@ -95,11 +120,16 @@ def main(argv=None) -> int:
     w = 0.38
     xs = np.arange(len(ORDERS))
     for i, label in enumerate(rows):
-        ax.bar(xs + (i - 0.5) * w, [rows[label][f"Fy_{o:g}X_kN"] for o in ORDERS], w, label=label)
+        r = rows[label]
+        mean = np.array([r[f"Fy_{o:g}X_kN"] for o in ORDERS])
+        spread = np.array([[mean[j] - r[f"Fy_{o:g}X_min_kN"], r[f"Fy_{o:g}X_max_kN"] - mean[j]]
+                           for j, o in enumerate(ORDERS)]).T
+        ax.bar(xs + (i - 0.5) * w, mean, w, yerr=spread, capsize=2,
+               label=f"{label} ({r['spectrum_pieces']} piece{'s' if r['spectrum_pieces'] > 1 else ''})")
     ax.set_xticks(xs, [f"{o:g}X" for o in ORDERS])
     ax.set_yscale("log")
     ax.set_ylabel("ore F_y amplitude, machine (kN)")
-    ax.set_title("force spectrum")
+    ax.set_title(f"force spectrum, pieces of {piece} periods")
     ax.legend(fontsize=8)
     ax = axes[1]
     names = ["stroke_A_mm", "stroke_B_mm", "theta_amp_rad", "F_A_y_pp_kN", "F_B_y_pp_kN",
@@ -114,8 +144,10 @@ def main(argv=None) -> int:
     ax.set_title("what two-way changes")
     ax.grid(True, axis="x", alpha=0.3)
     ax = axes[2]
-    if HISTORY.exists():
-        hist = json.loads(HISTORY.read_text())
+    two_way_meta = tables["two-way"].metadata
+    hist = (two_way_meta["twoway"]["history"] if "twoway" in two_way_meta
+            else json.loads(HISTORY.read_text()) if HISTORY.exists() else None)
+    if hist:
         k = [h["iteration"] for h in hist]
         driven = [h["driven_response"]["stroke_A_m"] * 1e3 for h in hist]
         answer = [h["model"]["response"]["stroke_A_m"] * 1e3 if "model" in h else np.nan for h in hist]

@@ -109,14 +109,17 @@ def test_twoway_configuration_is_the_base_with_the_new_motion(tmp_path):
         assert getattr(cfg, name) == getattr(base, name)
 
 
-def test_converged_table_is_shipped_with_its_history(tmp_path):
-    """The last iteration's table moves to dem_tables/ under the plan's name, loadable by
-    that name, with the iteration in its metadata; a second ship refuses to overwrite."""
-    import json
+def test_toml_string_round_trips_what_a_source_or_path_may_hold():
+    import tomllib
+    from vibscreen.dem.motion import toml_string
+    for text in ("the model's \"motion\"", "C:\\runs\\k01", "tab\tnewline\n", "DEL\x7f",
+                 "beyond the BMP \U0001F600", ""):
+        assert tomllib.loads("s = " + toml_string(text))["s"] == text
+
+
+def _converged_layout(tmp_path):
     import shutil
     from pathlib import Path
-    from vibscreen.dem.twoway import ship_converged
-    from vibscreen.dem_table import load_table
     tables = tmp_path / "dem_tables"
     here = tables / "twoway"
     here.mkdir(parents=True)
@@ -125,17 +128,57 @@ def test_converged_table_is_shipped_with_its_history(tmp_path):
                dict(iteration=1, table="twoway_k01"), dict(iteration=2, table="twoway_k02")]
     plan = dict(tolerance=dict(stroke_rel=0.005, direction_deg=0.2, theta_rel=0.01),
                 adapt_s=25.0, window_s=8.0, settle_s=30.0)
-    ship_converged(here, history, tables / "production_twoway", plan)
+    return tables, here, history, plan
+
+
+def test_converged_table_is_shipped_with_its_history(tmp_path):
+    """The last iteration's table moves to dem_tables/ under the plan's name, loadable by
+    that name, with the iteration in its metadata and the history pointing there; shipping
+    another run to the same name is refused."""
+    import json
+    from vibscreen.dem.twoway import ship_converged
+    from vibscreen.dem_table import available_tables, load_table
+    tables, here, history, plan = _converged_layout(tmp_path)
+    ship_converged(here, history, tables / "production_twoway", plan, here / "history.json")
     assert not (here / "twoway_k02").exists()
     assert history[-1]["table"] == "../production_twoway"
+    assert json.loads((here / "history.json").read_text()) == history
     table = load_table("production_twoway", tables)
     tw = table.metadata["twoway"]
     assert table.metadata["name"] == "production_twoway"
     assert tw["converged_after_iterations"] == 2 and tw["run"] == "twoway_k02"
     assert [row["table"] for row in tw["history"]] == ["production", "twoway_k01", "twoway_k02"]
     assert json.loads(json.dumps(tw)) == tw
+    assert available_tables(tables) == ["production_twoway"]
     (here / "twoway_k03").mkdir()
     history.append(dict(iteration=3, table="twoway_k03"))
-    with pytest.raises(FileExistsError, match="production_twoway"):
-        ship_converged(here, history, tables / "production_twoway", plan)
-    assert not any(p.name.startswith(".tmp_") for p in tables.iterdir())
+    with pytest.raises(FileExistsError, match="holds run 'twoway_k02', not 'twoway_k03'"):
+        ship_converged(here, history, tables / "production_twoway", plan, here / "history.json")
+
+
+def test_an_interrupted_ship_is_finished_by_running_it_again(tmp_path):
+    """Interrupted after the table was moved but before the history was rewritten: the
+    history still names the iteration's table, whose copy is still there."""
+    import shutil
+    from vibscreen.dem.twoway import ship_converged
+    tables, here, history, plan = _converged_layout(tmp_path)
+    ship_converged(here, [dict(r) for r in history], tables / "production_twoway", plan,
+                   tmp_path / "elsewhere.json")
+    shutil.copytree(tables / "production_twoway", here / "twoway_k02")    # as before the rmtree
+    ship_converged(here, history, tables / "production_twoway", plan, here / "history.json")
+    assert history[-1]["table"] == "../production_twoway"
+    assert not (here / "twoway_k02").exists()
+
+
+def test_a_failed_ship_leaves_no_partial_table(tmp_path):
+    from vibscreen.dem.twoway import ship_converged
+    from vibscreen.dem_table import available_tables
+    tables, here, history, plan = _converged_layout(tmp_path)
+    (here / "twoway_k02" / "metadata.json").unlink()
+    with pytest.raises(FileNotFoundError):
+        ship_converged(here, history, tables / "production_twoway", plan, here / "history.json")
+    assert not (tables / "production_twoway").exists()
+    assert [p.name for p in tables.iterdir()] == ["twoway"]        # no .tmp_ folder left
+    assert (here / "twoway_k02" / "forces.csv").is_file()           # the source untouched
+    assert history[-1]["table"] == "twoway_k02" and not (here / "history.json").exists()
+    assert available_tables(tables) == []

@@ -84,12 +84,13 @@ def tables_dir() -> Path:
 
 
 def available_tables(folder: str | Path | None = None) -> list[str]:
-    """Names of the table folders (those holding both data and metadata files)."""
+    """Names of the table folders (those holding both data and metadata files; not hidden
+    ones, such as a table being written under a temporary name)."""
     root = Path(folder) if folder is not None else tables_dir()
     if not root.is_dir():
         return []
-    return sorted(p.name for p in root.iterdir()
-                  if (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file())
+    return sorted(p.name for p in root.iterdir() if not p.name.startswith(".")
+                  and (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file())
 
 
 def default_table_path() -> Path | None:

@@ -16,7 +16,8 @@ import numpy as np
 
 from .config import MotionHarmonic
 
-__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem"]
+__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem",
+           "toml_string"]
 
 
 def model_to_dem(q: np.ndarray) -> np.ndarray:
@@ -83,11 +84,17 @@ def orbit_residual(harmonics, frequency_hz: float, t_s, q_dem) -> np.ndarray:
     return np.max(np.abs(q - fit), axis=0) / np.ptp(q, axis=0)
 
 
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string. A JSON string is one once DEL is escaped too (TOML
+    forbids it raw); ensure_ascii off, because JSON's surrogate pairs for characters
+    beyond U+FFFF are not TOML."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
 def motion_toml(harmonics, *, frequency_hz: float, cm_x_m: float, cm_y_m: float,
                 source: str, frame: str = "deck") -> str:
     """The [motion] section of a configuration for these harmonics."""
-    # a JSON string is a TOML basic string: quotes, apostrophes and backslashes escaped
-    lines = ["[motion]", f"source = {json.dumps(source)}", 'form = "fourier"',
+    lines = ["[motion]", f"source = {toml_string(source)}", 'form = "fourier"',
              f"frequency_hz = {frequency_hz!r}", f"cm_x_m = {cm_x_m!r}", f"cm_y_m = {cm_y_m!r}",
              f'frame = "{frame}"']
     for h in harmonics:

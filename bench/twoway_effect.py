@@ -40,12 +40,11 @@ HISTORY = ROOT / "dem_tables" / "twoway" / "history.json"
 ORDERS = (0.5, 1, 1.5, 2, 3, 4)
 
 
-def spectrum_pieces(table, piece_periods: int) -> dict:
-    """F_y amplitudes at ORDERS (kN, machine) over consecutive pieces of ``piece_periods``:
-    their mean, least and largest."""
-    fy = table.samples()[:, 1]
-    spp = fy.size // table.n_periods
-    n = table.n_periods // piece_periods
+def spectrum_pieces(fy, n_periods: int, piece_periods: int) -> dict:
+    """F_y amplitudes at ORDERS (kN, machine) over consecutive pieces of ``piece_periods``
+    of a window of ``n_periods``: their mean, least and largest."""
+    spp = fy.size // n_periods
+    n = n_periods // piece_periods
     specs = [spectrum_multiples(fy[k * piece_periods * spp:(k + 1) * piece_periods * spp],
                                 spp, ORDERS) for k in range(n)]
     out = {}
@@ -63,6 +62,7 @@ def table_numbers(table, piece_periods: int) -> dict:
     scale = float(meta["dem_scale"])
     holdup = float(meta["loop"]["mean_ore_mass_kg"])
     feed = float(meta["run"]["feed_kg_s"])
+    fy = table.samples()[:, 1]
     driven = response_of(harmonics_from_rows(meta["deck_motion"]["harmonics"]),
                          float(meta["excitation"]["frequency_hz"]))
     out = dict(driven_stroke_A_mm=driven["stroke_A_m"] * 1e3,
@@ -70,9 +70,8 @@ def table_numbers(table, piece_periods: int) -> dict:
                driven_theta_amp_rad=driven["theta_amplitude_rad"],
                holdup_machine_kg=holdup * scale, residence_s=holdup / feed,
                weight_error=float(meta["checks"]["weight"]["relative_error"]),
-               periods=table.n_periods,
-               Fy_mean_kN=float(table.samples()[:, 1].mean()) / 1e3)
-    out.update(spectrum_pieces(table, piece_periods))
+               periods=table.n_periods, Fy_mean_kN=float(fy.mean()) / 1e3)
+    out.update(spectrum_pieces(fy, table.n_periods, piece_periods))
     return out
 
 

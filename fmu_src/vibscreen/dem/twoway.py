@@ -185,8 +185,7 @@ def ship_converged(here: Path, history: list, dest: Path, plan: dict, history_pa
                 tolerance=plan["tolerance"], relaxation=float(plan.get("relaxation", 1.0)),
                 adapt_s=plan["adapt_s"], window_s=plan["window_s"], settle_s=plan["settle_s"],
                 history=[{k: v for k, v in row.items() if k != "table"}
-                         | {"table": Path(row["table"]).name} for row in history[:-1]]
-                        + [{k: v for k, v in last.items() if k != "table"} | {"table": run_name}])
+                         | {"table": Path(row["table"]).name} for row in history])
             _write_json(meta_path, meta)
             os.replace(tmp, dest)
         except BaseException:

@@ -20,6 +20,9 @@
      fmu_src/fmu_entry.py: it loads the slave and its library under names of their own
      (the digest of the FMU's Python sources), so two FMUs, or one FMU unpacked twice, in
      one process each run their own code, whatever folder an importer has deleted.
+   - resources/vibscreen/_native*.so is the library's compiled one-step path, compiled
+     here from fmu_src/vibscreen/_native.c for the building Python (where a host's Python
+     cannot load it, the library's Python code takes the same steps).
 4. fmpy.validation.validate_fmu must report no problem, else the build fails (exit 1).
 """
 from __future__ import annotations
@@ -44,6 +47,7 @@ SRC = ROOT / "fmu_src"
 SLAVE = SRC / "VibratingScreen.py"
 TABLES = ROOT / "dem_tables"
 LOADER_SOURCE = SRC / "native" / "pythonfmu_loader.c"
+NATIVE_SOURCE = SRC / "vibscreen" / "_native.c"
 ENTRY_TEMPLATE = SRC / "fmu_entry.py"
 REAL_BINARY = "libpythonfmu-export.so"     # pythonfmu's binary, beside the loader
 PYTHONFMU_VERSION = "0.7.0"
@@ -91,7 +95,8 @@ def _stage(stage: Path) -> list[Path]:
     sys.path.insert(0, str(SRC))
     from vibscreen.dem_table import FAMILIES_FILE, available_tables
     lib = stage / "vibscreen"
-    skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+    # the compiled one-step path is compiled for the FMU below, not copied from an install
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "*.so", "*.c")
 
     def ignore(folder, names):
         # vibscreen.dem runs LIGGGHTS; the FMU only reads the tables it made.
@@ -99,6 +104,7 @@ def _stage(stage: Path) -> list[Path]:
         return set(skip(folder, names)) | extra
 
     shutil.copytree(SRC / "vibscreen", lib, ignore=ignore)
+    compile_native(lib)
     files = [lib]
     # the table folders (data and metadata) and the families naming them; not the run
     # configurations, probes, checkpoints or the two-way iterations' working tables
@@ -256,25 +262,42 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
     return out
 
 
-def compile_loader(folder: Path) -> bytes:
-    """fmu_src/native/pythonfmu_loader.c compiled into a shared library (its bytes)."""
+def _compile(what: str, source: Path, out: Path, flags: list, libs: tuple = ()) -> None:
+    """Compile a C source into the shared library ``out`` (gcc, cc or $CC)."""
     cc = shlex.split(os.environ.get("CC", "")) or \
         [shutil.which("gcc") or shutil.which("cc") or ""]
     if not cc[0] or shutil.which(cc[0]) is None:
-        raise SystemExit("build_fmu: a C compiler is needed for the FMU's loader "
-                         f"({LOADER_SOURCE.relative_to(ROOT)}): install gcc, or set CC "
+        raise SystemExit(f"build_fmu: a C compiler is needed for {what} "
+                         f"({source.relative_to(ROOT)}): install gcc, or set CC "
                          f"(CC is {os.environ.get('CC')!r})")
-    import fmpy
-    headers = Path(fmpy.__file__).parent / "c-code"
-    folder.mkdir(parents=True, exist_ok=True)
-    out = folder / "pythonfmu_loader.so"
-    cmd = cc + ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", f"-I{headers}",
-                str(LOADER_SOURCE), "-o", str(out), "-ldl", "-lpthread"]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = cc + ["-shared", "-fPIC", "-O2", "-Wall", "-Wextra", *flags, str(source),
+                "-o", str(out), *libs]
     run = subprocess.run(cmd, capture_output=True, text=True)
     if run.returncode != 0 or not out.is_file():
-        raise SystemExit(f"build_fmu: compiling the loader failed (exit {run.returncode}):\n  "
+        raise SystemExit(f"build_fmu: compiling {what} failed (exit {run.returncode}):\n  "
                          + " ".join(cmd) + "\n" + run.stdout + run.stderr)
+
+
+def compile_loader(folder: Path) -> bytes:
+    """fmu_src/native/pythonfmu_loader.c compiled into a shared library (its bytes)."""
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    out = folder / "pythonfmu_loader.so"
+    _compile("the FMU's loader", LOADER_SOURCE, out,
+             ["-std=c99", f"-I{headers}"], ("-ldl", "-lpthread"))
     return out.read_bytes()
+
+
+def compile_native(package: Path) -> Path:
+    """fmu_src/vibscreen/_native.c compiled as the extension module vibscreen._native of
+    the building Python, into the staged package. -ffp-contract=off: no fused
+    multiply-adds, so the compiled substeps give the Python code's rows bitwise."""
+    import sysconfig
+    out = package / ("_native" + sysconfig.get_config_var("EXT_SUFFIX"))
+    _compile("the library's compiled one-step path", NATIVE_SOURCE, out,
+             ["-std=c99", "-ffp-contract=off", f"-I{sysconfig.get_paths()['include']}"])
+    return out
 
 
 def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
@@ -282,7 +305,7 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
     a digest of every Python source in the resources and the template, so that each build
     has names of its own in a process."""
     resources = [n for n in fmu.namelist() if n.startswith("resources/") and n != "resources/"]
-    sources = sorted(n for n in resources if n.endswith(".py"))
+    sources = sorted(n for n in resources if n.endswith((".py", ".so")))
     template = ENTRY_TEMPLATE.read_text(encoding="utf-8")
     digest = hashlib.sha256(template.encode())
     for n in sources:

@@ -30,6 +30,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .model import ScreenModel
+from .native import native as _native
 
 __all__ = ["Scheme", "State", "Load", "Integrator", "SimulationError",
            "NewtonConvergenceError", "DivergenceError"]
@@ -438,6 +439,12 @@ class Integrator:
         return ops
 
     def _linear_substeps(self, z, h: float, F_t, extra, record: bool) -> list:
+        if _native is not None:            # the loop below in C: bitwise the same rows
+            ops = self._scalar_linear(h)
+            return _native.linear_substeps(z, ops[0], ops[1], ops[2], ops[3], F_t, extra, record)
+        return self._py_linear_substeps(z, h, F_t, extra, record)
+
+    def _py_linear_substeps(self, z, h: float, F_t, extra, record: bool) -> list:
         (r00, r01, r02, r03, r04, r05, r06, r07, r08,
          r10, r11, r12, r13, r14, r15, r16, r17, r18,
          r20, r21, r22, r23, r24, r25, r26, r27, r28) = (ops := self._scalar_linear(h))[0]

@@ -9,6 +9,10 @@ parabola). Two implementations of one rule, tested against each other:
   comes from running sums (samples enter and leave, O(1) each); only the extremes need a
   pass over the window (one small matrix product and one argmax), so a step costs a few
   microseconds whatever the window holds. Its state is plain data (``snapshot``).
+  ``NativeStrokeWindow`` is the same class in C (``vibscreen/_native.c``: the same rules in
+  the same order of operations, the same snapshot), which ``StrokeWindow`` names where the
+  compiled module was built (``vibscreen.native``); in CPython the pass over the window
+  and the running sums cost about half of a step taken alone.
 - ``window_strokes``: the strokes after each of many steps at once, from the window before
   them and all their samples (what a plan computes), with prefix sums and sliding views.
 
@@ -24,8 +28,9 @@ import math
 import numpy as np
 
 from . import orbit
+from .native import native as _native, why_not_native
 
-__all__ = ["StrokeWindow", "window_strokes", "WINDOW_CAP", "WINDOW_KEEP_RAD",
+__all__ = ["StrokeWindow", "PyStrokeWindow", "NativeStrokeWindow", "window_strokes", "WINDOW_CAP", "WINDOW_KEEP_RAD",
            "WINDOW_MIN_SAMPLES"]
 
 # The window holds at most this many substep samples (memory bound); one excitation
@@ -40,7 +45,7 @@ _RESUM_EVERY = 8192
 _SNAPSHOT_VERSION = 1
 
 
-class StrokeWindow:
+class PyStrokeWindow:
     """Samples (phase, A.x, A.y, B.x, B.y) over the last period, and the strokes they give.
 
     The samples live at indices [first, end) of two lists (phases; points as 4-tuples,
@@ -271,9 +276,7 @@ class StrokeWindow:
                     since_resum=self._since_resum, strokes=list(self._strokes))
 
     def restore(self, snap: dict):
-        if snap.get("version") != _SNAPSHOT_VERSION:
-            raise ValueError(f"stroke window snapshot version {snap.get('version')!r} is "
-                             f"invalid: expected {_SNAPSHOT_VERSION}")
+        _check_version(snap)
         n = len(snap["phase"])
         self._clear()
         self._buf = np.empty((max(256, 2 * n), 4))
@@ -286,6 +289,61 @@ class StrokeWindow:
         self._sums = [float(v) for v in snap["sums"]]
         self._since_resum = int(snap["since_resum"])
         self._strokes = tuple(float(v) for v in snap["strokes"])
+
+
+def _check_version(snap: dict):
+    if snap.get("version") != _SNAPSHOT_VERSION:
+        raise ValueError(f"stroke window snapshot version {snap.get('version')!r} is "
+                         f"invalid: expected {_SNAPSHOT_VERSION}")
+
+
+class NativeStrokeWindow:
+    """PyStrokeWindow's rules in C (``_native.StrokeWindowCore``); the same interface and
+    snapshot. ``add``, ``strokes`` and ``full`` are the core's own methods (no Python frame
+    per call)."""
+
+    def __init__(self):
+        if _native is None:
+            raise RuntimeError("NativeStrokeWindow needs vibscreen._native, which is not "
+                               f"available: {why_not_native}")
+        self._core = core = _native.StrokeWindowCore(WINDOW_CAP, WINDOW_KEEP_RAD,
+                                                     WINDOW_MIN_SAMPLES, _RESUM_EVERY)
+        self.add = core.add
+        self.strokes = core.strokes
+        self.full = core.full
+
+    @property
+    def phase(self) -> np.ndarray:
+        """Phases of the kept samples (rad), oldest first."""
+        return np.array(self._core.export()[0], dtype=float)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The kept samples (N, 4): A.x, A.y, B.x, B.y in m."""
+        return np.array(self._core.export()[1], dtype=float).reshape(-1, 4)
+
+    def set_samples(self, phases, points):
+        """Replace the window by these samples (a plan's window after a step)."""
+        self._core.clear()
+        self._core.add(np.asarray(phases, dtype=float).tolist(),
+                       np.asarray(points, dtype=float).tolist())
+
+    def snapshot(self) -> dict:
+        phase, flat, lo, centre, sums, since_resum, strokes = self._core.export()
+        return dict(version=_SNAPSHOT_VERSION, phase=phase,
+                    points=[flat[i:i + 4] for i in range(0, len(flat), 4)], lo=lo,
+                    centre=centre, sums=sums, since_resum=since_resum, strokes=strokes)
+
+    def restore(self, snap: dict):
+        _check_version(snap)
+        n = len(snap["phase"])
+        flat = np.asarray(snap["points"], dtype=float).reshape(n * 4).tolist()
+        self._core.load([float(p) for p in snap["phase"]], flat, int(snap["lo"]),
+                        [float(c) for c in snap["centre"]], [float(v) for v in snap["sums"]],
+                        int(snap["since_resum"]), [float(v) for v in snap["strokes"]])
+
+
+StrokeWindow = NativeStrokeWindow if _native is not None else PyStrokeWindow
 
 
 def window_strokes(phase: np.ndarray, points: np.ndarray, ends: np.ndarray):

@@ -144,3 +144,52 @@ def test_a_run_with_the_compiled_path_is_the_python_run():
     assert np.array_equal(a[:, :strokes.start], b[:, :strokes.start])
     scale = np.abs(a[:, strokes]).max(axis=0)
     assert np.all(np.abs(a[:, strokes] - b[:, strokes]).max(axis=0) <= 1e-13 * scale)
+
+
+def _nonlinear_integrator(**kw):
+    sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
+                                            nonlinear=True))
+    integ = sim.integrator
+    if kw:
+        integ = integrators.Integrator(integ.model, integ.scheme, integ.h_max,
+                                       nonlinear=True, **kw)
+    return integ
+
+
+@pytest.mark.parametrize("record", [True, False])
+def test_native_newton_substeps_are_the_python_substeps_bitwise(record):
+    integ = _nonlinear_integrator()
+    rng = np.random.default_rng(2)
+    # a state well off equilibrium (theta 0.05 rad): several iterations a substep
+    z = tuple((rng.standard_normal(9) * [1e-2, 1e-2, 5e-2, 0.3, 0.3, 0.1, 30, 30, 3]).tolist())
+    h = 5e-4
+    F_t = (2e5 * rng.standard_normal(6)).tolist()
+    extra = [tuple(v) for v in (1e4 * rng.standard_normal((6, 3))).tolist()]
+    t_load = [1.0 + (k + 0.5) * h for k in range(6)]
+    got = integ._newton_substeps(z, h, F_t, extra, t_load, record)
+    n_native = integ.newton_iterations
+    want = integ._py_newton_substeps(z, h, F_t, extra, t_load, record)
+    assert got == want
+    assert n_native > 6 and integ.newton_iterations == 2 * n_native
+
+
+def test_native_newton_failures_are_the_python_failures():
+    """A substep that does not converge, and a non-finite residual: the same exception,
+    time and residual from both, and the iteration count left as it was."""
+    integ = _nonlinear_integrator(newton_max_iter=1)   # the first iterate never converges
+    z = (1e-3, 0.0, 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    args = (z, 5e-4, [1e5, 1e5], [(0.0, 0.0, 0.0)] * 2, [2.0, 2.0005], True)
+    messages = []
+    for run in (integ._newton_substeps, integ._py_newton_substeps):
+        with pytest.raises(integrators.NewtonConvergenceError) as err:
+            run(*args)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and integ.newton_iterations == 0
+    integ = _nonlinear_integrator()
+    args = (z, 5e-4, [1e5, math.nan], [(0.0, 0.0, 0.0)] * 2, [2.0, 2.0005], True)
+    messages = []
+    for run in (integ._newton_substeps, integ._py_newton_substeps):
+        with pytest.raises(integrators.DivergenceError) as err:
+            run(*args)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and "non-finite residual" in messages[0]

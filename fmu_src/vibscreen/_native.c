@@ -7,9 +7,11 @@
  *   add, trim, running sums and the pass for the extremes), the same rules written in the
  *   same order of operations as the Python class, which stays as its readable statement
  *   and the fallback where this module was not built (tests compare the two);
- * - linear_substeps: integrators.Integrator._linear_substeps, the linear Newmark substeps
- *   in plain floats, the same expressions in the same order (bitwise the Python result:
- *   compiled with -ffp-contract=off, no fused multiply-adds).
+ * - linear_substeps and newton_substeps: integrators.Integrator._linear_substeps and
+ *   _newton_substeps (with model.ScreenModel.internal_force), the Newmark substeps in
+ *   plain floats, the same expressions in the same order (bitwise the Python result:
+ *   compiled with -ffp-contract=off, no fused multiply-adds; libm's cos, sin and atan2,
+ *   which CPython's math module calls too).
  *
  * Built by setup.py (the library) and by build_fmu.py (the FMU's resources).
  */
@@ -596,10 +598,224 @@ fail:
     return NULL;
 }
 
+/* The nonlinear model's internal force and (with tangents) its derivatives:
+ * model.ScreenModel.internal_force and internal_force_only, the same expressions in the
+ * same order. mo: the 21 support moments of model._MOMENT_NAMES. */
+static void internal_force(const double *mo, const double q[3], const double v[3],
+                           double f[3], double Kt[9], double Ct[9])
+{
+    const double Kx = mo[0], Ky = mo[1], Cx = mo[2], Cy = mo[3], A1 = mo[4], A2 = mo[5];
+    const double D1 = mo[6], D2 = mo[7], B1 = mo[8], B2 = mo[9], E1 = mo[10], E2 = mo[11];
+    const double G1 = mo[12], G2 = mo[13], H1 = mo[14], H2 = mo[15], H3 = mo[16];
+    const double H4 = mo[17], P1 = mo[18], P2 = mo[19], P3 = mo[20];
+    const double x = q[0], y = q[1], th = q[2], vx = v[0], vy = v[1], w = v[2];
+    const double c = cos(th), s = sin(th);
+    const double cc = c * c, ss = s * s, cs = c * s;
+    const double d2 = cc - ss;
+    const double kx_sx = c * A1 - s * A2, kx_sy = s * A1 + c * A2;
+    const double ky_sx = c * D1 - s * D2, ky_sy = s * D1 + c * D2;
+    const double cx_sx = c * B1 - s * B2, cx_sy = s * B1 + c * B2;
+    const double cy_sx = c * E1 - s * E2, cy_sy = s * E1 + c * E2;
+    const double c_rot = cc * P1 + ss * P2 + 2.0 * cs * P3;
+    const double Fx = -Kx * x - kx_sx + A1 - Cx * vx + w * cx_sy;
+    const double Fy = -Ky * y - ky_sy + D2 - Cy * vy - w * cy_sx;
+    const double Mz = (-y * ky_sx + x * kx_sy + cs * G1 + d2 * G2 + c * H1 - s * H2
+                       - s * H3 - c * H4 - vy * cy_sx + vx * cx_sy - w * c_rot);
+    f[0] = -Fx;
+    f[1] = -Fy;
+    f[2] = -Mz;
+    if (Kt == NULL)
+        return;
+    const double dFx_dth = kx_sy + w * cx_sx;
+    const double dFy_dth = -ky_sx + w * cy_sy;
+    const double dMz_dth = (y * ky_sy + x * kx_sx + d2 * G1 - 4.0 * cs * G2 - s * H1 - c * H2
+                            - c * H3 + s * H4 + vy * cy_sy + vx * cx_sx
+                            - w * (2.0 * cs * (P2 - P1) + 2.0 * d2 * P3));
+    Kt[0] = Kx; Kt[1] = 0.0; Kt[2] = -dFx_dth;
+    Kt[3] = 0.0; Kt[4] = Ky; Kt[5] = -dFy_dth;
+    Kt[6] = -kx_sy; Kt[7] = ky_sx; Kt[8] = -dMz_dth;
+    Ct[0] = Cx; Ct[1] = 0.0; Ct[2] = -cx_sy;
+    Ct[3] = 0.0; Ct[4] = Cy; Ct[5] = cy_sx;
+    Ct[6] = -cx_sy; Ct[7] = cy_sx; Ct[8] = c_rot;
+}
+
+/* integrators._solve3 (Cramer's rule) */
+static void solve3(const double J[9], double b0, double b1, double b2, double x[3])
+{
+    const double j00 = J[0], j01 = J[1], j02 = J[2], j10 = J[3], j11 = J[4], j12 = J[5];
+    const double j20 = J[6], j21 = J[7], j22 = J[8];
+    const double c00 = j11 * j22 - j12 * j21;
+    const double c01 = j12 * j20 - j10 * j22;
+    const double c02 = j10 * j21 - j11 * j20;
+    const double det = j00 * c00 + j01 * c01 + j02 * c02;
+    x[0] = (b0 * c00 + j01 * (b2 * j12 - b1 * j22) + j02 * (b1 * j21 - b2 * j11)) / det;
+    x[1] = (j00 * (b1 * j22 - b2 * j12) + b0 * c01 + j02 * (b2 * j10 - b1 * j20)) / det;
+    x[2] = (j00 * (b2 * j11 - b1 * j21) + j01 * (b1 * j20 - b2 * j10) + b0 * c02) / det;
+}
+
+#define NEWTON_CONSTANTS 32
+
+/* newton_substeps(z, h, F_t, extra, record, constants) -> (rows, iterations, status, k,
+ * residual): integrators.Integrator._newton_substeps. constants: alpha_m, alpha_f, gamma,
+ * beta, the mass diagonal (3), tol (N), max_iter, the force angle, the exciter's moment
+ * arm, the 21 support moments (NEWTON_CONSTANTS numbers). status 0: done; 1: a non-finite
+ * residual at substep k; 2: substep k did not converge (residual: its last). The caller
+ * raises; rows then hold the substeps before k. */
+static PyObject *newton_substeps(PyObject *Py_UNUSED(module), PyObject *const *args,
+                                 Py_ssize_t nargs)
+{
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError,
+                        "newton_substeps(z, h, F_t, extra, record, constants) takes 6 arguments");
+        return NULL;
+    }
+    double z[9], k_[NEWTON_CONSTANTS];
+    if (read_doubles(args[0], z, 9, "the state z") < 0
+            || read_doubles(args[5], k_, NEWTON_CONSTANTS, "the Newton constants") < 0)
+        return NULL;
+    const double h = PyFloat_AsDouble(args[1]);
+    if (h == -1.0 && PyErr_Occurred())
+        return NULL;
+    int record = PyObject_IsTrue(args[4]);
+    if (record < 0)
+        return NULL;
+    const double am = k_[0], af = k_[1], g = k_[2], b = k_[3];
+    const double m0 = k_[4], m1 = k_[5], m2 = k_[6], tol = k_[7];
+    const long max_iter = (long)k_[8];
+    const double force_angle = k_[9], arm = k_[10];
+    const double *mo = k_ + 11;
+    PyObject *F = PySequence_Fast(args[2], "F_t must be a sequence of numbers");
+    if (F == NULL)
+        return NULL;
+    PyObject *ex = PySequence_Fast(args[3], "extra must be a sequence of force triples");
+    if (ex == NULL) {
+        Py_DECREF(F);
+        return NULL;
+    }
+    PyObject *rows = PyList_New(0);
+    if (rows == NULL)
+        goto fail;
+    const double hb = h * h * b, hg = h * g;
+    const double cm = 1.0 - am, cf = 1.0 - af;
+    const double hh_b = h * h * (0.5 - b);
+    const double h_g = h * (1.0 - g);
+    double q[3] = {z[0], z[1], z[2]}, v[3] = {z[3], z[4], z[5]}, a[3] = {z[6], z[7], z[8]};
+    double f0[3], f1[3], Kt[9], Ct[9];
+    internal_force(mo, q, v, f0, NULL, NULL);
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(F);
+    long iterations = 0;
+    int status = 0;
+    Py_ssize_t failed_k = -1;
+    double res = 0.0;
+    PyObject **Fi = PySequence_Fast_ITEMS(F);
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const double Fk = PyFloat_AsDouble(Fi[k]);
+        if (Fk == -1.0 && PyErr_Occurred())
+            goto fail;
+        double e[3];
+        if (k >= PySequence_Fast_GET_SIZE(ex)) {
+            PyErr_SetString(PyExc_ValueError, "extra has fewer force triples than F_t");
+            goto fail;
+        }
+        if (read_doubles(PySequence_Fast_GET_ITEM(ex, k), e, 3, "an extra force") < 0)
+            goto fail;
+        const double qp0 = q[0] + h * v[0] + hh_b * a[0];
+        const double qp1 = q[1] + h * v[1] + hh_b * a[1];
+        const double qp2 = q[2] + h * v[2] + hh_b * a[2];
+        const double vp0 = v[0] + h_g * a[0];
+        const double vp1 = v[1] + h_g * a[1];
+        const double vp2 = v[2] + h_g * a[2];
+        const double c0 = am * m0 * a[0] + af * f0[0] - e[0];
+        const double c1 = am * m1 * a[1] + af * f0[1] - e[1];
+        const double c2 = am * m2 * a[2] + af * f0[2] - e[2];
+        double a10 = a[0], a11 = a[1], a12 = a[2];
+        double q1[3], v1[3];
+        int tangent = 1, converged = 0;
+        long it;
+        for (it = 1; it <= max_iter; it++) {
+            q1[0] = qp0 + hb * a10; q1[1] = qp1 + hb * a11; q1[2] = qp2 + hb * a12;
+            v1[0] = vp0 + hg * a10; v1[1] = vp1 + hg * a11; v1[2] = vp2 + hg * a12;
+            if (tangent)
+                internal_force(mo, q1, v1, f1, Kt, Ct);
+            else
+                internal_force(mo, q1, v1, f1, NULL, NULL);
+            const double th_m = cf * q1[2] + af * q[2];
+            const double ang = force_angle + th_m;
+            const double ca = cos(ang), sa = sin(ang);
+            const double e0 = Fk * ca, e1 = Fk * sa, e2 = Fk * arm, dex = -Fk * sa, dey = Fk * ca;
+            const double r0 = cm * m0 * a10 + cf * f1[0] - e0 + c0;
+            const double r1 = cm * m1 * a11 + cf * f1[1] - e1 + c1;
+            const double r2 = cm * m2 * a12 + cf * f1[2] - e2 + c2;
+            if (-tol <= r0 && r0 <= tol && -tol <= r1 && r1 <= tol && -tol <= r2 && r2 <= tol) {
+                converged = 1;
+                break;
+            }
+            /* Python's max(abs(r0), abs(r1), abs(r2)): the first of equals, NaN kept only
+             * where it comes first */
+            res = fabs(r0);
+            if (fabs(r1) > res)
+                res = fabs(r1);
+            if (fabs(r2) > res)
+                res = fabs(r2);
+            if (!isfinite(res)) {
+                status = 1;
+                failed_k = k;
+                goto done;
+            }
+            if (!tangent)
+                internal_force(mo, q1, v1, f1, Kt, Ct);
+            double J[9], d[3];
+            J[0] = cm * m0 + cf * (hb * Kt[0] + hg * Ct[0]);
+            J[1] = cf * (hb * Kt[1] + hg * Ct[1]);
+            J[2] = cf * (hb * (Kt[2] - dex) + hg * Ct[2]);
+            J[3] = cf * (hb * Kt[3] + hg * Ct[3]);
+            J[4] = cm * m1 + cf * (hb * Kt[4] + hg * Ct[4]);
+            J[5] = cf * (hb * (Kt[5] - dey) + hg * Ct[5]);
+            J[6] = cf * (hb * Kt[6] + hg * Ct[6]);
+            J[7] = cf * (hb * Kt[7] + hg * Ct[7]);
+            J[8] = cm * m2 + cf * (hb * Kt[8] + hg * Ct[8]);
+            solve3(J, -r0, -r1, -r2, d);
+            a10 += d[0];
+            a11 += d[1];
+            a12 += d[2];
+            tangent = 0;
+        }
+        if (!converged) {
+            status = 2;
+            failed_k = k;
+            goto done;
+        }
+        iterations += it;
+        memcpy(q, q1, sizeof q);
+        memcpy(v, v1, sizeof v);
+        a[0] = a10; a[1] = a11; a[2] = a12;
+        memcpy(f0, f1, sizeof f0);
+        if (record && append_row(rows, q[0], q[1], q[2], v[0], v[1], v[2], a[0], a[1], a[2]) < 0)
+            goto fail;
+    }
+    if (!record && append_row(rows, q[0], q[1], q[2], v[0], v[1], v[2], a[0], a[1], a[2]) < 0)
+        goto fail;
+done:
+    Py_DECREF(F);
+    Py_DECREF(ex);
+    {
+        PyObject *out = Py_BuildValue("(Nlind)", rows, iterations, status, failed_k, res);
+        return out;
+    }
+fail:
+    Py_XDECREF(rows);
+    Py_DECREF(F);
+    Py_DECREF(ex);
+    return NULL;
+}
+
 static PyMethodDef module_methods[] = {
     {"linear_substeps", (PyCFunction)(void (*)(void))linear_substeps, METH_FASTCALL,
      "linear_substeps(z, r, s, d, hc, F_t, extra, record) -> rows (9-tuples): the linear "
      "Newmark substeps of integrators.Integrator._linear_substeps"},
+    {"newton_substeps", (PyCFunction)(void (*)(void))newton_substeps, METH_FASTCALL,
+     "newton_substeps(z, h, F_t, extra, record, constants) -> (rows, iterations, status, k, "
+     "residual): the nonlinear substeps of integrators.Integrator._newton_substeps"},
     {NULL, NULL, 0, NULL}
 };
 

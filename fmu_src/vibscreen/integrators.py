@@ -226,6 +226,7 @@ class Integrator:
         if not (math.isfinite(self.newton_tol_N) and self.newton_tol_N > 0):
             raise ValueError(f"newton_tol_N = {newton_tol_N!r} is invalid: expected > 0 N")
         self.newton_max_iter = int(newton_max_iter)
+        self._newton_constants = None       # what the compiled Newton loop reads, once
         # A screen whose cm moves a metre or turns by 0.5 rad (29 deg) has left its
         # supports: its strokes are ~1e-2 m and its rotation ~1e-4 rad. Beyond these the
         # equations still have solutions, but they describe no machine.
@@ -507,6 +508,28 @@ class Integrator:
                                               t_load, record))
 
     def _newton_substeps(self, z, h: float, Ftl, exl, t_load, record: bool) -> list:
+        if _native is None:
+            return self._py_newton_substeps(z, h, Ftl, exl, t_load, record)
+        constants = self._newton_constants
+        if constants is None:
+            s, model = self.scheme, self.model
+            constants = self._newton_constants = (
+                s.alpha_m, s.alpha_f, s.gamma, s.beta, *model.mass_diagonal,
+                self.newton_tol_N, float(self.newton_max_iter), model._force_angle,
+                model._exciter_moment_arm, *model._moments)
+        # the loop below in C: bitwise the same rows and iterations
+        rows, iterations, status, k, res = _native.newton_substeps(z, h, Ftl, exl, record,
+                                                                   constants)
+        if status == 1:
+            raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
+        if status == 2:
+            t_start = t_load[0] - (1.0 - self.scheme.alpha_f) * h
+            raise NewtonConvergenceError(t_start + (k + 1) * h, res, self.newton_max_iter,
+                                         self.newton_tol_N)
+        self.newton_iterations += iterations
+        return rows
+
+    def _py_newton_substeps(self, z, h: float, Ftl, exl, t_load, record: bool) -> list:
         s = self.scheme
         am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
         model = self.model

@@ -17,6 +17,13 @@ table holds, with their spread: a sub-harmonic whose phase wanders looks weaker 
 of a longer window, so windows of unequal length would not compare. The chart adds the
 iteration's history (the two-way table's metadata, else dem_tables/twoway/history.json):
 the stroke the DEM was driven with and the model's answer on each table.
+
+Any two tables compare the same way (``--labels``, ``--out``): the 19 mm set-up against the
+production one (issue 13), where the third panel shows each deck's share of the vertical
+force instead:
+
+    python bench/twoway_effect.py --one-way production --two-way production_19mm \
+        --labels "production" "with 19 mm" --out table_19mm_effect
 """
 from __future__ import annotations
 
@@ -86,30 +93,38 @@ def main(argv=None) -> int:
     p.add_argument("--one-way", default="production")
     p.add_argument("--two-way", default="production_twoway",
                    help="a table name under dem_tables/ or a path (e.g. an iteration's table)")
+    p.add_argument("--labels", nargs=2, default=["one-way", "two-way"],
+                   help="names of the two tables in the table and the chart")
+    p.add_argument("--out", default="twoway_effect", help="docs/<out>.png and .csv")
     a = p.parse_args(argv)
-    tables = {"one-way": load_table(a.one_way), "two-way": load_table(a.two_way)}
+    first, second = a.labels
+    tables = {first: load_table(a.one_way), second: load_table(a.two_way)}
     piece = min((t.n_periods // 2) * 2 for t in tables.values())
     rows = {}
     for label, table in tables.items():
         rows[label] = {**model_numbers(table), **table_numbers(table, piece)}
-    keys = list(rows["one-way"])
+    keys = list(rows[first])
     print(f"spectra over pieces of {piece} periods (mean of the pieces, [least, largest])")
-    print(f"{'quantity':22s} {'one-way':>12s} {'two-way':>12s} {'change':>9s}")
+    print(f"{'quantity':22s} {first:>12s} {second:>12s} {'change':>9s}")
     for k in keys:
-        x, y = rows["one-way"][k], rows["two-way"][k]
+        x, y = rows[first][k], rows[second][k]
         if k.endswith(("_deg", "_error", "periods", "pieces")):
             change = f"{y - x:+8.3f}"
         else:
             change = f"{y / x - 1.0:+8.2%}"
         print(f"{k:22s} {x:12.5g} {y:12.5g} {change:>9s}")
     DOCS.mkdir(exist_ok=True)
-    with open(DOCS / "twoway_effect.csv", "w") as fh:
-        fh.write(f"# bench/twoway_effect.py: one-way {a.one_way!r}, two-way {a.two_way!r}; "
+    csv_path, png_path = DOCS / f"{a.out}.csv", DOCS / f"{a.out}.png"
+    with open(csv_path, "w") as fh:
+        fh.write(f"# bench/twoway_effect.py: {first} {a.one_way!r}, {second} {a.two_way!r}; "
                  f"model linear, settled 30 s, read over one loop of each table; spectra over pieces "
                  f"of {piece} periods (mean, min, max)\n")
-        fh.write("quantity,one_way,two_way\n")
+        if a.labels == ["one-way", "two-way"]:
+            fh.write("quantity,one_way,two_way\n")
+        else:
+            fh.write(f"quantity,{first},{second}\n")
         for k in keys:
-            fh.write(f"{k},{rows['one-way'][k]:.6g},{rows['two-way'][k]:.6g}\n")
+            fh.write(f"{k},{rows[first][k]:.6g},{rows[second][k]:.6g}\n")
 
     import matplotlib
     matplotlib.use("Agg")
@@ -135,17 +150,18 @@ def main(argv=None) -> int:
              "F_A_y_mean_kN", "F_B_y_mean_kN", "Fy_1X_kN", "Fy_2X_kN", "holdup_machine_kg",
              "residence_s"]
     # ratios of magnitudes: a mean support load of -15 kN against -14 kN is 7 % more load
-    change = [100.0 * (rows["two-way"][k] / rows["one-way"][k] - 1.0) for k in names]
+    change = [100.0 * (rows[second][k] / rows[first][k] - 1.0) for k in names]
     ax.barh(range(len(names)), change, color="C0")
     ax.set_yticks(range(len(names)), [n.replace("_mean_kN", " |mean|") for n in names], fontsize=8)
     ax.axvline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("two-way against one-way (%)")
-    ax.set_title("what two-way changes")
+    ax.set_xlabel(f"{second} against {first} (%)")
+    ax.set_title(f"what {second} changes")
     ax.grid(True, axis="x", alpha=0.3)
     ax = axes[2]
-    two_way_meta = tables["two-way"].metadata
+    two_way_meta = tables[second].metadata
     hist = (two_way_meta["twoway"]["history"] if "twoway" in two_way_meta
-            else json.loads(HISTORY.read_text()) if HISTORY.exists() else None)
+            else json.loads(HISTORY.read_text())
+            if HISTORY.exists() and a.labels == ["one-way", "two-way"] else None)
     if hist:
         k = [h["iteration"] for h in hist]
         driven = [h["driven_response"]["stroke_A_m"] * 1e3 for h in hist]
@@ -158,11 +174,26 @@ def main(argv=None) -> int:
         ax.legend(fontsize=8)
         ax.grid(True, alpha=0.3)
         ax.set_title("the fixed-point iteration")
-    fig.suptitle("Two-way coupling at steady state against the paper's one-way Case 2")
+    else:
+        # each deck's share of the mean vertical force (the ore each deck carries)
+        meshes = ("upper", "lower", "walls")
+        for i, label in enumerate(rows):
+            by_mesh = tables[label].metadata["checks"]["fy_by_mesh_mean_N"]
+            total = sum(by_mesh.values())
+            ax.bar(np.arange(3) + (i - 0.5) * w, [100.0 * by_mesh.get(m, 0.0) / total
+                                                  for m in meshes], w, label=label)
+        ax.set_xticks(range(3), [f"{m} deck" if m != "walls" else m for m in meshes])
+        ax.set_ylabel("share of the mean vertical force (%)")
+        ax.legend(fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.set_title("where the ore's weight goes")
+    fig.suptitle("Two-way coupling at steady state against the paper's one-way Case 2"
+                 if a.labels == ["one-way", "two-way"] else
+                 f"The screen on {second} ({a.two_way}) against {first} ({a.one_way})")
     fig.tight_layout()
-    fig.savefig(DOCS / "twoway_effect.png", dpi=110)
+    fig.savefig(png_path, dpi=110)
     plt.close(fig)
-    print(f"wrote {DOCS / 'twoway_effect.png'} and {DOCS / 'twoway_effect.csv'}")
+    print(f"wrote {png_path} and {csv_path}")
     return 0
 
 

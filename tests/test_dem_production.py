@@ -110,3 +110,19 @@ def test_case1_ore_from_the_same_window(table, cols):
     # the ore's cm lies on the screen between the supports' ends, above the lower deck
     assert 0.0 < c1["a_ore_m"] < 2.054 + 3.896 + 1.065 + 1.220
     assert c1["I_ore_kg_m2"] > 0.0
+
+
+def test_partition_ledger_balances_the_feed_in_the_window(table):
+    """Every particle fed in the window is in the box at its end or has left by one outlet:
+    per class within 4 binomial sigmas of the configured feed (a lost or uncounted class
+    would be far outside), the fed mass within 5 % (the few 76 mm spheres' noise)."""
+    balance = table.metadata["partition"].get("mass_balance")
+    if balance is None:
+        pytest.skip("table made before the ledger was recorded (postprocess.mass_balance)")
+    assert balance["to_s"] - balance["from_s"] >= 0.9 * (
+        table.metadata["loop"]["end_in_run_s"] - table.metadata["loop"]["start_in_run_s"]) - 0.5
+    for c in balance["classes"]:
+        assert c["fed_counted"] == (c["in_box_end"] - c["in_box_start"] + c["left_over_upper"]
+                                    + c["left_over_lower"] + c["passed_lower"])
+        assert abs(c["sigmas"]) <= 4.0, c
+    assert abs(balance["feed_mass_relative_difference"]) <= 0.05

@@ -23,7 +23,7 @@ from ..parameters import reference_deck_geometry, reference_empty_screen
 from .config import DemConfig, load_config
 
 __all__ = ["RunData", "read_run", "SteadyWindow", "find_steady_window", "NotSteadyError",
-           "ore_on_decks_mask", "case1_from_dumps", "partition_curves", "spectrum_multiples",
+           "ore_on_decks_mask", "case1_from_dumps", "partition_curves", "mass_balance", "spectrum_multiples",
            "weight_check", "make_table"]
 
 
@@ -303,40 +303,6 @@ def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     return d, t
 
 
-def _segment_outlets(run_dir: Path, name: str, dt_s: float,
-                     cut_at_s: float | None = None) -> np.ndarray:
-    """Diameters of particles through one outlet over all segments, without counting twice
-    the ones a resumed segment simulates again (after its restart step)."""
-    segs = sorted(run_dir.glob("seg[0-9][0-9]"))
-    starts = []
-    for seg in segs:
-        meta = seg / "segment.json"
-        starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
-    out = []
-    for k, seg in enumerate(segs):
-        # one process writes out_<name>.txt; under mpirun each rank writes
-        # out_<name>.txt.<rank> with the particles it deleted
-        paths = sorted(seg.glob(f"out_{name}.txt")) + sorted(seg.glob(f"out_{name}.txt.[0-9]*"))
-        if not paths:
-            raise FileNotFoundError(f"{seg}: no outlet log out_{name}.txt (or per-rank "
-                                    f"out_{name}.txt.<rank>): the partition cannot be counted")
-        parts = [_read_outlet(p) for p in paths]
-        path = paths[0]
-        d = np.concatenate([q[0] for q in parts])
-        t = None if any(q[1] is None for q in parts) else np.concatenate([q[1] for q in parts])
-        if k + 1 < len(segs):
-            if t is None:
-                raise ValueError(f"{path} has no time column, so the particles it shares with "
-                                 "the resumed segment cannot be told apart")
-            d, t = d[t <= starts[k + 1]], t[t <= starts[k + 1]]
-        if cut_at_s is not None:
-            if t is None:
-                raise ValueError(f"{path} has no time column to cut at {cut_at_s} s")
-            d = d[t <= cut_at_s]
-        out.append(d)
-    return np.concatenate(out) if out else np.zeros(0)
-
-
 def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = None) -> dict:
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
@@ -363,6 +329,102 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
                       "some spheres wider than a slot squeeze through it, so a partition above "
                       "zero for sizes above the slot width is what the model computes, not a "
                       "counting error"))
+
+
+def _segment_outlet_times(run_dir: Path, name: str, dt_s: float):
+    """(diameters, crossing times or None) of the particles through one outlet over all
+    segments, without counting twice the ones a resumed segment simulates again (after its
+    restart step). Times are None only for a single segment whose log has no time column."""
+    segs = sorted(run_dir.glob("seg[0-9][0-9]"))
+    starts = []
+    for seg in segs:
+        meta = seg / "segment.json"
+        starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
+    ds, ts = [], []
+    for k, seg in enumerate(segs):
+        # one process writes out_<name>.txt; under mpirun each rank writes
+        # out_<name>.txt.<rank> with the particles it deleted
+        paths = sorted(seg.glob(f"out_{name}.txt")) + sorted(seg.glob(f"out_{name}.txt.[0-9]*"))
+        if not paths:
+            raise FileNotFoundError(f"{seg}: no outlet log out_{name}.txt (or per-rank "
+                                    f"out_{name}.txt.<rank>): the partition cannot be counted")
+        parts = [_read_outlet(p) for p in paths]
+        d = np.concatenate([q[0] for q in parts])
+        t = None if any(q[1] is None for q in parts) else np.concatenate([q[1] for q in parts])
+        if k + 1 < len(segs):
+            if t is None:
+                raise ValueError(f"{paths[0]} has no time column, so the particles it shares "
+                                 "with the resumed segment cannot be told apart")
+            d, t = d[t <= starts[k + 1]], t[t <= starts[k + 1]]
+        ds.append(d)
+        ts.append(t)
+    if not ds:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(ds), (None if ts[0] is None else np.concatenate(ts))
+
+
+def _segment_outlets(run_dir: Path, name: str, dt_s: float,
+                     cut_at_s: float | None = None) -> np.ndarray:
+    """Diameters of particles through one outlet over all segments (each once), up to
+    cut_at_s if given."""
+    d, t = _segment_outlet_times(run_dir, name, dt_s)
+    if cut_at_s is None:
+        return d
+    if t is None:
+        raise ValueError(f"{run_dir}: the outlet log out_{name}.txt has no time column to "
+                         f"cut at {cut_at_s} s")
+    return d[t <= cut_at_s]
+
+
+def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:
+    """The partition's ledger over [t0, t1] (between the dumps nearest inside it), per size
+    class: particles fed = the change of those in the box (on the decks or falling from the
+    feed) + those that left by the three outlets. The feed side is the configured rate
+    (insert/stream picks each particle's class at random by the feed's fractions, so a
+    class's count is binomial about it): a deficit beyond that noise is particles lost
+    (LIGGGHTS drops atoms that leave the box, ``thermo_modify lost ignore``) or counted by
+    no outlet."""
+    dumps = {step * cfg.dt_s: path for step, path in _dump_files(run_dir).items()
+             if t0_s - 1e-9 <= step * cfg.dt_s <= t1_s + 1e-9}
+    if len(dumps) < 2:
+        raise ValueError(f"mass balance: fewer than two particle dumps between {t0_s} and "
+                         f"{t1_s} s in {run_dir}")
+    ta, tb = min(dumps), max(dumps)
+    da, db = read_dump(dumps[ta]), read_dump(dumps[tb])
+    outlets = {name: _segment_outlet_times(run_dir, name, cfg.dt_s)
+               for name in ("upper", "lower", "under")}
+    if any(t is None for _, t in outlets.values()):
+        raise ValueError(f"mass balance: an outlet log of {run_dir} has no time column")
+    span = tb - ta
+    rates = {c.diameter_m: cfg.mass_flow_full_kg_s * c.mass_fraction / cfg.particle_mass_kg(c.diameter_m)
+             for c in cfg.size_classes}
+    total_rate = sum(rates.values())
+    classes = []
+    for c in cfg.size_classes:
+        def count(diameters):
+            return int(np.sum(np.isclose(diameters, c.diameter_m, rtol=1e-3)))
+        n_a, n_b = count(2.0 * da["radius"]), count(2.0 * db["radius"])
+        left = {name: count(d[(t > ta) & (t <= tb)]) for name, (d, t) in outlets.items()}
+        fed_counted = n_b - n_a + sum(left.values())
+        expected = rates[c.diameter_m] * span
+        # binomial spread of the class's share of all the particles fed
+        p = rates[c.diameter_m] / total_rate
+        sigma = math.sqrt(max(total_rate * span * p * (1.0 - p), 1.0))
+        classes.append(dict(diameter_mm=round(c.diameter_m * 1e3, 3), in_box_start=n_a,
+                            in_box_end=n_b, left_over_upper=left["upper"],
+                            left_over_lower=left["lower"], passed_lower=left["under"],
+                            fed_counted=fed_counted, fed_expected=expected,
+                            relative_difference=fed_counted / expected - 1.0,
+                            sigmas=(fed_counted - expected) / sigma))
+    mass_counted = sum(cl["fed_counted"] * cfg.particle_mass_kg(cl["diameter_mm"] * 1e-3)
+                       for cl in classes)
+    mass_expected = cfg.mass_flow_kg_s * span
+    return dict(from_s=ta, to_s=tb, classes=classes, feed_mass_counted_kg=mass_counted,
+                feed_mass_expected_kg=mass_expected,
+                feed_mass_relative_difference=mass_counted / mass_expected - 1.0,
+                rule=("fed = (in the box at the end - at the start) + left by the outlets, "
+                      "per class, against the configured feed; sigmas: the binomial spread "
+                      "of the class's count"))
 
 
 def spectrum_multiples(signal: np.ndarray, samples_per_period: int,
@@ -504,6 +566,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         a_peak - cfg.gravity_m_s2, 0.0)
     wc["peak_deck_acceleration_m_s2"] = a_peak
     parts = partition_curves(run_dir, cfg, cut_at_s)
+    parts["mass_balance"] = mass_balance(run_dir, cfg, win.start_s, t_end)
     done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(np_procs=None)
     segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
     wall_s, wall_note = _wall_time(run_dir, segs)

@@ -287,6 +287,11 @@ static PyObject *Window_add(Window *w, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_TypeError, "add(phases, points) takes 2 arguments");
         return NULL;
     }
+    if (w->cap == 0) {
+        PyErr_SetString(PyExc_RuntimeError, "StrokeWindowCore was not initialised: construct "
+                        "it with StrokeWindowCore(cap, keep_rad, min_samples, resum_every)");
+        return NULL;
+    }
     PyObject *phases = PySequence_Fast(args[0], "phases must be a sequence of numbers");
     if (phases == NULL)
         return NULL;

@@ -189,7 +189,7 @@ def main(argv=None) -> int:
         ax.set_title("where the ore's weight goes")
     fig.suptitle("Two-way coupling at steady state against the paper's one-way Case 2"
                  if a.labels == ["one-way", "two-way"] else
-                 f"The screen on {second} ({a.two_way}) against {first} ({a.one_way})")
+                 f"The screen on two tables: {second} ({a.two_way}) against {first} ({a.one_way})")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)

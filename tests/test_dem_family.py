@@ -212,3 +212,32 @@ def test_feed_step_between_half_and_one_and_a_half(scenes):
     steady_150 = law.steady_mass_kg(law.simulated_share * 1.5 * PRODUCTION_FEED)
     assert steady_150 == pytest.approx(FAMILY.members[-1].holdup_kg, rel=1e-9)
     assert res["step"]["ore_holdup"].max() < FAMILY.members[-1].holdup_kg
+
+
+def test_the_19mm_tables_products_per_class_sum_to_the_feeds_class_rates():
+    """production_19mm (issue 13): at the steady state of the production feed each
+    simulated class leaves at its feed rate, split over the three products as its run's
+    partition counted; the 19 mm class rides the lower deck (middlings); the classes below
+    19 mm are the unsimulated stream."""
+    from vibscreen.products import FamilyHoldup, ProductSplit
+    family = load_family("production_19mm", 12.0, TABLES)
+    table = family.members[0].table
+    feed = table.metadata["run"]["config_values"]["feed"]
+    percent = dict(zip(feed["diameters_mm"], feed["mass_percent"]))
+    holdup = FamilyHoldup(family, [ProductSplit.from_table(r.table, 12.0) for r in family.members])
+    holdup.start_steady(PRODUCTION_FEED)
+    per_class = holdup.class_rates()
+    assert sorted(per_class) == [19.0, 21.0, 45.0, 76.0]
+    total = sum(percent.values())
+    for d, flows in per_class.items():
+        assert sum(flows) == pytest.approx(PRODUCTION_FEED * percent[d] / total, rel=1e-12)
+    over, mid, under, unsimulated = holdup.rates()
+    simulated = sum(percent[d] for d in per_class) / total
+    assert unsimulated == pytest.approx(PRODUCTION_FEED * (1.0 - simulated), rel=1e-12)
+    assert over + mid + under + unsimulated == pytest.approx(PRODUCTION_FEED, rel=1e-12)
+    o19, m19, u19 = per_class[19.0]
+    assert m19 / (o19 + m19 + u19) > 0.99          # 10 916 of 10 927 over the lower deck
+    assert per_class[45.0][0] == pytest.approx(sum(per_class[45.0]), rel=1e-12)
+    print(f"production_19mm at {PRODUCTION_FEED * 3.6:.1f} t/h: oversize {over * 3.6:.1f}, "
+          f"middlings {mid * 3.6:.1f}, undersize {under * 3.6:.2f}, unsimulated "
+          f"{unsimulated * 3.6:.1f} t/h; holdup {holdup.mass_kg:.0f} kg")

@@ -258,26 +258,41 @@ static void window_compute(Window *w, double out[3])
     out[2] = py_mod(angle_a, M_PI);
 }
 
-static int read_point(PyObject *item, double out[4])
+static int read_doubles(PyObject *obj, double *out, Py_ssize_t n, const char *what)
 {
-    PyObject *seq = PySequence_Fast(item, "a stroke window sample must be a sequence of 4 numbers");
+    PyObject *seq = PySequence_Fast(obj, what);
     if (seq == NULL)
         return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != 4) {
-        PyErr_Format(PyExc_ValueError, "a stroke window sample has %zd numbers: expected 4 "
-                     "(A.x, A.y, B.x, B.y)", PySequence_Fast_GET_SIZE(seq));
+    if (PySequence_Fast_GET_SIZE(seq) != n) {
+        PyErr_Format(PyExc_ValueError, "%s has %zd numbers: expected %zd", what,
+                     PySequence_Fast_GET_SIZE(seq), n);
         Py_DECREF(seq);
         return -1;
     }
     PyObject **it = PySequence_Fast_ITEMS(seq);
-    for (int j = 0; j < 4; j++) {
-        out[j] = PyFloat_AsDouble(it[j]);
-        if (out[j] == -1.0 && PyErr_Occurred()) {
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(it[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
             Py_DECREF(seq);
             return -1;
         }
     }
     Py_DECREF(seq);
+    return 0;
+}
+
+/* PySequence_Fast of two arguments (new references), or -1 with neither held */
+static int fast_pair(PyObject *a, PyObject *b, const char *what_a, const char *what_b,
+                     PyObject **fa, PyObject **fb)
+{
+    *fa = PySequence_Fast(a, what_a);
+    if (*fa == NULL)
+        return -1;
+    *fb = PySequence_Fast(b, what_b);
+    if (*fb == NULL) {
+        Py_DECREF(*fa);
+        return -1;
+    }
     return 0;
 }
 
@@ -292,14 +307,10 @@ static PyObject *Window_add(Window *w, PyObject *const *args, Py_ssize_t nargs)
                         "it with StrokeWindowCore(cap, keep_rad, min_samples, resum_every)");
         return NULL;
     }
-    PyObject *phases = PySequence_Fast(args[0], "phases must be a sequence of numbers");
-    if (phases == NULL)
+    PyObject *phases, *points;
+    if (fast_pair(args[0], args[1], "phases must be a sequence of numbers",
+                  "points must be a sequence of samples", &phases, &points) < 0)
         return NULL;
-    PyObject *points = PySequence_Fast(args[1], "points must be a sequence of samples");
-    if (points == NULL) {
-        Py_DECREF(phases);
-        return NULL;
-    }
     Py_ssize_t k = PySequence_Fast_GET_SIZE(phases);
     if (PySequence_Fast_GET_SIZE(points) != k) {
         PyErr_Format(PyExc_ValueError, "%zd phases but %zd points: expected one point per "
@@ -316,7 +327,8 @@ static PyObject *Window_add(Window *w, PyObject *const *args, Py_ssize_t nargs)
         double v = PyFloat_AsDouble(ph[i]);
         if (v == -1.0 && PyErr_Occurred())
             goto fail;
-        if (read_point(pt[i], w->pts + 4 * (end + i)) < 0)
+        if (read_doubles(pt[i], w->pts + 4 * (end + i), 4,
+                         "a stroke window sample (A.x, A.y, B.x, B.y)") < 0)
             goto fail;
         w->phase[end + i] = v;
     }
@@ -391,29 +403,6 @@ static PyObject *Window_export(Window *w, PyObject *Py_UNUSED(ignored))
     Py_XDECREF(s);
     Py_XDECREF(st);
     return out;
-}
-
-static int read_doubles(PyObject *obj, double *out, Py_ssize_t n, const char *what)
-{
-    PyObject *seq = PySequence_Fast(obj, what);
-    if (seq == NULL)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != n) {
-        PyErr_Format(PyExc_ValueError, "%s has %zd numbers: expected %zd", what,
-                     PySequence_Fast_GET_SIZE(seq), n);
-        Py_DECREF(seq);
-        return -1;
-    }
-    PyObject **it = PySequence_Fast_ITEMS(seq);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        out[i] = PyFloat_AsDouble(it[i]);
-        if (out[i] == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(seq);
-            return -1;
-        }
-    }
-    Py_DECREF(seq);
-    return 0;
 }
 
 /* load(phases, points_flat, lo, centre, sums, since_resum, strokes): the inverse of export */
@@ -546,14 +535,10 @@ static PyObject *linear_substeps(PyObject *Py_UNUSED(module), PyObject *const *a
     int record = PyObject_IsTrue(args[7]);
     if (record < 0)
         return NULL;
-    PyObject *F = PySequence_Fast(args[5], "F_t must be a sequence of numbers");
-    if (F == NULL)
+    PyObject *F, *ex;
+    if (fast_pair(args[5], args[6], "F_t must be a sequence of numbers",
+                  "extra must be a sequence of force triples", &F, &ex) < 0)
         return NULL;
-    PyObject *ex = PySequence_Fast(args[6], "extra must be a sequence of force triples");
-    if (ex == NULL) {
-        Py_DECREF(F);
-        return NULL;
-    }
     Py_ssize_t n = PySequence_Fast_GET_SIZE(F);
     if (PySequence_Fast_GET_SIZE(ex) < n)       /* zip: the shorter one */
         n = PySequence_Fast_GET_SIZE(ex);
@@ -689,14 +674,10 @@ static PyObject *newton_substeps(PyObject *Py_UNUSED(module), PyObject *const *a
     const long max_iter = (long)k_[8];
     const double force_angle = k_[9], arm = k_[10];
     const double *mo = k_ + 11;
-    PyObject *F = PySequence_Fast(args[2], "F_t must be a sequence of numbers");
-    if (F == NULL)
+    PyObject *F, *ex;
+    if (fast_pair(args[2], args[3], "F_t must be a sequence of numbers",
+                  "extra must be a sequence of force triples", &F, &ex) < 0)
         return NULL;
-    PyObject *ex = PySequence_Fast(args[3], "extra must be a sequence of force triples");
-    if (ex == NULL) {
-        Py_DECREF(F);
-        return NULL;
-    }
     PyObject *rows = PyList_New(0);
     if (rows == NULL)
         goto fail;

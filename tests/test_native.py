@@ -71,9 +71,9 @@ def test_native_window_equals_the_python_window_through_growth_resums_and_restor
             c.restore(sp)
     print(f"native vs Python stroke window over 12 000 steps (~24 000 samples, two "
           f"resums): worst {worst:.1e}")
-    # the same running sums (bitwise until the first resum, then numpy's pairwise sums
-    # against a loop) and the projections through numpy's matrix product against plain
-    # products: round-off of sums of ~130 samples
+    # the running sums start and restart from each side's resum (numpy's pairwise sums
+    # against a loop), and the projections go through numpy's matrix product against
+    # plain products: round-off of sums of ~130 samples
     assert worst < 1e-12
     assert np.array_equal(py.phase, c.phase) and np.array_equal(py.points, c.points)
 
@@ -100,6 +100,23 @@ def test_native_window_refuses_malformed_samples_naming_them():
         w.add([0.0], [(0.0, 0.0, 0.0)])
     with pytest.raises(ValueError, match="version"):
         w.restore(dict(version=99))
+    with pytest.raises(ValueError, match="2 phases but 1 points"):
+        PyStrokeWindow().add([0.0, 0.1], [(0.0, 0.0, 0.0, 0.0)])
+    with pytest.raises(ValueError, match=r"keep_rad = 1\.0 are invalid"):
+        native.native.StrokeWindowCore(65536, 1.0, 8, 8192)
+
+
+def test_native_window_holds_its_samples_while_a_number_converts():
+    """A sample list changed by a number's __float__ in the middle of add: the window reads
+    the samples it was given (a tuple of them), not freed memory."""
+    class Sly:                       # not a float: PyFloat_AsDouble calls __float__
+        def __float__(self):
+            pts.clear()
+            return 0.5
+    pts = [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (Sly(), 0.0, 0.0, 0.0)]
+    w = NativeStrokeWindow()
+    w.add([0.0, 0.1, 0.2], pts)
+    assert w.points.tolist()[2] == [0.5, 0.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="lo = 5 is invalid"):
         w.restore(dict(version=1, phase=[0.0], points=[[0.0] * 4], lo=5, centre=[0.0] * 4,
                        sums=[0.0] * 10, since_resum=0, strokes=[0.0] * 3))

@@ -3,7 +3,7 @@
  * Two pieces of the FMU's step taken alone (inputs changing every step), where CPython
  * spends most of a step on object and call overhead rather than arithmetic:
  *
- * - StrokeWindowCore: the stroke window's state and update (stroke_window.StrokeWindow's
+ * - StrokeWindowCore: the stroke window's state and update (stroke_window.PyStrokeWindow's
  *   add, trim, running sums and the pass for the extremes), the same rules written in the
  *   same order of operations as the Python class, which stays as its readable statement
  *   and the fallback where this module was not built (tests compare the two);
@@ -11,7 +11,9 @@
  *   _newton_substeps (with model.ScreenModel.internal_force), the Newmark substeps in
  *   plain floats, the same expressions in the same order (bitwise the Python result:
  *   compiled with -ffp-contract=off, no fused multiply-adds; libm's cos, sin and atan2,
- *   which CPython's math module calls too).
+ *   which CPython's math module calls too). One difference: where a Newton iterate's
+ *   theta overflows to inf, math.cos raises ValueError in Python; here the residual
+ *   turns NaN and the caller raises DivergenceError, as for any non-finite residual.
  *
  * Built by setup.py (the library) and by build_fmu.py (the FMU's resources).
  */
@@ -68,7 +70,7 @@ static void window_clear(Window *w)
 }
 
 /* Move the window to the start of the buffers, growing them if half would not hold the
- * window and k more samples: amortised O(1) per sample (StrokeWindow._make_room). */
+ * window and k more samples: amortised O(1) per sample (PyStrokeWindow._make_room). */
 static int window_make_room(Window *w, Py_ssize_t k)
 {
     Py_ssize_t f = w->first, n = w->end - w->first;
@@ -107,7 +109,7 @@ static void window_resum(Window *w)
     w->since_resum = 0;
 }
 
-/* StrokeWindow._trim: drop what the window no longer keeps, move lo to the last whole
+/* PyStrokeWindow._trim: drop what the window no longer keeps, move lo to the last whole
  * period, add the samples [entered_from, end) to the sums and take out those that left. */
 static void window_trim(Window *w, Py_ssize_t entered_from)
 {
@@ -190,7 +192,7 @@ static double py_mod(double a, double m)
     return r;
 }
 
-/* StrokeWindow._compute: strokes of both supports and the direction at A. */
+/* PyStrokeWindow._compute: strokes of both supports and the direction at A. */
 static void window_compute(Window *w, double out[3])
 {
     Py_ssize_t lo = w->lo, end = w->end, n = end - lo;
@@ -258,9 +260,23 @@ static void window_compute(Window *w, double out[3])
     out[2] = py_mod(angle_a, M_PI);
 }
 
+/* The items of a sequence argument as a tuple we hold (new reference): a list's items
+ * could change under us while a number's __float__ runs; a tuple's cannot. */
+static PyObject *as_tuple(PyObject *obj, const char *what)
+{
+    if (PyTuple_Check(obj)) {
+        Py_INCREF(obj);
+        return obj;
+    }
+    PyObject *t = PySequence_Tuple(obj);
+    if (t == NULL && PyErr_ExceptionMatches(PyExc_TypeError))
+        PyErr_SetString(PyExc_TypeError, what);
+    return t;
+}
+
 static int read_doubles(PyObject *obj, double *out, Py_ssize_t n, const char *what)
 {
-    PyObject *seq = PySequence_Fast(obj, what);
+    PyObject *seq = as_tuple(obj, what);
     if (seq == NULL)
         return -1;
     if (PySequence_Fast_GET_SIZE(seq) != n) {
@@ -285,10 +301,10 @@ static int read_doubles(PyObject *obj, double *out, Py_ssize_t n, const char *wh
 static int fast_pair(PyObject *a, PyObject *b, const char *what_a, const char *what_b,
                      PyObject **fa, PyObject **fb)
 {
-    *fa = PySequence_Fast(a, what_a);
+    *fa = as_tuple(a, what_a);
     if (*fa == NULL)
         return -1;
-    *fb = PySequence_Fast(b, what_b);
+    *fb = as_tuple(b, what_b);
     if (*fb == NULL) {
         Py_DECREF(*fa);
         return -1;
@@ -453,10 +469,15 @@ static int Window_init(Window *w, PyObject *args, PyObject *kwds)
                                      &resum_every))
         return -1;
     if (cap < 3 || min_samples < 3 || resum_every < 1 || !(keep_rad >= TWO_PI)) {
-        PyErr_Format(PyExc_ValueError, "stroke window rules cap = %zd, min_samples = %zd, "
-                     "resum_every = %ld, keep_rad = %g are invalid: expected cap and "
-                     "min_samples >= 3, resum_every >= 1, keep_rad >= 2 pi",
-                     cap, min_samples, resum_every, keep_rad);
+        /* PyErr_Format has no %g: the float goes in as an object */
+        PyObject *k = PyFloat_FromDouble(keep_rad);
+        if (k != NULL) {
+            PyErr_Format(PyExc_ValueError, "stroke window rules cap = %zd, min_samples = %zd, "
+                         "resum_every = %ld, keep_rad = %R are invalid: expected cap and "
+                         "min_samples >= 3, resum_every >= 1, keep_rad >= 2 pi",
+                         cap, min_samples, resum_every, k);
+            Py_DECREF(k);
+        }
         return -1;
     }
     w->cap = cap;
@@ -807,7 +828,7 @@ static PyMethodDef module_methods[] = {
 
 static struct PyModuleDef module_def = {
     PyModuleDef_HEAD_INIT, "_native",
-    "The one-step path's arithmetic in C (stroke window, linear substeps).", -1,
+    "The one-step path's arithmetic in C (stroke window, linear and Newton substeps).", -1,
     module_methods, NULL, NULL, NULL, NULL
 };
 

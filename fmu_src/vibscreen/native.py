@@ -2,9 +2,9 @@
 
 ``setup.py`` builds it with the library (``pip install -e .``) and ``build_fmu.py`` into the
 FMU. Where it is missing (no compiler at install time, another Python than the FMU was built
-with), the library's Python code takes the same steps: ``stroke_window.PyStrokeWindow`` and
-``Integrator._linear_substeps`` are the readable statement of the rules the C code follows,
-and the tests hold the two together. ``VIBSCREEN_NATIVE=0`` in the environment (read at
+with), the library's Python code takes the same steps: ``stroke_window.PyStrokeWindow``,
+``Integrator._py_linear_substeps`` and ``Integrator._py_newton_substeps`` are the readable
+statement of the rules the C code follows, and the tests hold the two together. ``VIBSCREEN_NATIVE=0`` in the environment (read at
 import) selects the Python code even where the module exists.
 """
 from __future__ import annotations

@@ -96,6 +96,8 @@ class PyStrokeWindow:
         """Append samples (phases (k,) rad; points (k, 4) m, rows of A.x, A.y, B.x, B.y:
         lists of 4-tuples, or arrays) and update the strokes."""
         k = len(phases)
+        if len(points) != k:
+            raise ValueError(f"{k} phases but {len(points)} points: expected one point per phase")
         if k == 0:
             return
         if isinstance(points, np.ndarray):

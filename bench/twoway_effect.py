@@ -98,6 +98,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="twoway_effect", help="docs/<out>.png and .csv")
     a = p.parse_args(argv)
     first, second = a.labels
+    two_way_run = a.labels == ["one-way", "two-way"]     # the default: the two-way comparison
     tables = {first: load_table(a.one_way), second: load_table(a.two_way)}
     piece = min((t.n_periods // 2) * 2 for t in tables.values())
     rows = {}
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
         fh.write(f"# bench/twoway_effect.py: {first} {a.one_way!r}, {second} {a.two_way!r}; "
                  f"model linear, settled 30 s, read over one loop of each table; spectra over pieces "
                  f"of {piece} periods (mean, min, max)\n")
-        if a.labels == ["one-way", "two-way"]:
+        if two_way_run:
             fh.write("quantity,one_way,two_way\n")
         else:
             fh.write(f"quantity,{first},{second}\n")
@@ -161,7 +162,7 @@ def main(argv=None) -> int:
     two_way_meta = tables[second].metadata
     hist = (two_way_meta["twoway"]["history"] if "twoway" in two_way_meta
             else json.loads(HISTORY.read_text())
-            if HISTORY.exists() and a.labels == ["one-way", "two-way"] else None)
+            if HISTORY.exists() and two_way_run else None)
     if hist:
         k = [h["iteration"] for h in hist]
         driven = [h["driven_response"]["stroke_A_m"] * 1e3 for h in hist]
@@ -188,7 +189,7 @@ def main(argv=None) -> int:
         ax.grid(True, axis="y", alpha=0.3)
         ax.set_title("where the ore's weight goes")
     fig.suptitle("Two-way coupling at steady state against the paper's one-way Case 2"
-                 if a.labels == ["one-way", "two-way"] else
+                 if two_way_run else
                  f"The screen on two tables: {second} ({a.two_way}) against {first} ({a.one_way})")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)

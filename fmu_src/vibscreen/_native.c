@@ -192,6 +192,14 @@ static double py_mod(double a, double m)
     return r;
 }
 
+/* A sample's value in column j of the pass: its projection on A's axis (j = 0) or B's
+ * (1), negated for the minima's columns (2, 3). */
+static double column_value(const double *q, int j, double ua, double va, double ub, double vb)
+{
+    double v = (j & 1) ? q[2] * ub + q[3] * vb : q[0] * ua + q[1] * va;
+    return (j & 2) ? -v : v;
+}
+
 /* PyStrokeWindow._compute: strokes of both supports and the direction at A. */
 static void window_compute(Window *w, double out[3])
 {
@@ -232,9 +240,7 @@ static void window_compute(Window *w, double out[3])
         Py_ssize_t c = (0 < kj && kj < last) ? kj : (kj == 0 ? 1 : last - 1);
         double y[3];
         for (int r = 0; r < 3; r++) {
-            const double *q = p + 4 * (c - 1 + r);
-            double v = (j & 1) ? q[2] * ub + q[3] * vb : q[0] * ua + q[1] * va;
-            y[r] = (j & 2) ? -v : v;
+            y[r] = column_value(p + 4 * (c - 1 + r), j, ua, va, ub, vb);
         }
         if (kj == c) {
             ext[j] = parabola_vertex(y[0], y[1], y[2]);
@@ -244,9 +250,7 @@ static void window_compute(Window *w, double out[3])
          * the sample before the period where the window keeps it */
         Py_ssize_t kk = kj - c + 1;      /* 0 or 2 */
         if (kk == 0 && lo > w->first) {
-            const double *q = p - 4;
-            double v = (j & 1) ? q[2] * ub + q[3] * vb : q[0] * ua + q[1] * va;
-            double before = (j & 2) ? -v : v;
+            double before = column_value(p - 4, j, ua, va, ub, vb);
             if (y[0] - before >= 0.0) {
                 ext[j] = parabola_vertex(before, y[0], y[1]);
                 continue;

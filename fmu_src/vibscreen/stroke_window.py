@@ -30,8 +30,8 @@ import numpy as np
 from . import orbit
 from .native import native as _native, why_not_native
 
-__all__ = ["StrokeWindow", "PyStrokeWindow", "NativeStrokeWindow", "window_strokes", "WINDOW_CAP", "WINDOW_KEEP_RAD",
-           "WINDOW_MIN_SAMPLES"]
+__all__ = ["StrokeWindow", "PyStrokeWindow", "NativeStrokeWindow", "window_strokes",
+           "WINDOW_CAP", "WINDOW_KEEP_RAD", "WINDOW_MIN_SAMPLES"]
 
 # The window holds at most this many substep samples (memory bound); one excitation
 # period must fit, which ScreenSimulation checks against h_max and f.

@@ -175,10 +175,13 @@ class DemConfig:
     def particle_mass_kg(self, diameter_m: float) -> float:
         return self.density_kg_m3 * math.pi / 6.0 * diameter_m ** 3
 
+    def class_particle_rate_per_s(self, c: SizeClass) -> float:
+        """Particles of one kept size class fed per second (the slice)."""
+        return self.mass_flow_full_kg_s * c.mass_fraction / self.particle_mass_kg(c.diameter_m)
+
     @property
     def particle_rate_per_s(self) -> float:
-        return sum(self.mass_flow_full_kg_s * c.mass_fraction / self.particle_mass_kg(c.diameter_m)
-                   for c in self.size_classes)
+        return sum(self.class_particle_rate_per_s(c) for c in self.size_classes)
 
     def rayleigh_time_s(self, diameter_m: float) -> float:
         shear = self.youngs_particle_pa / (2.0 * (1.0 + self.poisson))

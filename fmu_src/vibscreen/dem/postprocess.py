@@ -23,8 +23,8 @@ from ..parameters import reference_deck_geometry, reference_empty_screen
 from .config import DemConfig, load_config
 
 __all__ = ["RunData", "read_run", "SteadyWindow", "find_steady_window", "NotSteadyError",
-           "ore_on_decks_mask", "case1_from_dumps", "partition_curves", "mass_balance", "spectrum_multiples",
-           "weight_check", "make_table"]
+           "ore_on_decks_mask", "case1_from_dumps", "partition_curves", "mass_balance",
+           "spectrum_multiples", "weight_check", "make_table"]
 
 
 class NotSteadyError(RuntimeError):
@@ -303,6 +303,12 @@ def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     return d, t
 
 
+def _count_class(diameters_m: np.ndarray, diameter_m: float) -> int:
+    """How many of these particles belong to the size class of ``diameter_m``: the logs
+    print 4 significant digits, and the classes differ by far more than that."""
+    return int(np.sum(np.isclose(diameters_m, diameter_m, rtol=1e-3)))
+
+
 def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = None) -> dict:
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
@@ -313,8 +319,7 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
     for c in cfg.size_classes:
         counts = {}
         for name, a in outlets.items():
-            # the files print 4 significant digits; classes differ by far more than that
-            counts[name] = int(np.sum(np.isclose(a, c.diameter_m, rtol=1e-3)))
+            counts[name] = _count_class(a, c.diameter_m)
         total = sum(counts.values())
         reached_lower = counts["lower"] + counts["under"]
         classes.append(dict(
@@ -396,19 +401,18 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
     if any(t is None for _, t in outlets.values()):
         raise ValueError(f"mass balance: an outlet log of {run_dir} has no time column")
     span = tb - ta
-    rates = {c.diameter_m: cfg.mass_flow_full_kg_s * c.mass_fraction / cfg.particle_mass_kg(c.diameter_m)
-             for c in cfg.size_classes}
-    total_rate = sum(rates.values())
+    total_rate = cfg.particle_rate_per_s
     classes = []
     for c in cfg.size_classes:
-        def count(diameters):
-            return int(np.sum(np.isclose(diameters, c.diameter_m, rtol=1e-3)))
-        n_a, n_b = count(2.0 * da["radius"]), count(2.0 * db["radius"])
-        left = {name: count(d[(t > ta) & (t <= tb)]) for name, (d, t) in outlets.items()}
+        n_a = _count_class(2.0 * da["radius"], c.diameter_m)
+        n_b = _count_class(2.0 * db["radius"], c.diameter_m)
+        left = {name: _count_class(d[(t > ta) & (t <= tb)], c.diameter_m)
+                for name, (d, t) in outlets.items()}
         fed_counted = n_b - n_a + sum(left.values())
-        expected = rates[c.diameter_m] * span
+        rate = cfg.class_particle_rate_per_s(c)
+        expected = rate * span
         # binomial spread of the class's share of all the particles fed
-        p = rates[c.diameter_m] / total_rate
+        p = rate / total_rate
         sigma = math.sqrt(max(total_rate * span * p * (1.0 - p), 1.0))
         classes.append(dict(diameter_mm=round(c.diameter_m * 1e3, 3), in_box_start=n_a,
                             in_box_end=n_b, left_over_upper=left["upper"],

@@ -257,3 +257,19 @@ def test_a_configuration_can_be_another_with_some_values_changed(tmp_path):
     (tmp_path / "loop.toml").write_text('base = "loop.toml"\n')
     with pytest.raises(ConfigError, match="form a loop"):
         load_config(tmp_path / "loop.toml")
+
+
+def test_neighbour_bin_size_is_rendered_only_when_given(tmp_path):
+    """The bin size is optional (LIGGGHTS' default, half the largest cutoff, otherwise):
+    the shipped inputs stay as they were run, a given size goes to neigh_modify."""
+    default = render_input(load_config(CONFIGS / "smoke.toml"), "seg00", None, 1.0)
+    assert "neigh_modify    delay 0\n" in default and "binsize" not in default
+    path = _edited(tmp_path, "neighbor_skin_m = 0.006",
+                   "neighbor_skin_m = 0.006\nneighbor_bin_size_m = 0.02", base="smoke.toml")
+    cfg = load_config(path)
+    assert cfg.neighbor_bin_size_m == 0.02
+    assert "neigh_modify    delay 0 binsize 0.02\n" in render_input(cfg, "seg00", None, 1.0)
+    bad = _edited(tmp_path, "neighbor_skin_m = 0.006",
+                  "neighbor_skin_m = 0.006\nneighbor_bin_size_m = 0.0", "bad.toml", base="smoke.toml")
+    with pytest.raises(ConfigError, match=r"\[run\] neighbor_bin_size_m = 0.0; expected a positive"):
+        load_config(bad)

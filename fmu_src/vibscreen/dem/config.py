@@ -89,6 +89,9 @@ class DemConfig:
     restart_interval_s: float
     thermo_every_steps: int
     neighbor_skin_m: float
+    # bin size of the neighbour search (None: LIGGGHTS' default, half the largest pair
+    # cutoff, 41 mm with the 76 mm class); speed only, every bin size finds the same pairs
+    neighbor_bin_size_m: float | None
     seed: int
     # MPI processor grid (Px, Py, Pz), or None for LIGGGHTS' choice. LIGGGHTS 3.8 has no
     # load balancing; its own choice cuts the long deck in x, where the bed is uneven
@@ -380,6 +383,8 @@ def load_config(path: str | Path) -> DemConfig:
         restart_interval_s=_get(run, "restart_interval_s", "run", positive=True),
         thermo_every_steps=_get(run, "thermo_every_steps", "run", int, positive=True),
         neighbor_skin_m=_get(run, "neighbor_skin_m", "run", positive=True),
+        neighbor_bin_size_m=(_get(run, "neighbor_bin_size_m", "run", positive=True)
+                             if "neighbor_bin_size_m" in run else None),
         processors=_processors(run),
         seed=_get(run, "seed", "run", int, positive=True),
         width_m=width, module_length_m=module, n_modules=n_modules, slope_rad=slope,

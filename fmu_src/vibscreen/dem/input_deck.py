@@ -105,7 +105,7 @@ newton          off
 
 _BODY = Template("""\
 neighbor        $skin bin
-neigh_modify    delay 0
+neigh_modify    delay 0$binsize
 
 $materials
 $gravity
@@ -336,7 +336,8 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     dump_every = max(1, int(round(cfg.dump_interval_s / cfg.dt_s)))
     restart_every = max(1, int(round(cfg.restart_interval_s / cfg.dt_s)))
     body = _BODY.substitute(
-        skin=f"{cfg.neighbor_skin_m:.9g}", materials=materials_block(cfg, cfg.dt_s),
+        skin=f"{cfg.neighbor_skin_m:.9g}",
+        binsize=(f" binsize {cfg.neighbor_bin_size_m:.9g}" if cfg.neighbor_bin_size_m else ""), materials=materials_block(cfg, cfg.dt_s),
         g=f"{cfg.gravity_m_s2:.9g}",
         meshes=screen_mesh_commands(cfg),
         lower_columns=("f_lower[1] f_lower[2] f_lower[6]" if "lower" in cfg.decks

@@ -5,15 +5,15 @@ with several neighbour skins and bin sizes, LIGGGHTS' timing breakdown of each.
         [--checkpoint dem_tables/checkpoints/production_19mm_t150] [--cases 6 9 6:20]
         [--steps 3000] [--repeats 2] [--np 2] [--keep DIR]
 
-A case is ``SKIN`` or ``SKIN:BIN`` in mm (no bin: LIGGGHTS' default, half the largest
-pair cutoff). Both are a matter of speed, not of the result: a neighbour list holds every
+A case is ``SKIN`` or ``SKIN:BIN`` in mm (no bin: LIGGGHTS' default, half the neighbour
+cutoff, i.e. of the largest pair's contact distance plus the skin). Both are a matter of speed, not of the result: a neighbour list holds every
 pair and every deck triangle closer than cutoff + skin, and LIGGGHTS rebuilds the lists
 as soon as any particle has moved half the skin, so as long as no build is "dangerous"
 (a contact that appeared between two builds) every case computes the same contacts; the
 bins only organise the search. A small skin rebuilds often (the feed falls at up to
 3.7 m/s, 0.37 mm a step at T/640: a rebuild every 8 steps at 6 mm); a large one carries
-more pairs and triangles in every list. Large bins (41 mm, set by the 76 mm class) make
-each of the decks' 37 000 small triangles scan many particles at every build. The
+more pairs and triangles in every list. Large bins (41 mm = (76 + 6) / 2 mm, set by the 76 mm class) make
+each of the decks' 36 774 small triangles scan many particles at every build. The
 table gives, per case, the median over the repeats of the wall time per step, its parts
 (pair, neighbour builds, communication, other = the fixes: the mesh neighbour lists and
 contact, the deck frame's forces, the outlets), the builds per 1 000 steps and the
@@ -24,7 +24,8 @@ either core stalls both ranks.
 from __future__ import annotations
 
 import argparse
-import re
+import json
+import math
 import shutil
 import statistics
 import sys
@@ -36,29 +37,7 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from vibscreen.dem.checkpoint import read_checkpoint                  # noqa: E402
 from vibscreen.dem.config import load_config                          # noqa: E402
-from vibscreen.dem.runner import run                                  # noqa: E402
-
-_LOOP = re.compile(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps")
-_PART = re.compile(r"^(Pair|Neigh|Comm|Outpt|Other)\s+time \(%\) = ([\d.eE+-]+)", re.M)
-_BUILDS = re.compile(r"Neighbor list builds = (\d+)")
-_DANGEROUS = re.compile(r"Dangerous builds = (\d+)")
-
-
-def parse_timing(log_text: str) -> dict:
-    """The last run's timing block of a LIGGGHTS log: wall time, steps, its parts (s),
-    neighbour builds and dangerous builds."""
-    loops = list(_LOOP.finditer(log_text))
-    if not loops:
-        raise ValueError("the log holds no 'Loop time' line: the run did not finish a run command")
-    last = loops[-1]
-    tail = log_text[last.start():]
-    parts = {m.group(1).lower(): float(m.group(2)) for m in _PART.finditer(tail)}
-    builds, dangerous = _BUILDS.search(tail), _DANGEROUS.search(tail)
-    if len(parts) != 5 or builds is None or dangerous is None:
-        raise ValueError("the log's timing block is incomplete")
-    return dict(wall_s=float(last.group(1)), procs=int(last.group(2)), steps=int(last.group(3)),
-                parts_s=parts, builds=int(builds.group(1)), dangerous=int(dangerous.group(1)))
-
+from vibscreen.dem.runner import loop_timing, run                     # noqa: E402
 
 def parse_case(text: str) -> tuple[float, float | None]:
     """'6' -> (0.006, None), '6:20' -> (0.006, 0.020): skin and bin size in metres."""
@@ -67,7 +46,7 @@ def parse_case(text: str) -> tuple[float, float | None]:
         values = [float(v) for v in parts]
     except ValueError:
         values = []
-    if len(values) not in (1, 2) or not all(v > 0 for v in values):
+    if len(values) not in (1, 2) or not all(v > 0 and math.isfinite(v) for v in values):
         raise ValueError(f"case {text!r}: expected SKIN or SKIN:BIN, positive numbers in mm")
     return values[0] * 1e-3, (values[1] * 1e-3 if len(values) == 2 else None)
 
@@ -77,14 +56,14 @@ def one_run(config: Path, checkpoint: Path, skin_m: float, bin_m: float | None, 
     start_s = read_checkpoint(checkpoint)["time_s"]
     cfg = load_config(config)
     toml = work / f"{tag}.toml"
-    toml.write_text(f'base = "{config.resolve()}"\n\n[run]\nname = "neighbour_{tag}"\n'
+    toml.write_text(f"base = {json.dumps(str(config.resolve()))}\n\n[run]\nname = \"neighbour_{tag}\"\n"
                     f"simulated_time_s = {start_s + steps * cfg.dt_s:.12g}\n"
                     f"neighbor_skin_m = {skin_m:.9g}\n"
                     + (f"neighbor_bin_size_m = {bin_m:.9g}\n" if bin_m else ""))
     run_dir = work / tag
     run(toml, run_dir, np_procs=np_procs, checkpoint=checkpoint, echo=lambda s: None)
     logs = sorted(run_dir.glob("seg*/log.liggghts"))
-    return parse_timing(logs[-1].read_text())
+    return loop_timing(logs[-1].read_text())
 
 
 def main(argv=None) -> int:
@@ -105,8 +84,9 @@ def main(argv=None) -> int:
         p.error(str(exc))
     if a.steps < 100 or a.repeats < 1:
         p.error(f"--steps {a.steps} / --repeats {a.repeats}: expected >= 100 steps, >= 1 repeat")
-    work = Path(tempfile.mkdtemp(prefix="dem_neighbour_", dir=a.keep)) if a.keep else \
-        Path(tempfile.mkdtemp(prefix="dem_neighbour_"))
+    if a.keep:
+        a.keep.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="dem_neighbour_", dir=a.keep))
     results: dict[str, list[dict]] = {c: [] for c in cases}
     try:
         for r in range(a.repeats):              # interleaved: drift on the machine hits all
@@ -120,21 +100,23 @@ def main(argv=None) -> int:
         if a.keep is None:
             shutil.rmtree(work, ignore_errors=True)
     print(f"\n{a.checkpoint.name} + {a.steps} steps of {a.config.name}, --np {a.np_procs}, "
-          f"medians of {a.repeats}")
-    print("| skin (mm) | bin (mm) | ms/step | pair | neigh | comm | other | builds /1000 steps | "
+          f"medians of {a.repeats} (ms/step: median, with the repeats' range)")
+    print("| skin (mm) | bin (mm) | ms/step | range | pair | neigh | comm | other | builds /1000 steps | "
           "dangerous | ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     base = None
     for c, (skin_m, bin_m) in cases.items():
         rs = results[c]
-        per = statistics.median(t["wall_s"] / t["steps"] for t in rs) * 1e3
+        each = [1e3 * t["wall_s"] / t["steps"] for t in rs]
+        per = statistics.median(each)
         part = {k: statistics.median(t["parts_s"][k] / t["steps"] for t in rs) * 1e3
                 for k in ("pair", "neigh", "comm", "other")}
         builds = statistics.median(1e3 * t["builds"] / t["steps"] for t in rs)
         dangerous = max(t["dangerous"] for t in rs)
         base = per if base is None else base
         bin_mm = f"{bin_m * 1e3:g}" if bin_m else "default"
-        print(f"| {skin_m * 1e3:g} | {bin_mm} | {per:.2f} | {part['pair']:.2f} | {part['neigh']:.2f} | "
+        print(f"| {skin_m * 1e3:g} | {bin_mm} | {per:.2f} | {min(each):.2f}-{max(each):.2f} | "
+              f"{part['pair']:.2f} | {part['neigh']:.2f} | "
               f"{part['comm']:.2f} | {part['other']:.2f} | {builds:.1f} | {dangerous} | "
               f"{per / base:.3f} |")
     return 0

@@ -32,7 +32,8 @@ def deck_numbers(meta: dict) -> dict:
     cut_lower = cfg["geometry"]["lower"]["slot_width_mm"]
     share = dict(zip(cfg["feed"]["diameters_mm"], cfg["feed"]["mass_percent"]))
     rows = []
-    for c in meta["partition"]["classes"]:
+    # the steady window's counts (the ledger), the ones the FMU's products come from
+    for c in meta["partition"]["mass_balance"]["classes"]:
         over_u, over_l, under = c["left_over_upper"], c["left_over_lower"], c["passed_lower"]
         total = over_u + over_l + under
         reached = over_l + under

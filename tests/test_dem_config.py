@@ -260,7 +260,7 @@ def test_a_configuration_can_be_another_with_some_values_changed(tmp_path):
 
 
 def test_neighbour_bin_size_is_rendered_only_when_given(tmp_path):
-    """The bin size is optional (LIGGGHTS' default, half the largest cutoff, otherwise):
+    """The bin size is optional (LIGGGHTS' default, half the neighbour cutoff, otherwise):
     the shipped inputs stay as they were run, a given size goes to neigh_modify."""
     default = render_input(load_config(CONFIGS / "smoke.toml"), "seg00", None, 1.0)
     assert "neigh_modify    delay 0\n" in default and "binsize" not in default
@@ -273,3 +273,39 @@ def test_neighbour_bin_size_is_rendered_only_when_given(tmp_path):
                   "neighbor_skin_m = 0.006\nneighbor_bin_size_m = 0.0", "bad.toml", base="smoke.toml")
     with pytest.raises(ConfigError, match=r"\[run\] neighbor_bin_size_m = 0.0; expected a positive"):
         load_config(bad)
+    mm = _edited(tmp_path, "neighbor_skin_m = 0.006",
+                 "neighbor_skin_m = 0.006\nneighbor_bin_size_m = 20.0", "mm.toml", base="smoke.toml")
+    with pytest.raises(ConfigError, match=r"neighbor_bin_size_m = 20.0; expected a bin size in metres"):
+        load_config(mm)
+
+
+LOOP_BLOCK = """\
+Loop time of 3987.8 on 2 procs for 211680 steps with 21998 atoms, finish time Tue Dec 15 06:18:46 2026
+
+
+Pair  time (%) = 281.236 (7.05241)
+Neigh time (%) = 339.077 (8.50286)
+Comm  time (%) = 256.526 (6.43279)
+Outpt time (%) = 2.16103 (0.054191)
+Other time (%) = 3108.8 (77.9578)
+
+Nlocal:    10999 ave 11239 max 10759 min
+Total # of neighbors = 80795
+Neighbor list builds = 27415
+Dangerous builds = 0
+"""
+
+
+def test_loop_timing_reads_the_last_timing_block():
+    """The 129-150 s segment's block of the 19 mm run (dem_tables/README, Cost)."""
+    from vibscreen.dem.runner import RunError, loop_timing
+    t = loop_timing("Loop time of 1.0 on 1 procs for 10 steps with 5 atoms\n" + LOOP_BLOCK)
+    assert (t["wall_s"], t["procs"], t["steps"], t["builds"], t["dangerous"]) == (
+        3987.8, 2, 211680, 27415, 0)
+    assert t["parts_s"] == dict(pair=281.236, neigh=339.077, comm=256.526, outpt=2.16103,
+                                other=3108.8)
+    assert sum(t["parts_s"].values()) == pytest.approx(t["wall_s"], rel=1e-5)
+    with pytest.raises(RunError, match="no 'Loop time' line"):
+        loop_timing("Setting up run ...\n")
+    with pytest.raises(RunError, match="timing block is incomplete"):
+        loop_timing(LOOP_BLOCK.split("Other")[0])

@@ -214,30 +214,40 @@ def test_feed_step_between_half_and_one_and_a_half(scenes):
     assert res["step"]["ore_holdup"].max() < FAMILY.members[-1].holdup_kg
 
 
-def test_the_19mm_tables_products_per_class_sum_to_the_feeds_class_rates():
-    """production_19mm (issue 13): at the steady state of the production feed each
-    simulated class leaves at its feed rate, split over the three products as its run's
-    partition counted; the 19 mm class rides the lower deck (middlings); the classes below
-    19 mm are the unsimulated stream."""
+def test_the_19mm_tables_products_per_class_are_its_measured_outflows():
+    """production_19mm (issue 13): at the steady state of its feed the FMU's product flow of
+    each simulated class (the configured class rate split by the window's counts) is the
+    class's outflow the DEM measured over the window (particles through each outlet, by
+    the ledger). They differ by the class's change on the decks over the window (steady:
+    below 5 % of what was fed, plus 4 sigma of a count's sqrt(n) fluctuation) and by the
+    feed's batch rounding (measured below 1 %, allowed 2 %). The 19 mm class rides the lower
+    deck (middlings); the classes below 19 mm are the unsimulated stream."""
     from vibscreen.products import FamilyHoldup, ProductSplit
     family = load_family("production_19mm", 12.0, TABLES)
-    table = family.members[0].table
-    feed = table.metadata["run"]["config_values"]["feed"]
+    meta = family.members[0].table.metadata
+    feed = meta["run"]["config_values"]["feed"]
+    rho = meta["run"]["config_values"]["materials"]["density_kg_m3"]
+    scale = meta["dem_scale"]
     percent = dict(zip(feed["diameters_mm"], feed["mass_percent"]))
+    ledger = meta["partition"]["mass_balance"]
+    span_s = ledger["to_s"] - ledger["from_s"]
     holdup = FamilyHoldup(family, [ProductSplit.from_table(r.table, 12.0) for r in family.members])
     holdup.start_steady(PRODUCTION_FEED)
     per_class = holdup.class_rates()
     assert sorted(per_class) == [19.0, 21.0, 45.0, 76.0]
-    total = sum(percent.values())
-    for d, flows in per_class.items():
-        assert sum(flows) == pytest.approx(PRODUCTION_FEED * percent[d] / total, rel=1e-12)
+    for c in ledger["classes"]:
+        d = c["diameter_mm"]
+        m_kg = scale * rho * math.pi / 6.0 * (d * 1e-3) ** 3 / span_s   # per particle, per s
+        measured = [m_kg * c[k] for k in ("left_over_upper", "left_over_lower", "passed_lower")]
+        tol = m_kg * (0.07 * c["fed_counted"] + 4.0 * math.sqrt(c["in_box_start"]))
+        assert sum(per_class[d]) == pytest.approx(sum(measured), abs=tol), (d, c)
+        for fmu_flow, dem_flow in zip(per_class[d], measured):
+            assert fmu_flow == pytest.approx(dem_flow, abs=tol), (d, c)
     over, mid, under, unsimulated = holdup.rates()
+    total = sum(percent.values())
     simulated = sum(percent[d] for d in per_class) / total
     assert unsimulated == pytest.approx(PRODUCTION_FEED * (1.0 - simulated), rel=1e-12)
     assert over + mid + under + unsimulated == pytest.approx(PRODUCTION_FEED, rel=1e-12)
     o19, m19, u19 = per_class[19.0]
-    assert m19 / (o19 + m19 + u19) > 0.99          # 10 916 of 10 927 over the lower deck
+    assert m19 / (o19 + m19 + u19) > 0.99          # 8 084 of 8 093 over the lower deck
     assert per_class[45.0][0] == pytest.approx(sum(per_class[45.0]), rel=1e-12)
-    print(f"production_19mm at {PRODUCTION_FEED * 3.6:.1f} t/h: oversize {over * 3.6:.1f}, "
-          f"middlings {mid * 3.6:.1f}, undersize {under * 3.6:.2f}, unsimulated "
-          f"{unsimulated * 3.6:.1f} t/h; holdup {holdup.mass_kg:.0f} kg")

@@ -156,6 +156,13 @@ def test_smoke_run_interrupt_resume_postprocess_and_load(tmp_path):
     left = sum(c["left_over_upper"] + c["left_over_lower"] + c["passed_lower"]
                for c in meta["partition"]["classes"])
     assert left > 0
+    # the ledger across the resume: every particle once, the insertions the log reports
+    ledger = meta["partition"]["mass_balance"]
+    assert ledger["particles_lost"] == 0 and ledger["particles_counted_twice"] == 0
+    assert ledger["particles_fed"] == ledger["particles_inserted_by_log"] > 0
+    for c in ledger["classes"]:
+        assert c["in_box_start"] + c["fed_counted"] == (
+            c["in_box_end"] + c["left_over_upper"] + c["left_over_lower"] + c["passed_lower"])
     assert (tmp_path / "smoke_table" / "force_history_spectrum.png").stat().st_size > 10000
 
 

@@ -113,16 +113,26 @@ def test_case1_ore_from_the_same_window(table, cols):
 
 
 def test_partition_ledger_balances_the_feed_in_the_window(table):
-    """Every particle fed in the window is in the box at its end or has left by one outlet:
-    per class within 4 binomial sigmas of the configured feed (a lost or uncounted class
-    would be far outside), the fed mass within 5 % (the few 76 mm spheres' noise)."""
-    balance = table.metadata["partition"].get("mass_balance")
-    if balance is None:
-        pytest.skip("table made before the ledger was recorded (postprocess.mass_balance)")
+    """Particle by particle over the window: every particle in the box at its start or fed
+    since is in the box at its end or left by one outlet (at most 1 in 5 000 lost, which a
+    sphere leaving past an outlet plane's edge is; none counted twice); the particles fed
+    are the insertions LIGGGHTS logged; per class the counts close exactly; the particles
+    fed are the configured rate's within 2 % (insert/stream's batches round it: -0.6 to
+    +0.7 % measured on the shipped runs) and each class's share of them is its configured
+    share within 4 binomial sigmas (insert/stream's "exact" distribution is closer than a
+    binomial draw). The fed mass is not checked on its own: with a handful of 0.6 kg
+    spheres of 76 mm in a short window its scatter is the 76 mm count's (-4.9 % on the
+    coarse 50 % run, 1.4 sigma of that class)."""
+    balance = table.metadata["partition"]["mass_balance"]   # the FMU's products need it
     assert balance["to_s"] - balance["from_s"] >= 0.9 * (
         table.metadata["loop"]["end_in_run_s"] - table.metadata["loop"]["start_in_run_s"]) - 0.5
+    assert balance["particles_fed"] == balance["particles_inserted_by_log"] > 0
+    assert balance["particles_lost"] <= balance["particles_fed"] / 5000
+    assert balance["particles_counted_twice"] == 0
+    lost = 0
     for c in balance["classes"]:
-        assert c["fed_counted"] == (c["in_box_end"] - c["in_box_start"] + c["left_over_upper"]
-                                    + c["left_over_lower"] + c["passed_lower"])
-        assert abs(c["sigmas"]) <= 4.0, c
-    assert abs(balance["feed_mass_relative_difference"]) <= 0.05
+        out = c["left_over_upper"] + c["left_over_lower"] + c["passed_lower"]
+        lost += c["in_box_start"] + c["fed_counted"] - c["in_box_end"] - out
+        assert abs(c["binomial_sigmas_of_share"]) <= 4.0, c
+    assert 0 <= lost <= balance["particles_lost"]
+    assert balance["particles_fed"] == pytest.approx(balance["particles_configured"], rel=0.02)

@@ -28,10 +28,11 @@ def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3,
                 run=dict(feed_kg_s=feed_slice_kg_s, size_classes_mm=[76.0, 45.0, 21.0],
                          config_values=dict(feed=dict(diameters_mm=[76.0, 45.0, 21.0, 19.0],
                                                       mass_percent=[10.0, 40.0, 10.0, 40.0]))),
-                partition=dict(classes=[
+                # the products come from the window's counts (the ledger)
+                partition=dict(mass_balance=dict(classes=[
                     dict(diameter_mm=76.0, left_over_upper=10, left_over_lower=0, passed_lower=0),
                     dict(diameter_mm=45.0, left_over_upper=90, left_over_lower=10, passed_lower=0),
-                    dict(diameter_mm=21.0, left_over_upper=5, left_over_lower=40, passed_lower=5)]))
+                    dict(diameter_mm=21.0, left_over_upper=5, left_over_lower=40, passed_lower=5)])))
     return load_table(write_table(tmp_path / name, t, fx, fy, [m for m in mz],
                                   [mass_slice_kg] * n, meta))
 

@@ -9,8 +9,9 @@ behind a Case 2 family give both, within what they simulated:
   classes it simulated); the outflow is the piecewise-linear law Q(m) through (0, 0) and
   every (M_i, Q_i), and dm/dt = s feed - Q(m) with s the simulated share of the feed
   (``FamilyHoldup``, exact for a held feed);
-- the shares come from the runs' partition counts (particles of each size class leaving
-  over the upper deck's end, over the lower deck's end, or through the lower deck)
+- the shares come from the runs' partition counts over their steady windows (particles of
+  each size class leaving over the upper deck's end, over the lower deck's end, or through
+  the lower deck: the ledger ``partition.mass_balance`` of dem.postprocess)
   weighted by the feed's mass shares, mixed between runs as the force is; size classes the
   runs dropped from their feed are *not* split: they are their own stream,
   ``unsimulated``, because the runs say nothing about where they go. Their ore on the
@@ -54,7 +55,9 @@ class ProductSplit:
         source = getattr(table, "source", "<table>")
         try:
             feed = meta["run"]["config_values"]["feed"]
-            classes = meta["partition"]["classes"]
+            # the window's counts (the ledger), not the whole run's: a run started from
+            # another feed's bed spends its first residence times draining or filling
+            classes = meta["partition"]["mass_balance"]["classes"]
             ore_mass_kg = float(meta["loop"]["mean_ore_mass_kg"])
             feed_kg_s = float(meta["run"]["feed_kg_s"])
         except KeyError as e:

@@ -89,8 +89,9 @@ class DemConfig:
     restart_interval_s: float
     thermo_every_steps: int
     neighbor_skin_m: float
-    # bin size of the neighbour search (None: LIGGGHTS' default, half the largest pair
-    # cutoff, 41 mm with the 76 mm class); speed only, every bin size finds the same pairs
+    # bin size of the neighbour search (None: LIGGGHTS' default, half the neighbour cutoff,
+    # (76 mm + skin) / 2 = 41 mm with the 76 mm class); speed only, every bin size finds
+    # the same pairs
     neighbor_bin_size_m: float | None
     seed: int
     # MPI processor grid (Px, Py, Pz), or None for LIGGGHTS' choice. LIGGGHTS 3.8 has no
@@ -419,6 +420,9 @@ def load_config(path: str | Path) -> DemConfig:
         dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
         start_checkpoint=_start_checkpoint(raw, path),
     )
+    if cfg.neighbor_bin_size_m is not None and not 0.001 <= cfg.neighbor_bin_size_m <= 1.0:
+        raise ConfigError(f"[run] neighbor_bin_size_m = {cfg.neighbor_bin_size_m!r}; expected "
+                          "a bin size in metres between 0.001 and 1 (the spheres are 19-76 mm)")
     if cfg.motion_frame not in ("deck", "moving_mesh"):
         raise ConfigError(f"[motion] frame = {cfg.motion_frame!r}; expected 'deck' or "
                           "'moving_mesh'")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import tempfile
 import time
 from dataclasses import dataclass
@@ -284,8 +285,9 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
     )
 
 
-def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """(diameters m, times s or None) of the particles logged by one fix massflow/mesh file.
+def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(atom IDs, diameters m, times s or None) of the particles logged by one fix
+    massflow/mesh file.
 
     The header names the columns ('# ID diameter x ...', with 'time' after ID when the
     writeTime keyword is set), so the columns are found by name.
@@ -293,14 +295,16 @@ def _read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     with open(path) as fh:
         header = fh.readline()
         names = header.lstrip("#").split("(")[0].split()
-        if "diameter" not in names:
-            raise ValueError(f"{path}: header {header.strip()!r} has no 'diameter' column")
-        kd = names.index("diameter")
+        for need in ("ID", "diameter"):
+            if need not in names:
+                raise ValueError(f"{path}: header {header.strip()!r} has no {need!r} column")
+        ki, kd = names.index("ID"), names.index("diameter")
         kt = names.index("time") if "time" in names else None
         rows = [line.split() for line in fh if line.strip() and not line.startswith("#")]
+    ids = np.array([int(r[ki]) for r in rows], dtype=np.int64)
     d = np.array([float(r[kd]) for r in rows])
     t = np.array([float(r[kt]) for r in rows]) if kt is not None else None
-    return d, t
+    return ids, d, t
 
 
 def _count_class(diameters_m: np.ndarray, diameter_m: float) -> int:
@@ -313,8 +317,13 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
     (share of the class's feed that reports over each deck's end)."""
-    outlets = {name: _segment_outlets(run_dir, name, cfg.dt_s, cut_at_s)
-               for name in ("upper", "lower", "under")}
+    records = outlet_records(run_dir, cfg.dt_s)
+    outlets = {}
+    for name, (_, d, t) in records.items():
+        if cut_at_s is not None and t is None:
+            raise ValueError(f"{run_dir}: the outlet log out_{name}.txt has no time column to "
+                             f"cut at {cut_at_s} s")
+        outlets[name] = d if cut_at_s is None else d[t <= cut_at_s]
     classes = []
     for c in cfg.size_classes:
         counts = {}
@@ -336,43 +345,78 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
                       "counting error"))
 
 
-def _segment_outlet_times(run_dir: Path, name: str, dt_s: float):
-    """(diameters, crossing times or None) of the particles through one outlet over all
-    segments, without counting twice the ones a resumed segment simulates again (after its
-    restart step). Times are None only for a single segment whose log has no time column."""
+def _printed_time_resolution_s(t_s: float) -> float:
+    """The step of the times fix massflow/mesh prints: 4 significant digits (129.1, 150)."""
+    return 10.0 ** (math.floor(math.log10(max(abs(t_s), 1e-30))) - 3)
+
+
+OUTLETS = ("upper", "lower", "under")
+
+
+def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
+    """Per outlet, (atom IDs, diameters m, crossing times s or None) of the particles that
+    left through it over all segments, each particle once.
+
+    A resumed segment simulates again what the previous one ran after its restart step, so
+    a particle that left then is logged twice. The logs print times to 4 significant
+    digits (0.1 s at 100-999 s), too coarse to cut at the restart step, so a record of
+    segment k is dropped when the particle's ID is logged by a later segment (at any
+    outlet), or when its printed time is clearly after the restart. Times are None only
+    for a single segment whose logs have no time column.
+    """
     segs = sorted(run_dir.glob("seg[0-9][0-9]"))
     starts = []
     for seg in segs:
         meta = seg / "segment.json"
         starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
-    ds, ts = [], []
-    for k, seg in enumerate(segs):
-        # one process writes out_<name>.txt; under mpirun each rank writes
-        # out_<name>.txt.<rank> with the particles it deleted
-        paths = sorted(seg.glob(f"out_{name}.txt")) + sorted(seg.glob(f"out_{name}.txt.[0-9]*"))
-        if not paths:
-            raise FileNotFoundError(f"{seg}: no outlet log out_{name}.txt (or per-rank "
-                                    f"out_{name}.txt.<rank>): the partition cannot be counted")
-        parts = [_read_outlet(p) for p in paths]
-        d = np.concatenate([q[0] for q in parts])
-        t = None if any(q[1] is None for q in parts) else np.concatenate([q[1] for q in parts])
-        if k + 1 < len(segs):
-            if t is None:
-                raise ValueError(f"{paths[0]} has no time column, so the particles it shares "
-                                 "with the resumed segment cannot be told apart")
-            d, t = d[t <= starts[k + 1]], t[t <= starts[k + 1]]
-        ds.append(d)
-        ts.append(t)
-    if not ds:
-        return np.zeros(0), np.zeros(0)
-    return np.concatenate(ds), (None if ts[0] is None else np.concatenate(ts))
+    per_seg = []
+    for seg in segs:
+        recs = {}
+        for name in OUTLETS:
+            # one process writes out_<name>.txt; under mpirun each rank writes
+            # out_<name>.txt.<rank> with the particles it deleted
+            paths = sorted(seg.glob(f"out_{name}.txt")) + sorted(seg.glob(f"out_{name}.txt.[0-9]*"))
+            if not paths:
+                raise FileNotFoundError(f"{seg}: no outlet log out_{name}.txt (or per-rank "
+                                        f"out_{name}.txt.<rank>): the partition cannot be "
+                                        "counted")
+            parts = [_read_outlet(p) for p in paths]
+            untimed = [str(p) for p, q in zip(paths, parts) if q[2] is None]
+            recs[name] = (np.concatenate([q[0] for q in parts]),
+                          np.concatenate([q[1] for q in parts]),
+                          None if untimed else np.concatenate([q[2] for q in parts]), untimed)
+        per_seg.append(recs)
+    later_ids = np.zeros(0, dtype=np.int64)
+    kept = [None] * len(segs)
+    for k in range(len(segs) - 1, -1, -1):
+        recs = per_seg[k]
+        out = {}
+        for name, (ids, d, t, untimed) in recs.items():
+            keep = ~np.isin(ids, later_ids)
+            if k + 1 < len(segs):
+                if t is None:
+                    raise ValueError(f"{', '.join(untimed)}: no time column, so the particles "
+                                     "it shares with the resumed segment cannot be told apart")
+                keep &= t <= starts[k + 1] + 0.5 * _printed_time_resolution_s(starts[k + 1])
+            out[name] = (ids[keep], d[keep], None if t is None else t[keep])
+        kept[k] = out
+        later_ids = np.concatenate([later_ids] + [ids for ids, _, _, _ in recs.values()])
+    if not segs:
+        return {name: (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)) for name in OUTLETS}
+    joined = {}
+    for name in OUTLETS:
+        ts = [kp[name][2] for kp in kept]
+        joined[name] = (np.concatenate([kp[name][0] for kp in kept]),
+                        np.concatenate([kp[name][1] for kp in kept]),
+                        None if any(t is None for t in ts) else np.concatenate(ts))
+    return joined
 
 
 def _segment_outlets(run_dir: Path, name: str, dt_s: float,
                      cut_at_s: float | None = None) -> np.ndarray:
     """Diameters of particles through one outlet over all segments (each once), up to
     cut_at_s if given."""
-    d, t = _segment_outlet_times(run_dir, name, dt_s)
+    _, d, t = outlet_records(run_dir, dt_s)[name]
     if cut_at_s is None:
         return d
     if t is None:
@@ -381,54 +425,127 @@ def _segment_outlets(run_dir: Path, name: str, dt_s: float,
     return d[t <= cut_at_s]
 
 
+_INSERTED = re.compile(r"inserted \d+ particle templates .*? at step (\d+)\s*\n"
+                       r"\s*- a total of (\d+) particle templates")
+
+
+def inserted_totals(run_dir: Path) -> dict[int, int]:
+    """The feed's running count of inserted particles after each insertion step, from the
+    segments' LIGGGHTS logs ('inserted n particle templates ... at step S' / 'a total of N
+    particle templates ... inserted so far'); a later segment replaces the steps it
+    simulates again. The running count survives a restart, so a log whose tail was lost
+    when its segment was stopped leaves a gap in the steps, not an error in the count."""
+    out: dict[int, int] = {}
+    for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
+        meta = seg / "segment.json"
+        start = json.loads(meta.read_text())["start_step"] if meta.exists() else 0
+        out = {s: n for s, n in out.items() if s <= start}
+        log = seg / "log.liggghts"
+        if log.exists():
+            for m in _INSERTED.finditer(log.read_text()):
+                out[int(m.group(1))] = int(m.group(2))
+    return out
+
+
+def _inserted_between(totals: dict[int, int], step_a: int, step_b: int) -> int | None:
+    """Particles inserted in (step_a, step_b] by the running counts, None without a count
+    at or before each end."""
+    before_a = [s for s in totals if s <= step_a]
+    before_b = [s for s in totals if s <= step_b]
+    if not before_a or not before_b:
+        return None
+    return totals[max(before_b)] - totals[max(before_a)]
+
+
 def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:
-    """The partition's ledger over [t0, t1] (between the dumps nearest inside it), per size
-    class: particles fed = the change of those in the box (on the decks or falling from the
-    feed) + those that left by the three outlets. The feed side is the configured rate
-    (insert/stream picks each particle's class at random by the feed's fractions, so a
-    class's count is binomial about it): a deficit beyond that noise is particles lost
-    (LIGGGHTS drops atoms that leave the box, ``thermo_modify lost ignore``) or counted by
-    no outlet."""
-    dumps = {step * cfg.dt_s: path for step, path in _dump_files(run_dir).items()
+    """The partition's ledger over [t0, t1] (between the dumps nearest inside it), particle
+    by particle: every particle in the box at the start (dump a) or fed after it is in the
+    box at the end (dump b) or has left by exactly one outlet.
+
+    LIGGGHTS numbers the particles it inserts consecutively, so those fed between the
+    dumps are the IDs above dump a's largest, up to dump b's largest (the newest particles
+    are still falling from the feed); their count is checked against the insertions the
+    LIGGGHTS log reports. A particle neither in dump b nor in an outlet log is lost
+    (LIGGGHTS drops atoms that leave the box, ``thermo_modify lost ignore``); one in both is
+    counted twice. Per size class the result is: the products of the window (left over the
+    upper deck's end, over the lower deck's end, through the lower deck), the particles fed,
+    and the feed against the configured one (in the whole fed count and per class against
+    the configured class shares; insert/stream feeds in batches, so its rate differs from the
+    configured one by its rounding, and a class's count scatters about its share by less
+    than a binomial draw would)."""
+    dumps = {step: path for step, path in _dump_files(run_dir).items()
              if t0_s - 1e-9 <= step * cfg.dt_s <= t1_s + 1e-9}
     if len(dumps) < 2:
         raise ValueError(f"mass balance: fewer than two particle dumps between {t0_s} and "
                          f"{t1_s} s in {run_dir}")
-    ta, tb = min(dumps), max(dumps)
-    da, db = read_dump(dumps[ta]), read_dump(dumps[tb])
-    outlets = {name: _segment_outlet_times(run_dir, name, cfg.dt_s)
-               for name in ("upper", "lower", "under")}
-    if any(t is None for _, t in outlets.values()):
-        raise ValueError(f"mass balance: an outlet log of {run_dir} has no time column")
+    step_a, step_b = min(dumps), max(dumps)
+    ta, tb = step_a * cfg.dt_s, step_b * cfg.dt_s
+    da, db = read_dump(dumps[step_a]), read_dump(dumps[step_b])
+    ids_a, ids_b = da["id"].astype(np.int64), db["id"].astype(np.int64)
+    records = outlet_records(run_dir, cfg.dt_s)
+    rec_ids = np.concatenate([r[0] for r in records.values()])
+    if np.unique(rec_ids).size != rec_ids.size:
+        raise ValueError(f"mass balance: a particle of {run_dir} is logged by two outlets")
+    fed_ids = np.arange(int(ids_a.max()) + 1, int(ids_b.max()) + 1, dtype=np.int64)
+    expected_ids = np.concatenate([ids_a, fed_ids])
+    # left in the window: present at a or fed since, and no longer in the box at b
+    left = {name: np.isin(ids, expected_ids) & ~np.isin(ids, ids_b)
+            for name, (ids, _, _) in records.items()}
+    left_ids = np.concatenate([records[n][0][left[n]] for n in OUTLETS])
+    lost_ids = expected_ids[~np.isin(expected_ids, ids_b) & ~np.isin(expected_ids, left_ids)]
+    # a record from well before dump b of a particle that is in dump b: counted twice
+    twice = 0
+    for ids, _, t in records.values():
+        if t is not None:
+            early = t < tb - _printed_time_resolution_s(tb)
+            twice += int(np.isin(ids[early], ids_b).sum())
+    totals = inserted_totals(run_dir)
+    n_inserted_log = _inserted_between(totals, step_a, step_b)
+    fed_in_b = np.isin(ids_b, fed_ids)
     span = tb - ta
     total_rate = cfg.particle_rate_per_s
     classes = []
     for c in cfg.size_classes:
         n_a = _count_class(2.0 * da["radius"], c.diameter_m)
         n_b = _count_class(2.0 * db["radius"], c.diameter_m)
-        left = {name: _count_class(d[(t > ta) & (t <= tb)], c.diameter_m)
-                for name, (d, t) in outlets.items()}
-        fed_counted = n_b - n_a + sum(left.values())
-        rate = cfg.class_particle_rate_per_s(c)
-        expected = rate * span
-        # binomial spread of the class's share of all the particles fed
-        p = rate / total_rate
-        sigma = math.sqrt(max(total_rate * span * p * (1.0 - p), 1.0))
-        classes.append(dict(diameter_mm=round(c.diameter_m * 1e3, 3), in_box_start=n_a,
-                            in_box_end=n_b, left_over_upper=left["upper"],
-                            left_over_lower=left["lower"], passed_lower=left["under"],
-                            fed_counted=fed_counted, fed_expected=expected,
-                            relative_difference=fed_counted / expected - 1.0,
-                            sigmas=(fed_counted - expected) / sigma))
+        out = {name: _count_class(records[name][1][left[name]], c.diameter_m)
+               for name in OUTLETS}
+        fed_left = sum(_count_class(records[name][1][left[name] & np.isin(records[name][0],
+                                                                          fed_ids)],
+                                    c.diameter_m) for name in OUTLETS)
+        fed = _count_class(2.0 * db["radius"][fed_in_b], c.diameter_m) + fed_left
+        share = cfg.class_particle_rate_per_s(c) / total_rate
+        expected_of_fed = share * fed_ids.size
+        classes.append(dict(
+            diameter_mm=round(c.diameter_m * 1e3, 3), in_box_start=n_a, in_box_end=n_b,
+            left_over_upper=out["upper"], left_over_lower=out["lower"],
+            passed_lower=out["under"], fed_counted=fed,
+            fed_configured=cfg.class_particle_rate_per_s(c) * span,
+            relative_difference=fed / (cfg.class_particle_rate_per_s(c) * span) - 1.0,
+            share_of_fed=fed / fed_ids.size if fed_ids.size else None,
+            share_configured=share,
+            binomial_sigmas_of_share=((fed - expected_of_fed)
+                                      / math.sqrt(max(fed_ids.size * share * (1 - share), 1.0)))))
+    classified = sum(cl["in_box_end"] for cl in classes)
+    if classified != ids_b.size:
+        raise ValueError(f"mass balance: {ids_b.size - classified} particles of dump "
+                         f"{dumps[step_b]} belong to no configured size class "
+                         f"{[c.diameter_m for c in cfg.size_classes]}")
     mass_counted = sum(cl["fed_counted"] * cfg.particle_mass_kg(cl["diameter_mm"] * 1e-3)
                        for cl in classes)
-    mass_expected = cfg.mass_flow_kg_s * span
-    return dict(from_s=ta, to_s=tb, classes=classes, feed_mass_counted_kg=mass_counted,
-                feed_mass_expected_kg=mass_expected,
-                feed_mass_relative_difference=mass_counted / mass_expected - 1.0,
-                rule=("fed = (in the box at the end - at the start) + left by the outlets, "
-                      "per class, against the configured feed; sigmas: the binomial spread "
-                      "of the class's count"))
+    mass_configured = cfg.mass_flow_kg_s * span
+    return dict(
+        from_s=ta, to_s=tb, classes=classes,
+        particles_fed=int(fed_ids.size), particles_inserted_by_log=n_inserted_log,
+        particles_configured=total_rate * span,
+        particles_lost=int(lost_ids.size), particles_counted_twice=twice,
+        feed_mass_counted_kg=mass_counted, feed_mass_configured_kg=mass_configured,
+        feed_mass_relative_difference=mass_counted / mass_configured - 1.0,
+        rule=("particle by particle (atom IDs): those in the box at the start or fed since "
+              "(IDs above the start's largest) are in the box at the end or left by one "
+              "outlet; fed = the new IDs, checked against the log's insertions; per class "
+              "in_box_end - in_box_start + the three outlets = fed_counted; the feed against "
+              "the configured rate and class shares"))
 
 
 def spectrum_multiples(signal: np.ndarray, samples_per_period: int,

@@ -22,7 +22,7 @@ from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run
 
-__all__ = ["RunError", "liggghts_executable", "liggghts_version", "run", "progress_line",
+__all__ = ["RunError", "loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
            "launch_command", "DONE_FILE"]
 
 DONE_FILE = "DONE.json"
@@ -240,6 +240,28 @@ def _restart_step_from_logs(run_dir: Path, name: str) -> int:
         raise RunError(f"no restart file was completed in {run_dir} (reached step {reached}, "
                        f"restart every {every})")
     return (reached // every) * every
+
+
+_LOOP = re.compile(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps")
+_PART = re.compile(r"^(Pair|Neigh|Comm|Outpt|Other)\s+time \(%\) = ([\d.eE+-]+)", re.M)
+_BUILDS = re.compile(r"Neighbor list builds = (\d+)")
+_DANGEROUS = re.compile(r"Dangerous builds = (\d+)")
+
+
+def loop_timing(log_text: str) -> dict:
+    """The last run's timing block of a LIGGGHTS log: wall time, steps, its parts (s),
+    neighbour builds and dangerous builds."""
+    loops = list(_LOOP.finditer(log_text))
+    if not loops:
+        raise RunError("the log holds no 'Loop time' line: the run did not finish a run command")
+    last = loops[-1]
+    tail = log_text[last.start():]
+    parts = {m.group(1).lower(): float(m.group(2)) for m in _PART.finditer(tail)}
+    builds, dangerous = _BUILDS.search(tail), _DANGEROUS.search(tail)
+    if len(parts) != 5 or builds is None or dangerous is None:
+        raise RunError("the log's timing block is incomplete")
+    return dict(wall_s=float(last.group(1)), procs=int(last.group(2)), steps=int(last.group(3)),
+                parts_s=parts, builds=int(builds.group(1)), dangerous=int(dangerous.group(1)))
 
 
 def _utc_now() -> str:

@@ -57,6 +57,22 @@ def summary(name_or_path) -> str:
                      f"lower {c['left_over_lower']}, through lower {c['passed_lower']}; "
                      f"upper {'-' if up is None else f'{up:.3f}'}, lower "
                      f"{'-' if lo is None else f'{lo:.3f}'}")
+    mb = m["partition"].get("mass_balance")
+    if mb is not None and "particles_lost" in mb:
+        lines.append(
+            f"- ledger {mb['from_s']:.2f}-{mb['to_s']:.2f} s (particle by particle): fed "
+            f"{mb['particles_fed']} (the log's count: {mb['particles_inserted_by_log']}; "
+            f"configured {mb['particles_configured']:.1f}), "
+            f"lost {mb['particles_lost']}, counted twice {mb['particles_counted_twice']}; fed "
+            f"mass {mb['feed_mass_relative_difference']:+.2%} of the configured; the window's "
+            "products per class:")
+        for c in mb["classes"]:
+            lines.append(
+                f"  - {c['diameter_mm']:g} mm: in the box {c['in_box_start']} -> "
+                f"{c['in_box_end']}, over upper {c['left_over_upper']}, over lower "
+                f"{c['left_over_lower']}, through lower {c['passed_lower']}; fed "
+                f"{c['fed_counted']} ({c['relative_difference']:+.2%} of the configured rate, "
+                f"share {c['binomial_sigmas_of_share']:+.2f} binomial sigmas)")
     return "\n".join(lines)
 
 

@@ -644,6 +644,24 @@ def _plot(path: Path, t, fy, fx, m, spp: int, title: str) -> None:
             os.unlink(tmp)
 
 
+def _started_from(info: dict) -> dict | None:
+    """The state the run started from (run_info's origin: a checkpoint, which records its
+    own origin), None for empty decks. The configuration's [start] names the checkpoint it
+    was written for; a run continued from a later checkpoint of the same run (a session
+    boundary) started elsewhere, and this says where."""
+    origin = info.get("origin")
+    if origin is None:
+        return None
+    ck = Path(origin["checkpoint"])
+    repo = Path(__file__).resolve().parents[3]
+    try:
+        ck_name = str(ck.resolve().relative_to(repo))
+    except ValueError:
+        ck_name = str(ck)
+    return dict(checkpoint=ck_name, config=origin.get("config"), step=origin.get("step"),
+                time_s=origin.get("time_s"), restart_sha256=origin.get("restart_sha256"))
+
+
 def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                max_accumulation: float = 0.05, min_periods: int = 32,
                require_steady: bool = True, allow_unfinished: bool = False,
@@ -747,6 +765,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                  particles_in_window_mean=float(data.n_particles[sl].mean()),
                  particles_max=int(data.n_particles.max()),
                  size_classes_mm=[c.diameter_m * 1e3 for c in cfg.size_classes],
+                 started_from=_started_from(info),
                  feed_kg_s=cfg.mass_flow_kg_s, mesh_triangles=info["mesh_triangles"],
                  upper_open_area=info["upper_open_area"], lower_open_area=info["lower_open_area"]),
         checks=dict(weight=wc, spectrum_Fy_model_N=spec,

@@ -309,3 +309,14 @@ def test_loop_timing_reads_the_last_timing_block():
         loop_timing("Setting up run ...\n")
     with pytest.raises(RunError, match="timing block is incomplete"):
         loop_timing(LOOP_BLOCK.split("Other")[0])
+
+
+def test_an_unknown_key_is_refused_not_ignored(tmp_path):
+    """A misspelt option would otherwise leave the default in force without a word."""
+    path = _edited(tmp_path, "neighbor_skin_m = 0.006",
+                   "neighbor_skin_m = 0.006\nneighbour_bin_size_m = 0.02", base="smoke.toml")
+    with pytest.raises(ConfigError, match=r"unknown keys \[run\] neighbour_bin_size_m"):
+        load_config(path)
+    path = _edited(tmp_path, "[scale]", "[scale]\nspeed = 2", "top.toml", base="smoke.toml")
+    with pytest.raises(ConfigError, match=r"unknown keys \[scale\] speed"):
+        load_config(path)

@@ -334,9 +334,53 @@ def read_raw(path: str | Path, _seen=()) -> dict:
     return merged(read_raw(path.parent / base, _seen + (path,)), raw)
 
 
+class _Tracked(dict):
+    """A configuration table that remembers which keys were looked at, so that a key no
+    reader knows (a misspelling, a key of another option) is refused instead of ignored."""
+
+    def __init__(self, data: dict):
+        super().__init__({k: _track(v) for k, v in data.items()})
+        self.looked_at: set = set()
+
+    def __getitem__(self, key):
+        self.looked_at.add(key)
+        return super().__getitem__(key)
+
+    def get(self, key, default=None):
+        self.looked_at.add(key)
+        return super().get(key, default)
+
+    def __contains__(self, key):
+        self.looked_at.add(key)
+        return super().__contains__(key)
+
+    def unknown(self, where: str = ""):
+        """(place, key) of every key never looked at, nested tables included."""
+        out = []
+        for k, v in dict.items(self):
+            place = f"{where}.{k}" if where else k
+            if k not in self.looked_at:
+                out.append((where, k))
+            elif isinstance(v, _Tracked):
+                out += v.unknown(place)
+            elif isinstance(v, list):
+                out += [u for i, e in enumerate(v) if isinstance(e, _Tracked)
+                        for u in e.unknown(f"{place}[{i}]")]
+        return out
+
+
+def _track(value):
+    if isinstance(value, dict):
+        return _Tracked(value)
+    if isinstance(value, list):
+        return [_track(v) for v in value]
+    return value
+
+
 def load_config(path: str | Path) -> DemConfig:
     path = Path(path)
-    raw = read_raw(path)
+    plain = read_raw(path)
+    raw = _Tracked(plain)
     for section in ("run", "geometry", "materials", "feed", "motion", "scale"):
         if section not in raw:
             raise ConfigError(f"{path}: section [{section}] is missing")
@@ -375,7 +419,7 @@ def load_config(path: str | Path) -> DemConfig:
     if not any(c.diameter_m >= min_d for c in classes):
         raise ConfigError(f"[feed] min_diameter_mm = {min_d * 1e3} drops every size class")
     cfg = DemConfig(
-        name=_get(run, "name", "run", str), source_path=str(path.resolve()), raw=raw,
+        name=_get(run, "name", "run", str), source_path=str(path.resolve()), raw=plain,
         steps_per_period=_get(run, "steps_per_period", "run", int, positive=True),
         simulated_time_s=_get(run, "simulated_time_s", "run", positive=True),
         force_output_every_steps=_get(run, "force_output_every_steps", "run", int,
@@ -420,6 +464,11 @@ def load_config(path: str | Path) -> DemConfig:
         dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
         start_checkpoint=_start_checkpoint(raw, path),
     )
+    unknown = raw.unknown()
+    if unknown:
+        raise ConfigError(f"{path}: unknown keys " + ", ".join(
+            f"[{w}] {k}" if w else k for w, k in unknown)
+            + ": no option reads them (misspelt, or meant for another section?)")
     if cfg.neighbor_bin_size_m is not None and not 0.001 <= cfg.neighbor_bin_size_m <= 1.0:
         raise ConfigError(f"[run] neighbor_bin_size_m = {cfg.neighbor_bin_size_m!r}; expected "
                           "a bin size in metres between 0.001 and 1 (the spheres are 19-76 mm)")

@@ -6,11 +6,14 @@ with several neighbour skins and bin sizes, LIGGGHTS' timing breakdown of each.
         [--steps 3000] [--repeats 2] [--np 2] [--keep DIR]
 
 A case is ``SKIN`` or ``SKIN:BIN`` in mm (no bin: LIGGGHTS' default, half the neighbour
-cutoff, i.e. of the largest pair's contact distance plus the skin). Both are a matter of speed, not of the result: a neighbour list holds every
-pair and every deck triangle closer than cutoff + skin, and LIGGGHTS rebuilds the lists
-as soon as any particle has moved half the skin, so as long as no build is "dangerous"
-(a contact that appeared between two builds) every case computes the same contacts; the
-bins only organise the search. A small skin rebuilds often (the feed falls at up to
+cutoff, i.e. of the largest pair's contact distance plus the skin). Both are a matter of
+speed, not of the result: a neighbour list holds every pair and every deck triangle
+closer than cutoff + skin, and with ``neigh_modify delay 0`` (every 1, check yes) the
+lists are rebuilt on the first step on which any particle has moved half the skin, so
+they are complete as long as no particle moves half a skin in one step (the fastest, the
+feed at 3.7 m/s, moves 0.37 mm; a "dangerous build", which LAMMPS counts only for a build
+due one step after the previous one, cannot happen here, so the column is a sanity
+check, not the evidence): every case computes the same contacts; the bins only organise the search. A small skin rebuilds often (the feed falls at up to
 3.7 m/s, 0.37 mm a step at T/640: a rebuild every 8 steps at 6 mm); a large one carries
 more pairs and triangles in every list. Large bins (41 mm = (76 + 6) / 2 mm, set by the 76 mm class) make
 each of the decks' 36 774 small triangles scan many particles at every build. The

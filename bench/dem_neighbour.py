@@ -11,17 +11,19 @@ speed, not of the result: a neighbour list holds every pair and every deck trian
 closer than cutoff + skin, and with ``neigh_modify delay 0`` (every 1, check yes) the
 lists are rebuilt on the first step on which any particle has moved half the skin, so
 they are complete as long as no particle moves half a skin in one step (the fastest, the
-feed at 3.7 m/s, moves 0.37 mm; a "dangerous build", which LAMMPS counts only for a build
-due one step after the previous one, cannot happen here, so the column is a sanity
-check, not the evidence): every case computes the same contacts; the bins only organise the search. A small skin rebuilds often (the feed falls at up to
-3.7 m/s, 0.37 mm a step at T/640: a rebuild every 8 steps at 6 mm); a large one carries
-more pairs and triangles in every list. Large bins (41 mm = (76 + 6) / 2 mm, set by the 76 mm class) make
-each of the decks' 36 774 small triangles scan many particles at every build. The
-table gives, per case, the median over the repeats of the wall time per step, its parts
-(pair, neighbour builds, communication, other = the fixes: the mesh neighbour lists and
+feed at 3.7 m/s, moves 0.37 mm; a "dangerous build", which LAMMPS counts only for a
+build due one step after the previous one, cannot happen here, so the column is a sanity
+check, not the evidence): every case computes the same contacts; the bins only organise
+the search. A small skin rebuilds often (the feed falls at up to 3.7 m/s, 0.37 mm a step
+at T/640: a rebuild every 8 steps at 6 mm); a large one carries more pairs and triangles
+in every list. Large bins (41 mm = (76 + 6) / 2 mm, set by the 76 mm class) make each of
+the decks' 36 774 small triangles scan many particles at every build. The table gives,
+per case, the median over the repeats of the wall time per step, its parts (pair,
+neighbour builds, communication, other = the fixes: the mesh neighbour lists and
 contact, the deck frame's forces, the outlets), the builds per 1 000 steps and the
 dangerous builds, and the ratio of the time per step to the first case's, measured in
-the same session, interleaved. Run it on quiet cores: under --np 2 anything else on
+the same session, interleaved.
+Run it on quiet cores: under --np 2 anything else on
 either core stalls both ranks.
 """
 from __future__ import annotations

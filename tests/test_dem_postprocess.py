@@ -175,3 +175,75 @@ def test_deck_mesh_is_conforming_and_at_the_card_heights(production):
     full = 2 * 0.305 * 0.305
     assert 1.0 - area / full == pytest.approx(production.upper.pattern.open_area_fraction,
                                               abs=1e-9)
+
+
+def _write_segment(seg, start_step, dumps, outlets, insertions):
+    """A run segment as the runner leaves it: segment.json, dumps (step -> [(id, d)]),
+    per-rank outlet logs (name -> [(id, printed time, d)]) and the log's insertion lines
+    (step, n, running total)."""
+    import json
+    seg.mkdir(parents=True)
+    (seg / "segment.json").write_text(json.dumps(dict(start_step=start_step)))
+    for step, rows in dumps.items():
+        lines = ["ITEM: TIMESTEP", str(step), "ITEM: NUMBER OF ATOMS", str(len(rows)),
+                 "ITEM: BOX BOUNDS ff ff ff", "0 9", "0 3", "0 0.305",
+                 "ITEM: ATOMS id type x y z vx vy vz radius mass"]
+        lines += [f"{i} 1 4.0 0.5 0.15 0 0 0 {d / 2!r} 1.0" for i, d in rows]
+        (seg / f"dump.{step:010d}.txt").write_text("\n".join(lines) + "\n")
+    for name in ("upper", "lower", "under"):
+        rows = outlets.get(name, [])
+        (seg / f"out_{name}.txt.0").write_text(
+            "# ID time  diameter x y z u v w  (ex ey ez, color)\n"
+            + "".join(f"{i}   {t}  {d} 8.244 0.3 0.1 0.5 -0.2 0\n" for i, t, d in rows))
+        (seg / f"out_{name}.txt.1").write_text("# ID time  diameter x y z u v w  (ex ey ez, color)\n")
+    (seg / "log.liggghts").write_text("".join(
+        f"INFO: Particle insertion ins: inserted {n} particle templates (mass 1.0e+00) at step "
+        f"{s}\n - a total of {total} particle templates (mass 9.0e+00) inserted so far.\n"
+        for s, n, total in insertions))
+
+
+def _ledger_run(tmp_path, production, drop_from_end=()):
+    """Two segments, resumed at step 1 512 000 (150.0 s; the logs print times to 0.1 s):
+    particle 2 left just after the restart and is logged by both segments, particle 3 left
+    0.6 s after it in the first segment only (the resumed one kept it on the deck)."""
+    run = tmp_path / "run"
+    a, restart, b = 1_500_000, 1_512_000, 1_530_000
+    end = [(i, d) for i, d in [(3, 0.021), (4, 0.021), (5, 0.021), (6, 0.021), (8, 0.045),
+                               (9, 0.076)] if i not in drop_from_end]
+    _write_segment(run / "seg00", 0,
+                   {a: [(1, 0.045), (2, 0.045), (3, 0.021), (4, 0.021), (5, 0.021), (6, 0.021)]},
+                   {"upper": [(1, "149.5", 0.045), (2, "150", 0.045)],
+                    "lower": [(3, "150.6", 0.021)]},
+                   [(1_499_000, 2, 6), (1_505_000, 2, 8)])
+    _write_segment(run / "seg01", restart, {b: end},
+                   {"upper": [(2, "150", 0.045)], "under": [(7, "151", 0.021)]},
+                   [(1_520_000, 1, 9)])
+    t = lambda step: step * production.dt_s   # noqa: E731
+    return run, t(a), t(b)
+
+
+def test_ledger_counts_each_particle_once_across_a_resume(tmp_path, production):
+    from vibscreen.dem.postprocess import mass_balance, outlet_records
+    run, ta, tb = _ledger_run(tmp_path, production)
+    rec = outlet_records(run, production.dt_s)
+    assert rec["upper"][0].tolist() == [1, 2] and rec["lower"][0].tolist() == []
+    assert rec["under"][0].tolist() == [7]
+    led = mass_balance(run, production, ta, tb)
+    assert (led["particles_fed"], led["particles_inserted_by_log"]) == (3, 3)
+    assert (led["particles_lost"], led["particles_counted_twice"]) == (0, 0)
+    by_d = {c["diameter_mm"]: c for c in led["classes"]}
+    assert [by_d[45.0][k] for k in ("in_box_start", "in_box_end", "left_over_upper",
+                                    "fed_counted")] == [2, 1, 2, 1]
+    assert [by_d[21.0][k] for k in ("in_box_start", "in_box_end", "left_over_lower",
+                                    "passed_lower", "fed_counted")] == [4, 4, 0, 1, 1]
+    assert by_d[76.0]["fed_counted"] == 1 and by_d[76.0]["in_box_end"] == 1
+
+
+def test_ledger_finds_a_particle_that_left_by_no_outlet(tmp_path, production):
+    from vibscreen.dem.postprocess import mass_balance
+    run, ta, tb = _ledger_run(tmp_path, production, drop_from_end=(5,))
+    led = mass_balance(run, production, ta, tb)
+    assert led["particles_lost"] == 1
+    c21 = next(c for c in led["classes"] if c["diameter_mm"] == 21.0)
+    out = c21["left_over_upper"] + c21["left_over_lower"] + c21["passed_lower"]
+    assert c21["in_box_start"] + c21["fed_counted"] - c21["in_box_end"] - out == 1

@@ -425,36 +425,59 @@ def _segment_outlets(run_dir: Path, name: str, dt_s: float,
     return d[t <= cut_at_s]
 
 
-_INSERTED = re.compile(r"inserted \d+ particle templates .*? at step (\d+)\s*\n"
+_INSERTED = re.compile(r"inserted (\d+) particle templates .*? at step (\d+)\s*\n"
                        r"\s*- a total of (\d+) particle templates")
 
 
-def inserted_totals(run_dir: Path) -> dict[int, int]:
-    """The feed's running count of inserted particles after each insertion step, from the
-    segments' LIGGGHTS logs ('inserted n particle templates ... at step S' / 'a total of N
-    particle templates ... inserted so far'); a later segment replaces the steps it
-    simulates again. The running count survives a restart, so a log whose tail was lost
-    when its segment was stopped leaves a gap in the steps, not an error in the count."""
-    out: dict[int, int] = {}
+def inserted_totals(run_dir: Path) -> tuple[dict[int, int], dict[int, int]]:
+    """The feed's running count of inserted particles from the segments' LIGGGHTS logs
+    ('inserted n particle templates ... at step S' / 'a total of N particle templates ...
+    inserted so far'): (count after each insertion step, count at each segment's start),
+    a later segment replacing the steps it simulates again. The running count survives a
+    restart; a segment's first line gives the count at its start (its total less its n).
+    A segment stopped by a signal may lose its log's tail, which leaves a gap in the
+    insertion steps before the next segment's start (``_inserted_between`` refuses it)."""
+    after: dict[int, int] = {}
+    at_start: dict[int, int] = {}
     for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
         meta = seg / "segment.json"
         start = json.loads(meta.read_text())["start_step"] if meta.exists() else 0
-        out = {s: n for s, n in out.items() if s <= start}
+        after = {s: n for s, n in after.items() if s <= start}
+        at_start = {s: n for s, n in at_start.items() if s < start}
         log = seg / "log.liggghts"
-        if log.exists():
-            for m in _INSERTED.finditer(log.read_text()):
-                out[int(m.group(1))] = int(m.group(2))
-    return out
+        if not log.exists():
+            continue
+        lines = [(int(m.group(2)), int(m.group(1)), int(m.group(3)))   # (step, n, total)
+                 for m in _INSERTED.finditer(log.read_text())]
+        if lines:
+            at_start[start] = lines[0][2] - lines[0][1]
+        for step, _, total in lines:
+            after[step] = total
+    return after, at_start
 
 
-def _inserted_between(totals: dict[int, int], step_a: int, step_b: int) -> int | None:
-    """Particles inserted in (step_a, step_b] by the running counts, None without a count
-    at or before each end."""
-    before_a = [s for s in totals if s <= step_a]
-    before_b = [s for s in totals if s <= step_b]
-    if not before_a or not before_b:
-        return None
-    return totals[max(before_b)] - totals[max(before_a)]
+def _inserted_between(totals, step_a: int, step_b: int) -> int | None:
+    """Particles inserted in (step_a, step_b] by the running counts; None where a count is
+    not known (no line before, or the step lies in a lost log tail: the last line before
+    it is more than one and a half insertion intervals back)."""
+    after, at_start = totals
+    steps = sorted(after)
+    gaps = np.diff(steps)
+    interval = float(np.median(gaps)) if gaps.size else None
+
+    def count_at(step: int) -> int | None:
+        lines = [s for s in steps if s <= step]
+        starts = [s for s in at_start if s <= step]
+        line = max(lines) if lines else None
+        seg = max(starts) if starts else None
+        if seg is not None and (line is None or seg >= line):
+            return at_start[seg]
+        if line is None or interval is None or step - line > 1.5 * interval:
+            return None
+        return after[line]
+
+    ca, cb = count_at(step_a), count_at(step_b)
+    return None if ca is None or cb is None else cb - ca
 
 
 def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:

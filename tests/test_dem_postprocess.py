@@ -247,3 +247,18 @@ def test_ledger_finds_a_particle_that_left_by_no_outlet(tmp_path, production):
     c21 = next(c for c in led["classes"] if c["diameter_mm"] == 21.0)
     out = c21["left_over_upper"] + c21["left_over_lower"] + c21["passed_lower"]
     assert c21["in_box_start"] + c21["fed_counted"] - c21["in_box_end"] - out == 1
+
+
+def test_ledger_from_an_empty_box_takes_the_log_count(tmp_path, production):
+    """A window that opens on empty decks (a run's first dump): the particles fed are the
+    log's running count from there, IDs from 1; without a count it is an error that says so."""
+    from vibscreen.dem.postprocess import mass_balance
+    run = tmp_path / "run"
+    _write_segment(run / "seg00", 0, {0: [], 5040: [(2, 0.045), (3, 0.021)]},
+                   {"under": [(1, "0.3", 0.021)]}, [(100, 2, 2), (2620, 1, 3)])
+    led = mass_balance(run, production, 0.0, 5040 * production.dt_s)
+    assert (led["particles_fed"], led["particles_inserted_by_log"], led["particles_lost"]) == (3, 3, 0)
+    bare = tmp_path / "bare"
+    _write_segment(bare / "seg00", 0, {0: [], 5040: [(1, 0.021)]}, {}, [])
+    with pytest.raises(ValueError, match="holds no particle and the LIGGGHTS log has no running count"):
+        mass_balance(bare, production, 0.0, 5040 * production.dt_s)

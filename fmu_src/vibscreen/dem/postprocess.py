@@ -456,28 +456,43 @@ def inserted_totals(run_dir: Path) -> tuple[dict[int, int], dict[int, int]]:
     return after, at_start
 
 
-def _inserted_between(totals, step_a: int, step_b: int) -> int | None:
-    """Particles inserted in (step_a, step_b] by the running counts; None where a count is
-    not known (no line before, or the step lies in a lost log tail: the last line before
-    it is more than one and a half insertion intervals back)."""
+def _inserted_by(totals, step: int) -> int | None:
+    """The running count of inserted particles at a step; None where it is not known (no
+    line before it, or the step lies in a lost log tail: the last line before it is more
+    than one and a half insertion intervals back)."""
     after, at_start = totals
     steps = sorted(after)
     gaps = np.diff(steps)
     interval = float(np.median(gaps)) if gaps.size else None
+    lines = [s for s in steps if s <= step]
+    starts = [s for s in at_start if s <= step]
+    line = max(lines) if lines else None
+    seg = max(starts) if starts else None
+    if seg is not None and (line is None or seg >= line):
+        return at_start[seg]
+    if line is None or interval is None or step - line > 1.5 * interval:
+        return None
+    return after[line]
 
-    def count_at(step: int) -> int | None:
-        lines = [s for s in steps if s <= step]
-        starts = [s for s in at_start if s <= step]
-        line = max(lines) if lines else None
-        seg = max(starts) if starts else None
-        if seg is not None and (line is None or seg >= line):
-            return at_start[seg]
-        if line is None or interval is None or step - line > 1.5 * interval:
-            return None
-        return after[line]
 
-    ca, cb = count_at(step_a), count_at(step_b)
+def _inserted_between(totals, step_a: int, step_b: int) -> int | None:
+    """Particles inserted in (step_a, step_b] by the running counts, None if either end's
+    count is not known."""
+    ca, cb = _inserted_by(totals, step_a), _inserted_by(totals, step_b)
     return None if ca is None or cb is None else cb - ca
+
+
+def _largest_id(ids: np.ndarray, totals, step: int, path) -> int:
+    """The largest particle ID inserted by a dump's step: the dump's own largest (the
+    newest particles are still falling from the feed), or for an empty box the log's
+    running count (IDs run from 1)."""
+    if ids.size:
+        return int(ids.max())
+    known = _inserted_by(totals, step)
+    if known is None:
+        raise ValueError(f"mass balance: {path} holds no particle and the LIGGGHTS log has no "
+                         f"running count at step {step}: the particles fed cannot be told")
+    return known
 
 
 def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:
@@ -509,7 +524,9 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
     rec_ids = np.concatenate([r[0] for r in records.values()])
     if np.unique(rec_ids).size != rec_ids.size:
         raise ValueError(f"mass balance: a particle of {run_dir} is logged by two outlets")
-    fed_ids = np.arange(int(ids_a.max()) + 1, int(ids_b.max()) + 1, dtype=np.int64)
+    totals = inserted_totals(run_dir)
+    fed_ids = np.arange(_largest_id(ids_a, totals, step_a, dumps[step_a]) + 1,
+                        _largest_id(ids_b, totals, step_b, dumps[step_b]) + 1, dtype=np.int64)
     expected_ids = np.concatenate([ids_a, fed_ids])
     # left in the window: present at a or fed since, and no longer in the box at b
     left = {name: np.isin(ids, expected_ids) & ~np.isin(ids, ids_b)
@@ -522,7 +539,6 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
         if t is not None:
             early = t < tb - _printed_time_resolution_s(tb)
             twice += int(np.isin(ids[early], ids_b).sum())
-    totals = inserted_totals(run_dir)
     n_inserted_log = _inserted_between(totals, step_a, step_b)
     fed_in_b = np.isin(ids_b, fed_ids)
     span = tb - ta

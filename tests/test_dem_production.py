@@ -114,8 +114,10 @@ def test_case1_ore_from_the_same_window(table, cols):
 
 def test_partition_ledger_balances_the_feed_in_the_window(table):
     """Particle by particle over the window: every particle in the box at its start or fed
-    since is in the box at its end or left by one outlet (at most 1 in 5 000 lost, which a
-    sphere leaving past an outlet plane's edge is; none counted twice); the particles fed
+    since is in the box at its end or left by one outlet (at most 1 in 2 000 lost: spheres
+    that cross an outlet plane at its edge, the slice's side boundary, leave the box
+    uncounted, 1 of 10 724, 1 of 6 032 and 2 of 8 598 on the shipped runs; an outlet that
+    did not count would lose thousands; none counted twice); the particles fed
     are the insertions LIGGGHTS logged; per class the counts close exactly; the particles
     fed are the configured rate's within 2 % (insert/stream's batches round it: -0.6 to
     +0.7 % measured on the shipped runs) and each class's share of them is its configured
@@ -127,7 +129,7 @@ def test_partition_ledger_balances_the_feed_in_the_window(table):
     assert balance["to_s"] - balance["from_s"] >= 0.9 * (
         table.metadata["loop"]["end_in_run_s"] - table.metadata["loop"]["start_in_run_s"]) - 0.5
     assert balance["particles_fed"] == balance["particles_inserted_by_log"] > 0
-    assert balance["particles_lost"] <= balance["particles_fed"] / 5000
+    assert balance["particles_lost"] <= balance["particles_fed"] / 2000
     assert balance["particles_counted_twice"] == 0
     lost = 0
     for c in balance["classes"]:

@@ -337,7 +337,8 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     restart_every = max(1, int(round(cfg.restart_interval_s / cfg.dt_s)))
     body = _BODY.substitute(
         skin=f"{cfg.neighbor_skin_m:.9g}",
-        binsize=(f" binsize {cfg.neighbor_bin_size_m:.9g}" if cfg.neighbor_bin_size_m else ""), materials=materials_block(cfg, cfg.dt_s),
+        binsize=(f" binsize {cfg.neighbor_bin_size_m:.9g}" if cfg.neighbor_bin_size_m else ""),
+        materials=materials_block(cfg, cfg.dt_s),
         g=f"{cfg.gravity_m_s2:.9g}",
         meshes=screen_mesh_commands(cfg),
         lower_columns=("f_lower[1] f_lower[2] f_lower[6]" if "lower" in cfg.decks

@@ -317,13 +317,8 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
     """Per size class: particles that left over the upper deck's end, over the lower deck's
     end and through the lower deck, over the whole run; and the partition numbers
     (share of the class's feed that reports over each deck's end)."""
-    records = outlet_records(run_dir, cfg.dt_s)
-    outlets = {}
-    for name, (_, d, t) in records.items():
-        if cut_at_s is not None and t is None:
-            raise ValueError(f"{run_dir}: the outlet log out_{name}.txt has no time column to "
-                             f"cut at {cut_at_s} s")
-        outlets[name] = d if cut_at_s is None else d[t <= cut_at_s]
+    outlets = {name: _cut_at(run_dir, name, d, t, cut_at_s)
+               for name, (_, d, t) in outlet_records(run_dir, cfg.dt_s).items()}
     classes = []
     for c in cfg.size_classes:
         counts = {}
@@ -353,6 +348,16 @@ def _printed_time_resolution_s(t_s: float) -> float:
 OUTLETS = ("upper", "lower", "under")
 
 
+def _segment_starts(run_dir: Path) -> list[tuple[Path, int]]:
+    """(folder, start step) of each segment of a run, in order (0 for a segment without
+    segment.json: the first one of runs made before it was written)."""
+    out = []
+    for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
+        meta = seg / "segment.json"
+        out.append((seg, json.loads(meta.read_text())["start_step"] if meta.exists() else 0))
+    return out
+
+
 def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
     """Per outlet, (atom IDs, diameters m, crossing times s or None) of the particles that
     left through it over all segments, each particle once.
@@ -364,11 +369,9 @@ def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
     outlet), or when its printed time is clearly after the restart. Times are None only
     for a single segment whose logs have no time column.
     """
-    segs = sorted(run_dir.glob("seg[0-9][0-9]"))
-    starts = []
-    for seg in segs:
-        meta = seg / "segment.json"
-        starts.append(json.loads(meta.read_text())["start_step"] * dt_s if meta.exists() else 0.0)
+    seg_starts = _segment_starts(run_dir)
+    segs = [seg for seg, _ in seg_starts]
+    starts = [step * dt_s for _, step in seg_starts]
     per_seg = []
     for seg in segs:
         recs = {}
@@ -412,17 +415,23 @@ def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
     return joined
 
 
-def _segment_outlets(run_dir: Path, name: str, dt_s: float,
-                     cut_at_s: float | None = None) -> np.ndarray:
-    """Diameters of particles through one outlet over all segments (each once), up to
-    cut_at_s if given."""
-    _, d, t = outlet_records(run_dir, dt_s)[name]
+def _cut_at(run_dir: Path, name: str, d: np.ndarray, t: np.ndarray | None,
+            cut_at_s: float | None) -> np.ndarray:
+    """The diameters of one outlet's records up to cut_at_s (all of them without a cut)."""
     if cut_at_s is None:
         return d
     if t is None:
         raise ValueError(f"{run_dir}: the outlet log out_{name}.txt has no time column to "
                          f"cut at {cut_at_s} s")
     return d[t <= cut_at_s]
+
+
+def _segment_outlets(run_dir: Path, name: str, dt_s: float,
+                     cut_at_s: float | None = None) -> np.ndarray:
+    """Diameters of particles through one outlet over all segments (each once), up to
+    cut_at_s if given."""
+    _, d, t = outlet_records(run_dir, dt_s)[name]
+    return _cut_at(run_dir, name, d, t, cut_at_s)
 
 
 _INSERTED = re.compile(r"inserted (\d+) particle templates .*? at step (\d+)\s*\n"
@@ -439,9 +448,7 @@ def inserted_totals(run_dir: Path) -> tuple[dict[int, int], dict[int, int]]:
     insertion steps before the next segment's start (``_inserted_between`` refuses it)."""
     after: dict[int, int] = {}
     at_start: dict[int, int] = {}
-    for seg in sorted(run_dir.glob("seg[0-9][0-9]")):
-        meta = seg / "segment.json"
-        start = json.loads(meta.read_text())["start_step"] if meta.exists() else 0
+    for seg, start in _segment_starts(run_dir):
         after = {s: n for s, n in after.items() if s <= start}
         at_start = {s: n for s, n in at_start.items() if s < start}
         log = seg / "log.liggghts"
@@ -541,6 +548,7 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
             twice += int(np.isin(ids[early], ids_b).sum())
     n_inserted_log = _inserted_between(totals, step_a, step_b)
     fed_in_b = np.isin(ids_b, fed_ids)
+    fed_left = {name: left[name] & np.isin(records[name][0], fed_ids) for name in OUTLETS}
     span = tb - ta
     total_rate = cfg.particle_rate_per_s
     classes = []
@@ -549,18 +557,16 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
         n_b = _count_class(2.0 * db["radius"], c.diameter_m)
         out = {name: _count_class(records[name][1][left[name]], c.diameter_m)
                for name in OUTLETS}
-        fed_left = sum(_count_class(records[name][1][left[name] & np.isin(records[name][0],
-                                                                          fed_ids)],
-                                    c.diameter_m) for name in OUTLETS)
-        fed = _count_class(2.0 * db["radius"][fed_in_b], c.diameter_m) + fed_left
-        share = cfg.class_particle_rate_per_s(c) / total_rate
+        fed = _count_class(2.0 * db["radius"][fed_in_b], c.diameter_m) + sum(
+            _count_class(records[name][1][fed_left[name]], c.diameter_m) for name in OUTLETS)
+        rate = cfg.class_particle_rate_per_s(c)
+        share = rate / total_rate
         expected_of_fed = share * fed_ids.size
         classes.append(dict(
             diameter_mm=round(c.diameter_m * 1e3, 3), in_box_start=n_a, in_box_end=n_b,
             left_over_upper=out["upper"], left_over_lower=out["lower"],
-            passed_lower=out["under"], fed_counted=fed,
-            fed_configured=cfg.class_particle_rate_per_s(c) * span,
-            relative_difference=fed / (cfg.class_particle_rate_per_s(c) * span) - 1.0,
+            passed_lower=out["under"], fed_counted=fed, fed_configured=rate * span,
+            relative_difference=fed / (rate * span) - 1.0,
             share_of_fed=fed / fed_ids.size if fed_ids.size else None,
             share_configured=share,
             binomial_sigmas_of_share=((fed - expected_of_fed)

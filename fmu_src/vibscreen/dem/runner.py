@@ -22,8 +22,8 @@ from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run
 
-__all__ = ["RunError", "loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
-           "launch_command", "DONE_FILE"]
+__all__ = ["RunError", "loop_timing", "liggghts_executable", "liggghts_version", "run",
+           "progress_line", "launch_command", "DONE_FILE"]
 
 DONE_FILE = "DONE.json"
 _THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s+([-+0-9.eE]+)\s*$")

@@ -426,14 +426,6 @@ def _cut_at(run_dir: Path, name: str, d: np.ndarray, t: np.ndarray | None,
     return d[t <= cut_at_s]
 
 
-def _segment_outlets(run_dir: Path, name: str, dt_s: float,
-                     cut_at_s: float | None = None) -> np.ndarray:
-    """Diameters of particles through one outlet over all segments (each once), up to
-    cut_at_s if given."""
-    _, d, t = outlet_records(run_dir, dt_s)[name]
-    return _cut_at(run_dir, name, d, t, cut_at_s)
-
-
 _INSERTED = re.compile(r"inserted (\d+) particle templates .*? at step (\d+)\s*\n"
                        r"\s*- a total of (\d+) particle templates")
 

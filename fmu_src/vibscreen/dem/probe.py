@@ -25,8 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config, merged, read_raw
-from .postprocess import (_dump_files, _segment_outlets, read_dump, read_run,
-                          spectrum_multiples, weight_check)
+from .postprocess import _dump_files, read_dump, read_run, spectrum_multiples, weight_check
 from .runner import DONE_FILE, RunError, run
 from .transport import DeckMotion, throw_number, transport_speed
 

@@ -34,11 +34,16 @@ STEP_S = 1e-3
 CASES = ("circuit/fmpy", "circuit/libcosim", "startup/fmpy", "startup/libcosim")
 
 
+# a fixed table, not the FMU's default: builds of other code (--compare-dir) may default to
+# another one, and the circuit's cost does not depend on which table it replays
+CIRCUIT_TABLE = "production"
+
+
 def circuit_fmpy(fmu_dir: Path, stop_s: float) -> float:
     sys.path[:0] = [str(PLANT), str(ROOT / "examples")]
     import crushing_circuit
     from master import system_from_osp
-    osp = crushing_circuit.write_osp(fmu_dir, {"screen": {"dem_table": "production"}})
+    osp = crushing_circuit.write_osp(fmu_dir, {"screen": {"dem_table": CIRCUIT_TABLE}})
     system, step_s = system_from_osp(osp, fmu_dir)
     try:
         t0 = time.perf_counter()
@@ -53,7 +58,7 @@ def circuit_libcosim(fmu_dir: Path, stop_s: float) -> float:
     import crushing_circuit
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
-    osp = crushing_circuit.write_osp(fmu_dir, {"screen": {"dem_table": "production"}})
+    osp = crushing_circuit.write_osp(fmu_dir, {"screen": {"dem_table": CIRCUIT_TABLE}})
     ex = CosimExecution.from_osp_config_file(str(osp))
     observer = CosimObserver.create_last_value()
     assert ex.add_observer(observer)

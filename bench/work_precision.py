@@ -181,13 +181,18 @@ class Case2Scene(Case1Scene):
         return _user_quantities(self.model, q[sel], v[sel], False)
 
 
+# The Case 2 scene's forcing: a fixed table, so the chart does not move with the FMU's default
+# (the integrators' errors do not depend on which measured bed they replay).
+CASE2_TABLE = "production"
+
+
 def case2_table():
-    """The shipped production table."""
-    from vibscreen.dem_table import default_table_path, load_table
-    path = default_table_path()
-    if path is None:
-        raise SystemExit("case2: no production DEM table is shipped (dem_tables/production)")
-    return load_table(path), path.name
+    """The shipped coarse production table."""
+    from vibscreen.dem_table import TableNotFound, load_table
+    try:
+        return load_table(CASE2_TABLE), CASE2_TABLE
+    except TableNotFound as e:
+        raise SystemExit(f"case2: {e}") from None
 
 
 def _rhs(scene):

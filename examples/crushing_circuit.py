@@ -1,7 +1,7 @@
 """A small crushing circuit as a system of FMUs, run by fmpy and by libcosim: feeder ->
 screen (Case 2) -> crusher, the feeder interlocked on the screen's stroke.
 
-    python examples/crushing_circuit.py [--stop 90] [--dem-table production] [--png docs/crushing_circuit.png]
+    python examples/crushing_circuit.py [--stop 90] [--dem-table production_19mm] [--png docs/crushing_circuit.png]
 
 The system is examples/plant/OspSystemStructure.xml, run twice from the same file: by the
 fmpy master of examples/plant/master.py (Jacobi, a loop of a dozen lines) and by libcosim
@@ -65,6 +65,17 @@ def write_osp(fmu_dir: Path, overrides: dict) -> Path:
     return out
 
 
+def osp_initial_value(simulator: str, variable: str) -> str:
+    """The initial value the system file gives a simulator's variable (as text)."""
+    root = ET.parse(OSP).getroot()
+    for sim in root.iter(f"{{{_NS}}}Simulator"):
+        if sim.get("name") == simulator:
+            for iv in sim.iter(f"{{{_NS}}}InitialValue"):
+                if iv.get("variable") == variable:
+                    return iv[0].get("value")
+    raise KeyError(f"{OSP}: no initial value of {simulator}.{variable}")
+
+
 def run_fmpy(osp: Path, stop_s: float, every: int, overrides: dict | None = None) -> dict:
     from master import system_from_osp
     system, step_s = system_from_osp(osp, osp.parent, overrides)
@@ -108,7 +119,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop", type=float, default=90.0, help="simulated time, s")
     ap.add_argument("--every", type=int, default=2, help="record every this many 1 ms steps")
-    ap.add_argument("--dem-table", default="production", help="the screen's DEM table")
+    ap.add_argument("--dem-table", default=None,
+                    help="the screen's DEM table or family (default: the system file's)")
     ap.add_argument("--fmu-dir", type=Path, default=ROOT / "dist")
     ap.add_argument("--png", type=Path, default=ROOT / "docs" / "crushing_circuit.png")
     args = ap.parse_args(argv)
@@ -121,6 +133,8 @@ def run(stop_s, every, dem_table, fmu_dir, echo=print, weakened_share=0.4):
     from build_plant import build_plant
     fmu_dir = Path(fmu_dir)
     build_plant(fmu_dir)
+    if dem_table is None:
+        dem_table = osp_initial_value("screen", "dem_table")
     osp = write_osp(fmu_dir, {"screen": {"dem_table": dem_table}})
     fm = run_fmpy(osp, stop_s, every)
     lc = run_libcosim(osp, stop_s, every)

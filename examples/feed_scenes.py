@@ -3,8 +3,8 @@
     python examples/feed_scenes.py [--quick] [--fmu PATH] [--png docs/feed_scenes.png]
 
 Runs VibratingScreen.fmu with fmpy (simulate_fmu, 1 ms steps) at its defaults (Case 2,
-dem_table "production": the feed family when dem_tables/families.toml names one) with the
-input feed_rate following a feeder:
+dem_table "production_19mm": the 19 mm set-up's feed family, dem_tables/families.toml)
+with the input feed_rate following a feeder:
 
 - ramp: the decks empty (the feed held at initialisation is 0, start_steady: the empty
   screen's steady state), the feed ramps from 0 to the production run's 938.8 t/h over

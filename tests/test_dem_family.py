@@ -1,6 +1,8 @@
-"""Case 2 in a plant on the shipped family (dem_table "production"): its tables, the
-interpolated force at each run's own holdup, the empty decks, a trip and bad feeds, through
-the library's stepper and the FMU (issue 10's checks)."""
+"""Case 2 in a plant on the default family (DEFAULT_TABLE_NAME, "production_19mm": the set-up
+with the 19 mm class at 50 / 100 / 150 % of its feed; the coarse family "production" gets
+the tables' checks too): its tables, the interpolated force at each run's own holdup, the
+empty decks, a trip and bad feeds, through the library's stepper and the FMU (issue 10's
+checks)."""
 import math
 import sys
 from pathlib import Path
@@ -12,19 +14,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fmu_support import Instance, simulate  # noqa: E402
-from vibscreen.dem_table import load_family  # noqa: E402
+from vibscreen.dem_table import DEFAULT_TABLE_NAME, load_family  # noqa: E402
 from vibscreen.interface import build_stepper, parameter_defaults  # noqa: E402
 
 TABLES = ROOT / "dem_tables"
-FAMILY = load_family("production", 12.0, TABLES)
+FAMILY = load_family(DEFAULT_TABLE_NAME, 12.0, TABLES)
+SHIPPED_FAMILIES = ["production_19mm", "production"]
 PRODUCTION_FEED = 12.0 * 78.231 / 3.6
 OUTPUTS = ["x", "y", "theta", "A.x", "A.y", "B.x", "B.y", "A.F_y", "B.F_y", "F_load_x",
            "F_load_y", "M_load_z", "stroke_A", "stroke_B", "stroke_angle_A"]
 
 
-def test_each_table_carries_its_ore_and_the_holdup_grows_with_the_feed():
+@pytest.mark.parametrize("name", SHIPPED_FAMILIES)
+def test_each_table_carries_its_ore_and_the_holdup_grows_with_the_feed(name):
     rows = []
-    for r in FAMILY.members:
+    for r in load_family(name, 12.0, TABLES).members:
         meta = r.table.metadata
         w = meta["checks"]["weight"]
         assert meta["loop"]["steady"], r.table.source
@@ -36,11 +40,13 @@ def test_each_table_carries_its_ore_and_the_holdup_grows_with_the_feed():
     assert all(b[0] > a[0] and b[1] > a[1] for a, b in zip(rows, rows[1:]))
 
 
-def test_at_each_runs_own_holdup_the_force_is_its_tables():
+@pytest.mark.parametrize("name", SHIPPED_FAMILIES)
+def test_at_each_runs_own_holdup_the_force_is_its_tables(name):
+    family = load_family(name, 12.0, TABLES)
     phases = np.linspace(0.0, 40.0, 2001)
-    for r in FAMILY.members:
-        assert np.array_equal(FAMILY.force(phases, r.holdup_kg), r.force(phases))
-    assert not FAMILY.force(phases, 0.0).any()
+    for r in family.members:
+        assert np.array_equal(family.force(phases, r.holdup_kg), r.force(phases))
+    assert not family.force(phases, 0.0).any()
 
 
 def _stepper(feed_kg_s, **params):
@@ -224,7 +230,7 @@ def test_the_19mm_tables_products_per_class_are_its_measured_outflows():
     deck (middlings); the classes below 19 mm are the unsimulated stream."""
     from vibscreen.products import FamilyHoldup, ProductSplit
     family = load_family("production_19mm", 12.0, TABLES)
-    meta = family.members[0].table.metadata
+    meta = family.reference.table.metadata
     feed = meta["run"]["config_values"]["feed"]
     rho = meta["run"]["config_values"]["materials"]["density_kg_m3"]
     scale = meta["dem_scale"]

@@ -461,13 +461,19 @@ def test_newton_failure_is_discarded_with_message():
     assert a.step(1e-4) == 0
 
 
-def test_default_ore_mode_follows_the_production_table():
-    """Issue 4: the default ore_mode is 2 once dem_tables/production exists, 1 until then
-    (this fails the day the table lands and the default has not been switched)."""
-    from vibscreen.dem_table import available_tables
-    has_production = "production" in available_tables(REPO_TABLES)
-    assert DEFAULTS["ore_mode"] == (2 if has_production else 1)
-    assert DEFAULTS["dem_table"] == "production"
+def test_default_ore_mode_follows_the_default_table():
+    """Issue 4: the default ore_mode is 2 once the default table exists, 1 until then (this
+    fails the day the table lands and the default has not been switched). Issue 13: the
+    default is the 19 mm set-up's feed family, whose reference member is its production
+    run."""
+    from vibscreen.dem_table import DEFAULT_TABLE_NAME, available_tables, load_family
+    has_default = DEFAULT_TABLE_NAME in available_tables(REPO_TABLES)
+    assert DEFAULTS["ore_mode"] == (2 if has_default else 1)
+    assert DEFAULTS["dem_table"] == DEFAULT_TABLE_NAME == "production_19mm"
+    family = load_family(DEFAULT_TABLE_NAME, 12.0, REPO_TABLES)
+    assert [Path(r.table.source).name for r in family.members] == [
+        "production_19mm_feed50", "production_19mm", "production_19mm_feed150"]
+    assert Path(family.reference.table.source).name == DEFAULT_TABLE_NAME
 
 
 # ---------------------------------------------------------------------------- products

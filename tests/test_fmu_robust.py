@@ -449,7 +449,7 @@ def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
     text = _init_error({"dem_scale": 1e8, "feed_rate": 1e8 / 12.0 * 12.0 * 78.231 / 3.6})
     # the bound is the table's (its ore's weight per slice against what the supports carry)
     assert re.search(r"parameter dem_scale = 100000000\.0 is invalid: expected at most "
-                     r"[0-9.]+e\+03 with the table 'production'", text), text
+                     r"[0-9.]+e\+03 with the table 'production_19mm'", text), text
     huge = _write_table(tmp_path / "huge", force_n=1e299)
     text = _init_error({"ore_mode": 2, "dem_table": str(huge)})
     assert "parameter dem_scale = 12.0 is invalid" in text and str(huge) in text, text

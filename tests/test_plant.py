@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT / "examples" / "plant"))
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import built_fmu  # noqa: E402
+from vibscreen.dem_table import DEFAULT_TABLE_NAME  # noqa: E402
 from vibscreen.interface import config_from_parameters  # noqa: E402
 from vibscreen.simulation import Inputs, ScreenSimulation  # noqa: E402
 
@@ -28,7 +29,7 @@ import VibratingScreen as slave  # noqa: E402
 
 SCREEN_DEFAULTS = {s["name"]: s["start"] for s in slave.INTERFACE if s["causality"] == "parameter"}
 MOTOR = {s["name"]: s["start"] for s in ExciterMotor.INTERFACE if s["causality"] == "parameter"}
-TABLE = "production"          # the circuit's screen runs Case 2 on the shipped table
+TABLE = DEFAULT_TABLE_NAME    # the circuit's screen runs Case 2 on the default family
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +123,11 @@ def test_resonance_passage_and_linear_error(startup):
 
 
 # ---------------------------------------------------------------- the crushing circuit
+
+def test_the_circuits_system_file_runs_the_fmus_default_table():
+    import crushing_circuit
+    assert crushing_circuit.osp_initial_value("screen", "dem_table") == DEFAULT_TABLE_NAME
+
 
 @pytest.fixture(scope="module")
 def circuit(plant_dir):

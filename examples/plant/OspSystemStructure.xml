@@ -16,7 +16,7 @@
     <Simulator name="screen" source="VibratingScreen.fmu">
       <InitialValues>
         <InitialValue variable="ore_mode"><Integer value="2"/></InitialValue>
-        <InitialValue variable="dem_table"><String value="production"/></InitialValue>
+        <InitialValue variable="dem_table"><String value="production_19mm"/></InitialValue>
         <!-- the feeder starts stopped: so do the screen's decks (its steady state at no feed) -->
         <InitialValue variable="feed_rate"><Real value="0.0"/></InitialValue>
       </InitialValues>

@@ -62,7 +62,7 @@ COLUMNS = {
     "Mz_dem_Nm": "N m",
     "ore_mass_kg": "kg",
 }
-DEFAULT_TABLE_NAME = "production"
+DEFAULT_TABLE_NAME = "production_19mm"     # a family (families.toml) and its reference table
 # Families: tables of one set-up at several feeds under one name (the ore force then
 # follows the ore holdup). [name] tables = [...]; the member of the family's own name is
 # its reference table.
@@ -94,7 +94,7 @@ def available_tables(folder: str | Path | None = None) -> list[str]:
 
 
 def default_table_path() -> Path | None:
-    """Folder of the shipped production table, or None if it is not there."""
+    """Folder of the default table (DEFAULT_TABLE_NAME), or None if it is not there."""
     p = tables_dir() / DEFAULT_TABLE_NAME
     return p if (p / _DATA_FILE).is_file() and (p / _META_FILE).is_file() else None
 

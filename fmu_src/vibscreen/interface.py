@@ -127,9 +127,10 @@ INTERFACE = (
           "added to the body), 2 force replayed from the DEM table dem_table (Case 2, "
           "empty-screen body), 3 ore force from the inputs F_x_ext, F_y_ext, M_ext only",
           min=0, max=3, choices=_ORE_MODES),
-       _p("dem_table", "String", "production", "ore_mode 2: name of a DEM force table or of a "
-          "family of tables at several feeds (dem_tables/families.toml) shipped in the FMU's "
-          "resources (dem_tables/<name>), or a path to a table folder"),
+       _p("dem_table", "String", dem_table.DEFAULT_TABLE_NAME,
+          "ore_mode 2: name of a DEM force table or of a family of tables at several feeds "
+          "(dem_tables/families.toml) shipped in the FMU's resources (dem_tables/<name>), "
+          "or a path to a table folder"),
        _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
           "machine's (the slice is 1/12 of the width)", "1", range_of="dem_scale"),
        _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "

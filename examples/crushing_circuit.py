@@ -15,9 +15,10 @@ feeder trips (tests/test_plant.py trips it). A second fmpy run with the vertical
 at A weakened to 40 % shows what a plant would see of that damage: the stroke hardly
 moves (the interlock stays blind), the dynamic force at A drops.
 
-What the screen cannot honestly give, it does not: the DEM run simulated only the feed's
-classes of 21 mm and up, so the 48 % below are passed on as one stream (unsimulated_rate)
-instead of being split, and carry no force.
+What the screen cannot honestly give, it does not: the DEM runs simulated only the feed's
+classes of 19 mm and up (the default family; 21 mm and up in the coarse "production"), so
+the 22 % below (48 %) are passed on as one stream (unsimulated_rate) instead of being
+split, and carry no force.
 """
 from __future__ import annotations
 
@@ -150,7 +151,7 @@ def run(stop_s, every, dem_table, fmu_dir, echo=print, weakened_share=0.4):
     for key, label in (("feed_t_h", "feed at the end (t/h)"), ("holdup_kg", "ore on the decks (kg)"),
                        ("oversize_t_h", "oversize to the crusher (t/h)"),
                        ("middlings_t_h", "middlings (t/h)"),
-                       ("unsimulated_t_h", "not split: below 21 mm (t/h)"),
+                       ("unsimulated_t_h", "unsimulated, not split (t/h)"),
                        ("stroke_A_mm", "stroke at A (mm)"), ("stroke_B_mm", "stroke at B (mm)"),
                        ("F_A_y_amp_kN", "|F_A,y| last period (kN)"),
                        ("F_B_y_amp_kN", "|F_B,y| last period (kN)"),
@@ -180,7 +181,7 @@ def plot(result, png):
     fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True)
     share = f"K_ay at {result['weakened_share']:.0%}"
     for name, label in (("feeder.feed_rate", "feed"), ("screen.oversize_rate", "oversize"),
-                        ("screen.unsimulated_rate", "below 21 mm, not split")):
+                        ("screen.unsimulated_rate", "unsimulated classes, not split")):
         axes[0].plot(t, fm[name] * 3.6, label=f"{label} (fmpy)")
         axes[0].plot(lc["time"], lc[name] * 3.6, ls="--", color="k", lw=0.8,
                      label=f"{label} (libcosim)")

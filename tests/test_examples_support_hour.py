@@ -43,7 +43,7 @@ def support(tmp_path_factory):
     ws = load_example("weakened_support")
     png = tmp_path_factory.mktemp("weakened_support") / "weakened_support.png"
     # Case 1 explicitly: its closed form and settled periodic orbit are the strong checks
-    # below (the FMU's default, Case 2, replays a DEM force that repeats every 597 periods)
+    # below (the FMU's default, Case 2, replays a DEM force that repeats every 235 periods)
     out = ws.main(["--quick", "--fmu", str(built_fmu()), "--png", str(png), "--set", "ore_mode=1"])
     out["png"] = png
     out["lin"] = [out["rows"][(s, False)] for s in out["shares"]]
@@ -208,11 +208,12 @@ def test_one_hour_shortened_stroke_does_not_drift(hour):
     # robust to the window-edge dips). Case 1: a time-invariant run from its steady state
     # repeats itself every period; the first minute's median sits near t = 30 s, where
     # the start-up transient (4e-4 at t = 0, time constant 2.8 s) is below 1e-8; 1e-6 is
-    # 7 times the stroke window's refinement error (1.4e-7). Case 2: the production table
-    # repeats every 597 periods (37.9 s), a minute holds 1.6 of those, and the per-step
-    # stroke varies by +-2 % with the bed's fluctuations in the table, so two minutes'
-    # medians differ by what the table's slow variation leaves: measured over the full
-    # hour 2.2e-4 (A) and 4.0e-4 (B); bound 1e-3.
+    # 7 times the stroke window's refinement error (1.4e-7). Case 2: the default's
+    # production-feed table repeats every 235 periods (14.9 s), a minute holds 4.0 of
+    # those, and the per-step stroke varies by +-2 % with the bed's fluctuations in the
+    # table, so two minutes' medians differ by what the table's slow variation leaves:
+    # measured over the full hour 7.5e-5 (A) and 1.1e-4 (B) (on the coarse table, 597
+    # periods: 2.2e-4 and 4.0e-4); bound 1e-3.
     bound = 1e-6 if hour["case"] != 2 else 1e-3
     for name in ("stroke_A", "stroke_B"):
         first, last, _ = m[name]

@@ -102,6 +102,24 @@ def test_no_steady_window_is_an_error_unless_allowed():
     assert not win.steady and win.n_periods == 16
 
 
+def test_a_window_of_a_multiple_of_periods_starts_where_the_count_is_one():
+    # a level bed over 45 whole periods: the earliest window is all 45; asked for a multiple
+    # of 2 (a bed bouncing at half the drive frequency), it drops the first period
+    per = 64
+    mass = 100.0 + np.random.default_rng(2).normal(0.0, 0.5, 45 * per)
+    one = find_steady_window(_run_data(mass), 640, 50.0, min_periods=16)
+    two = find_steady_window(_run_data(mass), 640, 50.0, min_periods=16, periods_multiple=2)
+    assert (one.n_periods, one.first_sample) == (45, 0)
+    assert (two.n_periods, two.first_sample) == (44, per)
+    assert two.steady and two.first_sample + two.n_samples == mass.size
+    # the unsteady fallback keeps the multiple too
+    ramp = np.linspace(0.0, 100.0, 45 * per)
+    assert find_steady_window(_run_data(ramp), 640, 50.0, min_periods=17, require_steady=False,
+                              periods_multiple=2).n_periods == 18
+    with pytest.raises(ValueError, match=r"periods_multiple = 0; expected a whole number >= 1"):
+        find_steady_window(_run_data(mass), 640, 50.0, periods_multiple=0)
+
+
 def test_a_slowly_filling_deck_is_not_steady_even_within_the_band():
     # 300 kg rising at 6.5 kg/s (what the production run did at 27 s): over 1 s the mass
     # stays within +-3 %, but the deck is still filling at 58 % of a 11.3 kg/s feed

@@ -100,6 +100,26 @@ def test_replay_repeats_whole_periods(table):
         assert b == pytest.approx(a, rel=1e-9, abs=1e-6)
 
 
+def test_a_bed_bouncing_at_half_the_drive_frequency_loops_in_phase(table, cols):
+    """A table whose F_y alternates from period to period (a 0.5X above a tenth of its 1X:
+    the 150 % bed of the 19 mm family) must loop over an even number of periods, or the
+    replay flips that alternation at every seam. Read on the first even number of periods
+    so the half order sits on a bin."""
+    fy_all = cols["Fy_model_N"]
+    spp = fy_all.size // table.n_periods
+    n_even = table.n_periods // 2 * 2
+    fy = fy_all[: n_even * spp]
+    amp = 2.0 * np.abs(np.fft.rfft(fy - fy.mean())) / fy.size
+    half, one = amp[n_even // 2], amp[n_even]
+    if half > 0.1 * one:
+        assert table.n_periods % 2 == 0, (half, one)
+        # the periods on either side of the seam follow the loop's alternation
+        per = fy_all.reshape(table.n_periods, spp).mean(axis=1)
+        pattern = np.sign(per - per.mean()) * (-1.0) ** np.arange(per.size)
+        majority = np.sign(pattern.sum())
+        assert pattern[0] == majority and pattern[-1] == majority
+
+
 def test_case1_ore_from_the_same_window(table, cols):
     c1 = table.metadata["case1_ore"]
     assert c1["n_dumps"] >= 4

@@ -121,7 +121,8 @@ class SteadyWindow:
 def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                        band: float = 0.03, max_accumulation: float = 0.05,
                        min_periods: int = 32, require_steady: bool = True,
-                       not_before_s: float | None = None) -> SteadyWindow:
+                       not_before_s: float | None = None,
+                       periods_multiple: int = 1) -> SteadyWindow:
     """Earliest whole-period window, running to the last whole period, over which the ore
     on the decks is steady: every per-period mean within +-band of the window's mean, and
     the fitted rate of change of the mass below max_accumulation times the feed rate
@@ -129,8 +130,12 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
     Periods start at whole multiples of the period in DEM time. ``not_before_s``: the
     window starts no earlier (a run continued from another state with a new feed or
     motion: the bed needs about a residence time to adapt, which a band can miss when the
-    change is small).
+    change is small). ``periods_multiple``: the window's number of periods is a multiple
+    of it (2 for a bed that bounces at half the drive frequency: the looped table then
+    joins in phase, and the half orders of its spectrum sit on a bin).
     """
+    if not (isinstance(periods_multiple, int) and periods_multiple >= 1):
+        raise ValueError(f"periods_multiple = {periods_multiple!r}; expected a whole number >= 1")
     per = steps_per_period // data.nout
     if per * data.nout != steps_per_period:
         raise ValueError(f"steps_per_period {steps_per_period} is not a multiple of the output "
@@ -155,6 +160,8 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
     chosen = None
     rates = []
     for k in range(0, n_periods_total - min_periods + 1):
+        if (n_periods_total - k) % periods_multiple:
+            continue
         tail = pm[k:]
         mean = tail.mean()
         rate = np.polyfit(np.arange(tail.size) * period_s, tail, 1)[0]
@@ -173,7 +180,13 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                 f"{max_rate:.3f} kg/s = {max_accumulation:.0%} of the feed): {last}; "
                 f"per-period means of the last periods: "
                 f"{np.round(pm[-min_periods:], 2).tolist()} kg")
-        chosen = max(0, n_periods_total - min_periods)
+        # the last min_periods, lengthened to the multiple (as far as the data go)
+        n_last = min(-(-min_periods // periods_multiple) * periods_multiple,
+                     n_periods_total - n_periods_total % periods_multiple)
+        if n_last < 1:
+            raise NotSteadyError(f"fewer than periods_multiple = {periods_multiple} whole "
+                                 f"excitation periods in the data")
+        chosen = n_periods_total - n_last
     i0 = first + chosen * per
     n_per = n_periods_total - chosen
     start_step = int(data.step[i0]) - data.nout
@@ -703,7 +716,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                max_accumulation: float = 0.05, min_periods: int = 32,
                require_steady: bool = True, allow_unfinished: bool = False,
                cut_at_s: float | None = None, cut_reason: str | None = None,
-               not_before_s: float | None = None) -> dict:
+               not_before_s: float | None = None, periods_multiple: int = 1) -> dict:
     """Post-process a run into a table folder; return its metadata.
 
     ``allow_unfinished`` takes a run that was stopped before its configured end (its data
@@ -722,7 +735,8 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     data = read_run(run_dir, cut_at_s)
     win = find_steady_window(data, cfg.steps_per_period, cfg.mass_flow_kg_s, band=band,
                              max_accumulation=max_accumulation, min_periods=min_periods,
-                             require_steady=require_steady, not_before_s=not_before_s)
+                             require_steady=require_steady, not_before_s=not_before_s,
+                             periods_multiple=periods_multiple)
     sl = slice(win.first_sample, win.first_sample + win.n_samples)
     h = data.nout * data.dt_s
     t_table = (np.arange(win.n_samples) + 0.5) * h
@@ -779,6 +793,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
             cm_x_dem_m=cfg.cm_x_m, cm_y_dem_m=cfg.cm_y_m),
         loop=dict(n_periods=win.n_periods, start_in_run_s=win.start_s, end_in_run_s=t_end,
                   steady=win.steady, band=band, not_before_s=not_before_s,
+                  periods_multiple=periods_multiple,
                   criterion=(f"per-period mean ore mass on the decks within +-{band:.0%} of its "
                              f"window mean, and its fitted rate of change below "
                              f"{max_accumulation:.0%} of the feed rate"),
@@ -849,12 +864,16 @@ def main(argv=None) -> int:
     p.add_argument("--not-before", type=float, default=None,
                    help="the window starts no earlier than this simulated time (s): a run "
                         "from a checkpoint with a new feed or motion adapts first")
+    p.add_argument("--periods-multiple", type=int, default=1,
+                   help="the window's number of periods is a multiple of this (2 for a bed "
+                        "bouncing at half the drive frequency)")
     a = p.parse_args(argv)
     meta = make_table(a.run_dir, a.out_dir, band=a.band, max_accumulation=a.max_accumulation,
                       min_periods=a.min_periods,
                       require_steady=not a.allow_unsteady,
                       allow_unfinished=a.allow_unfinished, cut_at_s=a.cut_at,
-                      cut_reason=a.cut_reason, not_before_s=a.not_before)
+                      cut_reason=a.cut_reason, not_before_s=a.not_before,
+                      periods_multiple=a.periods_multiple)
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
                           checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
     return 0

@@ -102,7 +102,7 @@ def test_no_steady_window_is_an_error_unless_allowed():
     assert not win.steady and win.n_periods == 16
 
 
-def test_a_window_of_a_multiple_of_periods_starts_where_the_count_is_one():
+def test_a_window_of_a_multiple_of_periods_drops_the_periods_before_it():
     # a level bed over 45 whole periods: the earliest window is all 45; asked for a multiple
     # of 2 (a bed bouncing at half the drive frequency), it drops the first period
     per = 64

@@ -66,17 +66,6 @@ def write_osp(fmu_dir: Path, overrides: dict) -> Path:
     return out
 
 
-def osp_initial_value(simulator: str, variable: str) -> str:
-    """The initial value the system file gives a simulator's variable (as text)."""
-    root = ET.parse(OSP).getroot()
-    for sim in root.iter(f"{{{_NS}}}Simulator"):
-        if sim.get("name") == simulator:
-            for iv in sim.iter(f"{{{_NS}}}InitialValue"):
-                if iv.get("variable") == variable:
-                    return iv[0].get("value")
-    raise KeyError(f"{OSP}: no initial value of {simulator}.{variable}")
-
-
 def run_fmpy(osp: Path, stop_s: float, every: int, overrides: dict | None = None) -> dict:
     from master import system_from_osp
     system, step_s = system_from_osp(osp, osp.parent, overrides)
@@ -135,7 +124,8 @@ def run(stop_s, every, dem_table, fmu_dir, echo=print, weakened_share=0.4):
     fmu_dir = Path(fmu_dir)
     build_plant(fmu_dir)
     if dem_table is None:
-        dem_table = osp_initial_value("screen", "dem_table")
+        from master import read_osp
+        dem_table = read_osp(OSP)["simulators"]["screen"]["initial_values"]["dem_table"]
     osp = write_osp(fmu_dir, {"screen": {"dem_table": dem_table}})
     fm = run_fmpy(osp, stop_s, every)
     lc = run_libcosim(osp, stop_s, every)

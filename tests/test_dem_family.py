@@ -14,12 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fmu_support import Instance, simulate  # noqa: E402
-from vibscreen.dem_table import DEFAULT_TABLE_NAME, load_family  # noqa: E402
+from vibscreen.dem_table import DEFAULT_TABLE_NAME, families, load_family  # noqa: E402
 from vibscreen.interface import build_stepper, parameter_defaults  # noqa: E402
 
 TABLES = ROOT / "dem_tables"
 FAMILY = load_family(DEFAULT_TABLE_NAME, 12.0, TABLES)
-SHIPPED_FAMILIES = ["production_19mm", "production"]
+SHIPPED_FAMILIES = list(families(TABLES))     # every family of families.toml
 PRODUCTION_FEED = 12.0 * 78.231 / 3.6
 OUTPUTS = ["x", "y", "theta", "A.x", "A.y", "B.x", "B.y", "A.F_y", "B.F_y", "F_load_x",
            "F_load_y", "M_load_z", "stroke_A", "stroke_B", "stroke_angle_A"]

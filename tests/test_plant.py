@@ -126,7 +126,9 @@ def test_resonance_passage_and_linear_error(startup):
 
 def test_the_circuits_system_file_runs_the_fmus_default_table():
     import crushing_circuit
-    assert crushing_circuit.osp_initial_value("screen", "dem_table") == DEFAULT_TABLE_NAME
+    from master import read_osp
+    screen = read_osp(crushing_circuit.OSP)["simulators"]["screen"]
+    assert screen["initial_values"]["dem_table"] == DEFAULT_TABLE_NAME
 
 
 @pytest.fixture(scope="module")

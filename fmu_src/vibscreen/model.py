@@ -1,4 +1,4 @@
-"""Equations of motion of the screen, per ``shared/design/model.md``.
+"""Equations of motion of the screen, as stated in ``docs/model.md``.
 
 q = (x, y, theta) of the centre of mass, from static equilibrium. Both models share the
 geometry of the two supports (lever arms r_A, r_B and the spring and damper values).
@@ -123,7 +123,7 @@ class ScreenModel:
         """K and C of the paper's equations (5)-(7) exactly as printed (comparison only).
 
         The x and y rows lack the theta coupling, so K is not symmetric and is not the
-        linearisation of the nonlinear model (model.md explains why it is not used).
+        linearisation of the nonlinear model (docs/model.md explains why it is not used).
         """
         p = self.params
         sb, cb = math.sin(p.beta), math.cos(p.beta)

@@ -2,7 +2,7 @@
 
 Every value is SI (angles in radians, frequency in Hz as the paper states it). The
 reference values come from the project's parameter card
-(``shared/paper/parameters.md``: Table 3 decoded, Table 4 for the loaded screen).
+(``docs/parameter_card.md``: Table 3 decoded, Table 4 for the loaded screen).
 
 Each field carries its unit, a description and its allowed range as dataclass metadata,
 so that validation, documentation and the FMU's variable declarations read one source.

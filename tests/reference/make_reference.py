@@ -1,7 +1,7 @@
 """Write the reference traces under tests/reference/ with scipy's solve_ivp.
 
 The equations of motion are written here a second time, from the model page
-(shared/design/model.md), without the library's model or integrators: the support points
+(docs/model.md), without the library's model or integrators: the support points
 are placed with the rotation matrix, their velocities and the generalised forces follow
 from the Jacobian of the point positions (virtual work). Only parameter VALUES come from
 the library (reference screen, Table 4 load via equations 2a-2g, tested separately).

@@ -320,3 +320,82 @@ def test_an_unknown_key_is_refused_not_ignored(tmp_path):
     path = _edited(tmp_path, "[scale]", "[scale]\nspeed = 2", "top.toml", base="smoke.toml")
     with pytest.raises(ConfigError, match=r"unknown keys \[scale\] speed"):
         load_config(path)
+
+
+# SHA-256 of upper.stl + lower.stl as the shipped tables were run (the code before the
+# deck_top key): the default triangulation must render them byte for byte
+_DECK_STL_SHA256 = {
+    "production.toml": "0cda3232ba643a17869375a10a2427cef99020df4bba28be9ff5cfa66c7db7cf",
+    "smoke.toml": "025b1222c1d3c96e62b8b5a2479d996cf34e408fe398672dbadefd2afc290a0a",
+}
+
+
+def _deck_triangles_and_hash(cfg, tmp_path):
+    import hashlib
+    from vibscreen.dem.input_deck import write_meshes
+    counts = write_meshes(cfg, tmp_path)
+    h = hashlib.sha256()
+    for name in ("upper", "lower"):
+        h.update((tmp_path / f"{name}.stl").read_bytes())
+    return counts, h.hexdigest()
+
+
+def _t_junctions(tris):
+    """Vertices lying strictly inside another triangle's edge (edges not shared whole)."""
+    import numpy as np
+    pts = np.unique(np.round(np.array([p for t in tris for p in t]), 9), axis=0)
+    found = 0
+    for t in tris:
+        for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            a, b = np.round(np.array(a), 9), np.round(np.array(b), 9)
+            d = b - a
+            s = (pts - a) @ d / (d @ d)
+            off = np.linalg.norm(pts - a - np.outer(s, d), axis=1)
+            found += int(np.sum((s > 1e-6) & (s < 1 - 1e-6) & (off < 1e-8)))
+    return found
+
+
+def test_deck_top_triangulations_keep_the_slots_and_the_default_renders_as_run(tmp_path):
+    """geometry.deck_top (issue 27, the mesh-contact probe): the default is the grid the
+    tables were run with, byte for byte; 'joined_modules' drops the lines at the module
+    joints and stays conforming; 'merged_bars' makes each bar row one strip, with
+    T-junctions. All three have the same top surface area and the same slot walls."""
+    from vibscreen.dem import geometry as g
+    for name, digest in _DECK_STL_SHA256.items():
+        cfg = load_config(CONFIGS / name)
+        assert cfg.deck_top == "grid"
+        assert _deck_triangles_and_hash(cfg, tmp_path / name)[1] == digest
+    prod = load_config(CONFIGS / "production.toml")
+    counts = {top: (len(g.deck_triangles(prod.upper, top)), len(g.deck_triangles(prod.lower, top)))
+              for top in g.DECK_TOPS}
+    assert counts == {"grid": (10206, 26568), "joined_modules": (9530, 25164),
+                      "merged_bars": (6966, 18144)}
+
+    def top_area_and_walls(tris):
+        area, walls = 0.0, []
+        for t in tris:
+            n = g._normal(t)
+            (ax, ay, az), (bx, by, bz), (cx, cy, cz) = t
+            u, v = (bx - ax, by - ay, bz - az), (cx - ax, cy - ay, cz - az)
+            a = 0.5 * math.sqrt((u[1] * v[2] - u[2] * v[1]) ** 2 + (u[2] * v[0] - u[0] * v[2]) ** 2
+                                + (u[0] * v[1] - u[1] * v[0]) ** 2)
+            if n[1] > 0.9:
+                area += a
+            else:
+                walls.append(tuple(sorted(tuple(round(c, 9) for c in p) for p in t)))
+        return area, sorted(walls)
+
+    smoke = load_config(CONFIGS / "smoke.toml")
+    ref_area, ref_walls = top_area_and_walls(g.deck_triangles(smoke.lower))
+    for top in g.DECK_TOPS:
+        tris = g.deck_triangles(smoke.lower, top)
+        area, walls = top_area_and_walls(tris)
+        assert area == pytest.approx(ref_area, rel=1e-12) and walls == ref_walls
+        assert (_t_junctions(tris) > 0) == (top == "merged_bars")
+    path = _edited(tmp_path, "n_modules = 2 ", 'deck_top = "merged_bars"\nn_modules = 2 ',
+                   "merged.toml", base="smoke.toml")
+    assert _deck_triangles_and_hash(load_config(path), tmp_path / "m")[0]["lower"] == \
+        len(g.deck_triangles(smoke.lower, "merged_bars"))
+    with pytest.raises(ConfigError, match="deck_top = 'strips'"):
+        load_config(_edited(tmp_path, "n_modules = 2 ", 'deck_top = "strips"\nn_modules = 2 ',
+                            "bad.toml", base="smoke.toml"))

@@ -10,7 +10,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .geometry import DeckSpec, SlotPattern, slot_pattern
+from .geometry import DECK_TOPS, DeckSpec, SlotPattern, slot_pattern
 
 __all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config", "read_raw",
            "merged"]
@@ -144,6 +144,9 @@ class DemConfig:
     # start: a checkpoint folder (vibscreen.dem.checkpoint) the run starts from, or None for
     # empty decks
     start_checkpoint: str | None = None
+    # how the decks' top surfaces are cut into triangles (geometry.DECK_TOPS; the same
+    # slots and surface in each): "grid", the shipped tables' conforming grid per module
+    deck_top: str = "grid"
 
     # ---- derived ----
     @property
@@ -463,6 +466,7 @@ def load_config(path: str | Path) -> DemConfig:
         motion_frame=_get(mot, "frame", "motion", str),
         dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
         start_checkpoint=_start_checkpoint(raw, path),
+        deck_top=_choice(geo, "deck_top", "geometry", DECK_TOPS, "grid"),
     )
     unknown = raw.unknown()
     if unknown:

@@ -18,7 +18,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 
-__all__ = ["SlotPattern", "DeckSpec", "slot_pattern", "deck_triangles", "wall_triangles",
+__all__ = ["SlotPattern", "DeckSpec", "slot_pattern", "deck_triangles", "DECK_TOPS", "wall_triangles",
            "back_wall_triangles", "rectangle_triangles", "write_ascii_stl",
            "deck_top_height_m"]
 
@@ -135,8 +135,24 @@ def _breaks(intervals: list[tuple[float, float]], length: float) -> list[float]:
     return sorted(points)
 
 
-def deck_triangles(spec: DeckSpec) -> list[Triangle]:
-    """Top surface with slots, plus the slot walls through the plate thickness."""
+DECK_TOPS = ("grid", "joined_modules", "merged_bars")
+
+
+def deck_triangles(spec: DeckSpec, top: str = "grid") -> list[Triangle]:
+    """Top surface with slots, plus the slot walls through the plate thickness.
+
+    ``top`` is how the top surface between the slots is cut into triangles (the slots,
+    their walls and the surface itself are the same in all three):
+
+    - "grid" (the shipped tables): each module a conforming grid of its slot edges;
+    - "joined_modules": the same grid without the lines at the module joints (the half bar
+      rows of neighbouring modules are one row of cells), still conforming;
+    - "merged_bars": every bar row between slot rows one strip across the width (two
+      triangles): fewer triangles, but the strips' long edges meet the slot rows' cells at
+      T-junctions, where LIGGGHTS finds no shared edge and keeps both edges active.
+    """
+    if top != "grid":
+        return _deck_triangles_rows(spec, top)
     pat = spec.pattern
     along = pat.slot_intervals_along()
     across = pat.slot_intervals_across()
@@ -168,6 +184,66 @@ def deck_triangles(spec: DeckSpec) -> list[Triangle]:
                                             _deck_point(spec, sa, 0.0, zb),
                                             _deck_point(spec, sb, 0.0, zb),
                                             _deck_point(spec, sb, 0.0, za))
+    return tris
+
+
+def _slot_walls(spec: DeckSpec, sa: float, sb: float, za: float, zb: float) -> list[Triangle]:
+    depth = -spec.thickness_m
+    top = [_deck_point(spec, sa, 0.0, za), _deck_point(spec, sb, 0.0, za),
+           _deck_point(spec, sb, 0.0, zb), _deck_point(spec, sa, 0.0, zb)]
+    bot = [_deck_point(spec, sa, depth, za), _deck_point(spec, sb, depth, za),
+           _deck_point(spec, sb, depth, zb), _deck_point(spec, sa, depth, zb)]
+    tris: list[Triangle] = []
+    for q in range(4):
+        r = (q + 1) % 4
+        tris += rectangle_triangles(top[q], top[r], bot[r], bot[q])
+    return tris
+
+
+def _deck_triangles_rows(spec: DeckSpec, top: str) -> list[Triangle]:
+    """deck_triangles for the tops other than "grid": the deck as rows along the flow,
+    each a slot row (cells between the slot columns and the slots) or a bar row."""
+    if top not in DECK_TOPS:
+        raise ValueError(f"deck top {top!r}; expected one of {', '.join(DECK_TOPS)}")
+    pat = spec.pattern
+    along = pat.slot_intervals_along()
+    z_breaks = _breaks(pat.slot_intervals_across(), pat.module_width_m)
+    slot_z = {z_breaks.index(a) for a, _ in pat.slot_intervals_across()}
+    # rows along the whole deck: (start, end, is_slot_row)
+    rows: list[tuple[float, float, bool]] = []
+    for m in range(spec.n_modules):
+        s0 = m * pat.module_length_m
+        edge = s0
+        for a, b in along:
+            rows.append((edge, s0 + a, False))
+            rows.append((s0 + a, s0 + b, True))
+            edge = s0 + b
+        rows.append((edge, s0 + pat.module_length_m, False))
+    if top == "joined_modules":
+        joined: list[tuple[float, float, bool]] = []
+        for row in rows:
+            if joined and not row[2] and not joined[-1][2]:
+                joined[-1] = (joined[-1][0], row[1], False)   # bar rows meeting at a joint
+            else:
+                joined.append(row)
+        rows = joined
+    tris: list[Triangle] = []
+    for sa, sb, is_slot_row in rows:
+        if not is_slot_row and top == "merged_bars":
+            tris += rectangle_triangles(_deck_point(spec, sa, 0.0, 0.0),
+                                        _deck_point(spec, sa, 0.0, pat.module_width_m),
+                                        _deck_point(spec, sb, 0.0, pat.module_width_m),
+                                        _deck_point(spec, sb, 0.0, 0.0))
+            continue
+        for j in range(len(z_breaks) - 1):
+            za, zb = z_breaks[j], z_breaks[j + 1]
+            if is_slot_row and j in slot_z:
+                tris += _slot_walls(spec, sa, sb, za, zb)
+                continue
+            tris += rectangle_triangles(_deck_point(spec, sa, 0.0, za),
+                                        _deck_point(spec, sa, 0.0, zb),
+                                        _deck_point(spec, sb, 0.0, zb),
+                                        _deck_point(spec, sb, 0.0, za))
     return tris
 
 

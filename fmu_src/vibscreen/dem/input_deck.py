@@ -273,8 +273,8 @@ def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
     y_bottom = lay["under_y_m"] + 0.02
     y_top = lay["top_y_m"]
     panel = cfg.module_length_m
-    upper = g.deck_triangles(cfg.upper)
-    lower = g.deck_triangles(cfg.lower)
+    upper = g.deck_triangles(cfg.upper, cfg.deck_top)
+    lower = g.deck_triangles(cfg.lower, cfg.deck_top)
     walls = g.back_wall_triangles(0.0, y_bottom, y_top, w, panel)
     if cfg.side_boundaries == "walls":
         walls = (g.wall_triangles(0.0, xd, y_bottom, y_top, 0.0, panel)

@@ -51,8 +51,9 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 from vibscreen.dem.checkpoint import read_checkpoint, unpack_restart   # noqa: E402
 from vibscreen.dem.config import load_config                            # noqa: E402
 from vibscreen.dem.input_deck import render_input, write_meshes        # noqa: E402
-from vibscreen.dem.postprocess import _read_outlet, read_run, spectrum_multiples  # noqa: E402
-from vibscreen.dem.runner import liggghts_executable, loop_timing, run  # noqa: E402
+from vibscreen.dem.postprocess import (_dump_files, _read_outlet, read_dump, read_run,  # noqa: E402
+                                       spectrum_multiples)
+from vibscreen.dem.runner import launch_command, liggghts_executable, loop_timing, run  # noqa: E402
 
 PROBES = ROOT / "dem_tables" / "probes"
 CONFIGS = ROOT / "dem_tables" / "configs"
@@ -67,9 +68,9 @@ def _write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def _liggghts(run_dir: Path, infile: str, log: str) -> float:
-    """LIGGGHTS on one process in run_dir; its wall time (s)."""
-    cmd = [liggghts_executable(), "-in", infile, "-log", log]
+def _liggghts(run_dir: Path, infile: str, log: str, np_procs: int = 1) -> float:
+    """LIGGGHTS on np_procs processes in run_dir; its wall time (s)."""
+    cmd = launch_command(np_procs) + [liggghts_executable(), "-in", infile, "-log", log]
     t0 = time.time()
     with open(run_dir / (log + ".screen"), "w") as out:
         rc = subprocess.run(cmd, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT).returncode
@@ -140,6 +141,23 @@ def _outlets_by_class(run_dir: Path, classes_m, t0: float, t1: float) -> dict:
         v["through_lower_per_s"] = v["under"] / (t1 - t0)
         left = v["under"] + v["lower"] + v["upper"]
         v["through_fraction"] = v["under"] / left if left else None
+    return out
+
+
+def _census(run_dir: Path, cfg) -> dict:
+    """Particles of each class at the last dump: in the box, on the upper deck (its top
+    surface to 0.4 m above it), on the lower deck (its top surface to 0.15 m above it)."""
+    step, path = max(_dump_files(run_dir).items())
+    d = read_dump(path)
+    tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    out = dict(t_s=step * cfg.dt_s)
+    for c in cfg.size_classes:
+        m = np.isclose(2.0 * d["radius"], c.diameter_m, rtol=1e-3)
+        h_up = (d["y"] - (cfg.upper.y_feed_m - d["x"] * tb)) * cb
+        h_lo = (d["y"] - (cfg.lower.y_feed_m - d["x"] * tb)) * cb
+        out[f"{round(c.diameter_m * 1e3):d}mm"] = dict(
+            box=int(m.sum()), upper_deck=int(np.sum(m & (h_up > 0) & (h_up < 0.4))),
+            lower_deck=int(np.sum(m & (h_lo > 0) & (h_lo < 0.15))))
     return out
 
 
@@ -233,6 +251,7 @@ def fines(root: Path, t0: float) -> int:
         res[name] = dict(note=spec[name]["note"], steps_per_period=cfg.steps_per_period,
                          seed=cfg.seed, wall_time_s=spec[name]["wall_time_s"], forces=f,
                          outlets=_outlets_by_class(run_dir, classes, f["window_s"][0], t1),
+                         census=_census(run_dir, cfg),
                          overlaps=overlaps(run_dir))
         print(name, json.dumps(res[name]["outlets"]), flush=True)
     _write(PROBES / "fines_dt_measured.json", json.dumps(res, indent=1))
@@ -262,12 +281,64 @@ def fines(root: Path, t0: float) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------- width
+
+def width(root: Path, t0: float) -> int:
+    """The width probe's runs per metre of width: holdup, F_y mean and 1X, the classes
+    through the upper deck (those through its slots reach the outlets below it: under, or
+    the lower outlet near the end) against those over its end."""
+    spec = json.loads((PROBES / "width_results.json").read_text())
+    res = {}
+    for name in spec:
+        run_dir = root / name
+        cfg = load_config(run_dir / "config.toml")
+        f = _force_stats(run_dir, cfg.steps_per_period, t0)
+        o = _outlets_by_class(run_dir, [c.diameter_m for c in cfg.size_classes],
+                              f["window_s"][0], f["window_s"][1])
+        w = cfg.width_m
+        per_m = dict(ore_kg_per_m=f["ore_mass_kg"] / w, Fy_mean_N_per_m=f["Fy_mean_N"] / w,
+                     Fy_1X_N_per_m=f["Fy_1X_N"] / w, Fy_2X_N_per_m=f["Fy_2X_N"] / w,
+                     Fy_1X_pieces_N_per_m=[v / w for v in f["Fy_1X_on_4_period_pieces_N"]])
+        span = f["window_s"][1] - f["window_s"][0]
+        classes = {}
+        for key, v in o.items():
+            through = v["under"] + v["lower"]
+            left = through + v["upper"]
+            classes[key] = dict(through=through, over=v["upper"],
+                                through_fraction=through / left if left else None,
+                                left_per_s_per_m=left / span / w)
+        res[name] = dict(note=spec[name]["note"], width_m=w, seed=cfg.seed,
+                         wall_time_s=spec[name]["wall_time_s"], forces=f, per_m=per_m,
+                         classes=classes, census=_census(run_dir, cfg),
+                         speed_along_deck_m_s=spec[name]["measured"]["speed_along_deck_m_s"])
+    _write(PROBES / "width_measured.json", json.dumps(res, indent=1))
+    lines = ["Issue 27 (b): the slice width on the upper deck alone (`configs/probe_width.toml`, "
+             f"8 modules, 15 s from an empty deck), per metre of width over {t0:g} s to the end "
+             "(`python bench/dem_cost_probes.py width RUN_ROOT`; every number in "
+             "`width_measured.json`).", "",
+             "| run | width (m) | ore (kg/m) | F_y mean (N/m) | F_y 1X (N/m) | F_y 2X (N/m) | "
+             "bed speed (m/s) | 19 mm through | 21 mm through | 45 / 76 mm over (1/s/m) | "
+             "wall (min) |", "|" + "---|" * 11]
+    for name, r in res.items():
+        pm, c = r["per_m"], r["classes"]
+        lines.append(
+            f"| {name} | {r['width_m']:g} | {pm['ore_kg_per_m']:.1f} | {pm['Fy_mean_N_per_m']:.0f} "
+            f"| {pm['Fy_1X_N_per_m']:.0f} | {pm['Fy_2X_N_per_m']:.0f} "
+            f"| {r['speed_along_deck_m_s']:.3f} | {c['19mm']['through_fraction']:.4f} "
+            f"| {c['21mm']['through_fraction']:.4f} "
+            f"| {c['45mm']['left_per_s_per_m']:.1f} / {c['76mm']['left_per_s_per_m']:.1f} "
+            f"| {r['wall_time_s'] / 60:.1f} |")
+    _write(PROBES / "width_measured.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
 # ----------------------------------------------------------------------------------- mesh
 
 MESH_CASES = {
     "base": {},
-    "seed2": {"run": {"seed": 49979687}},
-    "seed3": {"run": {"seed": 67867967}},
+    "seed2": {"run": {"seed": 49979693}},
+    "seed3": {"run": {"seed": 67867979}},
     "joined_modules": {"geometry": {"deck_top": "joined_modules"}},
     "merged_bars": {"geometry": {"deck_top": "merged_bars"}},
 }
@@ -337,13 +408,13 @@ def mesh(root: Path, cases: list[str], periods: int) -> int:
 # -------------------------------------------------------------------------------- scaling
 
 def _lower_slab_region(cfg, name: str, height_m: float) -> str:
-    """A slab over the lower deck's top surface (from 1 mm to height_m above it along
+    """A slab over the lower deck's top surface (from 7 mm to height_m above it along
     the vertical), as the intersection of a block and two inclined half-spaces."""
     tb = math.tan(cfg.slope_rad)
     xd = cfg.lower.discharge_x_m
     y0 = cfg.lower.y_feed_m
     n = (math.sin(cfg.slope_rad), math.cos(cfg.slope_rad))     # the deck's upward normal
-    lo = 0.001 * math.cos(cfg.slope_rad)
+    lo = 0.007 * math.cos(cfg.slope_rad)                      # above the largest radius
     hi = height_m * math.cos(cfg.slope_rad)
     return "\n".join([
         f"region {name}_b block 0.02 {xd - 0.02:.6f} {y0 - xd * tb:.6f} {y0 + height_m + 0.01:.6f} "
@@ -357,7 +428,8 @@ def _lower_slab_region(cfg, name: str, height_m: float) -> str:
     ])
 
 
-def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m: float) -> int:
+def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m: float,
+            np_procs: int = 1) -> int:
     cfg = load_config(CONFIGS / "full_distribution.toml")
     meta = read_checkpoint(CHECKPOINT)
     if abs(2 * cfg.dt_s - meta["dt_s"]) > 1e-12 * cfg.dt_s:
@@ -372,22 +444,26 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
         text = render_input(cfg, "out", "start.restart", 1.0e9)
         # the checkpoint's step count at T/640 doubled: the same DEM time at T/1280, so the
         # deck frame's motion (a function of step * dt) runs on in phase
-        text = text.replace("newton          off\n",
-                            f"newton          off\nreset_timestep  {2 * int(meta['step'])}\n", 1)
+        text = text.replace("read_restart    start.restart\nnewton          off\n",
+                            "read_restart    start.restart\nnewton          off\n"
+                            f"reset_timestep  {2 * int(meta['step'])}\n", 1)
+        if "reset_timestep" not in text:
+            raise RuntimeError("could not place reset_timestep after read_restart")
         text = text.replace("fix ins all insert/stream", "fix insfeed all insert/stream")
         text = text.replace("unfix           ins\n", "")
         text = text.replace("write_restart   restart/final.restart", "")
         text = re.sub(r"dump parts all custom \d+", f"dump parts all custom {10 ** 8}", text)
-        fines = (f"fix ptsf12 all particletemplate/sphere 160481183 atom_type 1 density constant "
+        fines = (f"fix ptsf12 all particletemplate/sphere 49979693 atom_type 1 density constant "
                  f"{cfg.density_kg_m3:.9g} radius constant 0.006\n"
-                 f"fix ptsf10 all particletemplate/sphere 179424673 atom_type 1 density constant "
+                 f"fix ptsf10 all particletemplate/sphere 67867979 atom_type 1 density constant "
                  f"{cfg.density_kg_m3:.9g} radius constant 0.005\n"
-                 "fix pddf all particledistribution/discrete/massbased 141650939 2 "
+                 "fix pddf all particledistribution/discrete/massbased 86028157 2 "
                  "ptsf12 0.195370 ptsf10 0.804630\n"
                  + _lower_slab_region(cfg, "slab", height_m) + "\n")
         body = [f"run {steps}"]                       # the checkpoint's bed at T/1280
         for k, n in enumerate(stages):
-            body.append(f"fix fill{k} all insert/rate/region seed {[15485867, 32452843, 49979687, 67867967][k]} "
+            seed = [15485867, 32452843, 141650939, 160481183][k]   # unused by the templates
+            body.append(f"fix fill{k} all insert/rate/region seed {seed} "
                         f"distributiontemplate pddf nparticles {n} particlerate {n / cfg.dt_s:.6g} "
                         f"insert_every 1 overlapcheck yes all_in yes maxattempt 200 "
                         f"vel constant 0.0 -0.5 0.0 region slab ntry_mc 100000")
@@ -397,17 +473,19 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
         if nsub != 1:
             raise RuntimeError("could not find the run command in the rendered input")
         _write(run_dir / "in.scaling", text)
-        wall = _liggghts(run_dir, "in.scaling", "log.scaling")
+        wall = _liggghts(run_dir, "in.scaling", "log.scaling", np_procs)
         (run_dir / "done").write_text(f"{wall}\n")
     loops = _loops((run_dir / "log.scaling").read_text())
     labels = ["checkpoint bed"] + [f"stage {k + 1} (+{n}), block {b + 1}"
                                    for k, n in enumerate(stages) for b in range(blocks)]
     res = dict(config="full_distribution.toml", checkpoint=CHECKPOINT.name, dt_s=cfg.dt_s,
+               np_procs=loops[0]["procs"],
                steps_per_block=steps, stages=stages, slab_height_m=height_m,
                wall_s=float((run_dir / "done").read_text()),
                blocks=[dict(label=l, **b) for l, b in zip(labels, loops)])
-    _write(PROBES / "scaling_results.json", json.dumps(res, indent=1))
-    lines = ["Issue 27 (d): cost per step at --np 1, T/1280, the 19 mm checkpoint's bed with "
+    stem = "scaling_results" if res["np_procs"] == 1 else f"scaling_np{res['np_procs']}_results"
+    _write(PROBES / f"{stem}.json", json.dumps(res, indent=1))
+    lines = [f"Issue 27 (d): cost per step at --np {res['np_procs']}, T/1280, the 19 mm checkpoint's bed with "
              "12 and 10 mm spheres inserted over the lower deck in stages (`python "
              "bench/dem_cost_probes.py scaling RUN_DIR`; `scaling_results.json`).", "",
              "| block | particles at its end | steps | ms/step | us per particle-step |",
@@ -415,7 +493,7 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
     for b in res["blocks"]:
         lines.append(f"| {b['label']} | {b['atoms']} | {b['steps']} | {b['ms_per_step']:.2f} "
                      f"| {1e3 * b['ms_per_step'] / b['atoms']:.3f} |")
-    _write(PROBES / "scaling_results.md", "\n".join(lines) + "\n")
+    _write(PROBES / f"{stem}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 
@@ -426,6 +504,9 @@ def main(argv=None) -> int:
     a = sub.add_parser("fines")
     a.add_argument("root", type=Path)
     a.add_argument("--from-s", type=float, default=3.0)
+    b = sub.add_parser("width")
+    b.add_argument("root", type=Path)
+    b.add_argument("--from-s", type=float, default=8.0)
     c = sub.add_parser("mesh")
     c.add_argument("root", type=Path)
     c.add_argument("--cases", nargs="+", default=["base", "merged_bars", "seed2"],
@@ -437,12 +518,17 @@ def main(argv=None) -> int:
     d.add_argument("--steps", type=int, default=640)
     d.add_argument("--blocks", type=int, default=3)
     d.add_argument("--slab-height", type=float, default=0.15)
+    d.add_argument("--np", type=int, default=1, dest="np_procs",
+                   help="processes (2 only on quiet cores: not measured yet)")
     args = p.parse_args(argv)
     if args.what == "fines":
         return fines(args.root, args.from_s)
+    if args.what == "width":
+        return width(args.root, args.from_s)
     if args.what == "mesh":
         return mesh(args.root, args.cases, args.periods)
-    return scaling(args.run_dir, args.stage, args.steps, args.blocks, args.slab_height)
+    return scaling(args.run_dir, args.stage, args.steps, args.blocks, args.slab_height,
+                   args.np_procs)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@
 1. pythonfmu 0.7 packs fmu_src/VibratingScreen.py, the vibscreen library (Python sources
    only) and the DEM tables of dem_tables/ (each table folder, not the run configs) as
    resources, with canGetAndSetFMUstate and canSerializeFMUstate.
-2. modelDescription.xml is completed where pythonfmu leaves gaps (fmi-tooling-notes.md):
+2. modelDescription.xml is completed where pythonfmu leaves gaps (docs/fmu.md):
    UnitDefinitions with display units (mm, deg, kN, Hz, ...), unit / displayUnit / min /
    max / description on the variables from the slave's INTERFACE table (whose screen
    values come from vibscreen.parameters.field_info), and InitialUnknowns.
@@ -235,6 +235,7 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, interface)
+                    variables = variables_text(data)
                 elif item.filename == "resources/slavemodule.txt":
                     data = (entry_name + "\n").encode()
                 elif item.filename == binaries[0]:
@@ -245,7 +246,8 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                     data = loader
                 zout.writestr(item, data)
             for path, text in ((f"resources/{entry_name}.py", entry_text),
-                               ("resources/python_runtime.txt", python_runtime_text(require))):
+                               ("resources/python_runtime.txt", python_runtime_text(require)),
+                               ("resources/variables.txt", variables)):
                 info = zipfile.ZipInfo(path, zin.getinfo("modelDescription.xml").date_time)
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
@@ -331,6 +333,24 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
         raise SystemExit(f"build_fmu: {ENTRY_TEMPLATE.relative_to(ROOT)} lost its marked lines "
                          f"(found {n_config} _CONFIG and {n_class} SlaveClass lines, expected 1 each)")
     return module, text
+
+
+def variables_text(model_description: bytes) -> str:
+    """resources/variables.txt: valueReference, type and name of every variable of the
+    modelDescription, for the loader, which refuses a call naming a variable that is not
+    the FMU's or not of the call's type before pythonfmu sees it
+    (fmu_src/native/pythonfmu_loader.c reads it; valueReferences from 0 in order)."""
+    rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("name"))
+                  for sv in ET.fromstring(model_description).iter("ScalarVariable"))
+    if [vr for vr, _, _ in rows] != list(range(len(rows))):
+        raise SystemExit("build_fmu: the valueReferences are not 0, 1, 2, ... in order: "
+                         f"{[vr for vr, _, _ in rows][:10]}...")
+    bad = [name for _, _, name in rows if any(c.isspace() for c in name)]
+    if bad:
+        raise SystemExit(f"build_fmu: variable names with white space: {bad}")
+    lines = ["# valueReference type name (the FMU's loader reads this)"]
+    lines += [f"{vr} {tag} {name}" for vr, tag, name in rows]
+    return "\n".join(lines) + "\n"
 
 
 def python_runtime_text(require=("numpy",)) -> str:

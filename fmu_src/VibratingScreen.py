@@ -7,23 +7,26 @@ keeps their values and the FMI lifecycle, calls the library's Stepper at every d
 ``vibscreen.simulation.ScreenSimulation.step``), keeps the FMU state, and turns failures
 into a logged message plus an FMI status.
 
-pythonfmu 0.7 facts this file is written around (see shared/design/fmi-tooling-notes.md):
-- an exception in any callback becomes fmi2Fatal and its text is lost, so every failure
-  is first logged with ``self.log(message, Fmi2Status.error)``;
-- the return value of exit_initialization_mode is ignored: an invalid parameter can only
-  stop initialisation by raising, after logging (the importer sees fmi2Fatal);
-- ``do_step`` returning False gives fmi2Discard: used for a step that cannot be taken
-  (non-finite input, Newton failure, divergence, wrong time or step size, a call in the
-  wrong FMI state); the state stays the last good one;
+pythonfmu 0.7 facts this file is written around (docs/fmu.md, "Errors, and what pythonfmu
+0.7 lets an FMU report", and "Hosts"):
+- an exception in any callback becomes fmi2Fatal, its text is lost and pythonfmu releases
+  the instance; so no expected failure raises. A call that is refused logs its message
+  with the status the call is to return (``Fmi2Status.error``; a discarded step
+  ``Fmi2Status.discard``) and returns normally: the FMU's loader (fmu_src/native) returns
+  the most severe status the slave logged during a call. pythonfmu's own binary (win64)
+  would return fmi2OK there, with the message logged;
+- ``do_step`` returning False gives fmi2Discard: a step that cannot be taken (an input
+  outside its range, Newton failure, divergence, wrong time or step size); the state stays
+  the last good one and the FMU does not ask to terminate (the loader answers
+  fmi2Terminated);
 - the FMU state's (de)serialisation are static methods (no instance to log with): a
   malformed state raises, and pythonfmu logs the exception's text with fmi2Fatal;
 - resources are found through ``self.resources``, never ``__file__``.
 
 FMI's call sequence is checked before anything runs, as the Reference FMUs'
 fmi2Functions.c does: one table (``_ALLOWED``) gives for every call the FMI states it is
-legal in. A call outside them is refused with a message naming the call, the state and
-the states it is legal in: doStep with fmi2Discard, any other call by raising
-(fmi2Fatal: pythonfmu 0.7 has no fmi2Error).
+legal in. A call outside them is refused with fmi2Error and a message naming the call, the
+state and the states it is legal in.
 """
 import math
 import os
@@ -32,7 +35,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from vibscreen import fmu_state
+from vibscreen import fmu_state, native
 from vibscreen.interface import FLOW_OUTPUTS, INPUTS, INTERFACE, OUTPUTS, build_stepper
 from vibscreen.parameters import ParameterError
 from vibscreen.planner import StepRejected
@@ -105,19 +108,20 @@ class VibratingScreen(Fmi2Slave):
         self._out_vrs = list(range(self._out0, self._flow1))
         self._stepper = None
         self._built_from = None
+        self.log("step path: " + native.step_path(), Fmi2Status.ok)
 
     # ------------------------------------------------------------------ call sequence
     def _illegal(self, call, detail=""):
-        """Log why ``call`` is not legal in the current FMI state; False (for doStep)."""
+        """Log why ``call`` is not legal in the current FMI state (the call returns
+        fmi2Error); False, for doStep."""
         legal = [name for bit, name in _STATE_NAMES.items() if _ALLOWED[call] & bit]
         self._fail(f"{call} is not allowed: the FMU is {_STATE_NAMES[self._state]}{detail}; "
                    f"{call} is legal in {', '.join(legal)}")
         return False
 
-    def _require(self, call):
-        if not self._state & _ALLOWED[call]:
-            self._illegal(call)
-            raise RuntimeError(f"{call}: illegal call sequence")
+    def _legal(self, call):
+        """Whether ``call`` is legal now; if not, refused (logged, fmi2Error)."""
+        return bool(self._state & _ALLOWED[call]) or self._illegal(call)
 
     # ------------------------------------------------------------------ values
     def _set(self, vr, value):
@@ -127,35 +131,41 @@ class VibratingScreen(Fmi2Slave):
                 self._illegal("fmi2Set* (parameter)",
                               f" and parameter {INTERFACE[vr]['name']} is fixed (fmi2Reset "
                               "makes an instance whose parameters can be set)")
-                raise RuntimeError("fixed parameter set after initialisation")
+                return
             self._values[vr] = value
         elif kind == "input":
-            self._require("fmi2Set* (input)")
-            self._values[vr] = value
+            if self._legal("fmi2Set* (input)"):
+                self._values[vr] = value
         else:
             self._fail(f"output {INTERFACE[vr]['name']} cannot be set")
-            raise RuntimeError("output set")
+
+    def _not_real(self, call, vrs):
+        """Log the valueReferences among ``vrs`` that are not Real; whether there were any.
+        (The loader checks every call's valueReferences first; this holds in-process.)"""
+        bad = [i for i in vrs if i not in self._real_vrs]
+        if bad:
+            self._fail(f"{call}: valueReference(s) {bad} are not Real variables of this FMU")
+        return bool(bad)
 
     def get_real(self, vrs):
         # Hot path: importers read all outputs after every step, usually in declaration
         # order; that request is one list comparison and one slice.
         if vrs == self._out_vrs:
             return self._values[self._out0:self._flow1]
+        if not self._real_vrs.issuperset(vrs) and self._not_real("fmi2GetReal", vrs):
+            return [0.0] * len(vrs)
         v = self._values
-        out = [v[i] for i in vrs]
-        if not self._real_vrs.issuperset(vrs):
-            bad = [i for i in vrs if i not in self._real_vrs]
-            raise TypeError(f"variables with valueReference {bad} are not of type Real")
-        return out
+        return [v[i] for i in vrs]
 
     def set_real(self, vrs, values):
         if self._state == _TERMINATED:     # the one state where no Real may be set
             for vr in vrs:
-                self._set(vr, None)        # raises, naming the kind of variable
+                self._set(vr, None)        # refused, naming the kind of variable
+            return
+        if not self._real_vrs.issuperset(vrs) and self._not_real("fmi2SetReal", vrs):
+            return
         kind, v = self._kind, self._values
         for vr, value in zip(vrs, values):
-            if vr not in self._real_vrs:
-                raise TypeError(f"variable with valueReference={vr} is not of type Real")
             if kind[vr] == "input":          # hot path: inputs set before every step
                 v[vr] = float(value)
             else:
@@ -163,31 +173,32 @@ class VibratingScreen(Fmi2Slave):
 
     # ------------------------------------------------------------------ FMI calls
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
-        self._require("fmi2SetupExperiment")
+        if not self._legal("fmi2SetupExperiment"):
+            return
         start_time = float(start_time)
         if not math.isfinite(start_time):
             # Every step's communication point must be finite; so must the first.
             self._fail(f"fmi2SetupExperiment: startTime = {start_time!r} s is invalid: "
                        "expected a finite time")
-            raise ValueError("non-finite start time")
+            return
         self._start_time = start_time
 
     def enter_initialization_mode(self, *args, **kwargs):
-        self._require("fmi2EnterInitializationMode")
-        self._state = _INITIALIZATION_MODE
+        if self._legal("fmi2EnterInitializationMode"):
+            self._state = _INITIALIZATION_MODE
 
     def exit_initialization_mode(self):
-        self._require("fmi2ExitInitializationMode")
+        if not self._legal("fmi2ExitInitializationMode"):
+            return
         try:
             self._stepper = self._build()
         except ParameterError as e:
+            # fmi2Error: the instance stays in initializationMode (fmi2Reset, or free it)
             self._fail(f"initialisation failed: {e}")
-            # pythonfmu 0.7 ignores the return value here; raising is the only way to stop
-            # initialisation. The importer sees fmi2Fatal, the message above says why.
-            raise
+            return
         except Exception as e:   # noqa: BLE001 - anything else is a bug; still say what
             self._fail(f"initialisation failed: {type(e).__name__}: {e}")
-            raise
+            return
         self._state = _STEP_COMPLETE
         self._write_outputs()
 
@@ -209,7 +220,13 @@ class VibratingScreen(Fmi2Slave):
         stepper, warnings = build_stepper(values, feed_kg_s, tables)
         for text in warnings:
             self.log(text, Fmi2Status.warning)
+        self._log_notes(stepper)
         return stepper
+
+    def _log_notes(self, stepper):
+        for text in stepper.notes:
+            self.log(text, Fmi2Status.ok)
+        stepper.notes.clear()
 
     def _write_outputs(self):
         v, stepper = self._values, self._stepper
@@ -230,18 +247,20 @@ class VibratingScreen(Fmi2Slave):
             v[self._out0:self._out1] = stepper.step(current_time, step_size,
                                                     v[self._in0:self._in1], v[self._feed_vr])
         except StepRejected as e:
-            self._fail(str(e))
+            self.log(str(e), Fmi2Status.discard)
             return False
         v[self._out1:self._flow1] = stepper.flows
         if stepper.warnings:
             for text in stepper.warnings:
                 self.log(text, Fmi2Status.warning)
             stepper.warnings.clear()
+        if stepper.notes:
+            self._log_notes(stepper)
         return True
 
     def terminate(self):
-        self._require("fmi2Terminate")
-        self._state = _TERMINATED
+        if self._legal("fmi2Terminate"):
+            self._state = _TERMINATED
 
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self):
@@ -256,7 +275,9 @@ class VibratingScreen(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         """Make ``state`` (of this instance, of another, or deserialised) the current one.
-        Nothing changes unless all of it can be set."""
+        Nothing changes unless all of it can be set: whatever goes wrong (a field the check
+        refuses, parameters that build no screen, a state the restore finds diverged), the
+        instance is put back as it was and the call returns fmi2Error with the reason."""
         backup = None
         try:
             state = fmu_state.check(state, INTERFACE)
@@ -276,11 +297,11 @@ class VibratingScreen(Fmi2Slave):
                     # now (NaN, say) does not enter.
                     stepper = self._build_from(built_from, 0.0)
                 stepper.restore(snap)
-        except (ValueError, TypeError, KeyError, IndexError) as e:
+        except Exception as e:   # noqa: BLE001 - refused whatever the cause, nothing changed
             if backup is not None:
                 self._stepper.restore(backup)
-            self._fail(f"fmi2SetFMUstate refused: {type(e).__name__}: {e}")
-            raise
+            self._fail(f"fmi2SetFMUstate refused, the FMU is as it was: {type(e).__name__}: {e}")
+            return
         self._state = _STATE_OF_NAME[state["fmi_state"]]
         self._start_time = start_time
         self._values = values

@@ -116,7 +116,7 @@ def test_a_bad_feed_is_discarded_and_named(bad):
     inst.set({"feed_rate": bad})
     assert inst.step(1e-3) == 2                          # fmi2Discard, state kept
     assert np.array_equal(inst.get(["ore_holdup", "x"]), before)
-    assert any("feed_rate" in m for s, m in inst.messages if s == 3)
+    assert any("feed_rate" in m for s, m in inst.messages if s == 2)
     inst.free()
 
 

@@ -311,8 +311,8 @@ def test_invalid_parameter_fails_initialisation_with_message(name, value, expect
     inst = Instance("bad", initialise=False)
     with pytest.raises(FMICallException) as info:
         inst.initialise({name: value})
-    # pythonfmu 0.7 can only stop exitInitializationMode by an exception: fmi2Fatal (4)
-    assert info.value.status == 4
+    # fmi2Error (3), the message logged with it; the instance stays usable (fmi2Reset)
+    assert info.value.status == 3
     errors = [m for s, m in inst.messages if s == 3]
     assert errors and all(word in errors[0] for word in expect), inst.messages
 
@@ -338,7 +338,7 @@ def test_non_finite_input_is_discarded_and_state_kept():
         a.set({"F_x_ext": bad})
         assert a.step(1e-3) == 2                         # fmi2Discard
         assert np.array_equal(a.get(names), before)      # the last good state
-        assert any("F_x_ext" in m and "finite" in m for s, m in a.messages if s == 3)
+        assert any("F_x_ext" in m and "finite" in m for s, m in a.messages if s == 2)
     a.set({"F_x_ext": 0.0})
     for _ in range(20):
         assert a.step(1e-3) == 0
@@ -352,11 +352,11 @@ def test_bad_step_sizes_and_times_are_rejected():
     before = a.get(["x", "v_x"])
     for H in (0.0, -1e-3, math.nan):
         assert a.step(H) == 2
-        assert any("step size" in m for s, m in a.messages if s == 3)
+        assert any("step size" in m for s, m in a.messages if s == 2)
     assert np.array_equal(a.get(["x", "v_x"]), before)
     a.t += 0.5                                           # a step not starting where the last ended
     assert a.step(1e-3) == 2
-    assert any("must start where the last one ended" in m for s, m in a.messages if s == 3)
+    assert any("must start where the last one ended" in m for s, m in a.messages if s == 2)
     a.t -= 0.5
     assert a.step(1e-3) == 0
 
@@ -364,7 +364,7 @@ def test_bad_step_sizes_and_times_are_rejected():
 def test_calls_in_the_wrong_state_are_rejected():
     from fmpy.fmi1 import FMICallException
     a = Instance("a", initialise=False)
-    assert a.step(1e-3) == 2                             # doStep before initialisation
+    assert a.step(1e-3) == 3                             # doStep before initialisation: fmi2Error
     assert any("not initialised" in m for s, m in a.messages if s == 3)
     b = Instance("b")
     with pytest.raises(FMICallException):
@@ -432,21 +432,21 @@ def test_diverging_state_is_discarded_with_message():
         status = a.step(0.01)
         k += 1
     assert status == 2, "the unstable scheme did not diverge"
-    assert any("diverged" in m for s, m in a.messages if s == 3), a.messages
+    assert any("diverged" in m for s, m in a.messages if s == 2), a.messages
     assert np.array_equal(a.get(["x", "y", "theta"]), last_good)
     assert np.all(np.isfinite(last_good))
 
 
 def test_start_time_other_than_zero():
-    """The exciter's phase runs from t = 0: a run started at t0 = 1.3 s is the library's
-    run started there (not a run from 0 shifted)."""
+    """The exciter's angle is 0 at the start time: a run started at t0 = 1.3 s is the run
+    from 0 shifted by 1.3 s (the library's run from its own t = 0), to round-off."""
     params = dict(nonlinear=True, start_steady=True)
     res = simulate(params, start_time=1.3, stop_time=1.6)
-    lib = library_run(params, 300, 1e-3, start_time=1.3)
+    lib = library_run(params, 300, 1e-3)
     assert res["time"][0] == 1.3
     assert rel_err(columns(res), lib).max() < 1e-10
     shifted = simulate(params, stop_time=0.3)
-    assert np.abs(columns(res)[:, 0] - columns(shifted)[:, 0]).max() > 1e-4
+    assert rel_err(columns(res), columns(shifted)).max() < 1e-10   # its clock's rounding
 
 
 def test_newton_failure_is_discarded_with_message():
@@ -455,7 +455,7 @@ def test_newton_failure_is_discarded_with_message():
     a = Instance("a", dict(nonlinear=True, F=1e10, h_max=0.1, ore_mode=0, start_steady=False))
     before = a.get(list(OUTPUT_NAMES))
     assert a.step(0.1) == 2
-    assert any("Newton iterations did not converge" in m for s, m in a.messages if s == 3)
+    assert any("Newton iterations did not converge" in m for s, m in a.messages if s == 2)
     assert np.array_equal(a.get(list(OUTPUT_NAMES)), before)
     # a smaller step from the same (kept) state is accepted
     assert a.step(1e-4) == 0
@@ -525,7 +525,7 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
         a.set({"feed_rate": bad})
         assert a.step(1e-3) == 2                          # fmi2Discard
         assert np.array_equal(a.get(flows), before)
-        assert any("feed_rate" in m for s, m in a.messages if s == 3)
+        assert any("feed_rate" in m for s, m in a.messages if s == 2)
     a.fmu.freeFMUstate(state)
     a.free()
     b.free()

@@ -84,7 +84,13 @@ def test_masters_clocks_are_followed_for_days(master, t0, H, n):
     # grid until then) is relabelled with the master's, which must be within the drift
     # the plan's steps were allowed.
     st.step(end, H, [1.0, 0.0, 0.0, 0.0], 0.0)
-    assert st.sim.t == st.t == end + H
+    assert st.t == end + H
+    # The simulation keeps the time since the start, on the master's clock where that is
+    # as fine as its own, else on its own: they differ by no more than the master's own
+    # rounding (its clock's distance from t0 + (n + 1) H) and a few ulps.
+    since_start = st.t - t0
+    master_rounding = abs(st.t - (t0 + (n + 1) * H))
+    assert abs(st.sim.t - since_start) <= master_rounding + 8 * math.ulp(st.t)
     assert np.all(np.isfinite(st.row))
     exact = t0 + n * H
     print(f"{master.__name__} from t0 = {t0:g} s, H = {H:g} s: {n} steps to {end:.9f} s "
@@ -198,6 +204,16 @@ def messages(s):
     return [m.msg for m in s.log_queue]
 
 
+def refusal(s, call):
+    """The error message the slave logged while ``call(s)`` ran, or None: a refused call
+    logs with status error and returns (the FMU's loader then returns fmi2Error)."""
+    from pythonfmu.enums import Fmi2Status
+    n0 = len(s.log_queue)
+    call(s)
+    errors = [m.msg for m in s.log_queue[n0:] if m.status == Fmi2Status.error]
+    return errors[-1] if errors else None
+
+
 def outputs(s):
     return np.array([s._values[vr] for vr in s._out_vrs])
 
@@ -301,8 +317,9 @@ def test_a_malformed_state_is_refused_naming_its_field(what, change, words):
     assert all(w in text for w in words), text
     # the same object handed to fmi2SetFMUstate is refused before anything changes
     before = outputs(s)
-    with pytest.raises(StateRejected):
-        s._set_fmu_state(data)
+    text = refusal(s, lambda s: s._set_fmu_state(data))
+    assert text.startswith("fmi2SetFMUstate refused, the FMU is as it was: StateRejected")
+    assert all(w in text for w in words), text
     assert np.array_equal(outputs(s), before) and s.do_step(50e-3, 1e-3)
 
 
@@ -321,7 +338,7 @@ def test_do_step_after_terminate_is_refused_through_the_fmu():
     a = Instance("terminated", {"ore_mode": 0})
     assert a.step(1e-3) == 0
     a.fmu.terminate()
-    assert a.step(1e-3) == 2                                    # fmi2Discard
+    assert a.step(1e-3) == 3                                    # fmi2Error
     assert any("fmi2DoStep is not allowed: the FMU is terminated" in m and "stepComplete" in m
                for s, m in a.messages if s == 3), a.messages
     a.fmu.freeInstance()
@@ -363,18 +380,14 @@ _CALLS = {
 def test_every_call_is_legal_exactly_in_the_states_of_the_table(state):
     """The slave's one table of legal calls per FMI state (the Reference FMUs' pattern) is
     what it does: a legal call runs, any other is refused naming the call and the state
-    (doStep with fmi2Discard, every other call by raising: fmi2Fatal in pythonfmu 0.7)."""
+    (logged with status error, fmi2Error through the FMU's loader, the instance untouched)."""
     import VibratingScreen
     bit = VibratingScreen._STATE_OF_NAME[state]
     assert set(_CALLS) == set(VibratingScreen._ALLOWED)
     for call, run in _CALLS.items():
         s = _in_state(state)
         legal = bool(VibratingScreen._ALLOWED[call] & bit)
-        try:
-            result = run(s)
-            refused = call == "fmi2DoStep" and result is False
-        except (RuntimeError, ValueError):
-            refused = True
+        refused = refusal(s, run) is not None
         assert refused != legal, (call, state)
         if refused:
             assert any(call in m and f"the FMU is {state}" in m for m in messages(s)), \
@@ -409,10 +422,9 @@ def test_fmu_state_with_a_nan_feed_held_sets_into_an_instance_with_other_paramet
 def _init_error(params, start_time=0.0):
     """The message that refuses initialisation (in-process), or None if it is accepted."""
     s = slave(params, start_time=start_time, initialise=False)
-    try:
-        s.exit_initialization_mode()
-    except Exception:                              # noqa: BLE001 - any refusal, its message
-        return messages(s)[-1]
+    text = refusal(s, lambda s: s.exit_initialization_mode())
+    if text is not None:
+        return text
     assert np.all(np.isfinite(outputs(s))), params
     return None
 
@@ -444,12 +456,11 @@ def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
     assert "or start_steady = false" in text
     assert _init_error({"F": 1e13, "start_steady": False}) is None       # at rest: on them
     assert _init_error({"F": 3.0e8}) is None
-    # a machine 1e8 slices wide fed as the production run per slice: its ore's weight
-    # (fed 260.8 kg/s, the decks of so wide a machine would be all but empty)
+    # a machine 1e8 slices wide fed as the production run per slice: the feed is beyond
+    # feed_rate's declared range (ten times the heaviest run's), so no holdup can come of it
     text = _init_error({"dem_scale": 1e8, "feed_rate": 1e8 / 12.0 * 12.0 * 78.231 / 3.6})
-    # the bound is the table's (its ore's weight per slice against what the supports carry)
-    assert re.search(r"parameter dem_scale = 100000000\.0 is invalid: expected at most "
-                     r"[0-9.]+e\+03 with the table 'production_19mm'", text), text
+    assert "input feed_rate = 2173083333.333333 is invalid: expected a finite number in " \
+           "[0, 3911.55] kg/s (the feed held at initialisation" in text, text
     huge = _write_table(tmp_path / "huge", force_n=1e299)
     text = _init_error({"ore_mode": 2, "dem_table": str(huge)})
     assert "parameter dem_scale = 12.0 is invalid" in text and str(huge) in text, text
@@ -463,9 +474,9 @@ def test_a_non_finite_start_time_is_refused(t0):
     """setupExperiment with a NaN or infinite start time initialised with NaN outputs."""
     import VibratingScreen
     s = VibratingScreen.VibratingScreen(instance_name="t0", resources=str(ROOT))
-    with pytest.raises(ValueError):
-        s.setup_experiment(t0)
-    assert f"startTime = {t0!r} s is invalid: expected a finite time" in messages(s)[-1]
+    text = refusal(s, lambda s: s.setup_experiment(t0))
+    assert f"startTime = {t0!r} s is invalid: expected a finite time" in text
+    assert s._start_time == 0.0
 
 
 def test_a_start_time_no_step_can_leave_is_refused():
@@ -620,10 +631,8 @@ def _verdict(base, name, value, *, is_input):
     s = slave(params if is_input else {**params, name: value}, initialise=False)
     if "exciter_speed" in base:
         set_value(s, "exciter_speed", base["exciter_speed"])
-    try:
-        s.exit_initialization_mode()
-    except Exception:                              # noqa: BLE001 - refused: is it named?
-        text = messages(s)[-1]
+    text = refusal(s, lambda s: s.exit_initialization_mode())
+    if text is not None:
         return "refused", None if _names(text, name) else f"refused without naming it: {text[:300]}"
     if not np.all(np.isfinite(outputs(s))):
         return "taken", "initialised with non-finite outputs"
@@ -664,10 +673,10 @@ def test_fuzz_every_parameter_and_input(base, tmp_path):
 
 
 @pytest.mark.parametrize("start,inputs,name,status", [
-    ({"F": 1e300}, {}, "F", "fatal"),
-    ({"K_ay": math.nan}, {}, "K_ay", "fatal"),
-    ({"ore_mode": 7}, {}, "ore_mode", "fatal"),
-    ({"dem_table": "no_such_table"}, {}, "dem_table", "fatal"),
+    ({"F": 1e300}, {}, "F", "error"),
+    ({"K_ay": math.nan}, {}, "K_ay", "error"),
+    ({"ore_mode": 7}, {}, "ore_mode", "error"),
+    ({"dem_table": "no_such_table"}, {}, "dem_table", "error"),
     ({}, {"F_x_ext": math.nan}, "F_x_ext", "discard"),
     ({}, {"feed_rate": -math.inf}, "feed_rate", "discard"),
     ({"exciter": 1, "ore_mode": 1}, {"exciter_speed": 1e30}, "exciter_speed", "discard"),
@@ -677,22 +686,28 @@ def test_fuzz_sample_through_the_fmu(start, inputs, name, status):
     message its logger receives."""
     from fmpy.fmi1 import FMICallException
     a = Instance("fuzz", initialise=False)
-    if status == "fatal":
+    if status == "error":
         with pytest.raises(FMICallException) as info:
             a.initialise(start)
-        assert info.value.status == 4
+        assert info.value.status == 3
     else:
         a.initialise(start)
         a.set(inputs)
         assert a.step(1e-3) == 2
-    errors = [m for s, m in a.messages if s == 3]
+    errors = [m for s, m in a.messages if s == {"error": 3, "discard": 2}[status]]
     assert errors and _names(errors[0], name), a.messages
 
 
-def test_a_state_whose_restore_fails_leaves_the_fmu_as_it_was():
+@pytest.mark.parametrize("path,value,error", [
+    (("sim", "exciter"), [1.0, 2.0], "ValueError"),
+    # finite, so it passes the layout check; the restore finds it off the supports
+    (("sim", "z", 0), 1e300, "DivergenceError"),
+], ids=["exciter state length", "diverged state"])
+def test_a_state_whose_restore_fails_leaves_the_fmu_as_it_was(path, value, error):
     """A state that passes the layout check but not the restore (an exciter state of the
-    wrong length for this exciter) changes nothing: the FMU goes on as a twin that never
-    saw it, bitwise."""
+    wrong length for this exciter; a displacement of 1e300 m, which the restore raised a
+    DivergenceError on and which left every later step refused) changes nothing: the FMU
+    goes on as a twin that never saw it, bitwise."""
     s, twin = slave({"ore_mode": 0}), slave({"ore_mode": 0})
 
     def step(k):
@@ -703,10 +718,12 @@ def test_a_state_whose_restore_fails_leaves_the_fmu_as_it_was():
         step(k)
         if k == 19:
             data = json.loads(json.dumps(s._get_fmu_state()))     # a state 20 steps back
-    data["stepper"]["sim"]["exciter"] = [1.0, 2.0]
-    with pytest.raises(ValueError):
-        s._set_fmu_state(data)
-    assert "fmi2SetFMUstate refused" in messages(s)[-1]
+    node = data["stepper"]
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    text = refusal(s, lambda s: s._set_fmu_state(data))
+    assert text.startswith(f"fmi2SetFMUstate refused, the FMU is as it was: {error}"), text
     for k in range(40, 100):
         step(k)
     assert np.array_equal(outputs(s), outputs(twin))

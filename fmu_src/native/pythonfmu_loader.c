@@ -519,6 +519,172 @@ __attribute__((destructor)) static void loader_unload(void) {
 }
 
 /* ------------------------------------------------------------------ the FMI functions */
+/* Step 5: what pythonfmu 0.7's C layer cannot report. Each instance the host gets is the
+ * loader's, in front of pythonfmu's:
+ * - statuses: pythonfmu returns fmi2OK, fmi2Discard (doStep returned False) or fmi2Fatal (a
+ *   Python exception, after which its instance is released). The slave reports a refused
+ *   call without raising, by logging its message with the status the call should return,
+ *   and the loader returns the most severe status the slave logged during the call
+ *   (fmi2Warning or fmi2Error), so a call in the wrong state gets fmi2Error with its
+ *   message and the instance stays usable (FMI 2.0 section 2.1.3);
+ * - fmi2Terminated: pythonfmu sets it on every fmi2Discard, so that fmpy's loop stops after
+ *   the first discarded step even when a retry would succeed. Here the FMU asks to
+ *   terminate only when a discarded step is retried unchanged (same time, same step size,
+ *   no input set to another value in between): the FMU is deterministic, so that retry
+ *   fails again, and nothing but a change by the master can get it further;
+ * - logging: pythonfmu is given debug logging on and this loader's logger, which passes
+ *   messages of fmi2Discard and above on always (they say why a call failed, as the FMU
+ *   SDK's templates do) and the others as the host's loggingOn and categories say;
+ * - arguments pythonfmu would crash or raise on (fmi2Fatal) are refused here with
+ *   fmi2Error, naming the variable: a valueReference that is not one of the FMU's or not of
+ *   the call's type, a Boolean other than fmi2True and fmi2False, a NULL or non-UTF-8 string.
+ *   The variables come from resources/variables.txt (build_fmu.py writes it). */
+#define VARIABLES_FILE "variables.txt"
+
+typedef struct {
+    char type;              /* 'R'eal, 'I'nteger, 'B'oolean, 'S'tring */
+    char name[128];
+} Variable;
+
+typedef struct {
+    fmi2Component inner;                 /* pythonfmu's instance */
+    fmi2CallbackFunctions host;          /* the host's callbacks */
+    fmi2CallbackFunctions relay;         /* given to pythonfmu: relay_logger in front */
+    char name[256];
+    int logging_on;
+    char **categories;                   /* the host's fmi2SetDebugLogging categories */
+    size_t n_categories;
+    fmi2Status logged;                   /* most severe status the slave logged this call */
+    Variable *vars;
+    size_t n_vars;
+    fmi2Real *real_set;                  /* the last value set of each Real variable */
+    unsigned char *real_seen;
+    int discarded;                       /* the last doStep was discarded ... */
+    fmi2Real discard_t, discard_h;       /* ... at this time, with this step */
+    int changed;                         /* a value set since then differs */
+    int wants_to_terminate;
+} Instance;
+
+static int category_enabled(const Instance *in, fmi2String category) {
+    if (in->n_categories == 0) return 1;
+    for (size_t i = 0; i < in->n_categories; i++)
+        if (!strcmp(in->categories[i], category ? category : "")) return 1;
+    return 0;
+}
+
+static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                         fmi2String category, fmi2String message, ...) {
+    Instance *in = (Instance *)env;
+    if (status > in->logged && status <= fmi2Fatal) in->logged = status;
+    if (!in->host.logger) return;
+    if (status >= fmi2Discard || (in->logging_on && category_enabled(in, category))) {
+        /* passed on as pythonfmu gives it: the text is the message */
+        fmi2CallbackLogger log = in->host.logger;
+        log(in->host.componentEnvironment, name, status, category, message);
+    }
+}
+
+static void read_variables(Instance *in, const char *resources) {
+    char path[PATH_MAX + 64], line[512];
+    snprintf(path, sizeof path, "%s/%s", resources, VARIABLES_FILE);
+    FILE *fp = fopen(path, "r");
+    if (!fp) {
+        trace("no %s: valueReferences are left to pythonfmu to check", path);
+        return;
+    }
+    size_t cap = 0;
+    while (fgets(line, sizeof line, fp)) {
+        unsigned long vr;
+        char type[16], name[128];
+        if (line[0] == '#' || sscanf(line, "%lu %15s %127s", &vr, type, name) != 3) continue;
+        if (vr != in->n_vars) break;         /* the file lists them in order, from 0 */
+        if (in->n_vars == cap) {
+            cap = cap ? 2 * cap : 64;
+            Variable *grown = realloc(in->vars, cap * sizeof *grown);
+            if (!grown) break;
+            in->vars = grown;
+        }
+        in->vars[in->n_vars].type = type[0];
+        copy(in->vars[in->n_vars].name, sizeof in->vars[in->n_vars].name, name);
+        in->n_vars++;
+    }
+    fclose(fp);
+    in->real_set = calloc(in->n_vars ? in->n_vars : 1, sizeof *in->real_set);
+    in->real_seen = calloc(in->n_vars ? in->n_vars : 1, 1);
+    if (!in->real_set || !in->real_seen) in->n_vars = 0;
+    trace("%zu variables from %s", in->n_vars, path);
+}
+
+static const char *type_name(char t) {
+    return t == 'R' ? "Real" : t == 'I' ? "Integer" : t == 'B' ? "Boolean" : "String";
+}
+
+static fmi2Status refuse(Instance *in, const char *fmt, ...) {
+    static char msg[MSG_MAX];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    report(&in->host, in->name, fmi2Error, "%s", msg);
+    return fmi2Error;
+}
+
+/* Every valueReference one of the FMU's, of the call's type; 0 (after logging) if not. */
+static int check_vrs(Instance *in, const char *call, const fmi2ValueReference vr[], size_t n,
+                     const void *values, char type) {
+    if (n == 0) return 1;
+    if (!vr || !values) {
+        refuse(in, "%s: %s array is NULL for %zu variables", call, vr ? "the values'" :
+               "the valueReference", n);
+        return 0;
+    }
+    if (!in->vars) return 1;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= in->n_vars) {
+            refuse(in, "%s: valueReference %u is not a variable of this FMU (its "
+                   "valueReferences are 0 to %zu)", call, (unsigned)vr[i], in->n_vars - 1);
+            return 0;
+        }
+        if (in->vars[vr[i]].type != type) {
+            refuse(in, "%s: valueReference %u is %s, a %s variable; %s takes %s variables",
+                   call, (unsigned)vr[i], in->vars[vr[i]].name,
+                   type_name(in->vars[vr[i]].type), call, type_name(type));
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static const char *vr_name(const Instance *in, fmi2ValueReference vr) {
+    return in->vars && vr < in->n_vars ? in->vars[vr].name : "?";
+}
+
+/* The byte offset of the first invalid UTF-8 sequence in s, or -1. */
+static long utf8_error(const unsigned char *s) {
+    for (const unsigned char *p = s; *p;) {
+        int n = *p < 0x80 ? 0 : (*p & 0xE0) == 0xC0 ? 1 : (*p & 0xF0) == 0xE0 ? 2
+              : (*p & 0xF8) == 0xF0 ? 3 : -1;
+        if (n < 0 || (n == 1 && *p < 0xC2)) return (long)(p - s);
+        for (int k = 1; k <= n; k++)
+            if ((p[k] & 0xC0) != 0x80) return (long)(p - s);
+        p += n + 1;
+    }
+    return -1;
+}
+
+/* The status of a forwarded call: pythonfmu's, or the most severe the slave logged during
+ * it (up to fmi2Error) if that is worse. fmi2Fatal stays: an exception ended the instance. */
+static fmi2Status merged(Instance *in, fmi2Status status) {
+    if (status == fmi2Fatal || status == fmi2Pending) return status;
+    fmi2Status logged = in->logged > fmi2Error ? fmi2Error : in->logged;
+    return logged > status ? logged : status;
+}
+
+#define INSTANCE(c)                                                                      \
+    Instance *in = (Instance *)(c);                                                      \
+    if (!in || !in->inner || !real_handle) return fmi2Error;                             \
+    in->logged = fmi2OK
+
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -530,81 +696,234 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     int ok = real_handle != NULL || load(fmuResourceLocation, functions, instanceName);
     pthread_mutex_unlock(&load_lock);
     if (!ok) return NULL;
-    return real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
-                            visible, loggingOn);
+    Instance *in = calloc(1, sizeof *in);
+    if (!in) {
+        report(functions, instanceName, fmi2Fatal, "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    if (functions) in->host = *functions;
+    in->relay = in->host;
+    in->relay.logger = relay_logger;
+    in->relay.componentEnvironment = in;
+    in->logging_on = loggingOn == fmi2True;
+    copy(in->name, sizeof in->name, instanceName ? instanceName : "");
+    char resources[PATH_MAX];
+    uri_to_path(fmuResourceLocation, resources, sizeof resources);
+    read_variables(in, resources);
+    /* debug logging on in pythonfmu, so that every message reaches relay_logger */
+    in->inner = real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
+                                 &in->relay, visible, fmi2True);
+    if (!in->inner) {
+        free(in->vars);
+        free(in->real_set);
+        free(in->real_seen);
+        free(in);
+        return NULL;
+    }
+    return in;
+}
+
+static void free_categories(Instance *in) {
+    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
+    free(in->categories);
+    in->categories = NULL;
+    in->n_categories = 0;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    if (real.FreeInstance) real.FreeInstance(c);
+    Instance *in = (Instance *)c;
+    if (!in) return;
+    if (in->inner && real.FreeInstance) real.FreeInstance(in->inner);
+    free_categories(in);
+    free(in->vars);
+    free(in->real_set);
+    free(in->real_seen);
+    free(in);
 }
 
-/* An instance exists only if pythonfmu's binary is loaded: without it every call is an
- * error (a call on an instance that fmi2Instantiate did not return). */
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
+                               const fmi2String categories[]) {
+    INSTANCE(c);
+    if (n > 0 && !categories)
+        return refuse(in, "fmi2SetDebugLogging: the categories array is NULL for %zu "
+                      "categories", n);
+    free_categories(in);
+    if (n > 0) {
+        in->categories = calloc(n, sizeof *in->categories);
+        if (!in->categories) return refuse(in, "fmi2SetDebugLogging: out of memory");
+        for (size_t i = 0; i < n; i++) {
+            in->categories[i] = strdup(categories[i] ? categories[i] : "");
+            if (!in->categories[i]) return refuse(in, "fmi2SetDebugLogging: out of memory");
+            in->n_categories = i + 1;
+        }
+    }
+    in->logging_on = loggingOn == fmi2True;
+    return fmi2OK;
+}
+
+/* A forwarded call whose status is merged with what the slave logged during it. */
 #define FORWARD(name, params, args)                                                      \
     fmi2Status fmi2##name params {                                                       \
-        if (!real.name) return fmi2Error;                                                \
-        return real.name args;                                                           \
+        INSTANCE(c);                                                                     \
+        return merged(in, real.name args);                                               \
     }
 
-FORWARD(SetDebugLogging,
-        (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]),
-        (c, on, n, categories))
 FORWARD(SetupExperiment,
         (fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
          fmi2Boolean stopDefined, fmi2Real stop),
-        (c, tolDefined, tol, start, stopDefined, stop))
-FORWARD(EnterInitializationMode, (fmi2Component c), (c))
-FORWARD(ExitInitializationMode, (fmi2Component c), (c))
-FORWARD(Terminate, (fmi2Component c), (c))
-FORWARD(Reset, (fmi2Component c), (c))
-FORWARD(GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]),
-        (c, vr, n, v))
-FORWARD(GetInteger,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
-        (c, vr, n, v))
-FORWARD(GetBoolean,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
-        (c, vr, n, v))
-FORWARD(GetString,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
-        (c, vr, n, v))
-FORWARD(SetReal,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
-        (c, vr, n, v))
-FORWARD(SetInteger,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
-        (c, vr, n, v))
-FORWARD(SetBoolean,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
-        (c, vr, n, v))
-FORWARD(SetString,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
-        (c, vr, n, v))
-FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
-FORWARD(SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
-FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
-FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size))
+        (in->inner, tolDefined, tol, start, stopDefined, stop))
+FORWARD(EnterInitializationMode, (fmi2Component c), (in->inner))
+FORWARD(ExitInitializationMode, (fmi2Component c), (in->inner))
+FORWARD(Terminate, (fmi2Component c), (in->inner))
+FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
+FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
+FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
+        (in->inner, s, size))
 FORWARD(SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size),
-        (c, s, b, size))
+        (in->inner, s, b, size))
 FORWARD(DeSerializeFMUstate,
-        (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s), (c, b, size, s))
+        (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s),
+        (in->inner, b, size, s))
 FORWARD(GetDirectionalDerivative,
         (fmi2Component c, const fmi2ValueReference vu[], size_t nu,
          const fmi2ValueReference vk[], size_t nk, const fmi2Real dvk[], fmi2Real dvu[]),
-        (c, vu, nu, vk, nk, dvk, dvu))
+        (in->inner, vu, nu, vk, nk, dvk, dvu))
 FORWARD(SetRealInputDerivatives,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
          const fmi2Real v[]),
-        (c, vr, n, order, v))
+        (in->inner, vr, n, order, v))
 FORWARD(GetRealOutputDerivatives,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
          fmi2Real v[]),
-        (c, vr, n, order, v))
-FORWARD(DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior),
-        (c, t, h, noSetPrior))
-FORWARD(CancelStep, (fmi2Component c), (c))
-FORWARD(GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *v), (c, s, v))
-FORWARD(GetRealStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Real *v), (c, s, v))
-FORWARD(GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *v), (c, s, v))
-FORWARD(GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v), (c, s, v))
-FORWARD(GetStringStatus, (fmi2Component c, const fmi2StatusKind s, fmi2String *v), (c, s, v))
+        (in->inner, vr, n, order, v))
+FORWARD(CancelStep, (fmi2Component c), (in->inner))
+FORWARD(GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *v), (in->inner, s, v))
+FORWARD(GetRealStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Real *v),
+        (in->inner, s, v))
+FORWARD(GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *v),
+        (in->inner, s, v))
+FORWARD(GetStringStatus, (fmi2Component c, const fmi2StatusKind s, fmi2String *v),
+        (in->inner, s, v))
+
+/* Reset and SetFMUstate put the instance somewhere else: no discarded step to retry. */
+static void forget_discard(Instance *in) {
+    in->discarded = 0;
+    in->wants_to_terminate = 0;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    INSTANCE(c);
+    fmi2Status status = merged(in, real.Reset(in->inner));
+    forget_discard(in);
+    if (in->real_seen) memset(in->real_seen, 0, in->n_vars);
+    return status;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
+    INSTANCE(c);
+    fmi2Status status = merged(in, real.SetFMUstate(in->inner, s));
+    if (status <= fmi2Warning) forget_discard(in);
+    return status;
+}
+
+#define GETTER(name, type_t, letter)                                                     \
+    fmi2Status fmi2##name(fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
+                          type_t v[]) {                                                  \
+        INSTANCE(c);                                                                     \
+        if (!check_vrs(in, "fmi2" #name, vr, n, v, letter)) return fmi2Error;            \
+        return merged(in, real.name(in->inner, vr, n, v));                               \
+    }
+
+GETTER(GetReal, fmi2Real, 'R')
+GETTER(GetInteger, fmi2Integer, 'I')
+GETTER(GetBoolean, fmi2Boolean, 'B')
+GETTER(GetString, fmi2String, 'S')
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                       const fmi2Real v[]) {
+    INSTANCE(c);
+    if (!check_vrs(in, "fmi2SetReal", vr, n, v, 'R')) return fmi2Error;
+    fmi2Status status = merged(in, real.SetReal(in->inner, vr, n, v));
+    if (status <= fmi2Warning) {
+        for (size_t i = 0; i < n && in->real_seen; i++) {
+            /* bit for bit: a NaN set again is the same input */
+            if (vr[i] >= in->n_vars || !in->real_seen[vr[i]] ||
+                memcmp(&in->real_set[vr[i]], &v[i], sizeof v[i]) != 0)
+                in->changed = 1;
+            if (vr[i] < in->n_vars) {
+                in->real_set[vr[i]] = v[i];
+                in->real_seen[vr[i]] = 1;
+            }
+        }
+        if (!in->real_seen) in->changed = 1;
+    }
+    return status;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Integer v[]) {
+    INSTANCE(c);
+    if (!check_vrs(in, "fmi2SetInteger", vr, n, v, 'I')) return fmi2Error;
+    in->changed = 1;
+    return merged(in, real.SetInteger(in->inner, vr, n, v));
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Boolean v[]) {
+    INSTANCE(c);
+    if (!check_vrs(in, "fmi2SetBoolean", vr, n, v, 'B')) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        if (v[i] != fmi2True && v[i] != fmi2False)
+            return refuse(in, "fmi2SetBoolean: %s (valueReference %u) = %d is invalid: "
+                          "expected fmi2True (1) or fmi2False (0)", vr_name(in, vr[i]),
+                          (unsigned)vr[i], (int)v[i]);
+    }
+    in->changed = 1;
+    return merged(in, real.SetBoolean(in->inner, vr, n, v));
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                         const fmi2String v[]) {
+    INSTANCE(c);
+    if (!check_vrs(in, "fmi2SetString", vr, n, v, 'S')) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        if (!v[i])
+            return refuse(in, "fmi2SetString: %s (valueReference %u) = NULL is invalid: "
+                          "expected a string", vr_name(in, vr[i]), (unsigned)vr[i]);
+        long bad = utf8_error((const unsigned char *)v[i]);
+        if (bad >= 0)
+            return refuse(in, "fmi2SetString: %s (valueReference %u) is invalid: not UTF-8 "
+                          "text (byte %ld is 0x%02x); expected a UTF-8 string",
+                          vr_name(in, vr[i]), (unsigned)vr[i], bad,
+                          (unsigned)((const unsigned char *)v[i])[bad]);
+    }
+    in->changed = 1;
+    return merged(in, real.SetString(in->inner, vr, n, v));
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
+    INSTANCE(c);
+    int retried_unchanged = in->discarded && !in->changed && t == in->discard_t &&
+                            h == in->discard_h;
+    fmi2Status status = merged(in, real.DoStep(in->inner, t, h, noSetPrior));
+    if (status == fmi2Discard) {
+        in->discarded = 1;
+        in->discard_t = t;
+        in->discard_h = h;
+        in->changed = 0;
+        in->wants_to_terminate = retried_unchanged;
+    } else if (status <= fmi2Warning) {
+        forget_discard(in);
+    }
+    return status;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
+    INSTANCE(c);
+    if (s != fmi2Terminated || !v)
+        return refuse(in, "fmi2GetBooleanStatus: status kind %d is not available (this FMU "
+                      "answers fmi2Terminated, %d, with a non-NULL value)", (int)s,
+                      (int)fmi2Terminated);
+    *v = in->wants_to_terminate ? fmi2True : fmi2False;
+    return fmi2OK;
+}

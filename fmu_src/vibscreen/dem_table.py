@@ -47,7 +47,8 @@ import numpy as np
 __all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "DemTableFamily",
            "FAMILIES_FILE", "families", "load_family", "FORMAT_NAME",
            "FORMAT_VERSION", "COLUMNS", "tables_dir", "available_tables", "find_table",
-           "load_table", "load_replay", "default_table_path", "write_table"]
+           "load_table", "load_replay", "default_table_path", "write_table", "is_path",
+           "folder_digest"]
 
 FORMAT_NAME = "vibscreen-dem-force-table"
 FORMAT_VERSION = 1
@@ -107,20 +108,50 @@ class TableNotFound(TableError):
         super().__init__(f"no DEM force table {str(name_or_path)!r}: expected {expected}")
 
 
+def is_path(name_or_path: str | Path) -> bool:
+    """Whether ``name_or_path`` is given as a path (a Path, an absolute path, or one with
+    a path separator) rather than as the name of a shipped table or family. Only a path
+    reaches outside the shipped tables: a bare name is never looked up in the current
+    directory, where a folder of the same name would silently take its place."""
+    if isinstance(name_or_path, Path):
+        return True
+    text = str(name_or_path)
+    seps = [os.sep] + ([os.altsep] if os.altsep else [])
+    return os.path.isabs(text) or any(sep in text for sep in seps)
+
+
 def find_table(name_or_path: str | Path, folder: str | Path | None = None) -> Path:
-    """The folder of a table given by path, or by name under ``folder`` (default: the
-    repository's dem_tables/; the FMU passes its resources' copy). Raises TableNotFound
-    listing the tables there."""
-    p = Path(name_or_path)
-    if p.is_dir():
-        return p
+    """The folder of a table given by path (``is_path``), or by name under ``folder``
+    (default: the repository's dem_tables/; the FMU passes its resources' copy). Raises
+    TableNotFound listing the tables there."""
     root = Path(folder) if folder is not None else tables_dir()
     names = available_tables(root)
+    listing = ", ".join(names) if names else "(none are shipped in this build)"
+    if is_path(name_or_path):
+        p = Path(name_or_path)
+        if p.is_dir():
+            return p
+        raise TableNotFound(name_or_path, f"a folder holding {_DATA_FILE} and {_META_FILE} "
+                                          f"(no folder {str(p.resolve())!r}); or the name of a "
+                                          f"shipped table: {listing}")
     if str(name_or_path) in names:
         return root / str(name_or_path)
-    listing = ", ".join(names) if names else "(none are shipped in this build)"
     raise TableNotFound(name_or_path, f"the name of a shipped table, one of the tables in "
-                                      f"{root}: {listing}; or a path to a table folder")
+                                      f"{root}: {listing}; or a path to a table folder "
+                                      "(absolute, or with a path separator such as "
+                                      f"./{name_or_path})")
+
+
+def folder_digest(folder: str | Path) -> str:
+    """SHA-256 of a table folder's two files (forces.csv, then metadata.json), hex: what
+    identifies a table that comes from outside the shipped ones."""
+    import hashlib
+    h = hashlib.sha256()
+    for name in (_DATA_FILE, _META_FILE):
+        with open(Path(folder) / name, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()
 
 
 def load_table(name_or_path: str | Path, folder: str | Path | None = None) -> "DemForceTable":
@@ -154,7 +185,7 @@ def load_family(name_or_path: str | Path, scale: float,
     of one: what a Case 2 screen in a plant applies at its ore holdup."""
     fams = families(folder)
     name = str(name_or_path)
-    if name not in fams:          # a family's name wins over a folder of that name here
+    if is_path(name_or_path) or name not in fams:   # a family's name wins over its table
         return load_replay(name_or_path, scale, folder).family()
     members = [load_replay(m, scale, folder) for m in fams[name]]
     ref = fams[name].index(name) if name in fams[name] else 0
@@ -443,7 +474,7 @@ def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise TableError(f"{path}: data file is missing")
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8") as fh:
             header = [h.strip() for h in fh.readline().split(",")]
             if all(c in header for c in COLUMNS):
                 data = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2)
@@ -452,12 +483,16 @@ def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
                     return {c: data[:, header.index(c)] for c in COLUMNS}
     except ValueError:
         pass
-    cols = _read_columns_by_row(path)
+    try:
+        cols = _read_columns_by_row(path)
+    except UnicodeDecodeError as e:
+        raise TableError(f"{path}: not UTF-8 text (byte {e.start}: {e.reason}); expected a CSV "
+                         "file of numbers under a header row") from None
     return {c: np.asarray(v, dtype=float) for c, v in cols.items()}
 
 
 def _read_columns_by_row(path: Path) -> dict[str, list[float]]:
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)

@@ -60,11 +60,29 @@ def problem(spec, value) -> str | None:
             ok = ((spec.get("min") is None or value >= spec["min"])
                   and (spec.get("max") is None or value <= spec["max"]))
         expected = range_text(spec)
+    elif kind == "Boolean":
+        ok = isinstance(value, bool)
+        expected = "true or false"
+    elif kind == "String":
+        ok = isinstance(value, str)
+        expected = "a string"
+        if value is None:
+            value = _NULL
     else:
         return None
     if ok:
         return None
     return f"{spec['causality']} {spec['name']} = {value!r} is invalid: expected {expected}"
+
+
+class _Null:
+    """How a NULL string (None from the FMI layer) reads in a message."""
+
+    def __repr__(self):
+        return "NULL"
+
+
+_NULL = _Null()
 
 
 def check_parameters(interface, value_of) -> list:

@@ -32,10 +32,15 @@ __all__ = ["FORMAT", "VERSION", "FMI_STATES", "StateRejected", "to_bytes", "from
 FORMAT = "vibscreen-fmu-state"
 VERSION = 1
 FMI_STATES = ("instantiated", "initializationMode", "stepComplete", "terminated")
-# The largest state is dominated by the stroke window: at most 65 536 samples of 5 numbers
-# (about 25 bytes each as text), some 8 MB; anything far beyond is not a state of this FMU.
-MAX_BYTES = 64 * 2 ** 20
 _WINDOW_CAP = 65536
+# The largest state the layout allows, so that bytes beyond it are refused before they are
+# parsed (json.loads of 60 MB took 929 MB). It is the stroke window's: at most
+# _WINDOW_CAP + 1 samples of a phase and a point of 4 numbers, each number at most 24
+# characters (repr of a double) and its separator, a point's two brackets and comma; 1 MiB
+# more holds everything else (the variable names and values, dem_table's string with
+# every character escaped up to 170 000 of them, the plan, the sums).
+_NUMBER_BYTES = 24 + 1
+MAX_BYTES = (_WINDOW_CAP + 1) * (_NUMBER_BYTES + 4 * _NUMBER_BYTES + 3) + 2 ** 20
 _MAX_PLAN_STEPS = 1024
 _N_STATE, _N_INPUTS, _N_OUTPUTS = 9, 4, 23   # the flows: the interface's other outputs
 
@@ -57,7 +62,8 @@ def from_bytes(data, interface) -> dict:
         raise StateRejected(f"the serialised state is a {type(data).__name__}: expected bytes")
     if len(data) > MAX_BYTES:
         raise StateRejected(f"the serialised state has {len(data)} bytes: expected at most "
-                            f"{MAX_BYTES} for a {FORMAT} state")
+                            f"{MAX_BYTES}, the largest {FORMAT} state of this FMU's layout "
+                            "(its stroke window full); refused before it is read")
     try:
         state = json.loads(bytes(data).decode("utf-8"))
     except (UnicodeDecodeError, ValueError, RecursionError) as e:

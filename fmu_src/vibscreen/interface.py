@@ -24,6 +24,7 @@ from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenS
 from .steady_state import periodic_steady_state
 
 __all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid", "CLASS_SIZES_MM",
+           "FEED_RATE_MAX_KG_S",
            "config_from_parameters", "build_stepper", "parameter_defaults"]
 
 _REF = reference_empty_screen()
@@ -101,6 +102,18 @@ _DEPENDS = "(0 in other ore modes)"
 # The production run's feed, all size classes: Table 1's 78.231 t/h of the 1/12 slice,
 # 938.8 t/h for the machine (the FMU's default feed_rate: the paper's Case 2).
 _PRODUCTION_FEED_KG_S = 12.0 * 78.231 / 3.6
+# Inputs accept what they declare, and a value outside is discarded naming it, so that no
+# single step can put the FMU where good inputs cannot step on. The external forces reach
+# the exciter force parameter's ceiling (1e13 N), the moment that force's at 10 m, the
+# speed the frequency parameter's ceiling; beyond them the screen could only leave its
+# supports. The feed stops at ten times the default family's heaviest run (150 % of the
+# production feed): the holdup relaxes toward the steady holdup of the feed held, so a
+# feed in range keeps it below that of ten times the heaviest run (about 82 t, static
+# sag a few cm), whatever the step size.
+_FORCE_MAX_N = _RANGE["F"][1]
+_MOMENT_MAX_NM = 10.0 * _FORCE_MAX_N
+_SPEED_MAX_RAD_S = 2.0 * math.pi * _RANGE["f"][1]
+FEED_RATE_MAX_KG_S = 10.0 * 1.5 * _PRODUCTION_FEED_KG_S
 # The size classes of Table 1's feed; the per-class product flows are declared for each
 # (those a DEM run did not simulate stay 0: their feed is in unsimulated_rate).
 CLASS_SIZES_MM = (76.0, 45.0, 21.0, 19.0, 12.0, 10.0)
@@ -148,20 +161,23 @@ INTERFACE = (
           "linear model at constant speed (exciter 0; with a DEM table plus its static "
           "offset); with exciter 1 the screen starts at rest, at the static offset of the DEM "
           "table's mean force in ore_mode 2. false: start at rest at static equilibrium")]
-    + [variable(n, "Real", "input", 0.0, d, u, dsp, min=lo) for n, u, dsp, lo, d in (
-        ("F_x_ext", "N", "kN", None, "external horizontal force at the cm (held over a step); "
-                                     "reported in F_load_x"),
-        ("F_y_ext", "N", "kN", None, "external vertical force at the cm (held over a step); "
-                                     "reported in F_load_y"),
-        ("M_ext", "N.m", "kN.m", None, "external moment about the cm, counter-clockwise (held "
-                                       "over a step); reported in M_load_z"),
-        ("exciter_speed", "rad/s", "Hz", 0.0, "exciter 1: exciter shaft speed (held over a "
-                                              "step); ignored with exciter 0"))]
+    + [variable(n, "Real", "input", 0.0, d, u, dsp, min=lo, max=hi)
+       for n, u, dsp, lo, hi, d in (
+        ("F_x_ext", "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N,
+         "external horizontal force at the cm (held over a step); reported in F_load_x"),
+        ("F_y_ext", "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N,
+         "external vertical force at the cm (held over a step); reported in F_load_y"),
+        ("M_ext", "N.m", "kN.m", -_MOMENT_MAX_NM, _MOMENT_MAX_NM,
+         "external moment about the cm, counter-clockwise (held over a step); reported in "
+         "M_load_z"),
+        ("exciter_speed", "rad/s", "Hz", 0.0, _SPEED_MAX_RAD_S,
+         "exciter 1: exciter shaft speed (held over a step); ignored with exciter 0"))]
     + [variable("feed_rate", "Real", "input", _PRODUCTION_FEED_KG_S,
                 "ore_mode 2: feed reaching the screen, all size classes, full machine (held over "
-                "a step; default: the production DEM run's, 938.8 t/h); its simulated classes "
-                "fill the ore holdup, whose mass sets the DEM tables' ore force; the others go "
-                "to unsimulated_holdup", "kg/s", "t/h", min=0.0)]
+                "a step; default: the production DEM run's, 938.8 t/h; at most ten times the "
+                "default family's heaviest run, 14 082 t/h); its simulated classes fill the ore "
+                "holdup, whose mass sets the DEM tables' ore force; the others go to "
+                "unsimulated_holdup", "kg/s", "t/h", min=0.0, max=FEED_RATE_MAX_KG_S)]
     + [variable(n, "Real", "output", None, d, u, dsp, min=lo, max=hi) for n, u, dsp, lo, hi, d in (
         ("x", "m", "mm", None, None, "horizontal displacement of the cm from static "
                                      "equilibrium (positive from A toward B)"),
@@ -299,7 +315,11 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
         nonlinear=bool(values["nonlinear"]), exciter=exciter,
         unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
         scheme=Scheme.newmark(float(values["newmark_gamma"]), float(values["newmark_beta"])),
-        start_steady=bool(values["start_steady"]), t0=float(t0))
+        # The simulation runs on the time since startTime, the exciter angle 0 there; the
+        # Stepper maps the importer's clock onto it. Far from 0 the importer's clock is
+        # coarse (doubles 1.2e-7 s apart at 1e9 s, a phase step of 1e-5 rad at 15.75 Hz):
+        # on it a start at a plant's epoch time would not be the same motion.
+        start_steady=bool(values["start_steady"]), t0=0.0)
 
 
 def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
@@ -317,10 +337,10 @@ def _ore_holdup(family, values: dict, feed_kg_s: float):
     """(FamilyHoldup or None, warnings) of a family's runs, started for the feed held at
     initialisation: its steady holdup with start_steady, empty decks at rest. The holdup
     needs the runs' holdups and feeds; the products need their partition data too."""
-    if problem(_SPEC["feed_rate"], feed_kg_s) is not None:
-        raise ParametersInvalid([
-            f"input feed_rate = {feed_kg_s!r} kg/s is invalid: expected a finite feed rate "
-            ">= 0 kg/s (the feed held at initialisation sets the decks' start holdup)"])
+    text = problem(_SPEC["feed_rate"], feed_kg_s)
+    if text is not None:
+        raise ParametersInvalid([f"{text} (the feed held at initialisation sets the decks' "
+                                 "start holdup)"])
     if family.fixed_reason is not None:
         return None, [f"no ore holdup and no product flows: {family.fixed_reason}; the ore "
                       "force is the table's own whatever the feed, the *_rate and "
@@ -366,7 +386,19 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
                              f"parameters for which the model's arithmetic is defined "
                              f"({type(e).__name__}: {e})") from None
     _check_start(sim, cfg, values)
-    return Stepper(sim, holdup, CLASS_SIZES_MM), warnings
+    stepper = Stepper(sim, holdup, CLASS_SIZES_MM, [_SPEC[n] for n in INPUTS],
+                      start_time=float(values.get("start_time", 0.0)))
+    if cfg.ore_mode == OreMode.DEM_TABLE and dem_table.is_path(values["dem_table"]):
+        stepper.notes.append(_outside_table_note(values["dem_table"]))
+    return stepper, warnings
+
+
+def _outside_table_note(path: str) -> str:
+    """What identifies a table from outside the FMU's own: where it is and its digest."""
+    folder = dem_table.find_table(path)
+    return (f"dem_table = {path!r}: a table folder outside the FMU's resources, "
+            f"{str(folder.resolve())!r}, SHA-256 of forces.csv + metadata.json "
+            f"{dem_table.folder_digest(folder)}")
 
 
 def _changed(values: dict) -> str:

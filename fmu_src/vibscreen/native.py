@@ -9,9 +9,12 @@ import) selects the Python code even where the module exists.
 """
 from __future__ import annotations
 
+import importlib
+import importlib.machinery
 import os
+import sys
 
-__all__ = ["native", "why_not_native"]
+__all__ = ["native", "why_not_native", "step_path"]
 
 why_not_native = ""
 if os.environ.get("VIBSCREEN_NATIVE", "1") == "0":
@@ -19,7 +22,19 @@ if os.environ.get("VIBSCREEN_NATIVE", "1") == "0":
     why_not_native = "VIBSCREEN_NATIVE=0 in the environment"
 else:
     try:
-        from . import _native as native
+        # by its full name: ``from . import _native`` in a package still being imported
+        # reports a missing module as "most likely due to a circular import"
+        native = importlib.import_module(f"{__package__}._native")
     except ImportError as exc:        # not built here: the Python code takes the steps
         native = None
-        why_not_native = f"vibscreen._native was not built or does not load: {exc}"
+        folder = os.path.dirname(os.path.abspath(__file__))
+        built = sorted(n for n in os.listdir(folder) if n.startswith("_native."))
+        why_not_native = (f"{exc}; this Python ({sys.implementation.cache_tag}) loads "
+                          f"_native{importlib.machinery.EXTENSION_SUFFIXES[0]}, the folder "
+                          f"holds {', '.join(built) if built else 'no compiled _native'}")
+
+def step_path() -> str:
+    """Which one-step path runs, and for the Python one why: for the FMU's log."""
+    if native is not None:
+        return f"compiled ({native.__name__}, {os.path.basename(native.__file__)})"
+    return f"Python (the library's own code; the compiled path is not used: {why_not_native})"

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .fmi_variables import problem, variable
 from .integrators import DivergenceError, SimulationError, State, substep_count
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ScreenSimulation, check_inputs
 from .stroke_window import window_strokes
@@ -201,18 +202,35 @@ class Stepper:
     # still resolve.
     TIME_ULPS = 4.0
 
-    def __init__(self, sim: ScreenSimulation, holdup=None, class_sizes_mm=()):
+    def __init__(self, sim: ScreenSimulation, holdup=None, class_sizes_mm=(), input_specs=None,
+                 start_time=None):
         self.sim = sim
+        # The importer's clock is the simulation's plus this offset (start_time: the
+        # importer's time now, default the simulation's own). The simulation keeps its own
+        # clock from 0, fine where the importer's, at a large start time, is coarse.
+        self._offset = 0.0 if start_time is None else float(start_time) - sim.t
+        # The inputs' accepted ranges (INPUT_NAMES, then feed_rate; fmi_variables' format):
+        # a value outside is refused naming it, before anything changes.
+        self.input_specs = list(input_specs) if input_specs is not None else [
+            variable(n, "Real", "input", 0.0, "", min=-math.inf, max=math.inf)
+            for n in INPUT_NAMES] + [variable("feed_rate", "Real", "input", 0.0, "", "kg/s",
+                                              min=0.0, max=math.inf)]
+        if [v["name"] for v in self.input_specs] != list(INPUT_NAMES) + ["feed_rate"]:
+            raise ValueError(f"input_specs name {[v['name'] for v in self.input_specs]}; "
+                             f"expected {list(INPUT_NAMES) + ['feed_rate']}")
+        self._bounds = [(v["min"], v["max"]) for v in self.input_specs]
+        self._feed_lo, self._feed_hi = self._bounds[-1]
         # ore_mode 2: the ore on the decks (products.FamilyHoldup), driven by the feed; the
         # tables' force is applied at its mass (sim.ore_holdup_kg follows it step by step)
         self.holdup = holdup
         self.class_sizes_mm = tuple(class_sizes_mm)   # the per-class flows' order
         self.warnings: list[str] = []   # for the FMU to log (and clear)
+        self.notes: list[str] = []      # the same, at info
         self._warned_beyond = False
         if holdup is not None:
             sim.ore_holdup_kg = holdup.mass_kg
-            self._check_beyond(sim.t)
-        self._t = sim.t                 # the importer's time at the end of the last step
+            self._check_beyond(sim.t + self._offset)
+        self._t = sim.t + self._offset  # the importer's time at the end of the last step
         self._last = None               # (H, inputs, feed) of the last step taken
         self._next_n = 1                # length of the next plan if the assumption holds
         self._drop_plan()
@@ -239,13 +257,15 @@ class Stepper:
         self._plan_holdups = plan.holdups_kg
         self._H = plan.H
         self._H_tol = self.H_REL_TOL * plan.H
-        ulp = math.ulp(max(abs(plan.t_start), abs(float(plan.t[-1]))))
-        self._t_tol = self.H_REL_TOL * plan.H + self.TIME_ULPS * ulp
+        ulp_importer = math.ulp(max(abs(self._t), abs(self._t + plan.n * plan.H)))
+        self._t_tol = self.H_REL_TOL * plan.H + self.TIME_ULPS * ulp_importer
         # While the plan is handed out the simulation's clock is the plan's grid
         # t_start + j H and the importer's clock the sum of its own steps; per step they
         # can part by the step-size jitter, the start tolerance and the rounding of the
-        # grid. Both are put together again (snap_time) at the next step taken alone.
-        self._drift_per_step = self._H_tol + self._t_tol + ulp
+        # grid, each in the simulation's own doubles. Both are put together again at the
+        # next step taken alone (_slow_step).
+        ulp = math.ulp(max(abs(plan.t_start), abs(float(plan.t[-1]))))
+        self._drift_per_step = 2.0 * self._H_tol + (self.TIME_ULPS + 1.0) * ulp
 
     def _feed_key(self, feed_kg_s: float) -> float:
         # the feed moves the dynamics only through the holdup
@@ -293,8 +313,8 @@ class Stepper:
         rows = self._rows
         if (rows is not None and inputs == self._plan_inputs
                 and abs(H - self._H) <= self._H_tol and abs(t - self._t) <= self._t_tol):
-            if not (0.0 <= feed_kg_s < math.inf):      # every input finite, in any mode
-                self._reject_feed(t, feed_kg_s)
+            if not (self._feed_lo <= feed_kg_s <= self._feed_hi):   # in any mode
+                self._reject_input(t, 4, feed_kg_s)
             if self._feed_key(feed_kg_s) == self._plan_feed_kg_s:
                 row = next(rows, None)
                 if row is not None:
@@ -306,10 +326,17 @@ class Stepper:
                     return row
         return self._slow_step(t, H, inputs, feed_kg_s)
 
-    def _reject_feed(self, t, feed):
-        raise StepRejected(f"doStep at t = {t!r} s rejected: input feed_rate = {feed!r} kg/s "
-                           "is invalid: expected a finite rate >= 0; the state is kept at the "
-                           "last good step")
+    def _reject_input(self, t, k, value):
+        raise StepRejected(f"doStep at t = {t!r} s rejected: {problem(self.input_specs[k], value)}; "
+                           "the state is kept at the last good step")
+
+    def _check_inputs(self, t, inputs, feed_kg_s) -> tuple:
+        """The held inputs as a tuple of floats, each within its accepted range (in every
+        mode: a value is refused whether or not the mode reads it)."""
+        for k, ((lo, hi), value) in enumerate(zip(self._bounds, (*inputs, feed_kg_s))):
+            if not lo <= value <= hi:          # NaN fails too
+                self._reject_input(t, k, value)
+        return tuple(float(v) for v in inputs)
 
     def _slow_step(self, t: float, H: float, inputs, feed_kg_s: float) -> list:
         H_importer = H
@@ -325,13 +352,7 @@ class Stepper:
             raise StepRejected(f"doStep at t = {t!r} s rejected: communication step size {H!r} s "
                                f"is invalid: expected a step that advances the time (doubles at "
                                f"t are {math.ulp(t):.3g} s apart)")
-        if not (0.0 <= feed_kg_s < math.inf):
-            self._reject_feed(t, feed_kg_s)
-        try:
-            held = check_inputs(inputs)
-        except ValueError as e:
-            raise StepRejected(f"doStep at t = {t!r} s rejected: {e}; the state is kept at "
-                               "the last good step") from None
+        held = self._check_inputs(t, inputs, feed_kg_s)
         sim = self.sim
         old = self._plan
         last = self._last
@@ -352,10 +373,17 @@ class Stepper:
         try:
             if old is not None and k_taken > 0:
                 commit(sim, old, k_taken)
-            # Relabel the state with the importer's time: they differ by what the steps
-            # since the last relabelling were allowed to drift (the plan's steps) and by
-            # this step's start tolerance, i.e. by round-off.
-            sim.snap_time(t, drift + 2.0 * tol + self.TIME_ULPS * math.ulp(abs(sim.t)))
+            # Relabel the state with the importer's time since the start where they differ
+            # by round-off of the simulation's own clock: what the steps since the last
+            # relabelling were allowed to drift (the plan's steps) and this step's start
+            # tolerance. Where they differ by more, the importer's clock is the coarser
+            # (a large start time: its doubles are far apart) and the simulation keeps its own.
+            ulp_sim = math.ulp(abs(sim.t))
+            snap = (drift + 2.0 * (self.H_REL_TOL * H_importer + self.TIME_ULPS * ulp_sim)
+                    + self.TIME_ULPS * ulp_sim)
+            since_start = t - self._offset
+            if abs(since_start - sim.t) <= snap:
+                sim.snap_time(since_start, snap)
             n = 1
             if same:
                 # Long communication steps have many substeps each: bound the plan's memory

@@ -215,6 +215,9 @@ class ScreenSimulation:
         if snap.get("version") != _SNAPSHOT_VERSION:
             raise ValueError(f"simulation snapshot version {snap.get('version')!r} is "
                              f"invalid: expected {_SNAPSHOT_VERSION}")
+        # a state off the supports is none this simulation could have reached: refused
+        # before anything changes, not left for every later step to fail on
+        self.integrator.check_state(float(snap["t"]), snap["z"])
         self.set_state(snap["t"], snap["z"], snap["inputs"])
         self.ore_holdup_kg = float(snap["ore_holdup_kg"])
         self.exciter.set_state(tuple(snap["exciter"]))

@@ -187,17 +187,21 @@ def build(dest: Path = ROOT / "dist") -> Path:
     """Build, complete and validate the FMU; return its path. Raises SystemExit on problems."""
     sys.path.insert(0, str(SRC))
     import VibratingScreen  # noqa: E402 - the slave's INTERFACE table
+    from vibscreen.fmu_state import MAX_BYTES
     return build_slave(SLAVE, VibratingScreen.INTERFACE, dest, stage=_stage,
+                       max_state_bytes=MAX_BYTES,
                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
 
 def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy",),
-                **capabilities) -> Path:
+                max_state_bytes=None, **capabilities) -> Path:
     """Build any pythonfmu slave whose variables an INTERFACE table describes (the screen's
     or the plant examples'), complete its modelDescription, make it fit for hosts (the
     loader and the entry module, module docstring), validate it and install it at
     dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them;
-    ``require`` are the modules the loader checks in an interpreter it starts itself."""
+    ``require`` are the modules the loader checks in an interpreter it starts itself;
+    ``max_state_bytes``: the largest serialised FMU state, which the loader refuses to
+    pass on beyond (None: no bound)."""
     import pythonfmu
     from pythonfmu.builder import FmuBuilder
     if pythonfmu.__version__ != PYTHONFMU_VERSION:
@@ -235,7 +239,7 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, interface)
-                    variables = variables_text(data)
+                    variables = variables_text(data, max_state_bytes)
                 elif item.filename == "resources/slavemodule.txt":
                     data = (entry_name + "\n").encode()
                 elif item.filename == binaries[0]:
@@ -335,11 +339,12 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
     return module, text
 
 
-def variables_text(model_description: bytes) -> str:
+def variables_text(model_description: bytes, max_state_bytes=None) -> str:
     """resources/variables.txt: valueReference, type and name of every variable of the
     modelDescription, for the loader, which refuses a call naming a variable that is not
     the FMU's or not of the call's type before pythonfmu sees it
-    (fmu_src/native/pythonfmu_loader.c reads it; valueReferences from 0 in order)."""
+    (fmu_src/native/pythonfmu_loader.c reads it; valueReferences from 0 in order), and the
+    largest serialised state, which it refuses to pass on beyond."""
     rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("name"))
                   for sv in ET.fromstring(model_description).iter("ScalarVariable"))
     if [vr for vr, _, _ in rows] != list(range(len(rows))):
@@ -348,7 +353,9 @@ def variables_text(model_description: bytes) -> str:
     bad = [name for _, _, name in rows if any(c.isspace() for c in name)]
     if bad:
         raise SystemExit(f"build_fmu: variable names with white space: {bad}")
-    lines = ["# valueReference type name (the FMU's loader reads this)"]
+    lines = ["# the FMU's loader reads this: max_state_bytes N, then valueReference type name"]
+    if max_state_bytes is not None:
+        lines.append(f"max_state_bytes {int(max_state_bytes)}")
     lines += [f"{vr} {tag} {name}" for vr, tag, name in rows]
     return "\n".join(lines) + "\n"
 

@@ -557,6 +557,7 @@ typedef struct {
     fmi2Status logged;                   /* most severe status the slave logged this call */
     Variable *vars;
     size_t n_vars;
+    size_t max_state_bytes;              /* 0: no bound */
     fmi2Real *real_set;                  /* the last value set of each Real variable */
     unsigned char *real_seen;
     int discarded;                       /* the last doStep was discarded ... */
@@ -596,6 +597,10 @@ static void read_variables(Instance *in, const char *resources) {
     while (fgets(line, sizeof line, fp)) {
         unsigned long vr;
         char type[16], name[128];
+        if (sscanf(line, "max_state_bytes %lu", &vr) == 1) {
+            in->max_state_bytes = (size_t)vr;
+            continue;
+        }
         if (line[0] == '#' || sscanf(line, "%lu %15s %127s", &vr, type, name) != 3) continue;
         if (vr != in->n_vars) break;         /* the file lists them in order, from 0 */
         if (in->n_vars == cap) {
@@ -781,9 +786,6 @@ FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
         (in->inner, s, size))
 FORWARD(SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size),
         (in->inner, s, b, size))
-FORWARD(DeSerializeFMUstate,
-        (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s),
-        (in->inner, b, size, s))
 FORWARD(GetDirectionalDerivative,
         (fmi2Component c, const fmi2ValueReference vu[], size_t nu,
          const fmi2ValueReference vk[], size_t nk, const fmi2Real dvk[], fmi2Real dvu[]),
@@ -916,6 +918,21 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         forget_discard(in);
     }
     return status;
+}
+
+/* Bytes beyond the largest state of the FMU's layout are refused before pythonfmu copies
+ * and the slave parses them (a 60 MB JSON text took the host to 929 MB). */
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
+                                   fmi2FMUstate *s) {
+    INSTANCE(c);
+    if (in->max_state_bytes && size > in->max_state_bytes)
+        return refuse(in, "fmi2DeSerializeFMUstate: the serialised state has %zu bytes: "
+                      "expected at most %zu, the largest state of this FMU's layout; refused "
+                      "before it is read", size, in->max_state_bytes);
+    if (!b || !s)
+        return refuse(in, "fmi2DeSerializeFMUstate: the %s is NULL", b ? "state pointer" :
+                      "byte array");
+    return merged(in, real.DeSerializeFMUstate(in->inner, b, size, s));
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {

@@ -1,0 +1,451 @@
+"""FMI 2.0's status rules as hosts rely on them, through the built FMU (issue 24): a discarded
+step can be retried, a refused call returns fmi2Error with its message and leaves the
+instance usable, every input accepts exactly its declared range, a state is set whole or
+not at all, the start time does not change the motion, and the host's folder cannot
+replace a shipped table. Each test drives the FMU through fmpy's FMU2Slave (fmu_support's
+Instance), libcosim, or a subprocess, and asserts the status and the words of the message."""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+from fmu_support import ROOT, Instance, built_fmu, simulate, unzipped_fmu
+
+sys.path.insert(0, str(ROOT / "fmu_src"))
+from vibscreen import dem_table, fmu_state  # noqa: E402
+from vibscreen.interface import FEED_RATE_MAX_KG_S, INPUTS, INTERFACE  # noqa: E402
+from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+STATE = ["x", "y", "theta", "v_x", "v_y", "v_theta", "A.x", "A.y", "B.x", "B.y"]
+SPEC = {v["name"]: v for v in INTERFACE}
+
+
+def _terminated(inst) -> bool:
+    from fmpy.fmi2 import fmi2Terminated
+    return bool(inst.fmu.getBooleanStatus(fmi2Terminated))
+
+
+def _messages(inst, status, since=0):
+    return [m for s, m in inst.messages[since:] if s == status]
+
+
+# ---------------------------------------------------------------------- retry after a Discard
+def test_a_discarded_step_can_be_retried_and_only_an_unchanged_retry_asks_to_terminate():
+    """pythonfmu set fmi2Terminated on every Discard and kept it after a retry that
+    succeeded, so fmpy's loop stopped. Now: a Discard leaves fmi2Terminated false; a retry
+    with a corrected input goes on, bitwise as a twin that never saw the bad input; only the
+    same step retried unchanged (it must fail again: the FMU is deterministic) asks to
+    terminate, and the next good step clears it."""
+    a, twin = Instance("retry", {"ore_mode": 1}), Instance("twin", {"ore_mode": 1})
+    for _ in range(20):
+        assert a.step(1e-3) == 0 and twin.step(1e-3) == 0
+    a.set({"F_y_ext": math.nan})
+    assert a.step(1e-3) == DISCARD
+    assert "input F_y_ext = nan is invalid" in _messages(a, DISCARD)[-1]
+    assert not _terminated(a)
+    a.set({"F_y_ext": math.nan})                     # the same value again: unchanged
+    assert a.step(1e-3) == DISCARD and _terminated(a)
+    a.set({"F_y_ext": 0.0})
+    assert a.step(1e-3) == 0 and not _terminated(a)
+    assert twin.step(1e-3) == 0
+    for _ in range(30):
+        assert a.step(1e-3) == 0 and twin.step(1e-3) == 0
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), twin.get(list(OUTPUT_NAMES)))
+    a.free()
+    twin.free()
+
+
+def test_a_master_that_halves_its_step_after_a_discard_goes_on():
+    """A small master: after a Discard it halves its step and tries again from the same
+    point. An exciter 7500 times the reference one defeats the nonlinear model's Newton
+    iterations on a 0.1 s step; the master halves until a step is taken, and what it gets is
+    bitwise what an instance that took that step first gets: the discarded attempts left
+    no trace, and the FMU never asked to terminate."""
+    params = dict(nonlinear=True, F=1e10, h_max=0.1, ore_mode=0, start_steady=False)
+    a = Instance("halving", params)
+    H, statuses = 0.1, []
+    while True:
+        status = a.step(H)
+        statuses.append(status)
+        assert not _terminated(a), statuses
+        if status == OK:
+            break
+        assert status == DISCARD and H > 1e-9, (statuses, a.messages[-1:])
+        H /= 2
+    assert statuses[0] == DISCARD and len(statuses) >= 2
+    assert any("Newton iterations did not converge" in m for m in _messages(a, DISCARD))
+    fresh = Instance("fresh", params)
+    assert fresh.step(H) == OK
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), fresh.get(list(OUTPUT_NAMES)))
+    print(f"halving master: {len(statuses) - 1} discarded attempts, then a step of {H:g} s")
+    a.free()
+    fresh.free()
+
+
+def test_fmpy_simulate_stops_at_a_persistent_discard_instead_of_looping():
+    """fmpy's simulate_fmu retries a discarded step while the FMU does not ask to
+    terminate; an input that stays NaN fails the retry unchanged, the FMU then asks to
+    terminate and the run ends at the last good step (it would otherwise loop forever)."""
+    inputs = np.array([(0.0, 0.0), (0.05, 0.0), (0.05, math.nan), (1.0, math.nan)],
+                      dtype=[("time", float), ("F_y_ext", float)])
+    res = simulate({"ore_mode": 1}, stop_time=1.0, input=inputs)
+    assert res["time"][-1] == pytest.approx(0.05, abs=1e-9)
+    assert np.all(np.isfinite(res["x"]))
+
+
+def test_calls_in_the_wrong_state_return_error_with_their_message_and_keep_the_instance():
+    """FMI 2.0 says fmi2Error for a call out of sequence; it was fmi2Discard (doStep) or
+    fmi2Fatal (an exception, after which pythonfmu released the instance). The instance
+    stays usable: after the refused calls it steps on."""
+    from fmpy.fmi1 import FMICallException
+    a = Instance("sequence", {"ore_mode": 0})
+    for call, words in ((lambda: a.fmu.exitInitializationMode(),
+                         "fmi2ExitInitializationMode is not allowed: the FMU is stepComplete"),
+                        (lambda: a.fmu.setupExperiment(startTime=0.0),
+                         "fmi2SetupExperiment is not allowed"),
+                        (lambda: a.set({"K_ax": 3e6}), "parameter K_ax is fixed")):
+        with pytest.raises(FMICallException) as info:
+            call()
+        assert info.value.status == ERROR
+        assert words in _messages(a, ERROR)[-1]
+    assert a.step(1e-3) == OK
+    a.fmu.terminate()
+    assert a.step(1e-3) == ERROR
+    assert "fmi2DoStep is not allowed: the FMU is terminated" in _messages(a, ERROR)[-1]
+    a.fmu.freeInstance()
+
+
+def test_an_invalid_parameter_is_fmi2error_and_the_instance_can_be_reset():
+    """An initialisation failure was fmi2Fatal (pythonfmu's exception path); now fmi2Error
+    with the message, and fmi2Reset gives an instance that initialises with good values."""
+    from fmpy.fmi1 import FMICallException
+    a = Instance("reset", initialise=False)
+    with pytest.raises(FMICallException) as info:
+        a.initialise({"K_ay": -1.0})
+    assert info.value.status == ERROR
+    assert "parameter K_ay = -1.0 is invalid: expected a finite number in [1, 1e+13] N/m" in \
+        _messages(a, ERROR)[-1]
+    a.fmu.reset()
+    a.initialise({"ore_mode": 1})
+    assert a.step(1e-3) == OK
+    a.free()
+
+
+def test_libcosim_retries_a_discarded_step_after_the_input_is_corrected():
+    """Under libcosim (DNV's C++ importer): an input set to NaN by an override manipulator
+    fails the step (libcosim's step returns false), the input set back, the same step
+    succeeds and the run equals one that never saw the NaN, bitwise."""
+    script = ROOT / "tests" / "libcosim_retry.py"
+    run = subprocess.run([sys.executable, str(script), str(built_fmu())], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["bad_step"] is False and out["retried"] == [True] * 3
+    assert out["time_ns"] == out["twin_time_ns"] == 8_000_000
+    assert out["state"] == out["twin_state"]
+
+
+# ---------------------------------------------------------------------- inputs: declared ranges
+def test_every_input_declares_the_range_it_accepts():
+    root = ET.fromstring(zipfile.ZipFile(built_fmu()).read("modelDescription.xml"))
+    declared = {sv.get("name"): sv[0] for sv in root.find("ModelVariables")}
+    for name in INPUTS:
+        lo, hi = SPEC[name]["min"], SPEC[name]["max"]
+        assert math.isfinite(lo) and math.isfinite(hi), name
+        assert (float(declared[name].get("min")), float(declared[name].get("max"))) == (lo, hi)
+    # ten times the default family's heaviest run (150 % of the production feed)
+    heaviest = max(m.feed_kg_s / m.simulated_share for m in
+                   dem_table.load_family(dem_table.DEFAULT_TABLE_NAME, 12.0).members)
+    assert FEED_RATE_MAX_KG_S == pytest.approx(10.0 * heaviest, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", INPUTS)
+def test_a_value_beyond_an_inputs_range_is_discarded_naming_it(name):
+    lo, hi = SPEC[name]["min"], SPEC[name]["max"]
+    a = Instance(f"range-{name}", {"ore_mode": 2, "exciter": 0})
+    assert a.step(1e-3) == OK
+    before = a.get(list(OUTPUT_NAMES))
+    for beyond in (math.nextafter(hi, math.inf), math.nextafter(lo, -math.inf), math.nan):
+        a.set({name: beyond})
+        assert a.step(1e-3) == DISCARD, (name, beyond)
+        text = _messages(a, DISCARD)[-1]
+        assert f"input {name} = {beyond!r} is invalid: expected a finite number in [" in text
+        assert np.array_equal(a.get(list(OUTPUT_NAMES)), before)
+    a.set({name: SPEC[name]["start"]})
+    assert a.step(1e-3) == OK
+    a.free()
+
+
+def test_no_single_step_in_range_poisons_the_run():
+    """feed_rate = 1e30 for one step was taken (the holdup became 7.8e26 kg) and every later
+    step was discarded. 1e30 is beyond the range now; and a step at the ends of every
+    input's range, even 100 s long at the largest feed, leaves an FMU that steps on with
+    good inputs (a step that diverges is discarded and the state kept)."""
+    a = Instance("poison", {"ore_mode": 2})
+    a.set({"feed_rate": 1e30})
+    assert a.step(1e-3) == DISCARD
+    assert "input feed_rate = 1e+30 is invalid" in _messages(a, DISCARD)[-1]
+    a.set({"feed_rate": SPEC["feed_rate"]["start"]})
+    assert a.step(1e-3) == OK
+    for name in INPUTS:
+        for extreme in (SPEC[name]["min"], SPEC[name]["max"]):
+            a.set({name: extreme})
+            status = a.step(100.0 if name == "feed_rate" else 1e-3)
+            assert status in (OK, DISCARD), (name, extreme, status)
+            a.set({name: SPEC[name]["start"]})
+            for _ in range(3):
+                assert a.step(1e-3) == OK, (name, extreme, a.messages[-1])
+    holdup = a.get(["ore_holdup"])[0]
+    assert math.isfinite(holdup) and holdup < 1e6
+    print(f"after every input at both ends of its range: holdup {holdup:.0f} kg")
+    a.free()
+
+
+# ---------------------------------------------------------------------- the FMU state
+def test_a_refused_state_leaves_the_instance_exactly_as_it_was():
+    """A state whose z[0] is 1e300 passed the check; its restore raised a DivergenceError
+    that the slave did not catch, the backup was not put back and every later step was
+    refused. Now fmi2SetFMUstate returns fmi2Error naming why, and the instance goes on
+    bitwise as a twin."""
+    from fmpy.fmi1 import FMICallException
+    a, twin = Instance("refused", {"ore_mode": 1}), Instance("twin", {"ore_mode": 1})
+    for _ in range(31):
+        assert a.step(1e-3) == OK and twin.step(1e-3) == OK
+    data = json.loads(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
+    data["stepper"]["sim"]["z"][0] = 1e300
+    bad = a.fmu.deSerializeFMUstate(json.dumps(data).encode())
+    with pytest.raises(FMICallException) as info:
+        a.fmu.setFMUstate(bad)
+    assert info.value.status == ERROR
+    text = _messages(a, ERROR)[-1]
+    assert "fmi2SetFMUstate refused, the FMU is as it was: DivergenceError" in text
+    assert "the screen has left its supports" in text
+    for _ in range(50):
+        assert a.step(1e-3) == OK and twin.step(1e-3) == OK
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), twin.get(list(OUTPUT_NAMES)))
+    a.free()
+    twin.free()
+
+
+def test_a_state_larger_than_the_layout_allows_is_refused_before_it_is_read():
+    from fmpy.fmi1 import FMICallException
+    a = Instance("large", {"ore_mode": 0})
+    assert a.step(1e-3) == OK
+    blob = b"[" * (fmu_state.MAX_BYTES + 1)
+    with pytest.raises(FMICallException) as info:
+        a.fmu.deSerializeFMUstate(blob)
+    assert info.value.status == ERROR
+    assert (f"the serialised state has {fmu_state.MAX_BYTES + 1} bytes: expected at most "
+            f"{fmu_state.MAX_BYTES}") in _messages(a, ERROR)[-1]
+    assert a.step(1e-3) == OK                    # the instance is untouched
+    a.free()
+
+
+def test_the_largest_state_the_layout_allows_fits_the_bound():
+    """A stroke window full (one period of 60 000 substeps, about the most h_max allows) serialises below MAX_BYTES and
+    reads back: the bound refuses nothing this FMU can write."""
+    import VibratingScreen
+    s = VibratingScreen.VibratingScreen(instance_name="full", resources=str(ROOT))
+    vr = {spec["name"]: i for i, spec in enumerate(INTERFACE)}
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.set_integer([vr["ore_mode"]], [0])
+    s.set_real([vr["h_max"]], [1.0 / (15.75 * 60000)])
+    s.exit_initialization_mode()
+    assert s.do_step(0.0, 1.05 / 15.75)
+    state = s._get_fmu_state()
+    assert len(state["stepper"]["sim"]["window"]["phase"]) > 57000
+    blob = VibratingScreen.VibratingScreen._fmu_state_to_bytes(state)
+    assert len(blob) < fmu_state.MAX_BYTES
+    assert VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)["stepper"] is not None
+    print(f"full stroke window: {len(blob) / 1e6:.2f} MB serialised, bound "
+          f"{fmu_state.MAX_BYTES / 1e6:.2f} MB")
+
+
+# ---------------------------------------------------------------------- the start time
+@pytest.mark.parametrize("t0", [1e9, 1e12])
+def test_a_large_start_time_gives_the_motion_of_a_start_at_zero(t0):
+    """A master at a plant's epoch clock (t0 = 1e9 s) got a motion 5e-3 of A.y's range off
+    the start at 0 (Case 1, 2 s; at 1e12 s stroke_A 0.3 % off): the simulation's clock ran
+    on doubles 1.2e-7 s apart. It runs on the time since the start now."""
+    names = STATE + ["A.F_y", "stroke_A", "stroke_B"]
+    runs = {}
+    for start in (0.0, t0):
+        a = Instance(f"t0-{start:g}", {"ore_mode": 1}, start_time=start)
+        rows = []
+        for _ in range(2000):
+            assert a.step(1e-3) == OK, a.messages[-1:]
+            rows.append(a.get(names))
+        runs[start] = np.array(rows)
+        a.free()
+    scale = np.abs(runs[0.0]).max(axis=0)
+    err = (np.abs(runs[t0] - runs[0.0]) / scale).max()
+    print(f"t0 = {t0:g} s against t0 = 0 over 2 s: {err:.2e} of range")
+    assert err <= 1e-9
+
+
+# ---------------------------------------------------------------------- the host's folder
+def _scaled_copy(dest: Path, factor: float) -> Path:
+    """production_19mm with every force multiplied by ``factor`` (a table the loader takes)."""
+    src = dem_table.find_table(dem_table.DEFAULT_TABLE_NAME)
+    shutil.copytree(src, dest)
+    lines = (dest / "forces.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
+    for k, col in enumerate(header):
+        if col.strip() in ("Fx_model_N", "Fy_model_N", "M_model_Nm", "Fx_dem_N", "Fy_dem_N",
+                           "Mz_dem_Nm"):
+            data[:, k] *= factor
+    text = "\n".join([lines[0]] + [",".join(repr(float(x)) for x in row) for row in data])
+    (dest / "forces.csv").write_text(text + "\n")
+    return dest
+
+
+def test_the_hosts_folder_does_not_replace_a_shipped_table(tmp_path, monkeypatch):
+    """A folder named production_19mm in the directory fmpy was started in, holding the
+    table with its forces times 1.5, moved the mean F_load_y from -50 to -75 kN without a
+    word; an empty one stopped initialisation. A name means a shipped table now; the same
+    folder is used when given as a path, and its digest is logged."""
+    _scaled_copy(tmp_path / "production_19mm", 1.5)
+    monkeypatch.chdir(tmp_path)
+    runs = {}
+    for label, table in (("name", "production_19mm"), ("path", "./production_19mm")):
+        a = Instance(f"folder-{label}", {"dem_table": table})
+        rows = []
+        for _ in range(200):
+            assert a.step(1e-3) == OK
+            rows.append(a.get(["F_load_y"])[0])
+        runs[label] = (np.array(rows), list(a.messages))
+        a.free()
+    by_name, by_path = runs["name"][0], runs["path"][0]
+    assert by_name.mean() == pytest.approx(-50.2e3, rel=0.05)
+    assert np.allclose(by_path, 1.5 * by_name, rtol=1e-12, atol=0.0)
+    digest = dem_table.folder_digest(tmp_path / "production_19mm")
+    notes = [m for s, m in runs["path"][1] if s == OK and "outside the FMU's resources" in m]
+    assert notes and digest in notes[0] and str(tmp_path / "production_19mm") in notes[0]
+    assert not any("outside" in m for _, m in runs["name"][1])
+    shutil.rmtree(tmp_path / "production_19mm")
+    (tmp_path / "production_19mm").mkdir()           # empty: no longer in the way
+    a = Instance("empty-folder", {})
+    assert a.step(1e-3) == OK
+    a.free()
+
+
+def test_a_binary_forces_file_is_named(tmp_path):
+    from fmpy.fmi1 import FMICallException
+    folder = _scaled_copy(tmp_path / "binary", 1.0)
+    (folder / "forces.csv").write_bytes(bytes(range(256)) * 4)
+    a = Instance("binary", initialise=False)
+    with pytest.raises(FMICallException) as info:
+        a.initialise({"dem_table": str(folder)})
+    assert info.value.status == ERROR
+    text = _messages(a, ERROR)[-1]
+    assert f"parameter dem_table = {str(folder)!r} is invalid" in text
+    assert "forces.csv: not UTF-8 text" in text
+
+
+# ---------------------------------------------------------------------- arguments, named
+def _raw(inst, function, *argtypes):
+    """An FMI function of the FMU's binary called with raw C arguments (fmpy's wrappers
+    would convert or refuse them first); returns its status."""
+    f = getattr(inst.fmu.dll, function)
+    f.argtypes = [ctypes.c_void_p, *argtypes]
+    f.restype = ctypes.c_int
+    return lambda *args: f(inst.fmu.component, *args)
+
+
+@pytest.mark.parametrize("value", [2, -1, 255])
+def test_booleans_other_than_true_and_false_are_refused_naming_the_variable(value):
+    from fmpy.fmi2 import fmi2Boolean, fmi2ValueReference
+    a = Instance("bool", initialise=False)
+    set_boolean = _raw(a, "fmi2SetBoolean", ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t,
+                       ctypes.POINTER(fmi2Boolean))
+    vr = a.vr["nonlinear"]
+    status = set_boolean((fmi2ValueReference * 1)(vr), 1, (fmi2Boolean * 1)(value))
+    assert status == ERROR
+    assert (f"fmi2SetBoolean: nonlinear (valueReference {vr}) = {value} is invalid: expected "
+            "fmi2True (1) or fmi2False (0)") in _messages(a, ERROR)[-1]
+    a.initialise({"ore_mode": 0})                       # nothing was set: still false
+    assert a.fmu.getBoolean([vr]) == [False]
+    a.free()
+
+
+@pytest.mark.parametrize("value,words", [
+    (None, "fmi2SetString: dem_table (valueReference {vr}) = NULL is invalid: expected a string"),
+    (b"produc\xfftion", "fmi2SetString: dem_table (valueReference {vr}) is invalid: not UTF-8 "
+                        "text (byte 6 is 0xff)"),
+])
+def test_a_null_or_non_utf8_string_is_refused_naming_the_variable(value, words):
+    from fmpy.fmi2 import fmi2String, fmi2ValueReference
+    a = Instance("string", initialise=False)
+    set_string = _raw(a, "fmi2SetString", ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t,
+                      ctypes.POINTER(fmi2String))
+    vr = a.vr["dem_table"]
+    assert set_string((fmi2ValueReference * 1)(vr), 1, (fmi2String * 1)(value)) == ERROR
+    assert words.format(vr=vr) in _messages(a, ERROR)[-1]
+    a.initialise({})
+    assert a.step(1e-3) == OK
+    a.free()
+
+
+def test_unknown_or_mistyped_value_references_are_refused_naming_them():
+    from fmpy.fmi1 import FMICallException
+    a = Instance("vr", {"ore_mode": 0})
+    n = len(INTERFACE)
+    cases = [(lambda: a.fmu.setInteger([99999], [1]),
+              f"fmi2SetInteger: valueReference 99999 is not a variable of this FMU (its "
+              f"valueReferences are 0 to {n - 1})"),
+             (lambda: a.fmu.getReal([a.vr["ore_mode"]]),
+              f"fmi2GetReal: valueReference {a.vr['ore_mode']} is ore_mode, a Integer variable; "
+              "fmi2GetReal takes Real variables"),
+             (lambda: a.fmu.setReal([a.vr["nonlinear"]], [1.0]),
+              f"fmi2SetReal: valueReference {a.vr['nonlinear']} is nonlinear, a Boolean"),
+             (lambda: a.fmu.getBooleanStatus(0),
+              "fmi2GetBooleanStatus: status kind 0 is not available")]
+    for call, words in cases:
+        with pytest.raises(FMICallException) as info:
+            call()
+        assert info.value.status == ERROR
+        assert words in _messages(a, ERROR)[-1], a.messages[-1]
+    assert a.step(1e-3) == OK
+    a.free()
+
+
+# ---------------------------------------------------------------------- which step path runs
+_PATH_SCRIPT = r'''
+import sys
+sys.path.insert(0, sys.argv[2])
+import fmu_support
+from pathlib import Path
+fmu_support._BUILT["path"] = Path(sys.argv[1])
+from fmu_support import Instance
+a = Instance("path", initialise=False)
+a.initialise({"ore_mode": 0})
+print([m for s, m in a.messages if m.startswith("step path: ")])
+'''
+
+
+@pytest.mark.parametrize("env,words", [
+    ({}, "step path: compiled ("),
+    ({"VIBSCREEN_NATIVE": "0"}, "step path: Python (the library's own code; the compiled path "
+                                "is not used: VIBSCREEN_NATIVE=0 in the environment)"),
+])
+def test_the_step_path_is_said_once_at_instantiation(env, words):
+    script = [sys.executable, "-c", _PATH_SCRIPT, str(built_fmu()), str(ROOT / "tests")]
+    run = subprocess.run(script, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, **env})
+    assert run.returncode == 0, run.stderr[-2000:]
+    found = eval(run.stdout.strip().splitlines()[-1])      # a list of strings
+    assert len(found) == 1 and words in found[0], found

@@ -449,3 +449,22 @@ def test_the_step_path_is_said_once_at_instantiation(env, words):
     assert run.returncode == 0, run.stderr[-2000:]
     found = eval(run.stdout.strip().splitlines()[-1])      # a list of strings
     assert len(found) == 1 and words in found[0], found
+
+
+def test_the_python_paths_reason_is_the_real_one(tmp_path):
+    """Where the compiled module is missing (another Python than the FMU was built with), the
+    reason read "most likely due to a circular import" (``from . import _native`` inside a
+    package being imported); it names the missing module and what the folder holds now."""
+    package = tmp_path / "vibscreen"
+    shutil.copytree(ROOT / "fmu_src" / "vibscreen", package,
+                    ignore=shutil.ignore_patterns("_native*.so", "__pycache__", "dem"))
+    (package / "_native.cpython-399-x86_64-linux-gnu.so").write_bytes(b"")
+    run = subprocess.run([sys.executable, "-c", "from vibscreen import native; "
+                          "print(native.step_path())"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert run.returncode == 0, run.stderr[-2000:]
+    text = run.stdout.strip()
+    assert text.startswith("step path: Python") or text.startswith("Python (")
+    assert "circular" not in text
+    assert "No module named 'vibscreen._native'" in text
+    assert "_native.cpython-399-x86_64-linux-gnu.so" in text, text

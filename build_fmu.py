@@ -20,9 +20,9 @@
      fmu_src/fmu_entry.py: it loads the slave and its library under names of their own
      (the digest of the FMU's Python sources), so two FMUs, or one FMU unpacked twice, in
      one process each run their own code, whatever folder an importer has deleted.
-   - resources/vibscreen/_native*.so is the library's compiled one-step path, compiled
-     here from fmu_src/vibscreen/_native.c for the building Python (where a host's Python
-     cannot load it, the library's Python code takes the same steps).
+   - resources/vibscreen/kernel*.so is the library's compiled one-step path,
+     fmu_src/vibscreen/kernel.py compiled here by Cython for the building Python (where a
+     host's Python cannot load it, the same kernel.py runs as Python: the same rows).
 4. fmpy.validation.validate_fmu must report no problem, else the build fails (exit 1).
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ SRC = ROOT / "fmu_src"
 SLAVE = SRC / "VibratingScreen.py"
 TABLES = ROOT / "dem_tables"
 LOADER_SOURCE = SRC / "native" / "pythonfmu_loader.c"
-NATIVE_SOURCE = SRC / "vibscreen" / "_native.c"
+KERNEL_SOURCE = SRC / "vibscreen" / "kernel.py"
 ENTRY_TEMPLATE = SRC / "fmu_entry.py"
 REAL_BINARY = "libpythonfmu-export.so"     # pythonfmu's binary, beside the loader
 PYTHONFMU_VERSION = "0.7.0"
@@ -104,7 +104,7 @@ def _stage(stage: Path) -> list[Path]:
         return set(skip(folder, names)) | extra
 
     shutil.copytree(SRC / "vibscreen", lib, ignore=ignore)
-    compile_native(lib)
+    compile_kernel(lib)
     files = [lib]
     # the table folders (data and metadata) and the families naming them; not the run
     # configurations, probes, checkpoints or the two-way iterations' working tables
@@ -274,7 +274,8 @@ def _compile(what: str, source: Path, out: Path, flags: list, libs: tuple = ()) 
         [shutil.which("gcc") or shutil.which("cc") or ""]
     if not cc[0] or shutil.which(cc[0]) is None:
         raise SystemExit(f"build_fmu: a C compiler is needed for {what} "
-                         f"({source.relative_to(ROOT)}): install gcc, or set CC "
+                         f"({source.relative_to(ROOT) if source.is_relative_to(ROOT) else source.name}): "
+                         "install gcc, or set CC "
                          f"(CC is {os.environ.get('CC')!r})")
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = cc + ["-shared", "-fPIC", "-O2", "-Wall", "-Wextra", *flags, str(source),
@@ -295,14 +296,31 @@ def compile_loader(folder: Path) -> bytes:
     return out.read_bytes()
 
 
-def compile_native(package: Path) -> Path:
-    """fmu_src/vibscreen/_native.c compiled as the extension module vibscreen._native of
-    the building Python, into the staged package. -ffp-contract=off: no fused
-    multiply-adds, so the compiled substeps give the Python code's rows bitwise."""
+def compile_kernel(package: Path) -> Path:
+    """fmu_src/vibscreen/kernel.py compiled by Cython as the extension module
+    vibscreen.kernel of the building Python, into the staged package (beside its source,
+    which hosts whose Python cannot load it run). -ffp-contract=off: no fused
+    multiply-adds, so the compiled and the Python runs give the same rows bitwise."""
     import sysconfig
-    out = package / ("_native" + sysconfig.get_config_var("EXT_SUFFIX"))
-    _compile("the library's compiled one-step path", NATIVE_SOURCE, out,
-             ["-std=c99", "-ffp-contract=off", f"-I{sysconfig.get_paths()['include']}"])
+    try:
+        from Cython.Compiler.Main import CompilationOptions, compile_single
+    except ImportError:
+        raise SystemExit("build_fmu: Cython is needed to compile the FMU's kernel "
+                         f"({KERNEL_SOURCE.relative_to(ROOT)}): pip install cython (the "
+                         "project's test extra has it); hosts need no Cython") from None
+    c_file = package / "kernel.c"
+    result = compile_single(str(package / "kernel.py"),
+                            CompilationOptions(language_level=3, output_file=str(c_file)),
+                            full_module_name="vibscreen.kernel")
+    if result.num_errors or not c_file.is_file():
+        raise SystemExit(f"build_fmu: Cython could not compile {KERNEL_SOURCE.relative_to(ROOT)}")
+    out = package / ("kernel" + sysconfig.get_config_var("EXT_SUFFIX"))
+    try:
+        _compile("the library's compiled one-step path", c_file, out,
+                 ["-std=c99", "-ffp-contract=off", "-Wno-unused-function",
+                  f"-I{sysconfig.get_paths()['include']}"])
+    finally:
+        c_file.unlink()
     return out
 
 

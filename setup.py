@@ -1,9 +1,15 @@
-"""The library's compiled one-step path (vibscreen._native); everything else is in
-pyproject.toml. Optional: without a C compiler the library runs its Python code
-(vibscreen/native.py says which is in use)."""
+"""The library's compiled one-step path: vibscreen/kernel.py compiled by Cython (a build
+requirement; everything else is in pyproject.toml). Optional: without a C compiler the
+library runs the same file as Python (vibscreen/native.py says which runs)."""
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension(
-    "vibscreen._native", ["fmu_src/vibscreen/_native.c"], optional=True,
-    # no fused multiply-adds: the compiled substeps give the Python code's rows bitwise
-    extra_compile_args=["-std=c99", "-ffp-contract=off"])])
+try:
+    from Cython.Build import cythonize
+except ImportError:          # no Cython where setup.py runs: the kernel runs as Python
+    cythonize = None
+
+# no fused multiply-adds: compiled and Python runs give the same rows bitwise
+KERNEL = Extension("vibscreen.kernel", ["fmu_src/vibscreen/kernel.py"], optional=True,
+                   extra_compile_args=["-ffp-contract=off"])
+
+setup(ext_modules=cythonize([KERNEL], language_level=3, quiet=True) if cythonize else [])

@@ -61,7 +61,7 @@ def dop853_run(rtol, nonlinear=False):
 
     if nonlinear:
         def rhs(t, z):
-            f_int = MODEL.internal_force_only(z[:3], z[3:])
+            f_int = MODEL.internal_force(z[:3], z[3:])[0]
             f_ext = MODEL.exciter_load(z[2], P.F * math.sin(P.omega * t))
             return np.concatenate((z[3:], Minv * (np.array(f_ext) - np.array(f_int))))
     else:

@@ -202,7 +202,7 @@ def _rhs(scene):
 
     if scene.nonlinear:
         def rhs(t, z):
-            f_int = model.internal_force_only(z[:3], z[3:])
+            f_int = model.internal_force(z[:3], z[3:])[0]
             ext = model.exciter_load(z[2], scene.exciter_force(t))
             return np.concatenate((z[3:], Minv * (np.array(ext) + scene.extra_force(t) - np.array(f_int))))
     else:

@@ -438,9 +438,9 @@ print([m for s, m in a.messages if m.startswith("step path: ")])
 
 
 @pytest.mark.parametrize("env,words", [
-    ({}, "step path: compiled ("),
-    ({"VIBSCREEN_NATIVE": "0"}, "step path: Python (the library's own code; the compiled path "
-                                "is not used: VIBSCREEN_NATIVE=0 in the environment)"),
+    ({"VIBSCREEN_NATIVE": "1"}, "step path: compiled ("),
+    ({"VIBSCREEN_NATIVE": "0"}, "step path: Python (vibscreen/kernel.py as Python; not "
+                                "compiled: VIBSCREEN_NATIVE=0 in the environment)"),
 ])
 def test_the_step_path_is_said_once_at_instantiation(env, words):
     script = [sys.executable, "-c", _PATH_SCRIPT, str(built_fmu()), str(ROOT / "tests")]
@@ -452,19 +452,19 @@ def test_the_step_path_is_said_once_at_instantiation(env, words):
 
 
 def test_the_python_paths_reason_is_the_real_one(tmp_path):
-    """Where the compiled module is missing (another Python than the FMU was built with), the
-    reason read "most likely due to a circular import" (``from . import _native`` inside a
-    package being imported); it names the missing module and what the folder holds now."""
+    """Where the compiled kernel is missing (another Python than the FMU was built with),
+    the reason read "most likely due to a circular import"; it says what this Python loads
+    and what the folder holds."""
     package = tmp_path / "vibscreen"
     shutil.copytree(ROOT / "fmu_src" / "vibscreen", package,
-                    ignore=shutil.ignore_patterns("_native*.so", "__pycache__", "dem"))
-    (package / "_native.cpython-399-x86_64-linux-gnu.so").write_bytes(b"")
+                    ignore=shutil.ignore_patterns("kernel.*.so", "kernel.c", "__pycache__", "dem"))
+    (package / "kernel.cpython-399-x86_64-linux-gnu.so").write_bytes(b"")
     run = subprocess.run([sys.executable, "-c", "from vibscreen import native; "
                           "print(native.step_path())"], cwd=tmp_path, capture_output=True,
                          text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert run.returncode == 0, run.stderr[-2000:]
     text = run.stdout.strip()
-    assert text.startswith("step path: Python") or text.startswith("Python (")
+    assert text.startswith("Python (vibscreen/kernel.py as Python; not compiled: no compiled "
+                           "kernel for this Python"), text
     assert "circular" not in text
-    assert "No module named 'vibscreen._native'" in text
-    assert "_native.cpython-399-x86_64-linux-gnu.so" in text, text
+    assert "the folder holds kernel.cpython-399-x86_64-linux-gnu.so" in text, text

@@ -172,4 +172,3 @@ def test_nonlinear_forces_equal_a_direct_sum_over_the_supports():
             total += (f[0], f[1], lever[0] * f[1] - lever[1] * f[0])
         scale = np.abs(total).max()
         np.testing.assert_allclose(model.internal_force(q, v)[0], -total, rtol=0, atol=1e-12 * scale + 1e-6)
-        np.testing.assert_allclose(model.internal_force_only(q, v), -total, rtol=0, atol=1e-12 * scale + 1e-6)

@@ -1,30 +1,160 @@
-"""vibscreen._native (the compiled one-step path) against the Python code it follows:
-the stroke window (PyStrokeWindow) and the linear Newmark substeps, on the same samples and
-states; bitwise where the operations are the same, to round-off where numpy's matrix
-product and pairwise sums take the Python side's."""
+"""The compiled kernel against the same file run as Python (vibscreen/kernel.py): the
+linear and Newton substeps, the readout, the divergence check and the stroke window, on
+the same states and samples, bitwise; and whole runs through both paths in subprocesses.
+The kernel is the one source of this arithmetic, so these tests hold the two runs of it
+together (the FMU and library tests run on both paths too: test_python_path)."""
 from __future__ import annotations
 
+import importlib.util
+import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vibscreen import integrators, native, stroke_window
-from vibscreen.simulation import ExciterMode, Inputs, ScreenSimulation, SimulationConfig
-from vibscreen.stroke_window import NativeStrokeWindow, PyStrokeWindow
+from vibscreen import native
+from vibscreen.simulation import ExciterMode, ScreenSimulation, SimulationConfig
 
-pytestmark = pytest.mark.skipif(native.native is None, reason=native.why_not_native)
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(not native.compiled, reason=native.why_not_compiled)
+K = native.kernel
 
 
-def test_the_compiled_module_is_built_from_the_current_source():
+def _python_kernel():
+    """kernel.py run as Python, beside the compiled module."""
+    spec = importlib.util.spec_from_file_location("vibscreen._kernel_as_python",
+                                                  Path(K.__file__).with_name("kernel.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.COMPILED is False
+    return module
+
+
+PY = _python_kernel() if native.compiled else None
+
+
+def _records(sim, kernel):
+    """The simulation's model and scheme records, as ``kernel``'s own classes."""
+    model = sim.model.constants
+    mc = kernel.ModelConstants(**{f: getattr(model, f) for f in K.MODEL_FIELDS})
+    scheme = sim.integrator.scheme_constants
+    sc = kernel.SchemeConstants(**{f: getattr(scheme, f) for f in K.SCHEME_FIELDS})
+    return mc, sc
+
+
+def test_the_compiled_kernel_is_built_from_the_current_source():
     # pip install -e . builds it (setup.py); a module older than its source would test
     # yesterday's code: reinstall
-    so = Path(native.native.__file__)
-    source = Path(stroke_window.__file__).with_name("_native.c")
+    so = Path(K.__file__)
+    source = so.with_name("kernel.py")
+    assert so.suffix == ".so" and K.COMPILED is True
     assert so.stat().st_mtime >= source.stat().st_mtime, \
         f"{so.name} is older than {source.name}: run pip install -e . again"
-    assert stroke_window.StrokeWindow is NativeStrokeWindow
+
+
+def test_records_hold_every_field_and_refuse_unknown_ones():
+    fields = {f: 1.0 for f in K.MODEL_FIELDS}
+    assert len(K.MODEL_FIELDS) == 59 and PY.MODEL_FIELDS == K.MODEL_FIELDS
+    for kernel in (K, PY):
+        kernel.ModelConstants(**fields)
+        with pytest.raises(TypeError, match=r"fields \['m0'\] are missing"):
+            kernel.ModelConstants(**{f: 1.0 for f in K.MODEL_FIELDS if f != "m0"})
+        with pytest.raises(TypeError, match=r"\['damping'\] are unknown"):
+            kernel.ModelConstants(**fields, damping=1.0)
+
+
+@pytest.mark.parametrize("record", [True, False])
+def test_linear_substeps_are_bitwise_the_same_in_both_runs(record):
+    sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT))
+    integ = sim.integrator
+    rng = np.random.default_rng(1)
+    z = tuple((rng.standard_normal(9) * [1e-3, 1e-3, 1e-4, 0.1, 0.1, 0.01, 10, 10, 1]).tolist())
+    h = 2.5e-4
+    F_t = (1e5 * rng.standard_normal(7)).tolist()
+    extra = [tuple(v) for v in (1e3 * rng.standard_normal((7, 3))).tolist()]
+    step = integ.linear_step(h)
+    A, B = integ.linear_recurrence(h)
+    s = integ.scheme
+    py_step = PY.LinearStep(A[6:9].ravel().tolist(), B[6:9].ravel().tolist(),
+                            (B[6:9] @ integ.model.force_direction).tolist(), h, s.beta, s.gamma)
+    got = K.linear_substeps(z, step, F_t, extra, record)
+    assert got == PY.linear_substeps(z, py_step, F_t, extra, record)
+    assert K.linear_substeps(z, step, [], [], record) == PY.linear_substeps(z, py_step, [], [],
+                                                                            record)
+    # and the recurrence they run is the 9 x 9 one, to round-off
+    want = z
+    for F, e in zip(F_t, extra):
+        want = A @ np.array(want) + B @ (F * integ.model.force_direction + np.array(e))
+    assert np.allclose(got[-1], want, rtol=1e-12, atol=1e-15)
+
+
+def _nonlinear(**kw):
+    return ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
+                                             nonlinear=True, **kw))
+
+
+@pytest.mark.parametrize("record", [True, False])
+def test_newton_substeps_are_bitwise_the_same_in_both_runs(record):
+    sim = _nonlinear()
+    rng = np.random.default_rng(2)
+    # a state well off equilibrium (theta 0.05 rad): several iterations a substep
+    z = tuple((rng.standard_normal(9) * [1e-2, 1e-2, 5e-2, 0.3, 0.3, 0.1, 30, 30, 3]).tolist())
+    F_t = (2e5 * rng.standard_normal(6)).tolist()
+    extra = [tuple(v) for v in (1e4 * rng.standard_normal((6, 3))).tolist()]
+    out = [kernel.newton_substeps(*_records(sim, kernel), z, 5e-4, F_t, extra, record)
+           for kernel in (K, PY)]
+    assert out[0] == out[1]
+    assert out[0][1] > 6 and out[0][2] == 0
+
+
+def test_newton_failures_are_the_same_in_both_runs():
+    """A substep that does not converge, and a non-finite residual or theta: the same
+    status, substep and residual from both runs."""
+    sim = _nonlinear()
+    z = (1e-3, 0.0, 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for F_t, z0, status in (([1e5, math.nan], z, 1),
+                            ([1e5, 1e5], z[:2] + (math.inf,) + z[3:], 1)):
+        out = [kernel.newton_substeps(*_records(sim, kernel), z0, 5e-4, F_t,
+                                      [(0.0, 0.0, 0.0)] * 2, True) for kernel in (K, PY)]
+        assert out[0][2:4] == out[1][2:4] and out[0][2] == status
+        assert out[0][0] == out[1][0]
+    sims = []
+    for kernel in (K, PY):
+        mc, sc = _records(sim, kernel)
+        sc.newton_max_iter = 1.0                     # the first iterate never converges
+        sims.append(kernel.newton_substeps(mc, sc, z, 5e-4, [1e5, 1e5],
+                                           [(0.0, 0.0, 0.0)] * 2, True))
+    assert sims[0] == sims[1] and sims[0][2:4] == (2, 0)
+
+
+def test_the_readout_and_the_divergence_check_are_the_same_in_both_runs():
+    rng = np.random.default_rng(4)
+    for nonlinear in (False, True):
+        sim = _nonlinear() if nonlinear else ScreenSimulation(SimulationConfig())
+        mc = sim.model.constants
+        mp = _records(sim, PY)[0]
+        states = [tuple(r) for r in (rng.standard_normal((50, 9)) * [1e-3, 1e-3, 1e-3, 0.1,
+                                                                      0.1, 0.01, 1, 1, 1]).tolist()]
+        applied = [tuple(r) for r in rng.standard_normal((50, 3)).tolist()]
+        strokes = [tuple(r) for r in rng.standard_normal((50, 3)).tolist()]
+        rows = K.readout_rows(mc, states, applied, strokes, nonlinear)
+        assert rows == PY.readout_rows(mp, states, applied, strokes, nonlinear)
+        assert K.support_points(mc, states, nonlinear) == PY.support_points(mp, states, nonlinear)
+        # the array forms plans and analyses read agree with the kernel's readout
+        q, v = np.array(states)[:, :3], np.array(states)[:, 3:6]
+        motion = sim.model.support_motion(q, v, nonlinear)
+        forces = sim.model.support_forces_on_foundation(q, v, nonlinear, motion)
+        arrays = np.hstack((motion["A"][0], motion["B"][0], forces["A"], forces["B"]))
+        assert np.allclose(np.array(rows)[:, 9:17], arrays, rtol=1e-13, atol=1e-18)
+    bad = [(0.0,) * 9, (0.0, 1.5) + (0.0,) * 7, (0.0, 0.0, 0.6) + (0.0,) * 6,
+           (0.0,) * 8 + (math.nan,)]
+    for kernel in (K, PY):
+        assert kernel.first_off_supports(bad[:1], 1.0, 0.5) == -1
+        assert [kernel.first_off_supports([bad[0], b], 1.0, 0.5) for b in bad[1:]] == [1] * 3
 
 
 def _samples(n_steps=12000, seed=3):
@@ -49,164 +179,86 @@ def _samples(n_steps=12000, seed=3):
     return steps
 
 
-def test_native_window_equals_the_python_window_through_growth_resums_and_restores():
-    py, c = PyStrokeWindow(), NativeStrokeWindow()
-    worst = 0.0
+def _window(kernel):
+    from vibscreen import stroke_window as sw
+    return kernel.StrokeWindowCore(sw.WINDOW_CAP, sw.WINDOW_KEEP_RAD, sw.WINDOW_MIN_SAMPLES,
+                                   sw._RESUM_EVERY)
+
+
+def test_the_stroke_window_is_bitwise_the_same_in_both_runs_through_growth_resums_and_restores():
+    """12 000 steps: growth of the buffers, the running sums recomputed every 8 192
+    samples, a restore from export every 997 steps; strokes and state bitwise."""
+    c, p = _window(K), _window(PY)
+    n_full = 0
     for j, (ph, pts) in enumerate(_samples()):
-        py.add(ph, pts)
         c.add(ph, pts)
-        a, b = py.strokes(), c.strokes()
-        assert py.full() == c.full()
-        if a[0] > 0.0:
-            worst = max(worst, abs(a[0] - b[0]) / a[0], abs(a[1] - b[1]) / a[1],
-                        abs(a[2] - b[2]))
-        else:
-            assert b == (0.0, 0.0, 0.0)
-        if j == 7000:          # each restored from the other's snapshot mid-run
-            sp, sc = py.snapshot(), c.snapshot()
-            assert sp["phase"] == sc["phase"] and sp["points"] == sc["points"]
-            assert sp["lo"] == sc["lo"] and sp["since_resum"] == sc["since_resum"]
-            py, c = PyStrokeWindow(), NativeStrokeWindow()
-            py.restore(sc)
-            c.restore(sp)
-    print(f"native vs Python stroke window over 12 000 steps (~24 000 samples, two "
-          f"resums): worst {worst:.1e}")
-    # the running sums start and restart from each side's resum (numpy's pairwise sums
-    # against a loop), and the projections go through numpy's matrix product against
-    # plain products: round-off of sums of ~130 samples
-    assert worst < 1e-12
-    assert np.array_equal(py.phase, c.phase) and np.array_equal(py.points, c.points)
+        p.add(ph, pts)
+        assert c.strokes() == p.strokes() and c.full() == p.full(), j
+        n_full += c.full()
+        if j % 997 == 0:
+            state = c.export()
+            assert state == p.export(), j
+            c, p = _window(K), _window(PY)
+            c.load(*state)
+            p.load(*state)
+    assert n_full > 11000
 
 
-def test_native_window_snapshot_restores_bitwise():
-    w = NativeStrokeWindow()
-    steps = _samples(3000)
-    for ph, pts in steps[:2000]:
+def test_the_stroke_window_is_orbit_strokes():
+    """The window's strokes are orbit.strokes of the samples over the last period (the
+    sample before it kept), to round-off."""
+    from vibscreen import orbit
+    from vibscreen.stroke_window import StrokeWindow
+    w, worst = StrokeWindow(), 0.0
+    for ph, pts in _samples(4000):
         w.add(ph, pts)
-    again = NativeStrokeWindow()
-    again.restore(w.snapshot())
-    for ph, pts in steps[2000:]:
-        w.add(ph, pts)
-        again.add(ph, pts)
-        assert w.strokes() == again.strokes()
-    assert w.snapshot() == again.snapshot()
+        if not w.full():
+            continue
+        phase, points = w.phase, w.points
+        lo = int(np.searchsorted(phase, phase[-1] - 2 * math.pi, side="left"))
+        want = orbit.strokes(points[lo:], points[lo - 1] if lo > 0 else None)
+        got = w.strokes()
+        worst = max(worst, abs(got[0] - want[0][0]) / want[0][0],
+                    abs(got[1] - want[1][0]) / want[1][0])
+        assert abs(got[2] - want[0][1]) < 1e-9
+    assert worst < 1e-12, worst
 
 
-def test_native_window_refuses_malformed_samples_naming_them():
-    w = NativeStrokeWindow()
+def test_the_window_refuses_malformed_samples_naming_them():
+    w = _window(K)
     with pytest.raises(ValueError, match="2 phases but 1 points"):
         w.add([0.0, 0.1], [(0.0, 0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match="has 3 numbers: expected 4"):
+    with pytest.raises((ValueError, TypeError)):
         w.add([0.0], [(0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match="version"):
-        w.restore(dict(version=99))
-    with pytest.raises(ValueError, match="2 phases but 1 points"):
-        PyStrokeWindow().add([0.0, 0.1], [(0.0, 0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match=r"keep_rad = 1\.0 are invalid"):
-        native.native.StrokeWindowCore(65536, 1.0, 8, 8192)
-
-
-def test_native_window_holds_its_samples_while_a_number_converts():
-    """A sample list changed by a number's __float__ in the middle of add: the window reads
-    the samples it was given (a tuple of them), not freed memory."""
-    class Sly:                       # not a float: PyFloat_AsDouble calls __float__
-        def __float__(self):
-            pts.clear()
-            return 0.5
-    pts = [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (Sly(), 0.0, 0.0, 0.0)]
-    w = NativeStrokeWindow()
-    w.add([0.0, 0.1, 0.2], pts)
-    assert w.points.tolist()[2] == [0.5, 0.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="lo = 5 is invalid"):
-        w.restore(dict(version=1, phase=[0.0], points=[[0.0] * 4], lo=5, centre=[0.0] * 4,
-                       sums=[0.0] * 10, since_resum=0, strokes=[0.0] * 3))
+        w.load([0.0], [0.0] * 4, 5, [0.0] * 4, [0.0] * 10, 0, [0.0] * 3)
 
 
-@pytest.mark.parametrize("record", [True, False])
-def test_native_linear_substeps_are_the_python_substeps_bitwise(record):
-    sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT))
-    integ = sim.integrator
-    rng = np.random.default_rng(1)
-    z = tuple((rng.standard_normal(9) * [1e-3, 1e-3, 1e-4, 0.1, 0.1, 0.01, 10, 10, 1]).tolist())
-    h = 2.5e-4
-    F_t = (1e5 * rng.standard_normal(7)).tolist()
-    extra = [tuple(v) for v in (1e3 * rng.standard_normal((7, 3))).tolist()]
-    assert integrators._native is not None
-    got = integ._linear_substeps(z, h, F_t, extra, record)
-    want = integ._py_linear_substeps(z, h, F_t, extra, record)
-    assert got == want
-    assert integ._linear_substeps(z, h, [], [], record) == integ._py_linear_substeps(
-        z, h, [], [], record)
+_RUN = r'''
+import json, math, sys
+sys.path.insert(0, sys.argv[1])
+from vibscreen import native
+from vibscreen.simulation import ExciterMode, Inputs, ScreenSimulation, SimulationConfig
+sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
+                                        start_steady=False, nonlinear=sys.argv[2] == "1"))
+rows = []
+for k in range(1500):
+    sim.step(1e-3, Inputs(exciter_speed=min(99.0, 0.2 * k), F_y_ext=100.0 * math.sin(0.1 * k)))
+    rows.append([x.hex() for x in sim.output_row()])
+print(json.dumps([native.compiled, rows]))
+'''
 
 
-def test_a_run_with_the_compiled_path_is_the_python_run():
-    """A run-up with inputs changing every step: states bitwise, strokes to round-off."""
-    def run(use_native):
-        saved = integrators._native
-        integrators._native = native.native if use_native else None
-        try:
-            sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
-                                                    start_steady=False))
-            sim.stroke_window = NativeStrokeWindow() if use_native else PyStrokeWindow()
-            rows = []
-            for k in range(2000):
-                sim.step(1e-3, Inputs(exciter_speed=min(99.0, 0.2 * k),
-                                      F_y_ext=100.0 * math.sin(0.1 * k)))
-                rows.append(sim.output_row())
-            return np.array(rows)
-        finally:
-            integrators._native = saved
-    a, b = run(False), run(True)
-    strokes = slice(a.shape[1] - 3, None)
-    assert np.array_equal(a[:, :strokes.start], b[:, :strokes.start])
-    scale = np.abs(a[:, strokes]).max(axis=0)
-    assert np.all(np.abs(a[:, strokes] - b[:, strokes]).max(axis=0) <= 1e-13 * scale)
-
-
-def _nonlinear_integrator(**kw):
-    sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
-                                            nonlinear=True))
-    integ = sim.integrator
-    if kw:
-        integ = integrators.Integrator(integ.model, integ.scheme, integ.h_max,
-                                       nonlinear=True, **kw)
-    return integ
-
-
-@pytest.mark.parametrize("record", [True, False])
-def test_native_newton_substeps_are_the_python_substeps_bitwise(record):
-    integ = _nonlinear_integrator()
-    rng = np.random.default_rng(2)
-    # a state well off equilibrium (theta 0.05 rad): several iterations a substep
-    z = tuple((rng.standard_normal(9) * [1e-2, 1e-2, 5e-2, 0.3, 0.3, 0.1, 30, 30, 3]).tolist())
-    h = 5e-4
-    F_t = (2e5 * rng.standard_normal(6)).tolist()
-    extra = [tuple(v) for v in (1e4 * rng.standard_normal((6, 3))).tolist()]
-    t_load = [1.0 + (k + 0.5) * h for k in range(6)]
-    got = integ._newton_substeps(z, h, F_t, extra, t_load, record)
-    n_native = integ.newton_iterations
-    want = integ._py_newton_substeps(z, h, F_t, extra, t_load, record)
-    assert got == want
-    assert n_native > 6 and integ.newton_iterations == 2 * n_native
-
-
-def test_native_newton_failures_are_the_python_failures():
-    """A substep that does not converge, and a non-finite residual: the same exception,
-    time and residual from both, and the iteration count left as it was."""
-    integ = _nonlinear_integrator(newton_max_iter=1)   # the first iterate never converges
-    z = (1e-3, 0.0, 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    args = (z, 5e-4, [1e5, 1e5], [(0.0, 0.0, 0.0)] * 2, [2.0, 2.0005], True)
-    messages = []
-    for run in (integ._newton_substeps, integ._py_newton_substeps):
-        with pytest.raises(integrators.NewtonConvergenceError) as err:
-            run(*args)
-        messages.append(str(err.value))
-    assert messages[0] == messages[1] and integ.newton_iterations == 0
-    integ = _nonlinear_integrator()
-    args = (z, 5e-4, [1e5, math.nan], [(0.0, 0.0, 0.0)] * 2, [2.0, 2.0005], True)
-    messages = []
-    for run in (integ._newton_substeps, integ._py_newton_substeps):
-        with pytest.raises(integrators.DivergenceError) as err:
-            run(*args)
-        messages.append(str(err.value))
-    assert messages[0] == messages[1] and "non-finite residual" in messages[0]
+@pytest.mark.parametrize("nonlinear", ["0", "1"])
+def test_a_run_on_the_compiled_path_is_the_python_run_bitwise(nonlinear):
+    """A run-up with inputs changing every step (each step taken alone), in two processes,
+    one on each path: every output of every step bitwise."""
+    out = []
+    for env in ({}, {"VIBSCREEN_NATIVE": "0"}):
+        run = subprocess.run([sys.executable, "-c", _RUN, str(ROOT / "fmu_src"), nonlinear],
+                             capture_output=True, text=True, timeout=300,
+                             env={**os.environ, **env})
+        assert run.returncode == 0, run.stderr[-2000:]
+        out.append(json.loads(run.stdout))
+    assert out[0][0] is True and out[1][0] is False
+    assert out[0][1] == out[1][1]

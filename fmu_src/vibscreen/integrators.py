@@ -30,7 +30,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .model import ScreenModel
-from .native import native as _native
+from .native import kernel
 
 __all__ = ["Scheme", "State", "Load", "Integrator", "SimulationError",
            "NewtonConvergenceError", "DivergenceError"]
@@ -226,7 +226,10 @@ class Integrator:
         if not (math.isfinite(self.newton_tol_N) and self.newton_tol_N > 0):
             raise ValueError(f"newton_tol_N = {newton_tol_N!r} is invalid: expected > 0 N")
         self.newton_max_iter = int(newton_max_iter)
-        self._newton_constants = None       # what the compiled Newton loop reads, once
+        # the scheme's numbers as the kernel's substeps read them, built here only
+        self.scheme_constants = kernel.SchemeConstants(
+            alpha_m=scheme.alpha_m, alpha_f=scheme.alpha_f, gamma=scheme.gamma, beta=scheme.beta,
+            newton_tol=self.newton_tol_N, newton_max_iter=self.newton_max_iter)
         # A screen whose cm moves a metre or turns by 0.5 rad (29 deg) has left its
         # supports: its strokes are ~1e-2 m and its rotation ~1e-4 rad. Beyond these the
         # equations still have solutions, but they describe no machine.
@@ -238,10 +241,7 @@ class Integrator:
         self._linear_cache: dict[float, tuple] = {}
         self._offsets: dict[float, tuple] = {}
         self._grids: dict[float, tuple] = {}
-        self._scalar_cache: dict[float, tuple] = {}
-        self._K = tuple(tuple(r) for r in model.K.tolist())
-        self._C = tuple(tuple(r) for r in model.C.tolist())
-        self._force_direction = tuple(model.force_direction.tolist())
+        self._scalar_cache: dict[float, object] = {}
         self.newton_iterations = 0   # total iterations, for benchmarks
 
     # ------------------------------------------------------------------ set-up
@@ -260,22 +260,8 @@ class Integrator:
 
         Newmark's a_n is this acceleration; after a jump of the held inputs a step starts
         from it again (ScreenSimulation.step)."""
-        model = self.model
-        if self.nonlinear:
-            f0, f1, f2 = model.internal_force_only(q, v)
-            e0, e1, e2 = model.exciter_load(q[2], F_t)
-        else:
-            (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = self._K
-            (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = self._C
-            q0, q1, q2 = q
-            v0, v1, v2 = v
-            f0 = k00 * q0 + k01 * q1 + k02 * q2 + c00 * v0 + c01 * v1 + c02 * v2
-            f1 = k10 * q0 + k11 * q1 + k12 * q2 + c10 * v0 + c11 * v1 + c12 * v2
-            f2 = k20 * q0 + k21 * q1 + k22 * q2 + c20 * v0 + c21 * v1 + c22 * v2
-            d0, d1, d2 = self._force_direction
-            e0, e1, e2 = F_t * d0, F_t * d1, F_t * d2
-        m0, m1, m2 = model.mass_diagonal
-        return ((e0 + extra[0] - f0) / m0, (e1 + extra[1] - f1) / m1, (e2 + extra[2] - f2) / m2)
+        return kernel.equilibrium_acceleration(self.model.constants, q, v, F_t, extra,
+                                               self.nonlinear)
 
     def substep_grid(self, H: float):
         """(m, h, load offsets, end offsets) of a step of H: m = ceil(H / h_max) substeps of
@@ -309,18 +295,16 @@ class Integrator:
 
     def check_state(self, t: float, z) -> None:
         """Raise DivergenceError if z (q, v, a) is not finite or the screen is off its
-        supports: the criterion of every stepping path."""
-        x, y, th = z[0], z[1], z[2]
-        d, r = self.max_displacement_m, self.max_rotation_rad
-        # chained comparisons, not abs and max: this runs at every step
-        if -d <= x <= d and -d <= y <= d and -r <= th <= r and math.isfinite(sum(z)):
+        supports: the criterion of every stepping path (kernel.first_off_supports)."""
+        if kernel.first_off_supports([z], self.max_displacement_m, self.max_rotation_rad) < 0:
             return
-        if not math.isfinite(sum(z)):     # one sum catches NaN and inf
+        x, y, th = z[0], z[1], z[2]
+        if not math.isfinite(sum(z)):
             raise DivergenceError(t, "non-finite state")
-        if max(abs(x), abs(y)) > self.max_displacement_m or abs(th) > self.max_rotation_rad:
-            raise DivergenceError(
-                t, f"x = {x:.4g} m, y = {y:.4g} m, theta = {th:.4g} rad: beyond "
-                f"{self.max_displacement_m:g} m or {self.max_rotation_rad:g} rad, the screen has left its supports")
+        raise DivergenceError(
+            t, f"x = {x:.4g} m, y = {y:.4g} m, theta = {th:.4g} rad: beyond "
+            f"{self.max_displacement_m:g} m or {self.max_rotation_rad:g} rad, the screen has "
+            "left its supports")
 
     def step_times(self, t0: float, H: float) -> tuple[float, np.ndarray]:
         """Substep size h and the times t0 + (k + 1 - alpha_f) h at which loads act."""
@@ -423,56 +407,24 @@ class Integrator:
         Z = Y + np.einsum("mij,bj->bmi", P, starts)
         return Z.reshape(nb * m, 9)[:n]
 
-    def _scalar_linear(self, h: float):
-        """The linear substep in plain floats: a1 = Aa z0 + S^-1 f with Aa, S^-1 the
+    def linear_step(self, h: float):
+        """The linear substep of size h as the kernel runs it (kernel.LinearStep): the
         acceleration rows of recurrence_matrices, then Newmark's q1, v1 from a0 and a1
-        (the same recurrence as A z0 + B f, by its rows)."""
-        ops = self._scalar_cache.get(h)
-        if ops is None:
+        (the same recurrence as A z0 + B f, by its rows). Cached per step size."""
+        step = self._scalar_cache.get(h)
+        if step is None:
             A, B = self._linear_operators(h)[:2]
             s = self.scheme
-            ops = (tuple(A[6:9].ravel().tolist()), tuple(B[6:9].ravel().tolist()),
-                   tuple((B[6:9] @ self.model.force_direction).tolist()),
-                   (h, h * h * (0.5 - s.beta), h * h * s.beta, h * (1.0 - s.gamma), h * s.gamma))
+            step = kernel.LinearStep(A[6:9].ravel().tolist(), B[6:9].ravel().tolist(),
+                                     (B[6:9] @ self.model.force_direction).tolist(), h,
+                                     s.beta, s.gamma)
             if len(self._scalar_cache) > 16:
                 self._scalar_cache.clear()
-            self._scalar_cache[h] = ops
-        return ops
+            self._scalar_cache[h] = step
+        return step
 
     def _linear_substeps(self, z, h: float, F_t, extra, record: bool) -> list:
-        if _native is not None:            # the loop below in C: bitwise the same rows
-            ops = self._scalar_linear(h)
-            return _native.linear_substeps(z, ops[0], ops[1], ops[2], ops[3], F_t, extra, record)
-        return self._py_linear_substeps(z, h, F_t, extra, record)
-
-    def _py_linear_substeps(self, z, h: float, F_t, extra, record: bool) -> list:
-        (r00, r01, r02, r03, r04, r05, r06, r07, r08,
-         r10, r11, r12, r13, r14, r15, r16, r17, r18,
-         r20, r21, r22, r23, r24, r25, r26, r27, r28) = (ops := self._scalar_linear(h))[0]
-        s00, s01, s02, s10, s11, s12, s20, s21, s22 = ops[1]
-        d0, d1, d2 = ops[2]
-        h, hh_b, hhb, h_g, hg = ops[3]
-        q0, q1, q2, v0, v1, v2, a0, a1, a2 = z
-        rows = []
-        for F, (e0, e1, e2) in zip(F_t, extra):
-            n0 = (r00 * q0 + r01 * q1 + r02 * q2 + r03 * v0 + r04 * v1 + r05 * v2 + r06 * a0
-                  + r07 * a1 + r08 * a2 + s00 * e0 + s01 * e1 + s02 * e2 + d0 * F)
-            n1 = (r10 * q0 + r11 * q1 + r12 * q2 + r13 * v0 + r14 * v1 + r15 * v2 + r16 * a0
-                  + r17 * a1 + r18 * a2 + s10 * e0 + s11 * e1 + s12 * e2 + d1 * F)
-            n2 = (r20 * q0 + r21 * q1 + r22 * q2 + r23 * v0 + r24 * v1 + r25 * v2 + r26 * a0
-                  + r27 * a1 + r28 * a2 + s20 * e0 + s21 * e1 + s22 * e2 + d2 * F)
-            q0 = q0 + h * v0 + hh_b * a0 + hhb * n0
-            q1 = q1 + h * v1 + hh_b * a1 + hhb * n1
-            q2 = q2 + h * v2 + hh_b * a2 + hhb * n2
-            v0 = v0 + h_g * a0 + hg * n0
-            v1 = v1 + h_g * a1 + hg * n1
-            v2 = v2 + h_g * a2 + hg * n2
-            a0, a1, a2 = n0, n1, n2
-            if record:
-                rows.append((q0, q1, q2, v0, v1, v2, a0, a1, a2))
-        if not record:
-            rows.append((q0, q1, q2, v0, v1, v2, a0, a1, a2))
-        return rows
+        return kernel.linear_substeps(z, self.linear_step(h), F_t, extra, record)
 
     GROUP = 64
 
@@ -508,18 +460,8 @@ class Integrator:
                                               t_load, record))
 
     def _newton_substeps(self, z, h: float, Ftl, exl, t_load, record: bool) -> list:
-        if _native is None:
-            return self._py_newton_substeps(z, h, Ftl, exl, t_load, record)
-        constants = self._newton_constants
-        if constants is None:
-            s, model = self.scheme, self.model
-            constants = self._newton_constants = (
-                s.alpha_m, s.alpha_f, s.gamma, s.beta, *model.mass_diagonal,
-                self.newton_tol_N, float(self.newton_max_iter), model._force_angle,
-                model._exciter_moment_arm, *model._moments)
-        # the loop below in C: bitwise the same rows and iterations
-        rows, iterations, status, k, res = _native.newton_substeps(z, h, Ftl, exl, record,
-                                                                   constants)
+        rows, iterations, status, k, res = kernel.newton_substeps(
+            self.model.constants, self.scheme_constants, z, h, Ftl, exl, record)
         if status == 1:
             raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
         if status == 2:
@@ -527,90 +469,6 @@ class Integrator:
             raise NewtonConvergenceError(t_start + (k + 1) * h, res, self.newton_max_iter,
                                          self.newton_tol_N)
         self.newton_iterations += iterations
-        return rows
-
-    def _py_newton_substeps(self, z, h: float, Ftl, exl, t_load, record: bool) -> list:
-        s = self.scheme
-        am, af, g, b = s.alpha_m, s.alpha_f, s.gamma, s.beta
-        model = self.model
-        m0, m1, m2 = model.mass_diagonal
-        internal_force = model.internal_force
-        exciter = model.exciter_load_and_tangent
-        tol = self.newton_tol_N
-        max_iter = self.newton_max_iter
-        hb, hg = h * h * b, h * g
-        cm, cf = 1.0 - am, 1.0 - af
-        hh_b = h * h * (0.5 - b)
-        h_g = h * (1.0 - g)
-        q = tuple(z[0:3])
-        v = tuple(z[3:6])
-        a = tuple(z[6:9])
-        t_start = t_load[0] - (1.0 - af) * h
-        f0 = model.internal_force_only(q, v)
-        n = len(Ftl)
-        rows = []          # plain tuples: cheaper than writing numpy rows step by step
-        iterations = 0
-        force_only = model.internal_force_only
-        for k in range(n):
-            Fk = Ftl[k]
-            ex0, ex1, ex2 = exl[k]
-            qp0 = q[0] + h * v[0] + hh_b * a[0]
-            qp1 = q[1] + h * v[1] + hh_b * a[1]
-            qp2 = q[2] + h * v[2] + hh_b * a[2]
-            vp0 = v[0] + h_g * a[0]
-            vp1 = v[1] + h_g * a[1]
-            vp2 = v[2] + h_g * a[2]
-            # Residual terms that do not change during the iterations.
-            c0 = am * m0 * a[0] + af * f0[0] - ex0
-            c1 = am * m1 * a[1] + af * f0[1] - ex1
-            c2 = am * m2 * a[2] + af * f0[2] - ex2
-            a10, a11, a12 = a
-            tangent = True
-            for it in range(1, max_iter + 1):
-                q1 = (qp0 + hb * a10, qp1 + hb * a11, qp2 + hb * a12)
-                v1 = (vp0 + hg * a10, vp1 + hg * a11, vp2 + hg * a12)
-                # The tangent is needed only if this iterate turns out not converged; the
-                # first iterate never is, later ones usually are.
-                if tangent:
-                    f1, Kt, Ct = internal_force(q1, v1)
-                else:
-                    f1 = force_only(q1, v1)
-                th_m = cf * q1[2] + af * q[2]
-                e0, e1, e2, dex, dey = exciter(th_m, Fk)
-                r0 = cm * m0 * a10 + cf * f1[0] - e0 + c0
-                r1 = cm * m1 * a11 + cf * f1[1] - e1 + c1
-                r2 = cm * m2 * a12 + cf * f1[2] - e2 + c2
-                # |r| <= tol as chained comparisons (no abs and max calls: the hot loop)
-                if -tol <= r0 <= tol and -tol <= r1 <= tol and -tol <= r2 <= tol:
-                    break
-                res = max(abs(r0), abs(r1), abs(r2))
-                if not math.isfinite(res):
-                    raise DivergenceError(t_load[k], "non-finite residual in Newton iterations")
-                if not tangent:
-                    f1, Kt, Ct = internal_force(q1, v1)
-                (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = Kt
-                (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = Ct
-                J = ((cm * m0 + cf * (hb * k00 + hg * d00), cf * (hb * k01 + hg * d01),
-                      cf * (hb * (k02 - dex) + hg * d02)),
-                     (cf * (hb * k10 + hg * d10), cm * m1 + cf * (hb * k11 + hg * d11),
-                      cf * (hb * (k12 - dey) + hg * d12)),
-                     (cf * (hb * k20 + hg * d20), cf * (hb * k21 + hg * d21),
-                      cm * m2 + cf * (hb * k22 + hg * d22)))
-                d0, d1, d2 = _solve3(J, -r0, -r1, -r2)
-                a10 += d0
-                a11 += d1
-                a12 += d2
-                tangent = False
-            else:
-                raise NewtonConvergenceError(t_start + (k + 1) * h, res, max_iter, tol)
-            iterations += it
-            a1 = (a10, a11, a12)
-            q, v, a, f0 = q1, v1, a1, f1
-            if record:
-                rows.append(q + v + a1)
-        self.newton_iterations += iterations
-        if not record:
-            rows.append(tuple(q) + tuple(v) + tuple(a))
         return rows
 
 
@@ -640,16 +498,3 @@ def spectral_radius(scheme: Scheme, omega_h: float, zeta: float = 0.0) -> float:
     """Largest |eigenvalue| of the amplification matrix of one oscillator at omega h."""
     A, _ = recurrence_matrices(scheme, 1.0, 2.0 * zeta * omega_h, omega_h ** 2, 1.0)
     return float(np.max(np.abs(np.linalg.eigvals(A))))
-
-
-def _solve3(J, b0, b1, b2):
-    """Solve a 3x3 system by Cramer's rule (the tangent is well conditioned here)."""
-    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = J
-    c00 = j11 * j22 - j12 * j21
-    c01 = j12 * j20 - j10 * j22
-    c02 = j10 * j21 - j11 * j20
-    det = j00 * c00 + j01 * c01 + j02 * c02
-    x0 = (b0 * c00 + j01 * (b2 * j12 - b1 * j22) + j02 * (b1 * j21 - b2 * j11)) / det
-    x1 = (j00 * (b1 * j22 - b2 * j12) + b0 * c01 + j02 * (b2 * j10 - b1 * j20)) / det
-    x2 = (j00 * (b2 * j11 - b1 * j21) + j01 * (b1 * j20 - b2 * j10) + b0 * c02) / det
-    return x0, x1, x2

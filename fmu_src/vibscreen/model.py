@@ -8,8 +8,10 @@ geometry of the two supports (lever arms r_A, r_B and the spring and damper valu
   of the support points; its analytic tangents are exactly K and C at rest.
 - ``printed_linear_matrices``: the paper's equations (5)-(7) as printed, for comparison.
 
-The nonlinear terms are written with plain floats: they are evaluated once per Newton
-iteration, three unknowns at a time, where numpy's per-call cost would dominate.
+The per-step arithmetic (the nonlinear internal force and its tangents, the exciter's
+load, the readout of a state) is ``vibscreen.kernel``'s, on the numbers of this model's
+``constants`` record, built here and nowhere else. The array forms below (support motion
+and forces of many states at once) are what plans and analyses read.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .native import kernel
 from .parameters import ScreenParameters
 
 __all__ = ["Support", "ScreenModel"]
@@ -105,12 +108,19 @@ class ScreenModel:
         # Generalised force of a unit exciter force in the linear model.
         self.force_direction = np.array([math.cos(self._force_angle), math.sin(self._force_angle),
                                          self._exciter_moment_arm])
-        # (r_x, r_y, K_x, K_y, C_x, C_y) of A and B, for the plain-float readouts
-        self._support_values = tuple((sp.r_x, sp.r_y, sp.K_x, sp.K_y, sp.C_x, sp.C_y)
-                                     for sp in self.supports)
         mo = _SupportMoments(self.supports)
-        # one tuple unpacked into locals: cheaper than 40 attribute look-ups per call
-        self._moments = tuple(getattr(mo, k) for k in _MOMENT_NAMES)
+        sa, sb = self.supports
+        # The one place the model's numbers enter the kernel's record (kernel.py,
+        # ModelConstants, says what each is).
+        self.constants = kernel.ModelConstants(
+            m0=params.M, m1=params.M, m2=params.I, force_angle=self._force_angle,
+            moment_arm=self._exciter_moment_arm,
+            **dict(zip(("d0", "d1", "d2"), self.force_direction.tolist())),
+            **{f"k{i}{j}": self.K[i, j] for i in range(3) for j in range(3)},
+            **{f"c{i}{j}": self.C[i, j] for i in range(3) for j in range(3)},
+            **{k: getattr(mo, k) for k in _MOMENT_NAMES},
+            ra_x=sa.r_x, ra_y=sa.r_y, ka_x=sa.K_x, ka_y=sa.K_y, ca_x=sa.C_x, ca_y=sa.C_y,
+            rb_x=sb.r_x, rb_y=sb.r_y, kb_x=sb.K_x, kb_y=sb.K_y, cb_x=sb.C_x, cb_y=sb.C_y)
 
     # ----------------------------------------------------------------- linear model
     def natural_frequencies_hz(self) -> np.ndarray:
@@ -142,8 +152,7 @@ class ScreenModel:
     # -------------------------------------------------------------- nonlinear model
     def exciter_load(self, theta: float, F_t: float) -> tuple[float, float, float]:
         """Generalised exciter force when the body has turned by theta (nonlinear)."""
-        ang = self._force_angle + theta
-        return (F_t * math.cos(ang), F_t * math.sin(ang), F_t * self._exciter_moment_arm)
+        return self.constants.exciter_load(theta, F_t)[:3]
 
     def internal_force(self, q, v):
         """f_int(q, v) = -(sum of support forces, their moment) and its tangents.
@@ -151,55 +160,10 @@ class ScreenModel:
         Returns (f_int, K_t, C_t): f_int a 3-tuple (N, N, N m); K_t = d f_int / d q and
         C_t = d f_int / d v as 3x3 nested tuples.
         """
-        x, y, th = q
-        vx, vy, w = v
-        c, s = math.cos(th), math.sin(th)
-        Kx, Ky, Cx, Cy, A1, A2, D1, D2, B1, B2, E1, E2, G1, G2, H1, H2, H3, H4, P1, P2, P3 = self._moments
-        cc, ss, cs = c * c, s * s, c * s
-        d2 = cc - ss
-        # sums over the supports of stiffness or damping times the rotated lever arms
-        kx_sx, kx_sy = c * A1 - s * A2, s * A1 + c * A2
-        ky_sx, ky_sy = c * D1 - s * D2, s * D1 + c * D2
-        cx_sx, cx_sy = c * B1 - s * B2, s * B1 + c * B2
-        cy_sx, cy_sy = c * E1 - s * E2, s * E1 + c * E2
-        c_rot = cc * P1 + ss * P2 + 2.0 * cs * P3
-        Fx = -Kx * x - kx_sx + A1 - Cx * vx + w * cx_sy
-        Fy = -Ky * y - ky_sy + D2 - Cy * vy - w * cy_sx
-        Mz = (-y * ky_sx + x * kx_sy + cs * G1 + d2 * G2 + c * H1 - s * H2
-              - s * H3 - c * H4 - vy * cy_sx + vx * cx_sy - w * c_rot)
-        dFx_dth = kx_sy + w * cx_sx
-        dFy_dth = -ky_sx + w * cy_sy
-        dMz_dth = (y * ky_sy + x * kx_sx + d2 * G1 - 4.0 * cs * G2 - s * H1 - c * H2
-                   - c * H3 + s * H4 + vy * cy_sy + vx * cx_sx
-                   - w * (2.0 * cs * (P2 - P1) + 2.0 * d2 * P3))
-        K_t = ((Kx, 0.0, -dFx_dth), (0.0, Ky, -dFy_dth), (-kx_sy, ky_sx, -dMz_dth))
-        C_t = ((Cx, 0.0, -cx_sy), (0.0, Cy, cy_sx), (-cx_sy, cy_sx, c_rot))
-        return (-Fx, -Fy, -Mz), K_t, C_t
-
-    def internal_force_only(self, q, v) -> tuple[float, float, float]:
-        """f_int(q, v) without tangents: the cheap check of a converged Newton iterate."""
-        x, y, th = q
-        vx, vy, w = v
-        c, s = math.cos(th), math.sin(th)
-        Kx, Ky, Cx, Cy, A1, A2, D1, D2, B1, B2, E1, E2, G1, G2, H1, H2, H3, H4, P1, P2, P3 = self._moments
-        cs = c * s
-        kx_sy = s * A1 + c * A2
-        ky_sx = c * D1 - s * D2
-        cx_sy = s * B1 + c * B2
-        cy_sx = c * E1 - s * E2
-        c_rot = c * c * P1 + s * s * P2 + 2.0 * cs * P3
-        Fx = -Kx * x - (c * A1 - s * A2) + A1 - Cx * vx + w * cx_sy
-        Fy = -Ky * y - (s * D1 + c * D2) + D2 - Cy * vy - w * cy_sx
-        Mz = (-y * ky_sx + x * kx_sy + cs * G1 + (c * c - s * s) * G2 + c * H1 - s * H2
-              - s * H3 - c * H4 - vy * cy_sx + vx * cx_sy - w * c_rot)
-        return (-Fx, -Fy, -Mz)
-
-    def exciter_load_and_tangent(self, theta: float, F_t: float):
-        """``exciter_load`` and its derivative in theta for the x and y rows (the moment row
-        does not turn), from one cos and sin: Newton's hot path."""
-        ang = self._force_angle + theta
-        c, s = math.cos(ang), math.sin(ang)
-        return F_t * c, F_t * s, F_t * self._exciter_moment_arm, -F_t * s, F_t * c
+        mc = self.constants
+        mc.internal_force(float(q[0]), float(q[1]), float(q[2]), float(v[0]), float(v[1]),
+                          float(v[2]), True)
+        return (mc.force(), *mc.tangent_matrices())
 
     # ---------------------------------------------------------------- support motion
     def support_motion(self, q, v, nonlinear: bool):
@@ -232,43 +196,6 @@ class ScreenModel:
             w[..., 1] += vth * sx
             out[sp.name] = (u, w)
         return out
-
-    def support_points_at(self, rows, nonlinear: bool) -> list:
-        """(A.x, A.y, B.x, B.y) of each state in ``rows`` (q first: x, y, theta, ...),
-        plain floats: ``support_motion``'s displacements, as the stroke window samples
-        them at every substep of a step (one call for the step's few rows)."""
-        (ra_x, ra_y, *_), (rb_x, rb_y, *_) = self._support_values
-        out = []
-        # rows are read by index: star-unpacking them would build a list per row
-        if nonlinear:
-            for r in rows:
-                x, y, th = r[0], r[1], r[2]
-                c, s = math.cos(th), math.sin(th)
-                out.append((x + ((c * ra_x - s * ra_y) - ra_x), y + ((s * ra_x + c * ra_y) - ra_y),
-                            x + ((c * rb_x - s * rb_y) - rb_x), y + ((s * rb_x + c * rb_y) - rb_y)))
-        else:
-            for r in rows:
-                x, y, th = r[0], r[1], r[2]
-                out.append((x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th))
-        return out
-
-    def support_readout_at(self, z, nonlinear: bool) -> tuple:
-        """(A.x, A.y, B.x, B.y, A.F_x, A.F_y, B.F_x, B.F_y) of one state z (q, then v: x,
-        y, theta, v_x, v_y, v_theta, ...), plain floats: the support motion and
-        ``support_forces_on_foundation`` (m, N) as outputs read them."""
-        x, y, th, vx, vy, w = z[0], z[1], z[2], z[3], z[4], z[5]
-        (ra_x, ra_y, Ka_x, Ka_y, Ca_x, Ca_y), (rb_x, rb_y, Kb_x, Kb_y, Cb_x, Cb_y) = \
-            self._support_values
-        if nonlinear:
-            c, s = math.cos(th), math.sin(th)
-            sax, say, sbx, sby = c * ra_x - s * ra_y, s * ra_x + c * ra_y, c * rb_x - s * rb_y, s * rb_x + c * rb_y
-            uax, uay, ubx, uby = x + (sax - ra_x), y + (say - ra_y), x + (sbx - rb_x), y + (sby - rb_y)
-        else:
-            sax, say, sbx, sby = ra_x, ra_y, rb_x, rb_y
-            uax, uay, ubx, uby = x - ra_y * th, y + ra_x * th, x - rb_y * th, y + rb_x * th
-        return (uax, uay, ubx, uby,
-                uax * Ka_x + (vx - w * say) * Ca_x, uay * Ka_y + (vy + w * sax) * Ca_y,
-                ubx * Kb_x + (vx - w * sby) * Cb_x, uby * Kb_y + (vy + w * sbx) * Cb_y)
 
     def support_forces_on_foundation(self, q, v, nonlinear: bool, motion=None):
         """Dynamic force each support passes to the foundation (preload excluded), N.

@@ -1,40 +1,65 @@
-"""The compiled one-step path (``vibscreen/_native.c``), where it was built.
+"""Which one-step path runs: ``vibscreen/kernel.py`` compiled, or the same file as Python.
 
-``setup.py`` builds it with the library (``pip install -e .``) and ``build_fmu.py`` into the
-FMU. Where it is missing (no compiler at install time, another Python than the FMU was built
-with), the library's Python code takes the same steps: ``stroke_window.PyStrokeWindow``,
-``Integrator._py_linear_substeps`` and ``Integrator._py_newton_substeps`` are the readable
-statement of the rules the C code follows, and the tests hold the two together. ``VIBSCREEN_NATIVE=0`` in the environment (read at
-import) selects the Python code even where the module exists.
+``setup.py`` compiles the kernel with the library (``pip install -e .``) and ``build_fmu.py``
+into the FMU, for the building Python. Where the compiled module is missing (no compiler
+at install time, another Python than the FMU was built with) or does not load, the same
+source runs as Python: the same rows, slower. ``VIBSCREEN_NATIVE=0`` in the environment
+(read at import) selects the Python run even where the compiled module exists. Every
+module of the library takes the kernel from here (``from .native import kernel``), so
+the choice is made once.
 """
 from __future__ import annotations
 
 import importlib
 import importlib.machinery
+import importlib.util
 import os
 import sys
 
-__all__ = ["native", "why_not_native", "step_path"]
+__all__ = ["kernel", "compiled", "why_not_compiled", "step_path"]
 
-why_not_native = ""
+_NAME = f"{__package__}.kernel"
+_FOLDER = os.path.dirname(os.path.abspath(__file__))
+
+
+def _source_kernel():
+    """kernel.py itself, as Python, under the kernel's name (even beside its compiled
+    module, which an import would take first)."""
+    spec = importlib.util.spec_from_file_location(_NAME, os.path.join(_FOLDER, "kernel.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[_NAME] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[_NAME]
+        raise
+    return module
+
+
+def _builds() -> str:
+    built = sorted(n for n in os.listdir(_FOLDER) if n.startswith("kernel.") and n != "kernel.py")
+    return ", ".join(built) if built else "no compiled kernel"
+
+
+why_not_compiled = ""
 if os.environ.get("VIBSCREEN_NATIVE", "1") == "0":
-    native = None
-    why_not_native = "VIBSCREEN_NATIVE=0 in the environment"
+    kernel = _source_kernel()
+    why_not_compiled = "VIBSCREEN_NATIVE=0 in the environment"
 else:
     try:
-        # by its full name: ``from . import _native`` in a package still being imported
-        # reports a missing module as "most likely due to a circular import"
-        native = importlib.import_module(f"{__package__}._native")
-    except ImportError as exc:        # not built here: the Python code takes the steps
-        native = None
-        folder = os.path.dirname(os.path.abspath(__file__))
-        built = sorted(n for n in os.listdir(folder) if n.startswith("_native."))
-        why_not_native = (f"{exc}; this Python ({sys.implementation.cache_tag}) loads "
-                          f"_native{importlib.machinery.EXTENSION_SUFFIXES[0]}, the folder "
-                          f"holds {', '.join(built) if built else 'no compiled _native'}")
+        kernel = importlib.import_module(_NAME)
+    except ImportError as exc:        # a build that does not load here
+        kernel = _source_kernel()
+        why_not_compiled = f"the compiled kernel does not load ({exc})"
+    if not kernel.COMPILED and not why_not_compiled:
+        why_not_compiled = (f"no compiled kernel for this Python ({sys.implementation.cache_tag}: "
+                            f"kernel{importlib.machinery.EXTENSION_SUFFIXES[0]}); the folder "
+                            f"holds {_builds()}")
+compiled = bool(kernel.COMPILED)
+
 
 def step_path() -> str:
     """Which one-step path runs, and for the Python one why: for the FMU's log."""
-    if native is not None:
-        return f"compiled ({native.__name__}, {os.path.basename(native.__file__)})"
-    return f"Python (the library's own code; the compiled path is not used: {why_not_native})"
+    if compiled:
+        return f"compiled ({kernel.__name__}, {os.path.basename(kernel.__file__)})"
+    return f"Python (vibscreen/kernel.py as Python; not compiled: {why_not_compiled})"

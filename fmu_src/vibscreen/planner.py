@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .fmi_variables import problem, variable
+from .native import kernel
 from .integrators import DivergenceError, SimulationError, State, substep_count
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ScreenSimulation, check_inputs
 from .stroke_window import window_strokes
@@ -119,17 +120,13 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
         forces = F_t[:, None] * model.force_direction + extra
         Z = integ._run_linear(np.array(z0), h, forces, True)
     Zc = Z[m - 1::m]                                     # state at each step end
-    # The integrator's own criterion (Integrator.check_state): non-finite, or the screen
-    # beyond max_displacement_m / max_rotation_rad, i.e. off its supports.
-    with np.errstate(invalid="ignore"):
-        bad = (~np.all(np.isfinite(Zc), axis=1)
-               | (np.max(np.abs(Zc[:, :2]), axis=1) > integ.max_displacement_m)
-               | (np.abs(Zc[:, 2]) > integ.max_rotation_rad))
-    if bad.any():
-        first_bad = int(np.argmax(bad))
+    states = Zc.tolist()
+    # the criterion of every stepping path: non-finite, or off the supports
+    first_bad = kernel.first_off_supports(states, integ.max_displacement_m,
+                                          integ.max_rotation_rad)
+    if first_bad >= 0:
         if first_bad == 0:
-            integ.check_state(float(t_comm[0]), Zc[0].tolist())     # raises its message
-            raise DivergenceError(t_comm[0], "non-finite or off the supports")
+            integ.check_state(float(t_comm[0]), states[0])     # raises its message
         return _plan(sim, H, first_bad, held, changed, _cut(holdups, first_bad))
     nonlinear = sim.nonlinear
     motion_sub = model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
@@ -141,15 +138,13 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
     win_points = np.concatenate((old_points, pts_sub))
     ends = old_phase.size + m * np.arange(1, n + 1) - 1
     strokes, firsts = window_strokes(win_phase, win_points, ends)
-    q, v, a = Zc[:, 0:3], Zc[:, 3:6], Zc[:, 6:9]
-    motion = model.support_motion(q, v, nonlinear)
-    forces_fdn = model.support_forces_on_foundation(q, v, nonlinear, motion)
     applied = sim.applied_forces(t_comm, None if holdups is None else
                                  np.asarray(holdups[1:n + 1], dtype=float))
-    cols = np.column_stack((q, v, a, motion["A"][0], motion["B"][0], forces_fdn["A"],
-                            forces_fdn["B"], applied, strokes))
+    # the outputs as a step taken alone reads them (ScreenSimulation.output_row)
+    rows = kernel.readout_rows(model.constants, states, applied.tolist(), strokes.tolist(),
+                               nonlinear)
     return Plan(H=H, n=n, inputs=held, t_start=t_start, exciter_start=exciter_start,
-                t=t_comm, Z=Zc, rows=cols.tolist(), win_phase=win_phase,
+                t=t_comm, Z=Zc, rows=rows, win_phase=win_phase,
                 win_points=win_points, ends=ends, firsts=firsts,
                 holdups_kg=None if holdups is None else list(holdups[:n + 1]))
 

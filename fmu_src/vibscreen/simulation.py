@@ -24,6 +24,7 @@ from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, Un
 from .integrators import Integrator, Load, Scheme, State, substep_count
 from .loading import TABLE4_ORE, OreProperties, loaded_screen
 from .model import ScreenModel
+from .native import kernel
 from .parameters import ParameterError, ScreenParameters, reference_empty_screen
 from .steady_state import periodic_steady_state
 from .stroke_window import WINDOW_CAP, StrokeWindow
@@ -309,7 +310,8 @@ class ScreenSimulation:
         z = self.start_of_step(jumped)
         m, h, load_offsets, end_offsets = grid
         force_at, phase_at = ex.force_at, ex.phase_at
-        support_points, nonlinear = self.model.support_points_at, self.nonlinear
+        constants, nonlinear = self.model.constants, self.nonlinear
+        support_points = kernel.support_points
         for c0 in range(0, m, _CHUNK_SUBSTEPS):
             c1 = min(m, c0 + _CHUNK_SUBSTEPS)
             if c1 - c0 < m:
@@ -329,9 +331,9 @@ class ScreenSimulation:
                 # all good: only now does anything change
                 ex.end_step(t0 + H)
                 self._t, self._z = t0 + H, z
-                self.stroke_window.add(phases, support_points(rows, nonlinear))
+                self.stroke_window.add(phases, support_points(constants, rows, nonlinear))
                 return
-            self.stroke_window.add(phases, support_points(rows, nonlinear))
+            self.stroke_window.add(phases, support_points(constants, rows, nonlinear))
         ex.end_step(t0 + H)
         self._t, self._z = t0 + H, z
 
@@ -349,9 +351,9 @@ class ScreenSimulation:
     # ---------------------------------------------------------------- outputs
     def output_row(self) -> list:
         """The current outputs as plain floats, in the order of OUTPUT_NAMES (SI units)."""
-        z = self._z
-        return [*z, *self.model.support_readout_at(z, self.nonlinear),
-                *self._applied_force_at(self._t, self._held), *self.stroke_window.strokes()]
+        return kernel.readout(self.model.constants, self._z,
+                              self._applied_force_at(self._t, self._held),
+                              self.stroke_window.strokes(), self.nonlinear)
 
     def outputs(self) -> dict:
         """``output_row`` by name."""

@@ -3,8 +3,8 @@
 Glue only: it registers the variables of ``vibscreen.interface.INTERFACE`` (also what
 build_fmu.py reads to write units, ranges and descriptions into modelDescription.xml),
 keeps their values and the FMI lifecycle, calls the library's Stepper at every doStep
-(``vibscreen.planner``: where planning happens; a step itself is
-``vibscreen.simulation.ScreenSimulation.step``), keeps the FMU state, and turns failures
+(``vibscreen.stepper``; a step itself is ``vibscreen.simulation.ScreenSimulation.step``,
+plans are ``vibscreen.planner``), keeps the FMU state, and turns failures
 into a logged message plus an FMI status.
 
 pythonfmu 0.7 facts this file is written around (docs/fmu.md, "Errors, and what pythonfmu
@@ -36,12 +36,10 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from vibscreen import fmu_state, native
-from vibscreen.interface import FLOW_OUTPUTS, INPUTS, INTERFACE, OUTPUTS, build_stepper
+from vibscreen.interface import INTERFACE, LAYOUT, build_stepper
 from vibscreen.parameters import ParameterError
-from vibscreen.planner import StepRejected
+from vibscreen.stepper import StepRejected
 
-_OUTPUTS = list(OUTPUTS)
-_FLOW_OUTPUTS = FLOW_OUTPUTS
 # The FMI 2.0 co-simulation states an instance can be in (pythonfmu's fmi2Reset makes a
 # new instance: instantiated). A discarded step leaves the FMU at its last good step, i.e.
 # stepComplete, so that a master may retry with a smaller step or other inputs.
@@ -99,13 +97,12 @@ class VibratingScreen(Fmi2Slave):
             if type_ == "Real":
                 real_vrs.append(vr)
         self._real_vrs = frozenset(real_vrs)
-        self._in0 = self._vr[INPUTS[0]]
-        self._in1 = self._in0 + len(INPUTS) - 1          # the dynamics' inputs
-        self._feed_vr = self._in1                        # then feed_rate
-        self._out0 = self._vr[_OUTPUTS[0]]
-        self._out1 = self._out0 + len(_OUTPUTS) - len(_FLOW_OUTPUTS)   # the dynamics' outputs
-        self._flow1 = self._out0 + len(_OUTPUTS)                       # then the product flows
-        self._out_vrs = list(range(self._out0, self._flow1))
+        self._in0, self._in1 = LAYOUT.inputs.start, LAYOUT.inputs.stop   # the dynamics' inputs
+        self._feed_vr = LAYOUT.feed
+        self._out0, self._out1 = LAYOUT.outputs.start, LAYOUT.outputs.stop
+        self._flow0, self._flow1 = LAYOUT.flows.start, LAYOUT.flows.stop
+        self._every0, self._every1 = LAYOUT.every_output.start, LAYOUT.every_output.stop
+        self._out_vrs = list(range(self._every0, self._every1))
         self._stepper = None
         self._built_from = None
         self.log("step path: " + native.step_path(), Fmi2Status.ok)
@@ -151,7 +148,7 @@ class VibratingScreen(Fmi2Slave):
         # Hot path: importers read all outputs after every step, usually in declaration
         # order; that request is one list comparison and one slice.
         if vrs == self._out_vrs:
-            return self._values[self._out0:self._flow1]
+            return self._values[self._every0:self._every1]
         if not self._real_vrs.issuperset(vrs) and self._not_real("fmi2GetReal", vrs):
             return [0.0] * len(vrs)
         v = self._values
@@ -231,7 +228,7 @@ class VibratingScreen(Fmi2Slave):
     def _write_outputs(self):
         v, stepper = self._values, self._stepper
         v[self._out0:self._out1] = stepper.row
-        v[self._out1:self._flow1] = stepper.flows
+        v[self._flow0:self._flow1] = stepper.flows
 
     def _fail(self, message):
         self.log(message, Fmi2Status.error)
@@ -249,7 +246,7 @@ class VibratingScreen(Fmi2Slave):
         except StepRejected as e:
             self.log(str(e), Fmi2Status.discard)
             return False
-        v[self._out1:self._flow1] = stepper.flows
+        v[self._flow0:self._flow1] = stepper.flows
         if stepper.warnings:
             for text in stepper.warnings:
                 self.log(text, Fmi2Status.warning)

@@ -461,7 +461,8 @@ def test_the_python_paths_reason_is_the_real_one(tmp_path):
     (package / "kernel.cpython-399-x86_64-linux-gnu.so").write_bytes(b"")
     run = subprocess.run([sys.executable, "-c", "from vibscreen import native; "
                           "print(native.step_path())"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+                         text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(tmp_path), "VIBSCREEN_NATIVE": "1"})
     assert run.returncode == 0, run.stderr[-2000:]
     text = run.stdout.strip()
     assert text.startswith("Python (vibscreen/kernel.py as Python; not compiled: no compiled "

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu_src"))
 
 from fmu_support import Instance, built_fmu, simulate  # noqa: E402
-from vibscreen.interface import config_from_parameters, load_dem_table  # noqa: E402
+from vibscreen.interface import FLOW_OUTPUTS, config_from_parameters, load_dem_table  # noqa: E402
 from vibscreen.simulation import OUTPUT_NAMES, Inputs, ScreenSimulation  # noqa: E402
 
 import VibratingScreen as slave  # noqa: E402  (the INTERFACE table: defaults of the FMU)
@@ -91,7 +91,7 @@ def test_model_description_is_valid_and_complete(fmu):
     structure = root.find("ModelStructure")
     outs = {int(u.get("index")) for u in structure.find("Outputs")}
     initial = {int(u.get("index")) for u in structure.find("InitialUnknowns")}
-    assert outs == initial == {index[n] for n in OUTPUT_NAMES + slave._FLOW_OUTPUTS}
+    assert outs == initial == {index[n] for n in OUTPUT_NAMES + FLOW_OUTPUTS}
     assert svs["feed_rate"][0].get("displayUnit") == "t/h"
 
 
@@ -484,7 +484,7 @@ def test_product_flows_follow_the_holdup_and_survive_state_and_bad_feed():
     table's; another feed moves both. The FMU state carries the holdup; a bad feed is
     discarded."""
     from vibscreen.interface import build_stepper
-    flows = list(slave._FLOW_OUTPUTS)
+    flows = list(FLOW_OUTPUTS)
     a = Instance("a", {"ore_mode": 2})
     b = Instance("b", {"ore_mode": 2})
     ref, _ = build_stepper({**DEFAULTS, "ore_mode": 2}, DEFAULTS_FEED_KG_S, REPO_TABLES)

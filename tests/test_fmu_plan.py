@@ -13,7 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from vibscreen.dem_table import load_replay as load_dem_table
 from vibscreen.integrators import Scheme, SimulationError
-from vibscreen.planner import Stepper, StepRejected, commit, compute_plan
+from vibscreen.planner import commit, compute_plan
+from vibscreen.stepper import Stepper, StepRejected
 from vibscreen.simulation import (OUTPUT_NAMES, ExciterMode, Inputs, OreMode, ScreenSimulation,
                                   SimulationConfig)
 

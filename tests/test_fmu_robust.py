@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import Instance  # noqa: E402
 from vibscreen.interface import build_stepper, parameter_defaults  # noqa: E402
-from vibscreen.planner import StepRejected  # noqa: E402
+from vibscreen.stepper import StepRejected  # noqa: E402
 from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
 
 REPO_TABLES = ROOT / "dem_tables"

@@ -237,6 +237,8 @@ def test_the_window_refuses_malformed_samples_naming_them():
 _RUN = r'''
 import json, math, sys
 sys.path.insert(0, sys.argv[1])
+if sys.argv[3] == "no-cython":
+    sys.modules["cython"] = None        # a host without Cython: import cython fails
 from vibscreen import native
 from vibscreen.simulation import ExciterMode, Inputs, ScreenSimulation, SimulationConfig
 sim = ScreenSimulation(SimulationConfig(exciter=ExciterMode.UNBALANCED_INPUT,
@@ -251,14 +253,17 @@ print(json.dumps([native.compiled, rows]))
 
 @pytest.mark.parametrize("nonlinear", ["0", "1"])
 def test_a_run_on_the_compiled_path_is_the_python_run_bitwise(nonlinear):
-    """A run-up with inputs changing every step (each step taken alone), in two processes,
-    one on each path: every output of every step bitwise."""
+    """A run-up with inputs changing every step (each step taken alone), in three
+    processes: compiled, as Python, and as Python where Cython is not installed (the
+    kernel's annotations then mean nothing: _cython_shim). Every output of every step
+    bitwise."""
     out = []
-    for env in ({}, {"VIBSCREEN_NATIVE": "0"}):
-        run = subprocess.run([sys.executable, "-c", _RUN, str(ROOT / "fmu_src"), nonlinear],
-                             capture_output=True, text=True, timeout=300,
-                             env={**os.environ, **env})
+    for env, cython in (({}, "cython"), ({"VIBSCREEN_NATIVE": "0"}, "cython"),
+                        ({"VIBSCREEN_NATIVE": "0"}, "no-cython")):
+        run = subprocess.run([sys.executable, "-c", _RUN, str(ROOT / "fmu_src"), nonlinear,
+                              cython], capture_output=True, text=True, timeout=300,
+                             env={**os.environ, "VIBSCREEN_NATIVE": "1", **env})
         assert run.returncode == 0, run.stderr[-2000:]
         out.append(json.loads(run.stdout))
-    assert out[0][0] is True and out[1][0] is False
-    assert out[0][1] == out[1][1]
+    assert [o[0] for o in out] == [True, False, False]
+    assert out[0][1] == out[1][1] == out[2][1]

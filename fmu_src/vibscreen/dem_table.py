@@ -468,8 +468,8 @@ def _read_metadata(path: Path) -> dict:
 
 def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
     """The table's columns as float arrays. A well-formed file is parsed by numpy in one
-    call (a long production window is 40 000 rows: the row-by-row reader took 0.3 s of
-    every FMU instantiation); any file numpy does not take as it stands goes through the
+    call (a long production window has tens of thousands of rows, and every FMU
+    instantiation reads them); any file numpy does not take as it stands goes through the
     row-by-row reader, whose errors name the line and the column."""
     if not path.is_file():
         raise TableError(f"{path}: data file is missing")

@@ -20,29 +20,33 @@ infinities (an input may hold one) as the tokens NaN, Infinity, -Infinity. The b
 read with ``json.loads`` alone, which builds dicts, lists, strings and numbers and runs
 nothing; the result is then checked field by field against the layout above, so that a
 state is refused with a message naming the field before anything in the FMU changes.
-Plain Python: no pythonfmu here.
+Plain Python: no pythonfmu here; the sizes and versions are the library's own.
 """
 from __future__ import annotations
 
 import json
 import math
 
+from .interface import LAYOUT
+from .simulation import ScreenSimulation
+from .stepper import Stepper
+from .stroke_window import SNAPSHOT_VERSION as _WINDOW_VERSION, WINDOW_CAP
+
 __all__ = ["FORMAT", "VERSION", "FMI_STATES", "StateRejected", "to_bytes", "from_bytes", "check"]
 
 FORMAT = "vibscreen-fmu-state"
 VERSION = 1
 FMI_STATES = ("instantiated", "initializationMode", "stepComplete", "terminated")
-_WINDOW_CAP = 65536
 # The largest state the layout allows, so that bytes beyond it are refused before they are
-# parsed (json.loads of 60 MB took 929 MB). It is the stroke window's: at most
-# _WINDOW_CAP + 1 samples of a phase and a point of 4 numbers, each number at most 24
-# characters (repr of a double) and its separator, a point's two brackets and comma; 1 MiB
-# more holds everything else (the variable names and values, dem_table's string with
-# every character escaped up to 170 000 of them, the plan, the sums).
+# parsed (parsing JSON takes many times the text's size in memory). It is the stroke
+# window's: at most WINDOW_CAP + 1 samples of a phase and a point of 4 numbers, each
+# number at most 24 characters (repr of a double) and its separator, a point's two
+# brackets and comma; 1 MiB more holds everything else (the variable names and values,
+# dem_table's string with every character escaped up to 170 000 of them, the plan, the
+# sums).
 _NUMBER_BYTES = 24 + 1
-MAX_BYTES = (_WINDOW_CAP + 1) * (_NUMBER_BYTES + 4 * _NUMBER_BYTES + 3) + 2 ** 20
-_MAX_PLAN_STEPS = 1024
-_N_STATE, _N_INPUTS, _N_OUTPUTS = 9, 4, 23   # the flows: the interface's other outputs
+MAX_BYTES = (WINDOW_CAP + 1) * (_NUMBER_BYTES + 4 * _NUMBER_BYTES + 3) + 2 ** 20
+_N_STATE = 9                     # z = (q, v, a)
 
 
 class StateRejected(ValueError):
@@ -177,15 +181,14 @@ def check(state, interface) -> dict:
         if stepper is not None:
             _fail("stepper", "an object", f"null in fmi_state {state['fmi_state']}")
     else:
-        n_flows = sum(spec["causality"] == "output" for spec in interface) - _N_OUTPUTS
-        _check_stepper("stepper", stepper, n_flows)
+        _check_stepper("stepper", stepper)
     return state
 
 
-def _check_stepper(path, snap, n_flows):
+def _check_stepper(path, snap):
     _dict(path, snap, ("version", "sim", "t", "plan", "k", "next_n", "last", "holdup_kg",
                        "warned_beyond", "row", "flows"))
-    _version(path, snap, 2)
+    _version(path, snap, Stepper.SNAPSHOT_VERSION)
     _check_simulation(f"{path}.sim", snap["sim"])
     _number(f"{path}.t", snap["t"])
     plan = snap["plan"]
@@ -194,33 +197,33 @@ def _check_stepper(path, snap, n_flows):
         if not (isinstance(plan, list) and len(plan) == 3):
             _fail(f"{path}.plan", plan, "null or [H, n, inputs]")
         _number(f"{path}.plan[0] (H)", plan[0], low=5e-324)
-        _integer(f"{path}.plan[1] (n)", plan[1], 1, _MAX_PLAN_STEPS)
-        _numbers(f"{path}.plan[2] (inputs)", plan[2], _N_INPUTS)
+        _integer(f"{path}.plan[1] (n)", plan[1], 1, Stepper.MAX_PLAN_STEPS)
+        _numbers(f"{path}.plan[2] (inputs)", plan[2], LAYOUT.n_inputs)
         n = plan[1]
     _integer(f"{path}.k", snap["k"], 0, n)
-    _integer(f"{path}.next_n", snap["next_n"], 1, _MAX_PLAN_STEPS)
+    _integer(f"{path}.next_n", snap["next_n"], 1, Stepper.MAX_PLAN_STEPS)
     last = snap["last"]
     if last is not None:
         if not (isinstance(last, list) and len(last) == 3):
             _fail(f"{path}.last", last, "null or [H, inputs, feed]")
         _number(f"{path}.last[0] (H)", last[0], low=5e-324)
-        _numbers(f"{path}.last[1] (inputs)", last[1], _N_INPUTS)
+        _numbers(f"{path}.last[1] (inputs)", last[1], LAYOUT.n_inputs)
         _number(f"{path}.last[2] (feed)", last[2], low=0.0)
     if snap["holdup_kg"] is not None:
         _number(f"{path}.holdup_kg", snap["holdup_kg"], low=0.0)
     if not isinstance(snap["warned_beyond"], bool):
         _fail(f"{path}.warned_beyond", snap["warned_beyond"], "true or false")
-    _numbers(f"{path}.row", snap["row"], _N_OUTPUTS)
-    _numbers(f"{path}.flows", snap["flows"], n_flows)
+    _numbers(f"{path}.row", snap["row"], LAYOUT.n_outputs)
+    _numbers(f"{path}.flows", snap["flows"], LAYOUT.n_flows)
 
 
 def _check_simulation(path, snap):
     _dict(path, snap, ("version", "t", "z", "inputs", "exciter", "ore_holdup_kg", "window"))
-    _version(path, snap, 2)
+    _version(path, snap, ScreenSimulation.SNAPSHOT_VERSION)
     _number(f"{path}.ore_holdup_kg", snap["ore_holdup_kg"], low=0.0)
     _number(f"{path}.t", snap["t"])
     _numbers(f"{path}.z", snap["z"], _N_STATE)
-    _numbers(f"{path}.inputs", snap["inputs"], _N_INPUTS)
+    _numbers(f"{path}.inputs", snap["inputs"], LAYOUT.n_inputs)
     _numbers(f"{path}.exciter", snap["exciter"], max_n=4)
     _check_window(f"{path}.window", snap["window"])
 
@@ -228,9 +231,9 @@ def _check_simulation(path, snap):
 def _check_window(path, snap):
     _dict(path, snap, ("version", "phase", "points", "lo", "centre", "sums", "since_resum",
                        "strokes"))
-    _version(path, snap, 1)
+    _version(path, snap, _WINDOW_VERSION)
     phase, points = snap["phase"], snap["points"]
-    _numbers(f"{path}.phase", phase, max_n=_WINDOW_CAP + 1)
+    _numbers(f"{path}.phase", phase, max_n=WINDOW_CAP + 1)
     if any(b < a for a, b in zip(phase, phase[1:])):
         _fail(f"{path}.phase", "decreasing phases", "phases in increasing order")
     if not (isinstance(points, list) and len(points) == len(phase)):

@@ -18,13 +18,13 @@ from .fmi_variables import check_parameters, problem, variable
 from .integrators import Scheme
 from .loading import TABLE4_ORE, OreProperties
 from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
-from .planner import Stepper
+from .stepper import Stepper
 from .products import PRODUCT_NAMES, FamilyHoldup, ProductSplit
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenSimulation, SimulationConfig
 from .steady_state import periodic_steady_state
 
-__all__ = ["INTERFACE", "OUTPUTS", "FLOW_OUTPUTS", "ParametersInvalid", "CLASS_SIZES_MM",
-           "FEED_RATE_MAX_KG_S",
+__all__ = ["INTERFACE", "OUTPUTS", "INPUTS", "FLOW_OUTPUTS", "LAYOUT", "ParametersInvalid",
+           "CLASS_SIZES_MM", "FEED_RATE_MAX_KG_S",
            "config_from_parameters", "build_stepper", "parameter_defaults"]
 
 _REF = reference_empty_screen()
@@ -47,7 +47,7 @@ def _decades(ref_low, ref_high=None, zero=False):
 
 
 # Declared ranges. FMI 2 bounds are inclusive and the FMU accepts exactly what it declares
-# (issue 14: min 0 was declared where 0 was refused). A quantity the model needs positive
+# (an importer checks values against the declared range). A quantity the model needs positive
 # (a mass, a stiffness, a frequency, a step) gets a positive floor and every parameter a
 # ceiling, six decades either side of the reference screen's value (Table 3 and 4), rounded
 # out to powers of ten: far beyond any vibrating screen either way, and near enough that
@@ -118,6 +118,74 @@ FEED_RATE_MAX_KG_S = 10.0 * 1.5 * _PRODUCTION_FEED_KG_S
 # (those a DEM run did not simulate stay 0: their feed is in unsimulated_rate).
 CLASS_SIZES_MM = (76.0, 45.0, 21.0, 19.0, 12.0, 10.0)
 
+# description, unit, display unit (and ranges) of the dynamics' inputs and outputs, by the
+# library's names: INTERFACE lists them in the library's order (simulation.INPUT_NAMES,
+# OUTPUT_NAMES), then the feed and the product flows
+_INPUT_SPEC = {
+    "F_x_ext": ("external horizontal force at the cm (held over a step); reported in F_load_x",
+                "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N),
+    "F_y_ext": ("external vertical force at the cm (held over a step); reported in F_load_y",
+                "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N),
+    "M_ext": ("external moment about the cm, counter-clockwise (held over a step); reported "
+              "in M_load_z", "N.m", "kN.m", -_MOMENT_MAX_NM, _MOMENT_MAX_NM),
+    "exciter_speed": ("exciter 1: exciter shaft speed (held over a step); ignored with "
+                      "exciter 0", "rad/s", "Hz", 0.0, _SPEED_MAX_RAD_S),
+}
+_OUTPUT_SPEC = {
+    "x": ("horizontal displacement of the cm from static equilibrium (positive from A toward "
+          "B)", "m", "mm"),
+    "y": ("vertical displacement of the cm from static equilibrium", "m", "mm"),
+    "theta": ("rotation of the screen, counter-clockwise", "rad", "deg"),
+    "v_x": ("horizontal velocity of the cm", "m/s", "mm/s"),
+    "v_y": ("vertical velocity of the cm", "m/s", "mm/s"),
+    "v_theta": ("angular velocity of the screen", "rad/s", "deg/s"),
+    "a_x": ("horizontal acceleration of the cm", "m/s2", None),
+    "a_y": ("vertical acceleration of the cm", "m/s2", None),
+    "a_theta": ("angular acceleration of the screen", "rad/s2", None),
+    "A.x": ("horizontal displacement of support point A (discharge end)", "m", "mm"),
+    "A.y": ("vertical displacement of support point A", "m", "mm"),
+    "B.x": ("horizontal displacement of support point B (feed end)", "m", "mm"),
+    "B.y": ("vertical displacement of support point B", "m", "mm"),
+    "A.F_x": ("dynamic horizontal force of support A on the foundation (preload excluded)",
+              "N", "kN"),
+    "A.F_y": ("dynamic vertical force of support A on the foundation (preload excluded)",
+              "N", "kN"),
+    "B.F_x": ("dynamic horizontal force of support B on the foundation (preload excluded)",
+              "N", "kN"),
+    "B.F_y": ("dynamic vertical force of support B on the foundation (preload excluded)",
+              "N", "kN"),
+    "F_load_x": ("horizontal force applied now at the cm besides the exciter and the supports: "
+                 "the DEM table's ore force (ore_mode 2) plus the input F_x_ext", "N", "kN"),
+    "F_load_y": ("vertical force applied now at the cm besides the exciter and the supports: "
+                 "the DEM table's ore force (ore_mode 2) plus the input F_y_ext", "N", "kN"),
+    "M_load_z": ("moment applied now about the cm besides the exciter's: the DEM table's ore "
+                 "moment (ore_mode 2) plus the input M_ext", "N.m", "kN.m"),
+    "stroke_A": ("stroke at support A: peak-to-peak along the major axis of its orbit over the "
+                 "last whole excitation period; 0 until one period has passed", "m", "mm", 0.0),
+    "stroke_B": ("stroke at support B, as stroke_A", "m", "mm", 0.0),
+    "stroke_angle_A": ("direction of the stroke at A from horizontal, in [0, pi); 0 until one "
+                       "period has passed", "rad", "deg", 0.0, math.pi),
+}
+FLOW_OUTPUTS = (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
+                + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM))
+_FLOW_SPEC = {
+    **{f"{product}_rate": (f"ore_mode 2: {what} {_DEPENDS}", "kg/s", "t/h")
+       for product, what in zip(PRODUCT_NAMES, (
+           "oversize: ore leaving over the upper deck's end",
+           "middlings: ore through the upper deck, leaving over the lower deck's end",
+           "undersize: ore through both decks",
+           "feed size classes the DEM runs did not simulate (below their smallest size), "
+           "leaving unsplit: the runs do not say where they go"))},
+    "ore_holdup": ("ore_mode 2: ore of the simulated size classes on the decks: the ore whose "
+                   "DEM force is applied " + _DEPENDS, "kg"),
+    "unsimulated_holdup": ("ore_mode 2: feed of the size classes the DEM runs did not simulate, "
+                           "on the decks (residence time of the simulated ore at its holdup); no "
+                           "force of it is applied " + _DEPENDS, "kg"),
+    **{f"{product}_{d:g}mm_rate": (f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if "
+                                   f"the DEM runs did not simulate it) {_DEPENDS}", "kg/s", "t/h")
+       for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM},
+}
+
 INTERFACE = (
     [_screen("F"), _screen("f"), _screen("alpha", display="deg"), _screen("beta", display="deg")]
     + [_screen(n, "empty screen: ") for n in ("M_em", "I_em", "h_em", "a_em", "b_em", "p_em")]
@@ -161,90 +229,45 @@ INTERFACE = (
           "linear model at constant speed (exciter 0; with a DEM table plus its static "
           "offset); with exciter 1 the screen starts at rest, at the static offset of the DEM "
           "table's mean force in ore_mode 2. false: start at rest at static equilibrium")]
-    + [variable(n, "Real", "input", 0.0, d, u, dsp, min=lo, max=hi)
-       for n, u, dsp, lo, hi, d in (
-        ("F_x_ext", "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N,
-         "external horizontal force at the cm (held over a step); reported in F_load_x"),
-        ("F_y_ext", "N", "kN", -_FORCE_MAX_N, _FORCE_MAX_N,
-         "external vertical force at the cm (held over a step); reported in F_load_y"),
-        ("M_ext", "N.m", "kN.m", -_MOMENT_MAX_NM, _MOMENT_MAX_NM,
-         "external moment about the cm, counter-clockwise (held over a step); reported in "
-         "M_load_z"),
-        ("exciter_speed", "rad/s", "Hz", 0.0, _SPEED_MAX_RAD_S,
-         "exciter 1: exciter shaft speed (held over a step); ignored with exciter 0"))]
+    + [variable(n, "Real", "input", 0.0, *_INPUT_SPEC[n]) for n in INPUT_NAMES]
     + [variable("feed_rate", "Real", "input", _PRODUCTION_FEED_KG_S,
                 "ore_mode 2: feed reaching the screen, all size classes, full machine (held over "
                 "a step; default: the production DEM run's, 938.8 t/h; at most ten times the "
                 "default family's heaviest run, 14 082 t/h); its simulated classes fill the ore "
                 "holdup, whose mass sets the DEM tables' ore force; the others go to "
                 "unsimulated_holdup", "kg/s", "t/h", min=0.0, max=FEED_RATE_MAX_KG_S)]
-    + [variable(n, "Real", "output", None, d, u, dsp, min=lo, max=hi) for n, u, dsp, lo, hi, d in (
-        ("x", "m", "mm", None, None, "horizontal displacement of the cm from static "
-                                     "equilibrium (positive from A toward B)"),
-        ("y", "m", "mm", None, None, "vertical displacement of the cm from static equilibrium"),
-        ("theta", "rad", "deg", None, None, "rotation of the screen, counter-clockwise"),
-        ("v_x", "m/s", "mm/s", None, None, "horizontal velocity of the cm"),
-        ("v_y", "m/s", "mm/s", None, None, "vertical velocity of the cm"),
-        ("v_theta", "rad/s", "deg/s", None, None, "angular velocity of the screen"),
-        ("a_x", "m/s2", None, None, None, "horizontal acceleration of the cm"),
-        ("a_y", "m/s2", None, None, None, "vertical acceleration of the cm"),
-        ("a_theta", "rad/s2", None, None, None, "angular acceleration of the screen"),
-        ("A.x", "m", "mm", None, None, "horizontal displacement of support point A "
-                                       "(discharge end)"),
-        ("A.y", "m", "mm", None, None, "vertical displacement of support point A"),
-        ("B.x", "m", "mm", None, None, "horizontal displacement of support point B (feed end)"),
-        ("B.y", "m", "mm", None, None, "vertical displacement of support point B"),
-        ("A.F_x", "N", "kN", None, None, "dynamic horizontal force of support A on the "
-                                         "foundation (preload excluded)"),
-        ("A.F_y", "N", "kN", None, None, "dynamic vertical force of support A on the "
-                                         "foundation (preload excluded)"),
-        ("B.F_x", "N", "kN", None, None, "dynamic horizontal force of support B on the "
-                                         "foundation (preload excluded)"),
-        ("B.F_y", "N", "kN", None, None, "dynamic vertical force of support B on the "
-                                         "foundation (preload excluded)"),
-        ("F_load_x", "N", "kN", None, None, "horizontal force applied now at the cm besides the "
-                                            "exciter and the supports: the DEM table's ore "
-                                            "force (ore_mode 2) plus the input F_x_ext"),
-        ("F_load_y", "N", "kN", None, None, "vertical force applied now at the cm besides the "
-                                            "exciter and the supports: the DEM table's ore "
-                                            "force (ore_mode 2) plus the input F_y_ext"),
-        ("M_load_z", "N.m", "kN.m", None, None, "moment applied now about the cm besides the "
-                                                "exciter's: the DEM table's ore moment "
-                                                "(ore_mode 2) plus the input M_ext"),
-        ("stroke_A", "m", "mm", 0.0, None, "stroke at support A: peak-to-peak along the major "
-                                           "axis of its orbit over the last whole excitation "
-                                           "period; 0 until one period has passed"),
-        ("stroke_B", "m", "mm", 0.0, None, "stroke at support B, as stroke_A"),
-        ("stroke_angle_A", "rad", "deg", 0.0, math.pi, "direction of the stroke at A from "
-                                                       "horizontal, in [0, pi); 0 until one "
-                                                       "period has passed"))]
-    + [variable(f"{product}_rate", "Real", "output", None, f"ore_mode 2: {what} {_DEPENDS}",
-                "kg/s", "t/h", min=0.0)
-       for product, what in zip(PRODUCT_NAMES, (
-           "oversize: ore leaving over the upper deck's end",
-           "middlings: ore through the upper deck, leaving over the lower deck's end",
-           "undersize: ore through both decks",
-           "feed size classes the DEM runs did not simulate (below their smallest size), "
-           "leaving unsplit: the runs do not say where they go"))]
-    + [variable("ore_holdup", "Real", "output", None,
-                "ore_mode 2: ore of the simulated size classes on the decks: the ore whose DEM "
-                "force is applied " + _DEPENDS, "kg", min=0.0),
-       variable("unsimulated_holdup", "Real", "output", None,
-                "ore_mode 2: feed of the size classes the DEM runs did not simulate, on the decks "
-                "(residence time of the simulated ore at its holdup); no force of it is applied "
-                + _DEPENDS, "kg", min=0.0)]
-    + [variable(f"{product}_{d:g}mm_rate", "Real", "output", None,
-                f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if the DEM runs did "
-                f"not simulate it) {_DEPENDS}", "kg/s", "t/h", min=0.0)
-       for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM]
+    + [variable(n, "Real", "output", None, *_OUTPUT_SPEC[n]) for n in OUTPUT_NAMES]
+    + [variable(n, "Real", "output", None, *_FLOW_SPEC[n], min=0.0) for n in FLOW_OUTPUTS]
 )
 
-OUTPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "output")
-FLOW_OUTPUTS = (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
-                + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM))
-INPUTS = tuple(v["name"] for v in INTERFACE if v["causality"] == "input")
-assert OUTPUTS == OUTPUT_NAMES + FLOW_OUTPUTS, "outputs: the library's order, then the flows"
-assert INPUTS == INPUT_NAMES + ("feed_rate",), "inputs: the dynamics' order, then the feed"
+OUTPUTS = OUTPUT_NAMES + FLOW_OUTPUTS
+INPUTS = INPUT_NAMES + ("feed_rate",)
+
+
+class Layout:
+    """Where the FMU's variables sit by valueReference (their index in INTERFACE): the
+    dynamics' inputs (INPUT_NAMES) then feed_rate; the dynamics' outputs (OUTPUT_NAMES)
+    then the flows (FLOW_OUTPUTS). The slave's slices and the FMU state's sizes come from
+    here."""
+
+    def __init__(self, interface):
+        index = {v["name"]: vr for vr, v in enumerate(interface)}
+
+        def span(names):
+            first = index[names[0]]
+            if [index[n] for n in names] != list(range(first, first + len(names))):
+                raise ValueError(f"the variables {names[0]} ... {names[-1]} are not in a row")
+            return slice(first, first + len(names))
+        self.inputs = span(INPUT_NAMES)
+        self.feed = index["feed_rate"]
+        self.outputs = span(OUTPUT_NAMES)
+        self.flows = span(FLOW_OUTPUTS)
+        self.every_output = span(OUTPUTS)      # what an importer reads after every step
+        self.n_inputs, self.n_outputs, self.n_flows = (len(INPUT_NAMES), len(OUTPUT_NAMES),
+                                                       len(FLOW_OUTPUTS))
+
+
+LAYOUT = Layout(INTERFACE)
 _SPEC = {v["name"]: v for v in INTERFACE}
 
 

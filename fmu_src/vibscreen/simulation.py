@@ -21,7 +21,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
-from .integrators import Integrator, Load, Scheme, State, substep_count
+from .integrators import Integrator, Load, Scheme, State
 from .loading import TABLE4_ORE, OreProperties, loaded_screen
 from .model import ScreenModel
 from .native import kernel
@@ -42,7 +42,6 @@ INPUT_NAMES = ("F_x_ext", "F_y_ext", "M_ext", "exciter_speed")
 # A step's substeps are taken in chunks of at most this many, so that one step's memory
 # (its substep rows) is bounded whatever the step size.
 _CHUNK_SUBSTEPS = 4096
-_SNAPSHOT_VERSION = 2
 
 
 class OreMode(enum.IntEnum):
@@ -129,6 +128,8 @@ def make_exciter(config: SimulationConfig, body: ScreenParameters):
 class ScreenSimulation:
     """A running screen. Construct from a ``SimulationConfig``; then ``step`` repeatedly."""
 
+    SNAPSHOT_VERSION = 2
+
     def __init__(self, config: SimulationConfig):
         self.config = config
         if config.ore_mode == OreMode.DEM_TABLE and config.dem_table is None:
@@ -208,14 +209,14 @@ class ScreenSimulation:
 
     def snapshot(self) -> dict:
         """Everything that evolves, as plain data (floats, lists; versioned)."""
-        return dict(version=_SNAPSHOT_VERSION, t=self._t, z=list(self._z),
+        return dict(version=self.SNAPSHOT_VERSION, t=self._t, z=list(self._z),
                     inputs=list(self._held), exciter=list(self.exciter.state()),
                     ore_holdup_kg=self.ore_holdup_kg, window=self.stroke_window.snapshot())
 
     def restore(self, snap: dict):
-        if snap.get("version") != _SNAPSHOT_VERSION:
+        if snap.get("version") != self.SNAPSHOT_VERSION:
             raise ValueError(f"simulation snapshot version {snap.get('version')!r} is "
-                             f"invalid: expected {_SNAPSHOT_VERSION}")
+                             f"invalid: expected {self.SNAPSHOT_VERSION}")
         # a state off the supports is none this simulation could have reached: refused
         # before anything changes, not left for every later step to fail on
         self.integrator.check_state(float(snap["t"]), snap["z"])
@@ -271,8 +272,8 @@ class ScreenSimulation:
         Held inputs make the load jump at communication points. Newmark's a_n is the
         equilibrium acceleration at t_n, so after a jump it is taken again from the load
         just after t_n; stepping on with the old a_n would integrate the jump with the
-        wrong end value and make the error first order in h (measured: a run-up with the
-        speed fed per step converged as h, not h^2). Generalised-alpha's a_n is not an
+        wrong end value and make the error first order in h (a run-up with the speed fed
+        per step then converges as h, not h^2). Generalised-alpha's a_n is not an
         equilibrium acceleration, so it is left as it is.
         """
         z = self._z

@@ -29,7 +29,7 @@ from . import orbit
 from .native import kernel
 
 __all__ = ["StrokeWindow", "window_strokes", "WINDOW_CAP", "WINDOW_KEEP_RAD",
-           "WINDOW_MIN_SAMPLES"]
+           "WINDOW_MIN_SAMPLES", "SNAPSHOT_VERSION"]
 
 # The window holds at most this many substep samples (memory bound); one excitation
 # period must fit, which ScreenSimulation checks against h_max and f.
@@ -40,13 +40,13 @@ WINDOW_MIN_SAMPLES = 8
 # Running sums are recomputed from the samples (and re-centred on their mean) after this
 # many samples have entered: their round-off then cannot build up over a long run.
 _RESUM_EVERY = 8192
-_SNAPSHOT_VERSION = 1
+SNAPSHOT_VERSION = 1
 
 
 def _check_version(snap: dict):
-    if snap.get("version") != _SNAPSHOT_VERSION:
+    if snap.get("version") != SNAPSHOT_VERSION:
         raise ValueError(f"stroke window snapshot version {snap.get('version')!r} is "
-                         f"invalid: expected {_SNAPSHOT_VERSION}")
+                         f"invalid: expected {SNAPSHOT_VERSION}")
 
 
 class StrokeWindow:
@@ -81,7 +81,7 @@ class StrokeWindow:
         """The window as plain data (lists and floats), for ``restore``: bitwise the same
         strokes afterwards, running sums included."""
         phase, flat, lo, centre, sums, since_resum, strokes = self._core.export()
-        return dict(version=_SNAPSHOT_VERSION, phase=phase,
+        return dict(version=SNAPSHOT_VERSION, phase=phase,
                     points=[flat[i:i + 4] for i in range(0, len(flat), 4)], lo=lo,
                     centre=centre, sums=sums, since_resum=since_resum, strokes=strokes)
 

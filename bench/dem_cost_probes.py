@@ -164,7 +164,7 @@ def _census(run_dir: Path, cfg) -> dict:
 def _overlap_input(cfg, run_dir: Path, spp: int, every: int) -> str:
     """The run's input continued from its final restart file for one period, with the
     overlap of every contact dumped every ``every`` steps."""
-    text = render_input(cfg, "ovl", "../restart/final.restart", 1.0e9)
+    text = render_input(cfg, "ovl", "../restart/final.restart", 10.0 * cfg.mass_flow_kg_s)
     text = text.replace("fix ins all insert/stream", "fix insovl all insert/stream")
     text = text.replace("unfix           ins\n", "unfix           insovl\n")
     text = text.replace("restart/a.restart restart/b.restart", "ovl/a.restart ovl/b.restart")
@@ -252,6 +252,7 @@ def fines(root: Path, t0: float) -> int:
                          seed=cfg.seed, wall_time_s=spec[name]["wall_time_s"], forces=f,
                          outlets=_outlets_by_class(run_dir, classes, f["window_s"][0], t1),
                          census=_census(run_dir, cfg),
+                         timing=loop_timing((run_dir / "seg00" / "log.liggghts").read_text()),
                          overlaps=overlaps(run_dir))
         print(name, json.dumps(res[name]["outlets"]), flush=True)
     _write(PROBES / "fines_dt_measured.json", json.dumps(res, indent=1))
@@ -337,7 +338,7 @@ def width(root: Path, t0: float) -> int:
 
 MESH_CASES = {
     "base": {},
-    "seed2": {"run": {"seed": 49979693}},
+    "seed2": {"run": {"seed": 49979693}},     # 49979687 / 67867967 are template seeds
     "seed3": {"run": {"seed": 67867979}},
     "joined_modules": {"geometry": {"deck_top": "joined_modules"}},
     "merged_bars": {"geometry": {"deck_top": "merged_bars"}},
@@ -350,6 +351,48 @@ def _toml_tables(over: dict) -> str:
         out.append(f"[{table}]")
         out += [f"{k} = {json.dumps(v)}" for k, v in kv.items()]
     return "\n".join(out) + "\n"
+
+
+def renamed_meshes(text: str) -> str:
+    """The screen's mesh fixes under new IDs (upper_m, lower_m, walls_m, and the wall
+    contact screen_m). A fix mesh whose
+    ID is in the restart file takes its triangles from there, not from its STL file
+    (LIGGGHTS: "mesh file ... is required, but data will be taken from restart file"), so
+    a continuation of a checkpoint keeps the checkpoint's mesh unless the IDs are new;
+    with new IDs the particle-wall contact history starts empty on the first step."""
+    out = text
+    for m in ("upper", "lower", "walls"):
+        out = re.sub(rf"fix {m} all mesh/surface/stress file meshes/{m}.stl",
+                     f"fix {m}_m all mesh/surface/stress file meshes/{m}.stl", out)
+        out = out.replace(f"f_{m}[", f"f_{m}_m[")
+    out = out.replace("fix screen all wall/gran", "fix screen_m all wall/gran")
+    out, n = re.subn(r"mesh n_meshes (\d) meshes ([a-z ]+?)( limitForce on)?\n",
+                     lambda k: f"mesh n_meshes {k.group(1)} meshes "
+                               + " ".join(w + "_m" for w in k.group(2).split())
+                               + (k.group(3) or "") + "\n", out)
+    if n != 1 or "fix upper_m" not in out:
+        raise RuntimeError("could not rename the mesh fixes in the rendered input")
+    return out
+
+
+def _fresh_mesh_continuation(toml: Path, run_dir: Path, start: dict) -> None:
+    """A continuation of the checkpoint that reads the configuration's meshes (renamed
+    mesh fixes), run on one process; its folder reads like the runner's (seg00, run_info,
+    DONE.json) for read_run."""
+    from vibscreen.dem.input_deck import render_run
+    cfg = load_config(toml)
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    (run_dir / "restart").mkdir(parents=True)
+    unpack_restart(start, run_dir / "restart" / "start.restart")
+    origin = dict(checkpoint=start["folder"], config=start["config"], step=start["step"],
+                  time_s=start["time_s"], feed_inserted_kg=start["feed_inserted_kg"],
+                  restart_sha256=start["restart_sha256"])
+    path, _ = render_run(cfg, run_dir, 0, "restart/start.restart", start["time_s"], origin)
+    _write(path, renamed_meshes(path.read_text()))
+    wall = _liggghts(run_dir, path.name, "seg00/log.liggghts")
+    _write(run_dir / "DONE.json", json.dumps(dict(config=cfg.name, total_steps=cfg.total_steps,
+                                                  segments=[0], wall_time_s=wall, np_procs=1)))
 
 
 def mesh(root: Path, cases: list[str], periods: int) -> int:
@@ -370,7 +413,7 @@ def mesh(root: Path, cases: list[str], periods: int) -> int:
         run_dir = root / case
         if not (run_dir / "DONE.json").exists():
             t0 = time.time()
-            run(toml, run_dir, np_procs=1, checkpoint=CHECKPOINT, echo=lambda s: None)
+            _fresh_mesh_continuation(toml, run_dir, start)
             print(f"{case}: {time.time() - t0:.0f} s", flush=True)
         timing = loop_timing(sorted(run_dir.glob("seg*/log.liggghts"))[-1].read_text())
         info = json.loads((run_dir / "run_info.json").read_text())
@@ -380,6 +423,12 @@ def mesh(root: Path, cases: list[str], periods: int) -> int:
                                             for k, v in timing["parts_s"].items()},
                          builds=timing["builds"], dangerous=timing["dangerous"],
                          triangles=info["mesh_triangles"],
+                         # what LIGGGHTS read (the screen log), the check that the
+                         # configuration's meshes, not the restart file's, were used
+                         triangles_loaded={m.group(1): int(m.group(2)) for m in re.finditer(
+                             r"Import and parallelization of mesh (\w+) containing (\d+)",
+                             (run_dir / "seg00" / "log.liggghts.screen").read_text(
+                                 errors="replace"))},
                          forces=_force_stats(run_dir, cfg.steps_per_period))
         _write(out_json, json.dumps(res, indent=1))
         print(case, f"{res[case]['ms_per_step']:.2f} ms/step", json.dumps(res[case]["forces"]),
@@ -441,14 +490,15 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
         (run_dir / "restart").mkdir()
         write_meshes(cfg, run_dir / "meshes")
         unpack_restart(meta, run_dir / "start.restart")
-        text = render_input(cfg, "out", "start.restart", 1.0e9)
-        # the checkpoint's step count at T/640 doubled: the same DEM time at T/1280, so the
-        # deck frame's motion (a function of step * dt) runs on in phase
-        text = text.replace("read_restart    start.restart\nnewton          off\n",
-                            "read_restart    start.restart\nnewton          off\n"
-                            f"reset_timestep  {2 * int(meta['step'])}\n", 1)
-        if "reset_timestep" not in text:
-            raise RuntimeError("could not place reset_timestep after read_restart")
+        text = render_input(cfg, "out", "start.restart", 10.0 * cfg.mass_flow_kg_s)
+        # the deck frame's motion is a function of step * dt: at half the checkpoint's dt
+        # the clock is offset by half the checkpoint's time, so the motion runs on in phase
+        # (LIGGGHTS 3.8 takes reset_timestep after a restart only right before a run)
+        dt_s = f"{cfg.dt_s:.15g}"
+        text, nsub = re.subn(rf"variable tsim equal step\*{re.escape(dt_s)}\n",
+                             f"variable tsim equal step*{dt_s}+{meta['time_s'] / 2:.12g}\n", text)
+        if nsub != 1:
+            raise RuntimeError("could not find the deck frame's clock in the rendered input")
         text = text.replace("fix ins all insert/stream", "fix insfeed all insert/stream")
         text = text.replace("unfix           ins\n", "")
         text = text.replace("write_restart   restart/final.restart", "")

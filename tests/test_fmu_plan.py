@@ -137,6 +137,10 @@ class _ShiftedTable:
     def force_at(self, t):
         return self._t.force_at(t + self._t.sample_interval_s / 3.0)
 
+    def replay_samples(self):
+        *columns, offset, inv_h = self._t.replay_samples()
+        return (*columns, offset - self._t.sample_interval_s / 3.0, inv_h)
+
     def mean_force(self):
         return self._t.mean_force()
 

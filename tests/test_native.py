@@ -267,3 +267,27 @@ def test_a_run_on_the_compiled_path_is_the_python_run_bitwise(nonlinear):
         out.append(json.loads(run.stdout))
     assert [o[0] for o in out] == [True, False, False]
     assert out[0][1] == out[1][1] == out[2][1]
+
+
+def test_the_case2_force_is_the_tables_interpolation_bitwise_in_both_runs():
+    """The family's force in the kernel (kernel.FamilyForce) is the members' table force
+    (DemForceTable.force_at, rescaled) weighted by the family's weights, bitwise, between
+    and beyond the runs' holdups; compiled and as Python alike."""
+    from vibscreen.dem_table import DEFAULT_TABLE_NAME, load_family
+    family = load_family(DEFAULT_TABLE_NAME, 12.0)
+    py = PY.FamilyForce([PY.TableReplay(*m.table.replay_samples(), 1.0 / m.omega_table,
+                                        m.factor) for m in family.members])
+    rng = np.random.default_rng(5)
+    phases = rng.uniform(-10.0, 1e4, 300).tolist()
+    for holdup in (0.0, 1000.0, family.holdups_kg[1], 7000.0, 2 * family.holdups_kg[-1]):
+        weights = family.weights(holdup)
+        want = []
+        for phase in phases:
+            fx = fy = m = 0.0
+            for member, w in zip(family.members, weights):
+                if w:
+                    a = member.force_at_phase(phase)
+                    fx, fy, m = fx + w * a[0], fy + w * a[1], m + w * a[2]
+            want.append((fx + 1.0, fy - 2.0, m + 3.0))
+        assert family.kernel.forces(phases, weights, (1.0, -2.0, 3.0)) == want
+        assert py.forces(phases, weights, (1.0, -2.0, 3.0)) == want

@@ -15,6 +15,10 @@ def declare(t=None, value=None, **kwds):
     return value
 
 
+def cast(t, value):
+    return t(value)
+
+
 def _same(x):
     return x
 

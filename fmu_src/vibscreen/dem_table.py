@@ -44,6 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .native import kernel
+
 __all__ = ["TableError", "TableNotFound", "DemForceTable", "DemTableReplay", "DemTableFamily",
            "FAMILIES_FILE", "families", "load_family", "FORMAT_NAME",
            "FORMAT_VERSION", "COLUMNS", "tables_dir", "available_tables", "find_table",
@@ -240,6 +242,12 @@ class DemForceTable:
         self._dm = [b - a for a, b in zip(self._m, self._m[1:] + self._m[:1])]
 
     # ---- replay ----
+    def replay_samples(self) -> tuple:
+        """What ``force_at`` interpolates, for the kernel's replay (kernel.TableReplay):
+        the samples, their slopes to the next one, the time offset and 1 / interval."""
+        return (self._fx, self._fy, self._m, self._dfx, self._dfy, self._dm, self._offset,
+                self._inv_h)
+
     def samples(self) -> np.ndarray:
         """(n, 3) array of the samples (F_x N, F_y N, M N m), model frame, full machine."""
         return np.column_stack((self._fx, self._fy, self._m))
@@ -316,6 +324,8 @@ class DemTableReplay:
         self.omega_table = 2.0 * math.pi * float(table.frequency_hz)
         self._inv_omega = 1.0 / self.omega_table
         self._vectorised = self._build_arrays()
+        # the same replay in the kernel, where a step's substeps read it
+        self.kernel = kernel.TableReplay(*table.replay_samples(), self._inv_omega, self.factor)
 
     def family(self) -> "DemTableFamily":
         """This table alone as a family (its force scaled with the holdup)."""
@@ -654,6 +664,9 @@ class DemTableFamily:
             self.members = tuple(members)
             self.holdups_kg = self.feeds_kg_s = ()
             self.simulated_share = None
+            self.kernel = kernel.FamilyForce([m.kernel for m in self.members])
+            self._weights_at = (math.nan, None)
+            self._force_at = (None, None)
             return
         order = sorted(range(len(members)), key=lambda k: laws[k][0])
         members = [members[k] for k in order]
@@ -677,6 +690,9 @@ class DemTableFamily:
         self.simulated_share = laws[0][2]
         self._nodes_kg = (0.0,) + self.holdups_kg
         self._nodes_array = np.array(self._nodes_kg)
+        self.kernel = kernel.FamilyForce([m.kernel for m in self.members])
+        self._weights_at = (math.nan, None)      # the last holdup asked for and its weights
+        self._force_at = (None, None)            # the last (phase, holdup) and its force
 
     def family(self) -> "DemTableFamily":
         return self
@@ -695,7 +711,15 @@ class DemTableFamily:
 
     def weights(self, holdup_kg: float) -> list[float]:
         """Each member's weight at this holdup: the hat functions of linear interpolation
-        on the nodes (0, m_1, ..., m_last), the last member's growing as m / m_last beyond."""
+        on the nodes (0, m_1, ..., m_last), the last member's growing as m / m_last beyond.
+        (The last holdup's are kept: a step asks for them at every substep readout.)"""
+        if holdup_kg == self._weights_at[0]:
+            return self._weights_at[1]
+        out = self._weights(holdup_kg)
+        self._weights_at = (holdup_kg, out)
+        return out
+
+    def _weights(self, holdup_kg: float) -> list[float]:
         if not self.holdups_kg:
             return [1.0]
         m, nodes = holdup_kg, self._nodes_kg
@@ -745,12 +769,17 @@ class DemTableFamily:
         return out
 
     def force_at_phase(self, phase: float, holdup_kg: float) -> tuple:
-        fx = fy = m = 0.0
-        for member, w in zip(self.members, self.weights(holdup_kg)):
-            if w:
-                a = member.force_at_phase(phase)
-                fx, fy, m = fx + w * a[0], fy + w * a[1], m + w * a[2]
-        return (fx, fy, m)
+        """(F_x, F_y, M) at one exciter phase and holdup, plain floats. (The last one is
+        kept: a step's start reads the force its previous step's end read.)"""
+        if (phase, holdup_kg) != self._force_at[0]:
+            self._force_at = ((phase, holdup_kg), self.kernel.forces(
+                [phase], self.weights(holdup_kg), (0.0, 0.0, 0.0))[0])
+        return self._force_at[1]
+
+    def forces_at_phases(self, phases: list, holdup_kg: float, held) -> list:
+        """(F_x, F_y, M) at each of a step's exciter phases for the holdup held over it,
+        plus the external forces ``held`` (3 numbers): the kernel's loop."""
+        return self.kernel.forces(phases, self.weights(holdup_kg), held)
 
     def mean_force(self, holdup_kg: float) -> np.ndarray:
         out = np.zeros(3)

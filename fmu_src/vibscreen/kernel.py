@@ -26,9 +26,9 @@ except ImportError:       # a host without Cython runs this file as plain Python
     from . import _cython_shim as cython
 
 if cython.compiled:
-    from cython.cimports.libc.math import atan2, cos, sin
+    from cython.cimports.libc.math import atan2, cos, floor, sin
 else:
-    from math import atan2, cos, sin
+    from math import atan2, cos, floor, sin
 
 import math
 import types
@@ -1062,3 +1062,100 @@ class StrokeWindowCore:
         self._sums = array("d", sums)
         self._since_resum = since_resum
         self._strokes = tuple(float(s) for s in strokes)
+
+
+# ------------------------------------------------------------------------------ Case 2
+@cython.cclass
+class TableReplay:
+    """One DEM force table replayed by exciter phase (dem_table.DemTableReplay): the
+    table's time is phase / Omega_table, the force the linear interpolation between its
+    uniform samples (periodic), rescaled by ``factor``. Built by dem_table from the table's
+    samples and their slopes to the next sample."""
+
+    _fx: object
+    _fy: object
+    _m: object
+    _dfx: object
+    _dfy: object
+    _dm: object
+    _n: cython.Py_ssize_t
+    _offset: cython.double
+    _inv_h: cython.double
+    _inv_omega: cython.double
+    _factor: cython.double
+
+    def __init__(self, fx, fy, m, dfx, dfy, dm, offset, inv_h, inv_omega, factor):
+        self._fx, self._fy, self._m = array("d", fx), array("d", fy), array("d", m)
+        self._dfx, self._dfy, self._dm = array("d", dfx), array("d", dfy), array("d", dm)
+        self._n = len(self._fx)
+        if self._n < 2 or {len(self._fy), len(self._m), len(self._dfx), len(self._dfy),
+                           len(self._dm)} != {self._n}:
+            raise ValueError(f"TableReplay needs at least 2 samples and as many of each "
+                             f"column; got {self._n} forces")
+        self._offset = offset
+        self._inv_h = inv_h
+        self._inv_omega = inv_omega
+        self._factor = factor
+
+
+@cython.cclass
+class FamilyForce:
+    """The force of a family of DEM tables at one ore holdup (dem_table.DemTableFamily):
+    the members' forces at the same exciter phase, weighted by the family's weights at that
+    holdup (at most two are not zero), plus the external inputs held over the step."""
+
+    _members: list
+
+    def __init__(self, members):
+        self._members = list(members)
+
+    @cython.ccall
+    def forces(self, phases: list, weights: list, held) -> list:
+        """(F_x, F_y, M) at each exciter phase, the weighted members' forces plus
+        held[0:3] (model frame, full machine)."""
+        out = []
+        h0: cython.double = held[0]
+        h1: cython.double = held[1]
+        h2: cython.double = held[2]
+        n_members: cython.Py_ssize_t = len(self._members)
+        j: cython.Py_ssize_t
+        k: cython.Py_ssize_t
+        i: cython.Py_ssize_t
+        w: cython.double
+        u: cython.double
+        f: cython.double
+        fx: cython.double
+        fy: cython.double
+        mz: cython.double
+        a0: cython.double
+        a1: cython.double
+        a2: cython.double
+        phase: cython.double
+        for k in range(len(phases)):
+            phase = phases[k]
+            fx = 0.0
+            fy = 0.0
+            mz = 0.0
+            for j in range(n_members):
+                w = weights[j]
+                if w == 0.0:
+                    continue
+                t: TableReplay = self._members[j]
+                ffx: cython.double[:] = t._fx
+                ffy: cython.double[:] = t._fy
+                fm: cython.double[:] = t._m
+                dfx: cython.double[:] = t._dfx
+                dfy: cython.double[:] = t._dfy
+                dm: cython.double[:] = t._dm
+                u = (phase * t._inv_omega - t._offset) * t._inv_h
+                i = cython.cast(cython.Py_ssize_t, floor(u))
+                f = u - i
+                i = i % t._n
+                a0 = (ffx[i] + f * dfx[i]) * t._factor
+                a1 = (ffy[i] + f * dfy[i]) * t._factor
+                a2 = (fm[i] + f * dm[i]) * t._factor
+                fx = fx + w * a0
+                fy = fy + w * a1
+                mz = mz + w * a2
+            out.append((fx + h0, fy + h1, mz + h2))
+        return out

@@ -323,7 +323,8 @@ class ScreenSimulation:
             if self._dem is None:
                 extra = [(held[0], held[1], held[2])] * (c1 - c0)
             else:
-                extra = [self._applied_force_at(t, held) for t in t_load]
+                extra = self._dem.forces_at_phases([phase_at(t) for t in t_load],
+                                                   self.ore_holdup_kg, held)
             rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]
             integ.check_state(t0 + ends[-1], z)

@@ -358,23 +358,26 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
 
 
 def variables_text(model_description: bytes, max_state_bytes=None) -> str:
-    """resources/variables.txt: valueReference, type and name of every variable of the
-    modelDescription, for the loader, which refuses a call naming a variable that is not
-    the FMU's or not of the call's type before pythonfmu sees it
-    (fmu_src/native/pythonfmu_loader.c reads it; valueReferences from 0 in order), and the
-    largest serialised state, which it refuses to pass on beyond."""
-    rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("name"))
+    """resources/variables.txt: valueReference, type, causality and name of every variable
+    of the modelDescription, for the loader, which refuses a call naming a variable that is
+    not the FMU's or not of the call's type before pythonfmu sees it, and holds the
+    parameters' and inputs' values for reads (fmu_src/native/pythonfmu_loader.c reads it;
+    valueReferences from 0 in order), and the largest serialised state, which it refuses
+    to pass on beyond."""
+    rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("causality", "local"),
+                   sv.get("name"))
                   for sv in ET.fromstring(model_description).iter("ScalarVariable"))
-    if [vr for vr, _, _ in rows] != list(range(len(rows))):
+    if [row[0] for row in rows] != list(range(len(rows))):
         raise SystemExit("build_fmu: the valueReferences are not 0, 1, 2, ... in order: "
-                         f"{[vr for vr, _, _ in rows][:10]}...")
-    bad = [name for _, _, name in rows if any(c.isspace() for c in name)]
+                         f"{[row[0] for row in rows][:10]}...")
+    bad = [row[3] for row in rows if any(c.isspace() for c in row[3])]
     if bad:
         raise SystemExit(f"build_fmu: variable names with white space: {bad}")
-    lines = ["# the FMU's loader reads this: max_state_bytes N, then valueReference type name"]
+    lines = ["# the FMU's loader reads this: max_state_bytes N, then valueReference type "
+             "causality name"]
     if max_state_bytes is not None:
         lines.append(f"max_state_bytes {int(max_state_bytes)}")
-    lines += [f"{vr} {tag} {name}" for vr, tag, name in rows]
+    lines += [" ".join(map(str, row)) for row in rows]
     return "\n".join(lines) + "\n"
 
 

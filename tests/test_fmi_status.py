@@ -469,3 +469,40 @@ def test_the_python_paths_reason_is_the_real_one(tmp_path):
                            "kernel for this Python"), text
     assert "circular" not in text
     assert "the folder holds kernel.cpython-399-x86_64-linux-gnu.so" in text, text
+
+
+# ---------------------------------------------------------------------- reads the loader holds
+def test_reads_the_loader_holds_are_the_fmus_values():
+    """After initialisation the loader answers reads of parameters and inputs itself and
+    passes on only the outputs: every read equals the slave's values, an input set is read
+    back, a state of other parameters or a reset makes it read them again."""
+    names = [v.name for v in Instance("probe", initialise=False).md.modelVariables]
+    a = Instance("held", {"ore_mode": 1})
+    kinds = {"Real": a.fmu.getReal, "Integer": a.fmu.getInteger, "Boolean": a.fmu.getBoolean,
+             "String": a.fmu.getString}
+
+    def read_all(inst):
+        out = {}
+        for kind, get in (("Real", inst.fmu.getReal), ("Integer", inst.fmu.getInteger),
+                          ("Boolean", inst.fmu.getBoolean), ("String", inst.fmu.getString)):
+            vrs = [inst.vr[n] for n in names if inst.type[n] == kind]
+            out.update(zip([n for n in names if inst.type[n] == kind], get(vrs)))
+        return out
+    assert set(kinds) == {a.type[n] for n in names}
+    first = read_all(a)
+    assert first["K_ax"] == 2.0654e6 and first["ore_mode"] == 1
+    assert first["dem_table"] == dem_table.DEFAULT_TABLE_NAME.encode()
+    for k in range(5):
+        a.set({"F_y_ext": 10.0 * k})
+        assert a.step(1e-3) == OK
+        now = read_all(a)
+        assert now["F_y_ext"] == 10.0 * k and now["F_load_y"] == 10.0 * k
+        assert now == read_all(a)                            # a second read: the same
+    b = Instance("other", {"ore_mode": 0, "K_ax": 3e6})
+    a.fmu.setFMUstate(b.fmu.getFMUstate())
+    assert a.fmu.getReal([a.vr["K_ax"]]) == [3e6] and a.fmu.getInteger([a.vr["ore_mode"]]) == [0]
+    a.fmu.reset()
+    a.initialise({"ore_mode": 1, "K_ax": 2.5e6})
+    assert a.fmu.getReal([a.vr["K_ax"]]) == [2.5e6]
+    a.free()
+    b.free()

@@ -538,13 +538,35 @@ __attribute__((destructor)) static void loader_unload(void) {
  * - arguments pythonfmu would crash or raise on (fmi2Fatal) are refused here with
  *   fmi2Error, naming the variable: a valueReference that is not one of the FMU's or not of
  *   the call's type, a Boolean other than fmi2True and fmi2False, a NULL or non-UTF-8 string.
- *   The variables come from resources/variables.txt (build_fmu.py writes it). */
+ *   The variables come from resources/variables.txt (build_fmu.py writes it);
+ * - reads: after initialisation the loader holds the values of the parameters (fixed) and
+ *   of the inputs (the last value set), and a fmi2Get* call passes on only what it does
+ *   not hold: an importer that reads every variable after every step (an observer) asks
+ *   pythonfmu for the outputs alone, in one call. A state set or a reset forgets them. */
 #define VARIABLES_FILE "variables.txt"
 
 typedef struct {
     char type;              /* 'R'eal, 'I'nteger, 'B'oolean, 'S'tring */
+    char causality;         /* 'p'arameter, 'i'nput, 'o'utput, 'l'ocal, ... */
     char name[128];
 } Variable;
+
+/* The values the loader holds for reads (see above), and scratch for the part of a read
+ * it passes on. */
+typedef struct {
+    int on;                              /* after initialisation, until a reset or state */
+    unsigned char *known;                /* per valueReference */
+    fmi2Real *real;
+    fmi2Integer *integer;
+    fmi2Boolean *boolean;
+    char **string;
+    fmi2ValueReference *vr;              /* scratch: the valueReferences passed on ... */
+    size_t *at;                          /* ... and where their values go */
+    fmi2Real *real_out;
+    fmi2Integer *integer_out;
+    fmi2Boolean *boolean_out;
+    fmi2String *string_out;
+} Held;
 
 typedef struct {
     fmi2Component inner;                 /* pythonfmu's instance */
@@ -558,6 +580,7 @@ typedef struct {
     Variable *vars;
     size_t n_vars;
     size_t max_state_bytes;              /* 0: no bound */
+    Held held;
     fmi2Real *real_set;                  /* the last value set of each Real variable */
     unsigned char *real_seen;
     int discarded;                       /* the last doStep was discarded ... */
@@ -596,12 +619,13 @@ static void read_variables(Instance *in, const char *resources) {
     size_t cap = 0;
     while (fgets(line, sizeof line, fp)) {
         unsigned long vr;
-        char type[16], name[128];
+        char type[16], causality[24], name[128];
         if (sscanf(line, "max_state_bytes %lu", &vr) == 1) {
             in->max_state_bytes = (size_t)vr;
             continue;
         }
-        if (line[0] == '#' || sscanf(line, "%lu %15s %127s", &vr, type, name) != 3) continue;
+        if (line[0] == '#' || sscanf(line, "%lu %15s %23s %127s", &vr, type, causality, name) != 4)
+            continue;
         if (vr != in->n_vars) break;         /* the file lists them in order, from 0 */
         if (in->n_vars == cap) {
             cap = cap ? 2 * cap : 64;
@@ -610,13 +634,30 @@ static void read_variables(Instance *in, const char *resources) {
             in->vars = grown;
         }
         in->vars[in->n_vars].type = type[0];
+        in->vars[in->n_vars].causality = causality[0];
         copy(in->vars[in->n_vars].name, sizeof in->vars[in->n_vars].name, name);
         in->n_vars++;
     }
     fclose(fp);
-    in->real_set = calloc(in->n_vars ? in->n_vars : 1, sizeof *in->real_set);
-    in->real_seen = calloc(in->n_vars ? in->n_vars : 1, 1);
-    if (!in->real_set || !in->real_seen) in->n_vars = 0;
+    size_t n = in->n_vars ? in->n_vars : 1;
+    Held *h = &in->held;
+    in->real_set = calloc(n, sizeof *in->real_set);
+    in->real_seen = calloc(n, 1);
+    h->known = calloc(n, 1);
+    h->real = calloc(n, sizeof *h->real);
+    h->integer = calloc(n, sizeof *h->integer);
+    h->boolean = calloc(n, sizeof *h->boolean);
+    h->string = calloc(n, sizeof *h->string);
+    h->vr = calloc(n, sizeof *h->vr);
+    h->at = calloc(n, sizeof *h->at);
+    h->real_out = calloc(n, sizeof *h->real_out);
+    h->integer_out = calloc(n, sizeof *h->integer_out);
+    h->boolean_out = calloc(n, sizeof *h->boolean_out);
+    h->string_out = calloc(n, sizeof *h->string_out);
+    if (!in->real_set || !in->real_seen || !h->known || !h->real || !h->integer || !h->boolean
+            || !h->string || !h->vr || !h->at || !h->real_out || !h->integer_out
+            || !h->boolean_out || !h->string_out)
+        in->n_vars = 0;
     trace("%zu variables from %s", in->n_vars, path);
 }
 
@@ -685,6 +726,32 @@ static fmi2Status merged(Instance *in, fmi2Status status) {
     return logged > status ? logged : status;
 }
 
+/* ---- the values held for reads */
+static int may_hold(const Instance *in, fmi2ValueReference vr) {
+    char c = in->vars[vr].causality;
+    return c == 'p' || c == 'i';
+}
+
+static void forget_held(Instance *in) {
+    Held *h = &in->held;
+    h->on = 0;
+    if (!h->known) return;
+    memset(h->known, 0, in->n_vars);
+    for (size_t i = 0; i < in->n_vars; i++) {
+        free(h->string[i]);
+        h->string[i] = NULL;
+    }
+}
+
+static void free_held(Instance *in) {
+    Held *h = &in->held;
+    if (h->string) forget_held(in);
+    free(h->known); free(h->real); free(h->integer); free(h->boolean); free(h->string);
+    free(h->vr); free(h->at); free(h->real_out); free(h->integer_out); free(h->boolean_out);
+    free(h->string_out);
+    memset(h, 0, sizeof *h);
+}
+
 #define INSTANCE(c)                                                                      \
     Instance *in = (Instance *)(c);                                                      \
     if (!in || !in->inner || !real_handle) return fmi2Error;                             \
@@ -719,6 +786,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->inner = real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                  &in->relay, visible, fmi2True);
     if (!in->inner) {
+        free_held(in);
         free(in->vars);
         free(in->real_set);
         free(in->real_seen);
@@ -740,6 +808,7 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!in) return;
     if (in->inner && real.FreeInstance) real.FreeInstance(in->inner);
     free_categories(in);
+    free_held(in);
     free(in->vars);
     free(in->real_set);
     free(in->real_seen);
@@ -778,7 +847,12 @@ FORWARD(SetupExperiment,
          fmi2Boolean stopDefined, fmi2Real stop),
         (in->inner, tolDefined, tol, start, stopDefined, stop))
 FORWARD(EnterInitializationMode, (fmi2Component c), (in->inner))
-FORWARD(ExitInitializationMode, (fmi2Component c), (in->inner))
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    INSTANCE(c);
+    fmi2Status status = merged(in, real.ExitInitializationMode(in->inner));
+    if (status <= fmi2Warning) in->held.on = in->n_vars > 0;     /* parameters now fixed */
+    return status;
+}
 FORWARD(Terminate, (fmi2Component c), (in->inner))
 FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
 FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
@@ -813,10 +887,77 @@ static void forget_discard(Instance *in) {
     in->wants_to_terminate = 0;
 }
 
+/* Passed on what the loader does not hold (all of it if it holds nothing now) and kept
+ * what it may hold: one function for each of Real, Integer and Boolean. */
+#define HELD_GETTER(name, type_t, letter, field, out)                                    \
+    fmi2Status fmi2##name(fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
+                          type_t v[]) {                                                  \
+        INSTANCE(c);                                                                     \
+        if (!check_vrs(in, "fmi2" #name, vr, n, v, letter)) return fmi2Error;            \
+        Held *h = &in->held;                                                             \
+        if (!h->on || n > in->n_vars) return merged(in, real.name(in->inner, vr, n, v)); \
+        size_t m = 0;                                                                    \
+        for (size_t i = 0; i < n; i++) {                                                 \
+            if (h->known[vr[i]]) {                                                       \
+                v[i] = h->field[vr[i]];                                                  \
+            } else {                                                                     \
+                h->vr[m] = vr[i];                                                        \
+                h->at[m++] = i;                                                          \
+            }                                                                            \
+        }                                                                                \
+        if (m == 0) return fmi2OK;                                                       \
+        fmi2Status status = merged(in, real.name(in->inner, h->vr, m, h->out));          \
+        if (status > fmi2Warning) return status;                                         \
+        for (size_t k = 0; k < m; k++) {                                                 \
+            v[h->at[k]] = h->out[k];                                                     \
+            if (may_hold(in, h->vr[k])) {                                                \
+                h->field[h->vr[k]] = h->out[k];                                          \
+                h->known[h->vr[k]] = 1;                                                  \
+            }                                                                            \
+        }                                                                                \
+        return status;                                                                   \
+    }
+
+HELD_GETTER(GetReal, fmi2Real, 'R', real, real_out)
+HELD_GETTER(GetInteger, fmi2Integer, 'I', integer, integer_out)
+HELD_GETTER(GetBoolean, fmi2Boolean, 'B', boolean, boolean_out)
+
+/* Strings as the others; those held are the loader's own copies. */
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                         fmi2String v[]) {
+    INSTANCE(c);
+    if (!check_vrs(in, "fmi2GetString", vr, n, v, 'S')) return fmi2Error;
+    Held *h = &in->held;
+    if (!h->on || n > in->n_vars) return merged(in, real.GetString(in->inner, vr, n, v));
+    size_t m = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (h->known[vr[i]]) {
+            v[i] = h->string[vr[i]];
+        } else {
+            h->vr[m] = vr[i];
+            h->at[m++] = i;
+        }
+    }
+    if (m == 0) return fmi2OK;
+    fmi2Status status = merged(in, real.GetString(in->inner, h->vr, m, h->string_out));
+    if (status > fmi2Warning) return status;
+    for (size_t k = 0; k < m; k++) {
+        v[h->at[k]] = h->string_out[k];
+        fmi2ValueReference j = h->vr[k];
+        if (may_hold(in, j) && h->string_out[k] && !h->known[j]) {
+            free(h->string[j]);
+            h->string[j] = strdup(h->string_out[k]);
+            h->known[j] = h->string[j] != NULL;
+        }
+    }
+    return status;
+}
+
 fmi2Status fmi2Reset(fmi2Component c) {
     INSTANCE(c);
     fmi2Status status = merged(in, real.Reset(in->inner));
     forget_discard(in);
+    forget_held(in);
     if (in->real_seen) memset(in->real_seen, 0, in->n_vars);
     return status;
 }
@@ -825,21 +966,18 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     INSTANCE(c);
     fmi2Status status = merged(in, real.SetFMUstate(in->inner, s));
     if (status <= fmi2Warning) forget_discard(in);
+    forget_held(in);       /* its parameters and inputs may be others; read them again */
     return status;
 }
 
-#define GETTER(name, type_t, letter)                                                     \
-    fmi2Status fmi2##name(fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
-                          type_t v[]) {                                                  \
-        INSTANCE(c);                                                                     \
-        if (!check_vrs(in, "fmi2" #name, vr, n, v, letter)) return fmi2Error;            \
-        return merged(in, real.name(in->inner, vr, n, v));                               \
-    }
 
-GETTER(GetReal, fmi2Real, 'R')
-GETTER(GetInteger, fmi2Integer, 'I')
-GETTER(GetBoolean, fmi2Boolean, 'B')
-GETTER(GetString, fmi2String, 'S')
+
+/* A value set that the loader does not keep itself is read from pythonfmu next time. */
+static void forget_set(Instance *in, const fmi2ValueReference vr[], size_t n) {
+    if (!in->held.known) return;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] < in->n_vars) in->held.known[vr[i]] = 0;
+}
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[]) {
@@ -855,6 +993,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
             if (vr[i] < in->n_vars) {
                 in->real_set[vr[i]] = v[i];
                 in->real_seen[vr[i]] = 1;
+                if (in->held.on && in->vars[vr[i]].causality == 'i') {
+                    in->held.real[vr[i]] = v[i];
+                    in->held.known[vr[i]] = 1;
+                }
             }
         }
         if (!in->real_seen) in->changed = 1;
@@ -867,6 +1009,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     INSTANCE(c);
     if (!check_vrs(in, "fmi2SetInteger", vr, n, v, 'I')) return fmi2Error;
     in->changed = 1;
+    forget_set(in, vr, n);
     return merged(in, real.SetInteger(in->inner, vr, n, v));
 }
 
@@ -881,6 +1024,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
                           (unsigned)vr[i], (int)v[i]);
     }
     in->changed = 1;
+    forget_set(in, vr, n);
     return merged(in, real.SetBoolean(in->inner, vr, n, v));
 }
 
@@ -900,6 +1044,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
                           (unsigned)((const unsigned char *)v[i])[bad]);
     }
     in->changed = 1;
+    forget_set(in, vr, n);
     return merged(in, real.SetString(in->inner, vr, n, v));
 }
 
@@ -916,6 +1061,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         in->wants_to_terminate = retried_unchanged;
     } else if (status <= fmi2Warning) {
         forget_discard(in);
+        in->held.on = in->n_vars > 0;    /* stepping: the parameters are fixed */
     }
     return status;
 }

@@ -93,7 +93,7 @@ def _fmu_unit(unit):
 def _stage(stage: Path) -> list[Path]:
     """Copy what the FMU needs at run time into stage/; return the project files."""
     sys.path.insert(0, str(SRC))
-    from vibscreen.dem_table import FAMILIES_FILE, available_tables
+    from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
     lib = stage / "vibscreen"
     # the compiled one-step path is compiled for the FMU below, not copied from an install
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "*.so", "*.c")

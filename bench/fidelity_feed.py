@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from vibscreen import orbit                                          # noqa: E402
-from vibscreen.dem_table import DEFAULT_TABLE_NAME, load_family, load_replay  # noqa: E402
+from vibscreen.dem_catalogue import DEFAULT_TABLE_NAME, load_family, load_replay  # noqa: E402
 from vibscreen.products import FamilyHoldup                          # noqa: E402
 from vibscreen.simulation import OreMode, ScreenSimulation, SimulationConfig  # noqa: E402
 

@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
-from vibscreen.dem_table import available_tables, load_table  # noqa: E402
+from vibscreen.dem_catalogue import available_tables, load_table  # noqa: E402
 
 DOCS = ROOT / "docs"
 

@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 from fidelity_feed import QUANTITIES, settled                        # noqa: E402
 from vibscreen.dem.postprocess import spectrum_multiples             # noqa: E402
 from vibscreen.dem.twoway import harmonics_from_rows, response_of     # noqa: E402
-from vibscreen.dem_table import load_family, load_table                          # noqa: E402
+from vibscreen.dem_catalogue import load_family, load_table                          # noqa: E402
 
 DOCS = ROOT / "docs"
 HISTORY = ROOT / "dem_tables" / "twoway" / "history.json"

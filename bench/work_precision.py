@@ -188,7 +188,7 @@ CASE2_TABLE = "production"
 
 def case2_table():
     """The shipped coarse production table."""
-    from vibscreen.dem_table import TableNotFound, load_table
+    from vibscreen.dem_catalogue import TableNotFound, load_table
     try:
         return load_table(CASE2_TABLE), CASE2_TABLE
     except TableNotFound as e:

@@ -9,7 +9,7 @@ fmpy master of examples/plant/master.py (Jacobi, a loop of a dozen lines) and by
 screen (ore_mode 2, constant speed, starting in the empty screen's steady state: its feed
 at initialisation is the stopped feeder's) fills its decks with the feed by the DEM runs'
 holdup-outflow law, and the ore force it carries follows the ore on the decks
-(vibscreen.products, vibscreen.dem_table.DemTableFamily); it splits its outflow by the
+(vibscreen.products, vibscreen.dem_replay.DemTableFamily); it splits its outflow by the
 runs' partition; its oversize feeds the crusher, whose power follows Bond's law. The screen's stroke at A goes back to the feeder: out of its band, the
 feeder trips (tests/test_plant.py trips it). A second fmpy run with the vertical spring
 at A weakened to 40 % shows what a plant would see of that damage: the stroke hardly

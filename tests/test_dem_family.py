@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fmu_support import Instance, simulate  # noqa: E402
-from vibscreen.dem_table import DEFAULT_TABLE_NAME, families, load_family  # noqa: E402
+from vibscreen.dem_catalogue import DEFAULT_TABLE_NAME, families, load_family  # noqa: E402
 from vibscreen.interface import build_stepper, parameter_defaults  # noqa: E402
 
 TABLES = ROOT / "dem_tables"

@@ -23,7 +23,8 @@ from vibscreen.dem import geometry as g
 from vibscreen.dem.input_deck import CONTACT_MODEL, GRANULAR_PREAMBLE, MATERIALS, materials_block
 from vibscreen.dem.postprocess import make_table, read_run
 from vibscreen.dem.runner import RunError, run
-from vibscreen.dem_table import DemForceTable, load_table, write_table
+from vibscreen.dem_catalogue import load_table
+from vibscreen.dem_table import DemForceTable, write_table
 
 REPO = Path(__file__).resolve().parents[1]
 needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,

@@ -137,7 +137,7 @@ def test_converged_table_is_shipped_with_its_history(tmp_path):
     another run to the same name is refused."""
     import json
     from vibscreen.dem.twoway import ship_converged
-    from vibscreen.dem_table import available_tables, load_table
+    from vibscreen.dem_catalogue import available_tables, load_table
     tables, here, history, plan = _converged_layout(tmp_path)
     ship_converged(here, history, tables / "production_twoway", plan, here / "history.json")
     assert not (here / "twoway_k02").exists()
@@ -172,7 +172,7 @@ def test_an_interrupted_ship_is_finished_by_running_it_again(tmp_path):
 
 def test_a_failed_ship_leaves_no_partial_table(tmp_path):
     from vibscreen.dem.twoway import ship_converged
-    from vibscreen.dem_table import available_tables
+    from vibscreen.dem_catalogue import available_tables
     tables, here, history, plan = _converged_layout(tmp_path)
     (here / "twoway_k02" / "metadata.json").unlink()
     with pytest.raises(FileNotFoundError):

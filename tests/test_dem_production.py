@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from vibscreen.dem_table import available_tables, default_table_path, load_table, tables_dir
+from vibscreen.dem_catalogue import available_tables, default_table_path, load_table, tables_dir
 
 NAMES = [n for n in available_tables() if n != "smoke"]
 pytestmark = pytest.mark.skipif(not NAMES, reason="no production table is committed in "

@@ -6,8 +6,8 @@ import shutil
 
 import pytest
 
-from vibscreen.dem_table import (COLUMNS, DemForceTable, TableError, available_tables,
-                                 load_table, write_table)
+from vibscreen.dem_catalogue import available_tables, load_table
+from vibscreen.dem_table import COLUMNS, DemForceTable, TableError, write_table
 
 F_HZ = 15.75
 SPP = 8  # samples per period in these synthetic tables

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fmu_support import simulate  # noqa: E402
 from vibscreen import orbit  # noqa: E402
 from vibscreen.dem.twoway import harmonics_from_rows, relax, response_of  # noqa: E402
-from vibscreen.dem_table import load_table  # noqa: E402
+from vibscreen.dem_catalogue import load_table  # noqa: E402
 
 PLAN = tomllib.loads((ROOT / "dem_tables" / "twoway" / "plan.toml").read_text())
 TABLE = load_table(PLAN["converged_table"])

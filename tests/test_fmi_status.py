@@ -23,7 +23,7 @@ import pytest
 from fmu_support import ROOT, Instance, built_fmu, simulate, unzipped_fmu
 
 sys.path.insert(0, str(ROOT / "fmu_src"))
-from vibscreen import dem_table, fmu_state  # noqa: E402
+from vibscreen import dem_catalogue, dem_table, fmu_state  # noqa: E402
 from vibscreen.interface import FEED_RATE_MAX_KG_S, INPUTS, INTERFACE  # noqa: E402
 from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
 
@@ -167,7 +167,7 @@ def test_every_input_declares_the_range_it_accepts():
         assert (float(declared[name].get("min")), float(declared[name].get("max"))) == (lo, hi)
     # ten times the default family's heaviest run (150 % of the production feed)
     heaviest = max(m.feed_kg_s / m.simulated_share for m in
-                   dem_table.load_family(dem_table.DEFAULT_TABLE_NAME, 12.0).members)
+                   dem_catalogue.load_family(dem_catalogue.DEFAULT_TABLE_NAME, 12.0).members)
     assert FEED_RATE_MAX_KG_S == pytest.approx(10.0 * heaviest, rel=1e-6)
 
 
@@ -299,7 +299,7 @@ def test_a_large_start_time_gives_the_motion_of_a_start_at_zero(t0):
 # ---------------------------------------------------------------------- the host's folder
 def _scaled_copy(dest: Path, factor: float) -> Path:
     """production_19mm with every force multiplied by ``factor`` (a table the loader takes)."""
-    src = dem_table.find_table(dem_table.DEFAULT_TABLE_NAME)
+    src = dem_catalogue.find_table(dem_catalogue.DEFAULT_TABLE_NAME)
     shutil.copytree(src, dest)
     lines = (dest / "forces.csv").read_text().splitlines()
     header = lines[0].split(",")
@@ -491,7 +491,7 @@ def test_reads_the_loader_holds_are_the_fmus_values():
     assert set(kinds) == {a.type[n] for n in names}
     first = read_all(a)
     assert first["K_ax"] == 2.0654e6 and first["ore_mode"] == 1
-    assert first["dem_table"] == dem_table.DEFAULT_TABLE_NAME.encode()
+    assert first["dem_table"] == dem_catalogue.DEFAULT_TABLE_NAME.encode()
     for k in range(5):
         a.set({"F_y_ext": 10.0 * k})
         assert a.step(1e-3) == OK

@@ -201,7 +201,7 @@ def _write_test_table(folder: Path, harmonics: bool = True):
 
 
 def _case2_tables():
-    from vibscreen.dem_table import available_tables
+    from vibscreen.dem_catalogue import available_tables
     return ["synthetic"] + available_tables(REPO_TABLES)
 
 
@@ -466,7 +466,7 @@ def test_default_ore_mode_follows_the_default_table():
     fails the day the table lands and the default has not been switched). Issue 13: the
     default is the 19 mm set-up's feed family, whose reference member is its production
     run."""
-    from vibscreen.dem_table import DEFAULT_TABLE_NAME, available_tables, load_family
+    from vibscreen.dem_catalogue import DEFAULT_TABLE_NAME, available_tables, load_family
     has_default = DEFAULT_TABLE_NAME in available_tables(REPO_TABLES)
     assert DEFAULTS["ore_mode"] == (2 if has_default else 1)
     assert DEFAULTS["dem_table"] == DEFAULT_TABLE_NAME == "production_19mm"

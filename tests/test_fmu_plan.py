@@ -11,7 +11,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from vibscreen.dem_table import load_replay as load_dem_table
+from vibscreen.dem_catalogue import load_replay as load_dem_table
 from vibscreen.integrators import Scheme, SimulationError
 from vibscreen.planner import commit, compute_plan
 from vibscreen.stepper import Stepper, StepRejected
@@ -147,8 +147,8 @@ class _ShiftedTable:
 
 def test_dem_replay_on_arrays_equals_force_at(tmp_path):
     from test_fmu import _write_test_table
-    from vibscreen.dem_table import load_table
-    from vibscreen.dem_table import DemTableReplay
+    from vibscreen.dem_catalogue import load_table
+    from vibscreen.dem_replay import DemTableReplay
     folder = _write_test_table(tmp_path / "t")
     rng = np.random.default_rng(1)
     phase = rng.uniform(-50.0, 500.0, 4000)

@@ -273,7 +273,7 @@ def test_the_case2_force_is_the_tables_interpolation_bitwise_in_both_runs():
     """The family's force in the kernel (kernel.FamilyForce) is the members' table force
     (DemForceTable.force_at, rescaled) weighted by the family's weights, bitwise, between
     and beyond the runs' holdups; compiled and as Python alike."""
-    from vibscreen.dem_table import DEFAULT_TABLE_NAME, load_family
+    from vibscreen.dem_catalogue import DEFAULT_TABLE_NAME, load_family
     family = load_family(DEFAULT_TABLE_NAME, 12.0)
     py = PY.FamilyForce([PY.TableReplay(*m.table.replay_samples(), 1.0 / m.omega_table,
                                         m.factor) for m in family.members])

@@ -6,7 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from vibscreen.dem_table import DemTableFamily, DemTableReplay, TableError, load_table, write_table
+from vibscreen.dem_catalogue import load_table
+from vibscreen.dem_replay import DemTableFamily, DemTableReplay
+from vibscreen.dem_table import TableError, write_table
 from vibscreen.products import FamilyHoldup, ProductSplit
 
 F_HZ = 15.75

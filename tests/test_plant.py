@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "examples" / "plant"))
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fmu_support import built_fmu  # noqa: E402
-from vibscreen.dem_table import DEFAULT_TABLE_NAME  # noqa: E402
+from vibscreen.dem_catalogue import DEFAULT_TABLE_NAME  # noqa: E402
 from vibscreen.interface import config_from_parameters  # noqa: E402
 from vibscreen.simulation import Inputs, ScreenSimulation  # noqa: E402
 

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from . import dem_table
+from . import dem_catalogue, dem_table
 from .fmi_variables import check_parameters, problem, variable
 from .integrators import Scheme
 from .loading import TABLE4_ORE, OreProperties
@@ -208,7 +208,7 @@ INTERFACE = (
           "added to the body), 2 force replayed from the DEM table dem_table (Case 2, "
           "empty-screen body), 3 ore force from the inputs F_x_ext, F_y_ext, M_ext only",
           min=0, max=3, choices=_ORE_MODES),
-       _p("dem_table", "String", dem_table.DEFAULT_TABLE_NAME,
+       _p("dem_table", "String", dem_catalogue.DEFAULT_TABLE_NAME,
           "ore_mode 2: name of a DEM force table or of a family of tables at several feeds "
           "(dem_tables/families.toml) shipped in the FMU's resources (dem_tables/<name>), "
           "or a path to a table folder"),
@@ -346,11 +346,11 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
 
 
 def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
-    """dem_table.load_family (a family of tables, or one table), its failures as
+    """dem_catalogue.load_family (a family of tables, or one table), its failures as
     ParameterError naming the FMU's dem_table."""
     try:
-        return dem_table.load_family(name_or_path, scale, tables_dir)
-    except dem_table.TableNotFound as e:
+        return dem_catalogue.load_family(name_or_path, scale, tables_dir)
+    except dem_catalogue.TableNotFound as e:
         raise ParameterError("dem_table", name_or_path, e.expected) from None
     except (dem_table.TableError, OSError) as e:
         raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
@@ -411,14 +411,14 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
     _check_start(sim, cfg, values)
     stepper = Stepper(sim, holdup, CLASS_SIZES_MM, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
-    if cfg.ore_mode == OreMode.DEM_TABLE and dem_table.is_path(values["dem_table"]):
+    if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
         stepper.notes.append(_outside_table_note(values["dem_table"]))
     return stepper, warnings
 
 
 def _outside_table_note(path: str) -> str:
     """What identifies a table from outside the FMU's own: where it is and its digest."""
-    folder = dem_table.find_table(path)
+    folder = dem_catalogue.find_table(path)
     return (f"dem_table = {path!r}: a table folder outside the FMU's resources, "
             f"{str(folder.resolve())!r}, SHA-256 of forces.csv + metadata.json "
             f"{dem_table.folder_digest(folder)}")

@@ -1067,9 +1067,9 @@ class StrokeWindowCore:
 # ------------------------------------------------------------------------------ Case 2
 @cython.cclass
 class TableReplay:
-    """One DEM force table replayed by exciter phase (dem_table.DemTableReplay): the
+    """One DEM force table replayed by exciter phase (dem_replay.DemTableReplay): the
     table's time is phase / Omega_table, the force the linear interpolation between its
-    uniform samples (periodic), rescaled by ``factor``. Built by dem_table from the table's
+    uniform samples (periodic), rescaled by ``factor``. Built by dem_replay from the table's
     samples and their slopes to the next sample."""
 
     _fx: object
@@ -1100,7 +1100,7 @@ class TableReplay:
 
 @cython.cclass
 class FamilyForce:
-    """The force of a family of DEM tables at one ore holdup (dem_table.DemTableFamily):
+    """The force of a family of DEM tables at one ore holdup (dem_replay.DemTableFamily):
     the members' forces at the same exciter phase, weighted by the family's weights at that
     holdup (at most two are not zero), plus the external inputs held over the step."""
 

@@ -95,7 +95,7 @@ class ProductSplit:
 
 class FamilyHoldup:
     """The ore on the decks as a state driven by the feed, with the holdup-outflow law the
-    DEM runs of a family measured (``dem_table.DemTableFamily``): run i held M_i on the
+    DEM runs of a family measured (``dem_replay.DemTableFamily``): run i held M_i on the
     decks at the feed Q_i (its simulated classes), so the outflow is the piecewise-linear
     Q(m) through (0, 0) and every (M_i, Q_i), and
 

@@ -8,7 +8,7 @@ stroke window, and on any failure raises and keeps the last good state. ``snapsh
 ``restore`` save and restore everything that evolves, as plain data.
 
 Stepping many steps ahead at once (vectorised) is ``vibscreen.planner``; the stroke window
-is ``vibscreen.stroke_window``; the DEM force replay ``vibscreen.dem_table``.
+is ``vibscreen.stroke_window``; the DEM force replay ``vibscreen.dem_replay``.
 """
 from __future__ import annotations
 
@@ -88,7 +88,7 @@ class SimulationConfig:
     screen: ScreenParameters = field(default_factory=reference_empty_screen)
     ore_mode: OreMode = OreMode.WITH_SCREEN
     ore: OreProperties = TABLE4_ORE
-    # ore_mode 2: a dem_table.DemTableFamily (tables at several feeds), or one
+    # ore_mode 2: a dem_replay.DemTableFamily (tables at several feeds), or one
     # DemTableReplay (a family of one); the force applied is the family's at the holdup
     # ore_holdup_kg (default: that of the table the family is named after)
     dem_table: Optional[object] = None

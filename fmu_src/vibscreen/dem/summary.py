@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..dem_table import load_table
+from ..dem_catalogue import load_table
 from ..loading import TABLE4_ORE
 
 

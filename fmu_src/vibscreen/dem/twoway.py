@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import orbit
-from ..dem_table import DemTableReplay, load_table
+from ..dem_catalogue import load_table
+from ..dem_replay import DemTableReplay
 from ..model import ScreenModel
 from ..parameters import reference_empty_screen
 from ..simulation import OreMode, ScreenSimulation, SimulationConfig

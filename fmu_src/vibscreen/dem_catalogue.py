@@ -1,0 +1,139 @@
+"""Where DEM force tables are found: by name among the shipped tables (the repository's
+dem_tables/, the FMU's resources) or by path, and their families (tables of one set-up at
+several feeds, dem_tables/families.toml). A bare name never means a folder of the current
+directory; only a path reaches outside the shipped tables."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .dem_replay import DemTableFamily, DemTableReplay
+from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError
+
+__all__ = ["DEFAULT_TABLE_NAME", "FAMILIES_FILE", "TableNotFound", "tables_dir",
+           "available_tables", "default_table_path", "is_path", "find_table", "load_table",
+           "families", "load_family", "load_replay"]
+
+DEFAULT_TABLE_NAME = "production_19mm"     # a family (families.toml) and its reference table
+# Families: tables of one set-up at several feeds under one name (the ore force then
+# follows the ore holdup). [name] tables = [...]; the member of the family's own name is
+# its reference table.
+FAMILIES_FILE = "families.toml"
+
+def tables_dir() -> Path:
+    """The repository's dem_tables/ folder (overridable with VIBSCREEN_DEM_TABLES)."""
+    env = os.environ.get("VIBSCREEN_DEM_TABLES")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "dem_tables"
+
+
+def available_tables(folder: str | Path | None = None) -> list[str]:
+    """Names of the table folders (those holding both data and metadata files; not hidden
+    ones, such as a table being written under a temporary name)."""
+    root = Path(folder) if folder is not None else tables_dir()
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if not p.name.startswith(".")
+                  and (p / DATA_FILE).is_file() and (p / META_FILE).is_file())
+
+
+def default_table_path() -> Path | None:
+    """Folder of the default table (DEFAULT_TABLE_NAME), or None if it is not there."""
+    p = tables_dir() / DEFAULT_TABLE_NAME
+    return p if (p / DATA_FILE).is_file() and (p / META_FILE).is_file() else None
+
+
+class TableNotFound(TableError):
+    """No table of that name or path; ``expected`` says what would be accepted."""
+
+    def __init__(self, name_or_path, expected: str):
+        self.name_or_path, self.expected = name_or_path, expected
+        super().__init__(f"no DEM force table {str(name_or_path)!r}: expected {expected}")
+
+
+def is_path(name_or_path: str | Path) -> bool:
+    """Whether ``name_or_path`` is given as a path (a Path, an absolute path, or one with
+    a path separator) rather than as the name of a shipped table or family. Only a path
+    reaches outside the shipped tables: a bare name is never looked up in the current
+    directory, where a folder of the same name would silently take its place."""
+    if isinstance(name_or_path, Path):
+        return True
+    text = str(name_or_path)
+    seps = [os.sep] + ([os.altsep] if os.altsep else [])
+    return os.path.isabs(text) or any(sep in text for sep in seps)
+
+
+def find_table(name_or_path: str | Path, folder: str | Path | None = None) -> Path:
+    """The folder of a table given by path (``is_path``), or by name under ``folder``
+    (default: the repository's dem_tables/; the FMU passes its resources' copy). Raises
+    TableNotFound listing the tables there."""
+    root = Path(folder) if folder is not None else tables_dir()
+    names = available_tables(root)
+    listing = ", ".join(names) if names else "(none are shipped in this build)"
+    if is_path(name_or_path):
+        p = Path(name_or_path)
+        if p.is_dir():
+            return p
+        raise TableNotFound(name_or_path, f"a folder holding {DATA_FILE} and {META_FILE} "
+                                          f"(no folder {str(p.resolve())!r}); or the name of a "
+                                          f"shipped table: {listing}")
+    if str(name_or_path) in names:
+        return root / str(name_or_path)
+    raise TableNotFound(name_or_path, f"the name of a shipped table, one of the tables in "
+                                      f"{root}: {listing}; or a path to a table folder "
+                                      "(absolute, or with a path separator such as "
+                                      f"./{name_or_path})")
+
+
+def load_table(name_or_path: str | Path, folder: str | Path | None = None) -> "DemForceTable":
+    """Load a table by name (a folder of ``folder``, default dem_tables/) or by path."""
+    return DemForceTable.from_folder(find_table(name_or_path, folder))
+
+
+def families(folder: str | Path | None = None) -> dict:
+    """{family name: [member table names]} of dem_tables/families.toml (or the folder's)."""
+    import tomllib
+    root = Path(folder) if folder is not None else tables_dir()
+    path = root / FAMILIES_FILE
+    if not path.is_file():
+        return {}
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise TableError(f"{path}: not valid TOML: {e}") from None
+    out = {}
+    for name, spec in raw.items():
+        tables = spec.get("tables") if isinstance(spec, dict) else None
+        if not (isinstance(tables, list) and tables and all(isinstance(t, str) for t in tables)):
+            raise TableError(f"{path}: [{name}] tables = {tables!r}; expected a list of table names")
+        out[name] = tables
+    return out
+
+
+def load_family(name_or_path: str | Path, scale: float,
+                folder: str | Path | None = None) -> "DemTableFamily":
+    """The family of that name (families.toml), or one table (by name or path) as a family
+    of one: what a Case 2 screen in a plant applies at its ore holdup."""
+    fams = families(folder)
+    name = str(name_or_path)
+    if is_path(name_or_path) or name not in fams:   # a family's name wins over its table
+        return load_replay(name_or_path, scale, folder).family()
+    members = [load_replay(m, scale, folder) for m in fams[name]]
+    ref = fams[name].index(name) if name in fams[name] else 0
+    return DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])})",
+                          reference=ref)
+
+
+def load_replay(name_or_path: str | Path, scale: float,
+                folder: str | Path | None = None) -> "DemTableReplay":
+    """The replay of a table (by name or path, as ``load_table``) at the machine's dem_scale
+    ``scale``: what a Case 2 screen applies. Raises TableError (TableNotFound) naming the
+    table and what is wrong."""
+    try:
+        table = load_table(name_or_path, folder)
+    except OSError as e:
+        raise TableError(f"{name_or_path}: {e}") from None
+    return DemTableReplay(table, scale)
+
+

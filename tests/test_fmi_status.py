@@ -506,3 +506,26 @@ def test_reads_the_loader_holds_are_the_fmus_values():
     assert a.fmu.getReal([a.vr["K_ax"]]) == [2.5e6]
     a.free()
     b.free()
+
+
+@pytest.mark.parametrize("params,words", [
+    ({"f": 12.0}, "parameter f = 12.0 Hz differs from the drive frequency of the DEM runs of "
+                  "dem_table = 'production_19mm', 15.75 Hz"),
+    ({"beta": 0.1}, "parameter beta = 0.1 rad (5.73 deg) differs from the slope of the decks"),
+    ({"c": 2.0}, "the decks' length c + a_em + b_em + d = 9.17 m differs from that of the decks "
+                 "the DEM runs of dem_table = 'production_19mm' had, 8.235 m"),
+    ({"dem_table": "smoke"}, "the DEM table 'smoke' (dem_table = 'smoke') is marked unsteady"),
+])
+def test_a_table_run_for_another_screen_or_unsteady_is_said(params, words):
+    """The default Case 2 on the reference tables ran another screen (another drive
+    frequency, slope, deck length) or an unsteady table without a word: now a warning, and
+    initialisation returns fmi2Warning."""
+    a = Instance("mismatch", initialise=False)
+    a.initialise(params)                          # fmi2Warning: fmpy does not raise
+    assert any(words in m for m in _messages(a, WARNING)), a.messages
+    assert a.step(1e-3) == OK
+    a.free()
+    clean = Instance("clean", initialise=False)
+    clean.initialise({})
+    assert not _messages(clean, WARNING), clean.messages
+    clean.free()

@@ -10,6 +10,7 @@ checks parameter values against the same table and turns them into a SimulationC
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -384,6 +385,47 @@ def _ore_holdup(family, values: dict, feed_kg_s: float):
     return holdup, warnings
 
 
+def _table_mismatches(family, values: dict) -> list:
+    """Warnings where the screen the parameters describe is not the one the DEM tables were
+    run for (the drive frequency, the deck's slope and length) or a table is not a steady
+    state: the force is then replayed outside what its runs cover."""
+    out, name = [], values["dem_table"]
+    seen = set()
+    for member in family.members:
+        table = member.table
+        meta = table.metadata
+        source = Path(table.source).name
+        if not meta["loop"].get("steady", False) and source not in seen:
+            seen.add(source)
+            out.append(f"the DEM table {source!r} (dem_table = {name!r}) is marked unsteady: its "
+                       "run had not levelled (made with postprocess --allow-unsteady), so its "
+                       "holdup, force and products are not a steady state of that feed")
+    table = family.reference.table
+    f_table = table.frequency_hz
+    if abs(values["f"] - f_table) > 1e-3 * f_table:
+        out.append(f"parameter f = {values['f']!r} Hz differs from the drive frequency of the "
+                   f"DEM runs of dem_table = {name!r}, {f_table:g} Hz: the ore force is those "
+                   "runs' replayed by exciter phase, not a run at this frequency")
+    geometry = table.metadata.get("run", {}).get("config_values", {}).get("geometry")
+    if isinstance(geometry, dict):
+        slope = geometry.get("slope_deg")
+        beta_deg = math.degrees(values["beta"])
+        if isinstance(slope, (int, float)) and abs(beta_deg - slope) > 0.05:
+            out.append(f"parameter beta = {values['beta']!r} rad ({beta_deg:.3g} deg) differs "
+                       f"from the slope of the decks the DEM runs of dem_table = {name!r} had, "
+                       f"{slope:g} deg")
+        try:
+            run_length = float(geometry["n_modules"]) * float(geometry["module_length_m"])
+        except (KeyError, TypeError, ValueError):
+            run_length = None
+        length = values["c"] + values["a_em"] + values["b_em"] + values["d"]
+        if run_length is not None and abs(length - run_length) > 1e-3 * run_length:
+            out.append(f"the decks' length c + a_em + b_em + d = {length:.4g} m differs from that "
+                       f"of the decks the DEM runs of dem_table = {name!r} had, "
+                       f"{run_length:.4g} m")
+    return out
+
+
 def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables_dir=None):
     """(Stepper, warnings) for the FMU's parameter values and the feed held at
     initialisation: the simulation, and in ore_mode 2 the ore holdup the feed drives, whose
@@ -396,6 +438,7 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
     holdup, warnings = None, []
     if cfg.ore_mode == OreMode.DEM_TABLE:
         holdup, warnings = _ore_holdup(cfg.dem_table, values, feed_kg_s)
+        warnings = _table_mismatches(cfg.dem_table, values) + warnings
         if holdup is not None:
             cfg.ore_holdup_kg = holdup.mass_kg
     try:

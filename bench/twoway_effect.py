@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "fmu_src"))
 
 from fidelity_feed import QUANTITIES, settled                        # noqa: E402
-from vibscreen.dem.postprocess import spectrum_multiples             # noqa: E402
+from vibscreen.dem.spectra import spectrum_multiples                # noqa: E402
 from vibscreen.dem.twoway import harmonics_from_rows, response_of     # noqa: E402
 from vibscreen.dem_catalogue import load_family, load_table                          # noqa: E402
 

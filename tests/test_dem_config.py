@@ -226,7 +226,8 @@ def test_probe_options_render_what_they_say(tmp_path):
 
 
 def test_launcher_is_taken_as_given():
-    from vibscreen.dem.runner import RunError, launch_command
+    from vibscreen.dem.run_folder import RunError
+    from vibscreen.dem.runner import launch_command
     assert launch_command(1) == []
     assert launch_command(2)[-2:] == ["-np", "2"]
     assert launch_command(1, ["sh", "-c"]) == ["sh", "-c"]
@@ -298,7 +299,8 @@ Dangerous builds = 0
 
 def test_loop_timing_reads_the_last_timing_block():
     """The 129-150 s segment's block of the 19 mm run (dem_tables/README, Cost)."""
-    from vibscreen.dem.runner import RunError, loop_timing
+    from vibscreen.dem.run_folder import RunError
+    from vibscreen.dem.runner import loop_timing
     t = loop_timing("Loop time of 1.0 on 1 procs for 10 steps with 5 atoms\n" + LOOP_BLOCK)
     assert (t["wall_s"], t["procs"], t["steps"], t["builds"], t["dangerous"]) == (
         3987.8, 2, 211680, 27415, 0)

@@ -21,8 +21,9 @@ import pytest
 
 from vibscreen.dem import geometry as g
 from vibscreen.dem.input_deck import CONTACT_MODEL, GRANULAR_PREAMBLE, MATERIALS, materials_block
-from vibscreen.dem.postprocess import make_table, read_run
-from vibscreen.dem.runner import RunError, run
+from vibscreen.dem.postprocess import make_table
+from vibscreen.dem.run_folder import RunError, read_run
+from vibscreen.dem.runner import run
 from vibscreen.dem_catalogue import load_table
 from vibscreen.dem_table import DemForceTable, write_table
 

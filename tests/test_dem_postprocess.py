@@ -7,9 +7,10 @@ import pytest
 
 from vibscreen.dem import geometry as g
 from vibscreen.dem.config import load_config
-from vibscreen.dem.postprocess import (RunData, case1_from_dumps, find_steady_window,
-                                       NotSteadyError, ore_on_decks_mask, spectrum_multiples,
-                                       weight_check)
+from vibscreen.dem.postprocess import case1_from_dumps, ore_on_decks_mask
+from vibscreen.dem.run_folder import RunData
+from vibscreen.dem.spectra import spectrum_multiples, weight_check
+from vibscreen.dem.steady import NotSteadyError, find_steady_window
 
 CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
 
@@ -241,7 +242,8 @@ def _ledger_run(tmp_path, production, drop_from_end=()):
 
 
 def test_ledger_counts_each_particle_once_across_a_resume(tmp_path, production):
-    from vibscreen.dem.postprocess import mass_balance, outlet_records
+    from vibscreen.dem.ledger import mass_balance
+    from vibscreen.dem.run_folder import outlet_records
     run, ta, tb = _ledger_run(tmp_path, production)
     rec = outlet_records(run, production.dt_s)
     assert rec["upper"][0].tolist() == [1, 2] and rec["lower"][0].tolist() == []
@@ -258,7 +260,7 @@ def test_ledger_counts_each_particle_once_across_a_resume(tmp_path, production):
 
 
 def test_ledger_finds_a_particle_that_left_by_no_outlet(tmp_path, production):
-    from vibscreen.dem.postprocess import mass_balance
+    from vibscreen.dem.ledger import mass_balance
     run, ta, tb = _ledger_run(tmp_path, production, drop_from_end=(5,))
     led = mass_balance(run, production, ta, tb)
     assert led["particles_lost"] == 1
@@ -270,7 +272,7 @@ def test_ledger_finds_a_particle_that_left_by_no_outlet(tmp_path, production):
 def test_ledger_from_an_empty_box_takes_the_log_count(tmp_path, production):
     """A window that opens on empty decks (a run's first dump): the particles fed are the
     log's running count from there, IDs from 1; without a count it is an error that says so."""
-    from vibscreen.dem.postprocess import mass_balance
+    from vibscreen.dem.ledger import mass_balance
     run = tmp_path / "run"
     _write_segment(run / "seg00", 0, {0: [], 5040: [(2, 0.045), (3, 0.021)]},
                    {"under": [(1, "0.3", 0.021)]}, [(100, 2, 2), (2620, 1, 3)])

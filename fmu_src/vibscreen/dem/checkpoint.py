@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from .config import load_config
+from .run_folder import DONE_FILE, read_run, restart_step_from_logs
 
 __all__ = ["CheckpointError", "write_checkpoint", "read_checkpoint", "unpack_restart",
            "CHECKPOINT_VERSION"]
@@ -41,7 +42,6 @@ def _sha256(path: Path) -> str:
 
 
 def _newest_restart(run_dir: Path) -> tuple[Path, int]:
-    from .runner import DONE_FILE, _restart_step_from_logs
     final = run_dir / "restart" / "final.restart"
     done = run_dir / DONE_FILE
     if done.exists() and final.exists() and final.stat().st_size > 0:
@@ -50,11 +50,10 @@ def _newest_restart(run_dir: Path) -> tuple[Path, int]:
     if not pair:
         raise CheckpointError(f"{run_dir} has no complete restart file")
     newest = max(pair, key=lambda p: p.stat().st_mtime_ns)
-    return newest, _restart_step_from_logs(run_dir, newest.name)
+    return newest, restart_step_from_logs(run_dir, newest.name)
 
 
 def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
-    from .postprocess import read_run
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     if out_dir.exists():
         raise CheckpointError(f"{out_dir} exists; a checkpoint is never overwritten")

@@ -12,7 +12,8 @@ import sys
 
 import numpy as np
 
-from .postprocess import read_run, spectrum_multiples, weight_check
+from .run_folder import read_run
+from .spectra import spectrum_multiples, weight_check
 
 
 def span_stats(run_dir: str, t0_s: float, t1_s: float, frequency_hz: float = 15.75,

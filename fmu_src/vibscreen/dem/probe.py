@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config, merged, read_raw
-from .postprocess import _dump_files, read_dump, read_run, spectrum_multiples, weight_check
-from .runner import DONE_FILE, RunError, run
+from .run_folder import DONE_FILE, RunError, dump_files, read_dump, read_run
+from .runner import run
+from .spectra import spectrum_multiples, weight_check
 from .transport import DeckMotion, throw_number, transport_speed
 
 __all__ = ["measure", "load_probes", "toml_text", "main"]
@@ -122,7 +123,7 @@ def measure(run_dir: Path, cfg: DemConfig, t0_s: float, region_x_m=(0.8, None)) 
     per_length, depths, speeds = [], [], []
     t_end = float(data.t_center_s[-1]) + 0.5 * data.nout * data.dt_s
     prev = None
-    for step, path in sorted(_dump_files(run_dir).items()):
+    for step, path in sorted(dump_files(run_dir).items()):
         if step * cfg.dt_s < t0_s:
             continue
         d = read_dump(path)

@@ -21,16 +21,13 @@ from pathlib import Path
 from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run
+from .run_folder import DONE_FILE, RunError, last_step_of_segment, restart_step_from_logs, segments
 
-__all__ = ["RunError", "loop_timing", "liggghts_executable", "liggghts_version", "run",
-           "progress_line", "launch_command", "DONE_FILE"]
+__all__ = ["loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
+           "launch_command"]
 
-DONE_FILE = "DONE.json"
 _THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s+([-+0-9.eE]+)\s*$")
 
-
-class RunError(RuntimeError):
-    pass
 
 
 def liggghts_executable() -> str:
@@ -51,21 +48,6 @@ def liggghts_version() -> str:
         return "LIGGGHTS (version unknown: dpkg-query failed)"
 
 
-def _segments(run_dir: Path) -> list[int]:
-    return sorted(int(p.name[3:]) for p in run_dir.glob("seg[0-9][0-9]") if p.is_dir())
-
-
-def _last_step_of_segment(run_dir: Path, segment: int) -> int:
-    """Last time step a segment's forces file reached (its outputs are written each nout)."""
-    path = run_dir / f"seg{segment:02d}" / "forces.txt"
-    last = -1
-    if path.exists():
-        with open(path) as fh:
-            for line in fh:
-                if line.startswith("#") or not line.strip():
-                    continue
-                last = int(line.split()[0])
-    return last
 
 
 def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
@@ -131,31 +113,31 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                            f"the configuration asks for {cfg.total_steps}")
         extending = True
     exe = liggghts_executable()
-    segments = _segments(run_dir) if run_dir.exists() else []
+    done_segments = segments(run_dir) if run_dir.exists() else []
     restart_file = None
     start_step = 0
     origin = None
     if extending:
         os.replace(run_dir / DONE_FILE, run_dir / f"DONE.{done['total_steps']}.json")
     checkpoint = checkpoint if checkpoint is not None else cfg.start_checkpoint
-    if segments:
+    if done_segments:
         if not allow_resume:
-            raise RunError(f"{run_dir} has segments {segments}; pass allow_resume to continue")
+            raise RunError(f"{run_dir} has segments {done_segments}; pass allow_resume to continue")
         candidates = [p for p in (run_dir / "restart").glob("[ab].restart")
                       if p.stat().st_size > 0]
         info = json.loads((run_dir / "run_info.json").read_text())
         origin = info.get("origin")
         if not candidates and origin is None:
-            raise RunError(f"{run_dir} has segments {segments} but no restart file to resume "
+            raise RunError(f"{run_dir} has segments {done_segments} but no restart file to resume "
                            "from; remove the folder to start over")
         if candidates:
             newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
             restart_file = f"restart/{newest.name}"
-            start_step = _restart_step_from_logs(run_dir, newest.name)
+            start_step = restart_step_from_logs(run_dir, newest.name)
         if origin is not None and start_step < origin["step"]:
             # interrupted before its first restart file: start from the checkpoint again
             restart_file, start_step = "restart/start.restart", origin["step"]
-        segment = segments[-1] + 1
+        segment = done_segments[-1] + 1
     elif checkpoint is not None:
         meta = read_checkpoint(checkpoint)
         if abs(meta["dt_s"] - cfg.dt_s) > 1e-12 * cfg.dt_s:
@@ -212,34 +194,19 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
         tail = log_path.read_text().splitlines()[-15:]
         raise RunError(f"LIGGGHTS exited with code {rc}; last lines of {log_path}:\n"
                        + "\n".join(tail))
-    last = _last_step_of_segment(run_dir, segment)
+    last = last_step_of_segment(run_dir, segment)
     if last < cfg.total_steps:
         raise RunError(f"segment {segment} ended at step {last}, before the configured "
                        f"{cfg.total_steps}; see {log_path}")
     total_wall = sum(json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
-                     .get("wall_time_s", 0.0) for k in _segments(run_dir))
+                     .get("wall_time_s", 0.0) for k in segments(run_dir))
     _write_json(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
-                                          segments=_segments(run_dir), wall_time_s=total_wall,
+                                          segments=segments(run_dir), wall_time_s=total_wall,
                                           np_procs=np_procs, launcher=prefix,
                                           finished_utc=_utc_now()))
     echo(f"finished: {cfg.total_steps} steps, wall time {total_wall / 60:.1f} min")
     return run_dir
 
-
-def _restart_step_from_logs(run_dir: Path, name: str) -> int:
-    """Step at which restart/<name> was last written, from the segments' LIGGGHTS logs.
-
-    LAMMPS writes the alternating files at multiples of the restart interval; the newest
-    one holds the largest such multiple that the run reached. The forces file of each
-    segment gives the last step reached.
-    """
-    info = json.loads((run_dir / "run_info.json").read_text())
-    every = info["restart_every_steps"]
-    reached = max(_last_step_of_segment(run_dir, k) for k in _segments(run_dir))
-    if reached < every:
-        raise RunError(f"no restart file was completed in {run_dir} (reached step {reached}, "
-                       f"restart every {every})")
-    return (reached // every) * every
 
 
 _LOOP = re.compile(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps")

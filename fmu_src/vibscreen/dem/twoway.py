@@ -200,7 +200,8 @@ def ship_converged(here: Path, history: list, dest: Path, plan: dict, history_pa
 
 def main(argv=None) -> int:
     from .postprocess import make_table
-    from .runner import DONE_FILE, run
+    from .run_folder import DONE_FILE
+    from .runner import run
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.twoway",
                                 description=__doc__.splitlines()[0])
     p.add_argument("plan", help="e.g. dem_tables/twoway/plan.toml")

@@ -96,7 +96,7 @@ def test_steady_window_starts_after_the_ramp_on_whole_periods():
 
 def test_no_steady_window_is_an_error_unless_allowed():
     mass = np.linspace(0.0, 100.0, 50 * 64)
-    with pytest.raises(NotSteadyError, match="is not steady over any window"):
+    with pytest.raises(NotSteadyError, match="is not steady over any window.*--allow-unsteady"):
         find_steady_window(_run_data(mass), 640, 50.0, band=0.03, min_periods=16)
     win = find_steady_window(_run_data(mass), 640, 50.0, band=0.03, min_periods=16,
                              require_steady=False)
@@ -282,3 +282,21 @@ def test_ledger_from_an_empty_box_takes_the_log_count(tmp_path, production):
     _write_segment(bare / "seg00", 0, {0: [], 5040: [(1, 0.021)]}, {}, [])
     with pytest.raises(ValueError, match="holds no particle and the LIGGGHTS log has no running count"):
         mass_balance(bare, production, 0.0, 5040 * production.dt_s)
+
+
+def test_postprocess_refuses_without_a_traceback(tmp_path):
+    """A table folder that exists, a run that has not finished: postprocess says what is
+    wrong and what to do, exits 2, and writes nothing."""
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    for run_dir, out, words in ((tmp_path, root / "dem_tables" / "smoke",
+                                 "exists; a table is never overwritten"),
+                                (tmp_path / "no_run", tmp_path / "new_table",
+                                 "the run has not finished (run it to its end, or postprocess "
+                                 "--allow-unfinished")):
+        run = subprocess.run([sys.executable, "-m", "vibscreen.dem.postprocess", str(run_dir),
+                              str(out)], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 2 and words in run.stderr, run.stderr
+        assert "Traceback" not in run.stderr
+    assert not (tmp_path / "new_table").exists()

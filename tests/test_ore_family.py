@@ -65,6 +65,8 @@ def test_force_is_each_tables_own_at_its_holdup_and_zero_at_an_empty_deck(family
     assert np.allclose(fam.force(phases, 0.4 * a.holdup_kg), 0.4 * a.force(phases), rtol=1e-13)
     top = replays[-1]
     assert not fam.beyond_largest(top.holdup_kg) and fam.beyond_largest(1.01 * top.holdup_kg)
+    # a holdup a few ppm above the heaviest run's (a feed 0.002 % above its own) is at it
+    assert not fam.beyond_largest(1.00002 * top.holdup_kg)
     assert np.allclose(fam.force(phases, 1.2 * top.holdup_kg), 1.2 * top.force(phases), rtol=1e-13)
     assert np.allclose(fam.mean_force(m), 0.25 * a.mean_force() + 0.75 * b.mean_force(), rtol=1e-13)
     # one weighting: a step's scalar holdup and a plan's holdup per substep give the same bits

@@ -170,7 +170,9 @@ class DemTableFamily:
     follow a holdup (``fixed_reason`` says why): its own force, whatever the holdup.
     """
 
-    BEYOND_REL_TOL = 1e-9      # a holdup this close above the heaviest run's is at it
+    # A holdup within this of the heaviest run's is that run's: the mass of its own steady
+    # window scatters by more (+-3 %), and a feed a few ppm above the run's is not beyond it.
+    BEYOND_REL_TOL = 1e-3
 
     def __init__(self, members, source: str = "<memory>", reference: int = 0):
         if not members:

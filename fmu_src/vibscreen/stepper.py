@@ -138,7 +138,9 @@ class Stepper:
             self._warned_beyond = True
             self.warnings.append(
                 f"ore holdup {holdup.mass_kg:.0f} kg at t = {t:.6g} s exceeds the heaviest DEM "
-                f"run's {holdup.largest_holdup_kg:.0f} kg (a feed above the measured range): the "
+                f"run's {holdup.largest_holdup_kg:.0f} kg by "
+                f"{holdup.mass_kg / holdup.largest_holdup_kg - 1.0:.1%} (a feed above the "
+                "measured range): the "
                 "ore force is that run's scaled by the holdup ratio, and the holdup follows the "
                 "heaviest runs' holdup-outflow slope; said once")
 

@@ -14,19 +14,20 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..dem_table import write_table
+from ..dem_table import TableError, write_table
 from ..loading import ore_from_particles
 from ..parameters import reference_deck_geometry, reference_empty_screen
 from .config import DemConfig, load_config
 from .ledger import mass_balance, partition_curves
 from .run_folder import DONE_FILE, dump_files, read_dump, read_run
 from .spectra import plot_history, spectrum_multiples, weight_check
-from .steady import find_steady_window
+from .steady import NotSteadyError, find_steady_window
 
 __all__ = ["ore_on_decks_mask", "in_slots_mask", "case1_from_dumps", "make_table"]
 
@@ -173,9 +174,15 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     if (cut_at_s is None) != (cut_reason is None):
         raise ValueError("cut_at_s and cut_reason go together: a cut must say why")
     run_dir = Path(run_dir)
+    if Path(out_dir).exists():
+        # before the work: a table is never overwritten
+        raise TableError(f"{out_dir} exists; a table is never overwritten: remove it, or "
+                         "give another folder")
     finished = (run_dir / DONE_FILE).exists()
     if not finished and not allow_unfinished:
-        raise RuntimeError(f"{run_dir} has no {DONE_FILE}: the run has not finished")
+        raise RuntimeError(f"{run_dir} has no {DONE_FILE}: the run has not finished (run it "
+                           "to its end, or postprocess --allow-unfinished takes it as far as "
+                           "it got)")
     info = json.loads((run_dir / "run_info.json").read_text())
     cfg = load_config(info["config_path"])
     data = read_run(run_dir, cut_at_s)
@@ -314,12 +321,21 @@ def main(argv=None) -> int:
                    help="the window's number of periods is a multiple of this (2 for a bed "
                         "bouncing at half the drive frequency)")
     a = p.parse_args(argv)
-    meta = make_table(a.run_dir, a.out_dir, band=a.band, max_accumulation=a.max_accumulation,
-                      min_periods=a.min_periods,
-                      require_steady=not a.allow_unsteady,
-                      allow_unfinished=a.allow_unfinished, cut_at_s=a.cut_at,
-                      cut_reason=a.cut_reason, not_before_s=a.not_before,
-                      periods_multiple=a.periods_multiple)
+    try:
+        meta = make_table(a.run_dir, a.out_dir, band=a.band,
+                          max_accumulation=a.max_accumulation, min_periods=a.min_periods,
+                          require_steady=not a.allow_unsteady,
+                          allow_unfinished=a.allow_unfinished, cut_at_s=a.cut_at,
+                          cut_reason=a.cut_reason, not_before_s=a.not_before,
+                          periods_multiple=a.periods_multiple)
+    except (TableError, NotSteadyError, RuntimeError, ValueError, OSError) as e:
+        # what is wrong with the run or the arguments, said without a traceback
+        print(f"postprocess: {e}", file=sys.stderr)
+        return 2
     print(json.dumps(dict(loop=meta["loop"] | {"per_period_ore_mass_kg": "..."},
                           checks=meta["checks"], case1_ore=meta["case1_ore"]), indent=2))
     return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -93,7 +93,9 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                 f"{min_periods} periods (band +-{band:.0%}, accumulation below "
                 f"{max_rate:.3f} kg/s = {max_accumulation:.0%} of the feed): {last}; "
                 f"per-period means of the last periods: "
-                f"{np.round(pm[-min_periods:], 2).tolist()} kg")
+                f"{np.round(pm[-min_periods:], 2).tolist()} kg. Run it longer (--extend after "
+                "raising simulated_time_s), or make a table of its last periods marked "
+                "unsteady with postprocess --allow-unsteady (the FMU then warns)")
         # the last min_periods, lengthened to the multiple (as far as the data go)
         n_last = min(-(-min_periods // periods_multiple) * periods_multiple,
                      n_periods_total - n_periods_total % periods_multiple)

@@ -21,8 +21,8 @@ from vibscreen import screen_file  # noqa: E402
 from vibscreen.dem.config import load_config  # noqa: E402
 from vibscreen.interface import parameter_defaults  # noqa: E402
 
-REFERENCE = ROOT / "screens" / "reference.toml"
-EXAMPLE = ROOT / "screens" / "example_2400x6100.toml"
+REFERENCE = ROOT / "examples" / "screens" / "reference.toml"
+EXAMPLE = ROOT / "examples" / "screens" / "example_2400x6100.toml"
 
 
 def _run(screen: Path, out: Path):

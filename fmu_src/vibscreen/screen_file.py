@@ -6,7 +6,7 @@ DEM configuration of its decks.
 writes OUT_DIR/fmu_parameters.json (the FMU's start values, with every derived value and
 every estimate listed beside them) and OUT_DIR/dem_config.toml (the LIGGGHTS configuration
 of a slice of its decks: DEM-frame geometry, the slice's width and feed, the deck motion
-in the tables' convention), and prints what was derived. ``screens/reference.toml`` is the
+in the tables' convention), and prints what was derived. ``examples/screens/reference.toml`` is the
 paper's screen; it gives the FMU's defaults and the production DEM configuration.
 
 A screen file (TOML; SI units unless a key's suffix says otherwise):

@@ -61,6 +61,43 @@ def test_case1_from_dumps_matches_equations_by_hand(tmp_path, production):
     assert got["h_ore_m"] == pytest.approx(h_ore, abs=1e-12)
 
 
+def test_case1_from_dumps_places_the_ore_on_the_runs_own_screen(tmp_path):
+    """A configuration with a [screen] (another screen's supports, cm and lower deck): the
+    ore is placed relative to that screen, not the reference's (whose numbers would give
+    a_ore 4.840 m where the other screen's own supports give 4.190 m), and the table records it."""
+    from vibscreen.dem.postprocess import screen_record
+    other = dict(name="other", M_em=20000.0, I_em=5e5, a_em=2.3, b_em=3.0, h_em=0.35,
+                 p_em=1.0, alpha=2.3, beta=math.radians(5.0), F=1e6, f=15.75, K_ax=2e6,
+                 K_bx=2e6, K_ay=5e6, K_by=5e6, C_ax=1e4, C_bx=1e4, C_ay=5e4, C_by=5e4,
+                 c=1.065, d=1.22, h_m_sup=0.03, h_m_inf=0.9, y_m_inf=1.0, y_m_sup=1.88,
+                 y_ch=2.575)
+    lines = [f'base = "{(CONFIGS / "production.toml").as_posix()}"', "[screen]"]
+    lines += [f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
+              for k, v in other.items()]
+    (tmp_path / "other.toml").write_text("\n".join(lines) + "\n")
+    cfg = load_config(tmp_path / "other.toml")
+    rows = [(1.0, 1.80, 0.02, 2.0), (2.0, 1.75, 0.01, 1.0), (3.0, 1.65, 0.03, 3.0)]
+    run = tmp_path / "run"
+    (run / "seg00").mkdir(parents=True)
+    step = 1000
+    _write_dump(run / "seg00" / f"dump.{step:010d}.txt", step, rows)
+    t = step * cfg.dt_s
+    got = case1_from_dumps(run, cfg, t - 1e-9, t + 1e-9)
+    M = 6.0
+    x_cm = 13.0 / M
+    y_cm = 10.3 / M
+    beta = other["beta"]
+    a_ore = other["a_em"] + other["b_em"] + other["c"] - x_cm / math.cos(beta)
+    y_low = other["y_m_inf"] - x_cm * math.tan(beta)
+    h_ore = (y_cm - y_low) / math.cos(beta) - (other["h_m_inf"] - other["h_em"])
+    assert got["a_ore_m"] == pytest.approx(a_ore, abs=1e-12)
+    assert got["h_ore_m"] == pytest.approx(h_ore, abs=1e-12)
+    assert abs(got["a_ore_m"] - (2.054 + 3.896 + 1.065 - x_cm / math.cos(beta))) > 0.1
+    record = screen_record(cfg)
+    assert record["name"] == "other" and record["a_em"] == 2.3
+    assert screen_record(load_config(CONFIGS / "production.toml"))["name"] == "reference"
+
+
 def test_ore_region_excludes_chute_and_leavers(production):
     cfg = production
     x = np.array([1.0, 0.3, 8.5, 4.0, 4.0])

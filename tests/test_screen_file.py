@@ -45,13 +45,20 @@ def test_the_reference_screen_file_gives_the_production_dem_configuration(tmp_pa
     made = load_config(tmp_path / "dem_config.toml")
     shipped = load_config(ROOT / "dem_tables" / "configs" / "production.toml")
     for f in fields(made):
-        if f.name in ("source_path", "raw"):
+        if f.name in ("source_path", "raw", "screen"):
             continue
         a, b = getattr(made, f.name), getattr(shipped, f.name)
         if isinstance(a, float):
             assert a == pytest.approx(b, rel=1e-12), f.name
         else:
             assert a == b, f.name
+    # the screen it is for: the reference, which the shipped configuration leaves implicit
+    from vibscreen.dem.postprocess import screen_record
+    reference = screen_record(shipped)
+    assert shipped.screen is None and made.screen["name"] == "production"
+    for key, value in made.screen.items():
+        if key != "name":
+            assert value == pytest.approx(reference[key], rel=1e-14), key
 
 
 def test_a_datasheets_screen_gets_the_stroke_damping_and_inertia_it_asks_for(tmp_path):

@@ -324,6 +324,12 @@ def dem_config_text(raw: dict, params: dict) -> tuple[str, list[str]]:
         _table("motion", motion),
         _table("contact", dict(_CONTACT, **dem.get("contact", {}))),
         _table("scale", dict(dem_scale=scale)),
+        "# the screen the run is for: the post-processing places the ore relative to it\n"
+        "# (Case 1's equations 1a-1f) and every table made from the run records it",
+        _table("screen", dict(name=run["name"], **{k: params[k] for k in (
+            "M_em", "I_em", "a_em", "b_em", "h_em", "p_em", "alpha", "beta", "F", "f",
+            "K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by", "c", "d")},
+            h_m_sup=h_sup, h_m_inf=h_inf, y_m_inf=y_inf, y_m_sup=y_sup, y_ch=chute)),
     ])
     return text, notes
 

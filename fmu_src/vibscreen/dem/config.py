@@ -147,6 +147,9 @@ class DemConfig:
     # how the decks' top surfaces are cut into triangles (geometry.DECK_TOPS; the same
     # slots and surface in each): "grid", the shipped tables' conforming grid per module
     deck_top: str = "grid"
+    # the screen the run is for ([screen]: the empty screen's FMU parameters and the deck
+    # geometry of vibscreen.parameters.DeckGeometry), or None for the reference screen
+    screen: dict | None = None
 
     # ---- derived ----
     @property
@@ -251,6 +254,22 @@ def _motion_harmonics(mot: dict) -> tuple[MotionHarmonic, ...]:
     if orders != sorted(set(orders)):
         raise ConfigError(f"[motion] harmonic orders {orders}: expected increasing, each once")
     return tuple(out)
+
+
+# The [screen] section: what the post-processing needs of the screen (equations (1a)-(1f)
+# place the ore relative to the empty screen's cm and its decks) and what a table records.
+SCREEN_KEYS = ("M_em", "I_em", "a_em", "b_em", "h_em", "p_em", "alpha", "beta", "F", "f",
+               "K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by",
+               "c", "d", "h_m_sup", "h_m_inf", "y_m_inf", "y_m_sup", "y_ch")
+
+
+def _screen(raw) -> dict | None:
+    if "screen" not in raw:
+        return None
+    table = raw["screen"]
+    name = _get(table, "name", "screen", str)
+    values = {k: _get(table, k, "screen") for k in SCREEN_KEYS}
+    return {"name": name, **values}
 
 
 def _start_checkpoint(raw: dict, path: Path) -> str | None:
@@ -467,6 +486,7 @@ def load_config(path: str | Path) -> DemConfig:
         dem_scale=_get(raw["scale"], "dem_scale", "scale", positive=True),
         start_checkpoint=_start_checkpoint(raw, path),
         deck_top=_choice(geo, "deck_top", "geometry", DECK_TOPS, "grid"),
+        screen=_screen(raw),
     )
     unknown = raw.unknown()
     if unknown:

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import shutil
 import statistics
@@ -51,8 +52,8 @@ sys.path.insert(0, str(ROOT / "fmu_src"))
 from vibscreen.dem.checkpoint import read_checkpoint, unpack_restart   # noqa: E402
 from vibscreen.dem.config import load_config                            # noqa: E402
 from vibscreen.dem.input_deck import render_input, write_meshes        # noqa: E402
-from vibscreen.dem.postprocess import (_dump_files, _read_outlet, read_dump, read_run,  # noqa: E402
-                                       spectrum_multiples)
+from vibscreen.dem.run_folder import dump_files, read_dump, read_outlet, read_run  # noqa: E402
+from vibscreen.dem.spectra import spectrum_multiples                     # noqa: E402
 from vibscreen.dem.runner import launch_command, liggghts_executable, loop_timing, run  # noqa: E402
 
 PROBES = ROOT / "dem_tables" / "probes"
@@ -68,14 +69,38 @@ def _write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a running process (s), from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _liggghts(run_dir: Path, infile: str, log: str, np_procs: int = 1) -> float:
-    """LIGGGHTS on np_procs processes in run_dir; its wall time (s)."""
+    """LIGGGHTS on np_procs processes in run_dir; its wall time (s). On one process the
+    CPU time it has used is read whenever its log closes a run (a 'Loop time' line) and at
+    its end, into <log>.cpu.json: on a shared machine the wall time of a step carries
+    whatever else ran, the CPU time much less."""
     cmd = launch_command(np_procs) + [liggghts_executable(), "-in", infile, "-log", log]
     t0 = time.time()
+    marks, cpu = [], 0.0
     with open(run_dir / (log + ".screen"), "w") as out:
-        rc = subprocess.run(cmd, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT).returncode
+        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT)
+        seen = 0
+        while proc.poll() is None:
+            time.sleep(0.5)
+            try:
+                cpu = _cpu_s(proc.pid) if np_procs == 1 else float("nan")
+                n = (run_dir / log).read_text(errors="replace").count("Loop time of")
+            except (OSError, ValueError):
+                continue
+            if n > seen:
+                marks += [cpu] * (n - seen)
+                seen = n
+        rc = proc.returncode
+    _write(run_dir / (log + ".cpu.json"), json.dumps(dict(cpu_at_loop_ends_s=marks,
+                                                           cpu_last_seen_s=cpu)))
     if rc != 0:
-        tail = (run_dir / (log + ".screen")).read_text().splitlines()[-12:]
+        tail = (run_dir / (log + ".screen")).read_text(errors="replace").splitlines()[-12:]
         raise RuntimeError(f"LIGGGHTS exited with {rc} in {run_dir}:\n" + "\n".join(tail))
     return time.time() - t0
 
@@ -122,7 +147,7 @@ def _outlets_by_class(run_dir: Path, classes_m, t0: float, t1: float) -> dict:
             p = seg / f"out_{name}.txt"
             if not p.exists():
                 continue
-            ids, d, t = _read_outlet(p)
+            ids, d, t = read_outlet(p)
             # the x of the crossing (the under plane lies just below the lower deck)
             x = np.array([float(line.split()[3]) for line in p.read_text().splitlines()[1:]
                           if line.strip() and not line.startswith("#")])
@@ -147,7 +172,7 @@ def _outlets_by_class(run_dir: Path, classes_m, t0: float, t1: float) -> dict:
 def _census(run_dir: Path, cfg) -> dict:
     """Particles of each class at the last dump: in the box, on the upper deck (its top
     surface to 0.4 m above it), on the lower deck (its top surface to 0.15 m above it)."""
-    step, path = max(_dump_files(run_dir).items())
+    step, path = max(dump_files(run_dir).items())
     d = read_dump(path)
     tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
     out = dict(t_s=step * cfg.dt_s)
@@ -395,12 +420,12 @@ def _fresh_mesh_continuation(toml: Path, run_dir: Path, start: dict) -> None:
                                                   segments=[0], wall_time_s=wall, np_procs=1)))
 
 
-def mesh(root: Path, cases: list[str], periods: int) -> int:
+def mesh(root: Path, cases: list[str], periods: int, out: str = "mesh_results") -> int:
     config = CONFIGS / "production_19mm.toml"
     start = read_checkpoint(CHECKPOINT)
     cfg = load_config(config)
     steps = periods * cfg.steps_per_period
-    out_json = PROBES / "mesh_results.json"
+    out_json = PROBES / f"{out}.json"
     res = json.loads(out_json.read_text()) if out_json.exists() else {}
     root.mkdir(parents=True, exist_ok=True)
     for case in cases:
@@ -417,8 +442,13 @@ def mesh(root: Path, cases: list[str], periods: int) -> int:
             print(f"{case}: {time.time() - t0:.0f} s", flush=True)
         timing = loop_timing(sorted(run_dir.glob("seg*/log.liggghts"))[-1].read_text())
         info = json.loads((run_dir / "run_info.json").read_text())
+        cpu = json.loads((run_dir / "seg00" / "log.liggghts.cpu.json").read_text()) if (
+            run_dir / "seg00" / "log.liggghts.cpu.json").exists() else None
         res[case] = dict(set=MESH_CASES[case], periods=periods, steps=timing["steps"],
                          ms_per_step=1e3 * timing["wall_s"] / timing["steps"],
+                         # CPU of the whole process (its setup included) per step
+                         cpu_ms_per_step=(1e3 * cpu["cpu_at_loop_ends_s"][0] / timing["steps"]
+                                          if cpu and cpu["cpu_at_loop_ends_s"] else None),
                          parts_ms_per_step={k: 1e3 * v / timing["steps"]
                                             for k, v in timing["parts_s"].items()},
                          builds=timing["builds"], dangerous=timing["dangerous"],
@@ -436,20 +466,21 @@ def mesh(root: Path, cases: list[str], periods: int) -> int:
     base = res.get("base")
     lines = [f"Issue 27 (c): {periods}-period continuations of `checkpoints/production_19mm_t150` "
              "with `configs/production_19mm.toml` at --np 1, one case changed each (`python "
-             "bench/dem_cost_probes.py mesh RUN_ROOT`; every number in `mesh_results.json`).",
-             "", "| case | deck triangles | ms/step | ratio to base | other (ms/step) | "
+             f"bench/dem_cost_probes.py mesh RUN_ROOT`; every number in `{out}.json`).",
+             "", "| case | deck triangles | ms/step | ratio to base | CPU ms/step (setup incl.) | other (ms/step) | "
              "neigh (ms/step) | F_y mean (N) | F_y 1X (N) | 1X on 4-period pieces (N) | "
-             "upper / lower F_y mean (N) |", "|" + "---|" * 10]
+             "upper / lower F_y mean (N) |", "|" + "---|" * 11]
     for case, r in res.items():
         f = r["forces"]
         tri = r["triangles"]["upper"] + r["triangles"].get("lower", 0)
         ratio = f"{r['ms_per_step'] / base['ms_per_step']:.3f}" if base else ""
         pieces = ", ".join(f"{v:.0f}" for v in f["Fy_1X_on_4_period_pieces_N"])
-        lines.append(f"| {case} | {tri} | {r['ms_per_step']:.2f} | {ratio} "
+        cpu_ms = f"{r['cpu_ms_per_step']:.2f}" if r.get("cpu_ms_per_step") else ""
+        lines.append(f"| {case} | {tri} | {r['ms_per_step']:.2f} | {ratio} | {cpu_ms} "
                      f"| {r['parts_ms_per_step']['other']:.2f} | {r['parts_ms_per_step']['neigh']:.2f} "
                      f"| {f['Fy_mean_N']:.1f} | {f['Fy_1X_N']:.1f} | {pieces} "
                      f"| {f['Fy_upper_mean_N']:.1f} / {f['Fy_lower_mean_N']:.1f} |")
-    _write(PROBES / "mesh_results.md", "\n".join(lines) + "\n")
+    _write(PROBES / f"{out}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 
@@ -478,7 +509,7 @@ def _lower_slab_region(cfg, name: str, height_m: float) -> str:
 
 
 def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m: float,
-            np_procs: int = 1) -> int:
+            np_procs: int = 1, settle: int = 3000) -> int:
     cfg = load_config(CONFIGS / "full_distribution.toml")
     meta = read_checkpoint(CHECKPOINT)
     if abs(2 * cfg.dt_s - meta["dt_s"]) > 1e-12 * cfg.dt_s:
@@ -516,8 +547,8 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
             body.append(f"fix fill{k} all insert/rate/region seed {seed} "
                         f"distributiontemplate pddf nparticles {n} particlerate {n / cfg.dt_s:.6g} "
                         f"insert_every 1 overlapcheck yes all_in yes maxattempt 200 "
-                        f"vel constant 0.0 -0.5 0.0 region slab ntry_mc 100000")
-            body += [f"run {steps}"] * blocks
+                        f"vel constant 0.0 -1.5 0.0 region slab ntry_mc 100000")
+            body += [f"run {settle}"] + [f"run {steps}"] * blocks
             body.append(f"unfix fill{k}")
         text, nsub = re.subn(r"run +\d+ upto\n", fines + "\n".join(body) + "\n", text)
         if nsub != 1:
@@ -526,11 +557,18 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
         wall = _liggghts(run_dir, "in.scaling", "log.scaling", np_procs)
         (run_dir / "done").write_text(f"{wall}\n")
     loops = _loops((run_dir / "log.scaling").read_text())
-    labels = ["checkpoint bed"] + [f"stage {k + 1} (+{n}), block {b + 1}"
-                                   for k, n in enumerate(stages) for b in range(blocks)]
+    labels = ["checkpoint bed (setup included in its CPU)"] + [
+        lab for k, n in enumerate(stages)
+        for lab in [f"stage {k + 1} (+{n}): settling, {settle} steps"]
+        + [f"stage {k + 1} (+{n}), block {b + 1}" for b in range(blocks)]]
+    cpu = json.loads((run_dir / "log.scaling.cpu.json").read_text())["cpu_at_loop_ends_s"]
+    for k, b in enumerate(loops):
+        if k < len(cpu) and all(math.isfinite(c) for c in cpu[:k + 1]):
+            b["cpu_ms_per_step"] = 1e3 * (cpu[k] - (cpu[k - 1] if k else 0.0)) / b["steps"]
     res = dict(config="full_distribution.toml", checkpoint=CHECKPOINT.name, dt_s=cfg.dt_s,
                np_procs=loops[0]["procs"],
                steps_per_block=steps, stages=stages, slab_height_m=height_m,
+               settle_steps=settle, insertion_velocity_m_s=-1.5,
                wall_s=float((run_dir / "done").read_text()),
                blocks=[dict(label=l, **b) for l, b in zip(labels, loops)])
     stem = "scaling_results" if res["np_procs"] == 1 else f"scaling_np{res['np_procs']}_results"
@@ -538,11 +576,12 @@ def scaling(run_dir: Path, stages: list[int], steps: int, blocks: int, height_m:
     lines = [f"Issue 27 (d): cost per step at --np {res['np_procs']}, T/1280, the 19 mm checkpoint's bed with "
              "12 and 10 mm spheres inserted over the lower deck in stages (`python "
              "bench/dem_cost_probes.py scaling RUN_DIR`; `scaling_results.json`).", "",
-             "| block | particles at its end | steps | ms/step | us per particle-step |",
-             "|---|---|---|---|---|"]
+             "| block | particles at its end | steps | ms/step | CPU ms/step | us per particle-step (CPU) |",
+             "|---|---|---|---|---|---|"]
     for b in res["blocks"]:
+        c = b.get("cpu_ms_per_step", float("nan"))
         lines.append(f"| {b['label']} | {b['atoms']} | {b['steps']} | {b['ms_per_step']:.2f} "
-                     f"| {1e3 * b['ms_per_step'] / b['atoms']:.3f} |")
+                     f"| {c:.2f} | {1e3 * c / b['atoms']:.3f} |")
     _write(PROBES / f"{stem}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
@@ -562,11 +601,14 @@ def main(argv=None) -> int:
     c.add_argument("--cases", nargs="+", default=["base", "merged_bars", "seed2"],
                    choices=sorted(MESH_CASES))
     c.add_argument("--periods", type=int, default=16)
+    c.add_argument("--out", default="mesh_results", help="results file stem in dem_tables/probes")
     d = sub.add_parser("scaling")
     d.add_argument("run_dir", type=Path)
     d.add_argument("--stage", type=int, nargs="+", default=[28000, 30000])
     d.add_argument("--steps", type=int, default=640)
-    d.add_argument("--blocks", type=int, default=3)
+    d.add_argument("--blocks", type=int, default=2)
+    d.add_argument("--settle", type=int, default=3000,
+                   help="steps after each insertion before the timed blocks (the fall)")
     d.add_argument("--slab-height", type=float, default=0.15)
     d.add_argument("--np", type=int, default=1, dest="np_procs",
                    help="processes (2 only on quiet cores: not measured yet)")
@@ -576,9 +618,9 @@ def main(argv=None) -> int:
     if args.what == "width":
         return width(args.root, args.from_s)
     if args.what == "mesh":
-        return mesh(args.root, args.cases, args.periods)
+        return mesh(args.root, args.cases, args.periods, args.out)
     return scaling(args.run_dir, args.stage, args.steps, args.blocks, args.slab_height,
-                   args.np_procs)
+                   args.np_procs, args.settle)
 
 
 if __name__ == "__main__":

@@ -206,3 +206,37 @@ def test_case1_ore_from_metadata(tmp_path):
                          [-1.0] * n, [0.0] * n, [1.0] * n, meta)
     ore = load_table(folder).case1_ore()
     assert (ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore) == (3000.0, 20000.0, 3.0, -0.2)
+
+
+def test_a_table_gives_the_screen_it_was_made_for(tmp_path):
+    """The screen record in the paper's names round-trips to the model's parameters; a table
+    without one (written before tables recorded it) is the reference screen's; a record
+    missing a key is named; the summary compares with Table 4 only on the reference screen."""
+    import subprocess
+    import sys
+    from vibscreen.parameters import (paper_names_of_screen, reference_deck_geometry,
+                                      reference_empty_screen)
+    empty = reference_empty_screen(M=20000.0, a=2.3, b=3.0)
+    deck = reference_deck_geometry()
+    shipped = load_table("production")
+    assert shipped.screen() == (reference_empty_screen(), deck)
+    assert shipped.metadata["screen"]["name"] == "reference"
+    folder, _ = _synthetic(tmp_path)
+    assert load_table(folder).screen() == (reference_empty_screen(), deck)
+
+    other = _copy(tmp_path, shipped.source, "other")
+    meta = json.loads((other / "metadata.json").read_text())
+    meta["screen"] = dict(name="other", **paper_names_of_screen(empty, deck))
+    (other / "metadata.json").write_text(json.dumps(meta))
+    assert load_table(other).screen() == (empty, deck)
+    out = subprocess.run([sys.executable, "-m", "vibscreen.dem.summary", str(other)],
+                         capture_output=True, text=True, check=True).stdout
+    assert "Table 4" not in out and "M_ore 3322.8 kg, I_ore" in out
+    assert "(Table 4: 3524.2)" in subprocess.run(
+        [sys.executable, "-m", "vibscreen.dem.summary", shipped.source], capture_output=True,
+        text=True, check=True).stdout
+
+    del meta["screen"]["K_ay"]
+    (other / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(TableError, match="metadata 'screen' has no 'K_ay'"):
+        load_table(other).screen()

@@ -92,7 +92,8 @@ def test_the_fmu_on_it_moves_as_its_decks_were_driven():
     stroke = float(np.median(last["stroke_A"]))
     direction = math.degrees(float(np.median(last["stroke_angle_A"])))
     theta = float(np.mean([orbit.theta_amplitude(p) for p in last["theta"].reshape(n_read, 64)]))
-    driven = response_of(harmonics_from_rows(TABLE.metadata["deck_motion"]["harmonics"]), f)
+    driven = response_of(harmonics_from_rows(TABLE.metadata["deck_motion"]["harmonics"]), f,
+                         TABLE.screen()[0])
     print(f"FMU on {PLAN['converged_table']}: stroke A {stroke * 1e3:.4f} mm at {direction:.3f} deg, "
           f"theta {theta:.4e} rad; driven with {driven['stroke_A_m'] * 1e3:.4f} mm at "
           f"{driven['direction_A_deg']:.3f} deg, theta {driven['theta_amplitude_rad']:.4e} rad")

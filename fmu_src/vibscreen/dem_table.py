@@ -151,6 +151,20 @@ class DemForceTable:
         return OreProperties(M_ore=c["M_ore_kg"], I_ore=c["I_ore_kg_m2"], a_ore=c["a_ore_m"],
                              h_ore=c["h_ore_m"])
 
+    def screen(self):
+        """(the empty screen, its deck geometry) the table's run was made for, as
+        vibscreen.parameters' ScreenParameters and DeckGeometry; a table written before
+        tables recorded their screen is the reference screen's (all its configurations were)."""
+        from .parameters import (deck_geometry_from, reference_deck_geometry,
+                                 reference_empty_screen, screen_from_paper_names)
+        s = self.metadata.get("screen")
+        if s is None:
+            return reference_empty_screen(), reference_deck_geometry()
+        try:
+            return screen_from_paper_names(s), deck_geometry_from(s)
+        except KeyError as e:
+            raise TableError(f"{self.source}: metadata 'screen' has no {e.args[0]!r}") from None
+
     def mean_force(self) -> tuple[float, float, float]:
         n = self._n
         return (sum(self._fx) / n, sum(self._fy) / n, sum(self._m) / n)

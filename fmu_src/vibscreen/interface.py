@@ -18,7 +18,8 @@ from . import dem_catalogue, dem_table
 from .fmi_variables import check_parameters, problem, variable
 from .integrators import Scheme
 from .loading import TABLE4_ORE, OreProperties
-from .parameters import DeckGeometry, ParameterError, ScreenParameters, field_info, reference_empty_screen
+from .parameters import (PAPER_NAME_OF_FIELD, DeckGeometry, ParameterError, ScreenParameters,
+                         field_info, reference_empty_screen, screen_from_paper_names)
 from .stepper import Stepper
 from .products import PRODUCT_NAMES, FamilyHoldup, ProductSplit
 from .simulation import INPUT_NAMES, OUTPUT_NAMES, ExciterMode, OreMode, ScreenSimulation, SimulationConfig
@@ -31,11 +32,8 @@ __all__ = ["INTERFACE", "OUTPUTS", "INPUTS", "FLOW_OUTPUTS", "LAYOUT", "Paramete
 _REF = reference_empty_screen()
 _LIB_UNIT = {"kg m2": "kg.m2", "N s/m": "N.s/m", "N m": "N.m"}   # FMI names units with dots
 
-# FMU parameter name -> field of the EMPTY screen's ScreenParameters
-_SCREEN_FIELD = {"F": "F", "f": "f", "alpha": "alpha", "beta": "beta",
-                 "M_em": "M", "I_em": "I", "h_em": "h", "a_em": "a", "b_em": "b", "p_em": "p",
-                 "K_ax": "K_ax", "K_bx": "K_bx", "K_ay": "K_ay", "K_by": "K_by",
-                 "C_ax": "C_ax", "C_bx": "C_bx", "C_ay": "C_ay", "C_by": "C_by"}
+# FMU parameter name -> field of the EMPTY screen's ScreenParameters (the paper's names)
+_SCREEN_FIELD = {n: f for f, n in PAPER_NAME_OF_FIELD.items()}
 _ORE_MODES = {0: "empty", 1: "ore with the screen", 2: "DEM table", 3: "inputs only"}
 _EXCITERS = {0: "constant speed f", 1: "unbalanced mass, speed input"}
 
@@ -315,11 +313,10 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
         raise ParameterError("a_em + b_em", a + b,
                              f"at least {_MIN_SUPPORT_DISTANCE:g} m, the distance along AB "
                              f"between the supports A and B (a_em = {a!r} m, b_em = {b!r} m)")
-    field_of = {v: k for k, v in _SCREEN_FIELD.items()}
     try:
-        screen = ScreenParameters(**{lib: values[fmu] for fmu, lib in _SCREEN_FIELD.items()})
+        screen = screen_from_paper_names(values)
     except ParameterError as e:
-        raise ParameterError(field_of.get(e.name, e.name), e.value, e.allowed) from None
+        raise ParameterError(PAPER_NAME_OF_FIELD.get(e.name, e.name), e.value, e.allowed) from None
     ore = OreProperties(M_ore=values["M_ore"], I_ore=values["I_ore"], a_ore=values["a_ore"],
                         h_ore=values["h_ore"])
     ore_mode = OreMode(values["ore_mode"])

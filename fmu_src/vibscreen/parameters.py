@@ -20,6 +20,10 @@ __all__ = [
     "reference_empty_screen",
     "reference_deck_geometry",
     "field_info",
+    "PAPER_NAME_OF_FIELD",
+    "screen_from_paper_names",
+    "deck_geometry_from",
+    "paper_names_of_screen",
 ]
 
 
@@ -173,3 +177,32 @@ def reference_deck_geometry() -> DeckGeometry:
     """Deck and chute geometry of the reference screen (Table 3, parameter card)."""
     return DeckGeometry(c=1.065, d=1.220, h_m_sup=0.020, h_m_inf=0.932,
                         y_m_inf=0.960, y_m_sup=1.875, y_ch=2.575)
+
+
+# The paper's names of the empty screen's parameters (Table 3: M_em is the empty mass), which
+# the FMU's parameters, screen files and the tables' metadata use -> the ScreenParameters
+# field; DeckGeometry's fields keep their paper names.
+PAPER_NAME_OF_FIELD = {
+    "M": "M_em", "I": "I_em", "a": "a_em", "b": "b_em", "h": "h_em", "p": "p_em",
+    **{n: n for n in ("alpha", "beta", "F", "f", "K_ax", "K_bx", "K_ay", "K_by",
+                      "C_ax", "C_bx", "C_ay", "C_by")}}
+_DECK_FIELDS = tuple(f.name for f in dataclasses.fields(DeckGeometry))
+
+
+def screen_from_paper_names(values) -> ScreenParameters:
+    """The empty screen from a mapping in the paper's names (the FMU's parameters, a table's
+    screen record, a DEM configuration's [screen]); a missing key raises KeyError naming it."""
+    return ScreenParameters(**{f: values[n] for f, n in PAPER_NAME_OF_FIELD.items()})
+
+
+def deck_geometry_from(values) -> DeckGeometry:
+    """The deck geometry from a mapping that holds its fields (a screen record)."""
+    return DeckGeometry(**{k: values[k] for k in _DECK_FIELDS})
+
+
+def paper_names_of_screen(empty: ScreenParameters, deck: DeckGeometry | None = None) -> dict:
+    """The inverse of ``screen_from_paper_names`` (and of ``deck_geometry_from``)."""
+    out = {n: getattr(empty, f) for f, n in PAPER_NAME_OF_FIELD.items()}
+    if deck is not None:
+        out.update({k: getattr(deck, k) for k in _DECK_FIELDS})
+    return out

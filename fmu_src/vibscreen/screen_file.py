@@ -48,6 +48,8 @@ import tempfile
 import tomllib
 from pathlib import Path
 
+from .parameters import DeckGeometry, paper_names_of_screen, screen_from_paper_names
+
 __all__ = ["ScreenFileError", "load_screen_file", "fmu_parameters", "dem_config_text", "main"]
 
 G = 9.81
@@ -227,12 +229,8 @@ def _model_motion(params: dict) -> list:
     at the exciter's angle 0."""
     import numpy as np
     from .model import ScreenModel
-    from .parameters import ScreenParameters
     from .steady_state import periodic_steady_state
-    screen = ScreenParameters(M=params["M_em"], I=params["I_em"], a=params["a_em"],
-                              b=params["b_em"], h=params["h_em"], p=params["p_em"],
-                              alpha=params["alpha"], beta=params["beta"], F=params["F"],
-                              f=params["f"], **{k: params[k] for k in params if k[:2] in ("K_", "C_")})
+    screen = screen_from_paper_names(params)
     ss = periodic_steady_state(ScreenModel(screen), screen.F, screen.omega)
     Q = np.asarray(ss.Q) * np.array([-1.0, 1.0, -1.0])         # model -> DEM frame
     # q(t) = Im(Q e^{i w t}) = |Q| cos(w t + arg Q - 90 deg)
@@ -326,10 +324,10 @@ def dem_config_text(raw: dict, params: dict) -> tuple[str, list[str]]:
         _table("scale", dict(dem_scale=scale)),
         "# the screen the run is for: the post-processing places the ore relative to it\n"
         "# (Case 1's equations 1a-1f) and every table made from the run records it",
-        _table("screen", dict(name=run["name"], **{k: params[k] for k in (
-            "M_em", "I_em", "a_em", "b_em", "h_em", "p_em", "alpha", "beta", "F", "f",
-            "K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by", "c", "d")},
-            h_m_sup=h_sup, h_m_inf=h_inf, y_m_inf=y_inf, y_m_sup=y_sup, y_ch=chute)),
+        _table("screen", dict(name=run["name"], **paper_names_of_screen(
+            screen_from_paper_names(params), DeckGeometry(
+                c=params["c"], d=params["d"], h_m_sup=h_sup, h_m_inf=h_inf, y_m_inf=y_inf,
+                y_m_sup=y_sup, y_ch=chute)))),
     ])
     return text, notes
 

@@ -10,6 +10,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..parameters import paper_names_of_screen, reference_deck_geometry, reference_empty_screen
 from .geometry import DECK_TOPS, DeckSpec, SlotPattern, slot_pattern
 
 __all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config", "read_raw",
@@ -258,9 +259,7 @@ def _motion_harmonics(mot: dict) -> tuple[MotionHarmonic, ...]:
 
 # The [screen] section: what the post-processing needs of the screen (equations (1a)-(1f)
 # place the ore relative to the empty screen's cm and its decks) and what a table records.
-SCREEN_KEYS = ("M_em", "I_em", "a_em", "b_em", "h_em", "p_em", "alpha", "beta", "F", "f",
-               "K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by",
-               "c", "d", "h_m_sup", "h_m_inf", "y_m_inf", "y_m_sup", "y_ch")
+SCREEN_KEYS = tuple(paper_names_of_screen(reference_empty_screen(), reference_deck_geometry()))
 
 
 def _screen(raw) -> dict | None:

@@ -22,8 +22,8 @@ import numpy as np
 
 from ..dem_table import TableError, write_table
 from ..loading import ore_from_particles
-from ..parameters import (DeckGeometry, ScreenParameters, reference_deck_geometry,
-                          reference_empty_screen)
+from ..parameters import (deck_geometry_from, paper_names_of_screen, reference_deck_geometry,
+                          reference_empty_screen, screen_from_paper_names)
 from .config import DemConfig, load_config
 from .ledger import mass_balance, partition_curves
 from .run_folder import DONE_FILE, dump_files, read_dump, read_run
@@ -77,32 +77,17 @@ def screen_of(cfg: DemConfig):
     """(ScreenParameters of the empty screen, DeckGeometry) the run is for: its
     configuration's [screen], or the reference screen where it has none (the shipped
     configurations: the paper's screen)."""
-    s = cfg.screen
-    if s is None:
+    if cfg.screen is None:
         return reference_empty_screen(), reference_deck_geometry()
-    empty = ScreenParameters(M=s["M_em"], I=s["I_em"], a=s["a_em"], b=s["b_em"], h=s["h_em"],
-                             p=s["p_em"], alpha=s["alpha"], beta=s["beta"], F=s["F"], f=s["f"],
-                             **{k: s[k] for k in ("K_ax", "K_bx", "K_ay", "K_by", "C_ax",
-                                                  "C_bx", "C_ay", "C_by")})
-    deck = DeckGeometry(**{k: s[k] for k in ("c", "d", "h_m_sup", "h_m_inf", "y_m_inf",
-                                              "y_m_sup", "y_ch")})
-    return empty, deck
+    return screen_from_paper_names(cfg.screen), deck_geometry_from(cfg.screen)
 
 
 def screen_record(cfg: DemConfig) -> dict:
     """What a table records of the screen it was made for."""
     if cfg.screen is not None:
         return dict(cfg.screen, source="the configuration's [screen]")
-    empty, deck = screen_of(cfg)
     return dict(name="reference", source="the reference screen (the configuration has no "
-                "[screen]: docs/parameter_card.md)", **{
-                    "M_em": empty.M, "I_em": empty.I, "a_em": empty.a, "b_em": empty.b,
-                    "h_em": empty.h, "p_em": empty.p, "alpha": empty.alpha, "beta": empty.beta,
-                    "F": empty.F, "f": empty.f, "K_ax": empty.K_ax, "K_bx": empty.K_bx,
-                    "K_ay": empty.K_ay, "K_by": empty.K_by, "C_ax": empty.C_ax,
-                    "C_bx": empty.C_bx, "C_ay": empty.C_ay, "C_by": empty.C_by,
-                    "c": deck.c, "d": deck.d, "h_m_sup": deck.h_m_sup, "h_m_inf": deck.h_m_inf,
-                    "y_m_inf": deck.y_m_inf, "y_m_sup": deck.y_m_sup, "y_ch": deck.y_ch})
+                "[screen]: docs/parameter_card.md)", **paper_names_of_screen(*screen_of(cfg)))
 
 
 def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:

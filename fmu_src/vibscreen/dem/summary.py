@@ -1,5 +1,5 @@
 """``python -m vibscreen.dem.summary TABLE``: a table's run, checks, Case 1 ore and partition
-as Markdown (what dem_tables/README.md quotes), against Table 4 where it has a value."""
+as Markdown (what dem_tables/README.md quotes), against Table 4 where it has a value (the reference screen's tables)."""
 from __future__ import annotations
 
 import sys
@@ -13,6 +13,12 @@ def summary(name_or_path) -> str:
     m = t.metadata
     run, loop, chk, c1 = m["run"], m["loop"], m["checks"], m["case1_ore"]
     w, sp = chk["weight"], chk["spectrum_Fy_model_N"]
+    # Table 4 is the reference screen's ore: another screen's table is not compared with it
+    on_reference = m.get("screen", {}).get("name", "reference") == "reference"
+
+    def paper(prefix, value):
+        return f" ({prefix}{value})" if on_reference else ""
+
     lines = [
         f"- run: {run['simulated_time_s']:.2f} s simulated in {run['total_steps']} steps of "
         f"{run['dt_s']:.4e} s ({run['steps_per_period']} per period), finished: "
@@ -42,9 +48,10 @@ def summary(name_or_path) -> str:
         f"- mean F_y by mesh (slice): " + ", ".join(
             f"{k} {v:.1f} N" for k, v in chk["fy_by_mesh_mean_N"].items()),
         f"- Case 1 ore ({c1['n_dumps']} dumps, full machine, {c1['particle_inertia']}): "
-        f"M_ore {c1['M_ore_kg']:.1f} kg (Table 4: {TABLE4_ORE.M_ore}), I_ore "
-        f"{c1['I_ore_kg_m2']:.0f} kg m2 ({TABLE4_ORE.I_ore:.0f}), a_ore {c1['a_ore_m']:.4f} m "
-        f"({TABLE4_ORE.a_ore}), h_ore {c1['h_ore_m']:.4f} m ({TABLE4_ORE.h_ore}); spheres in "
+        f"M_ore {c1['M_ore_kg']:.1f} kg{paper('Table 4: ', TABLE4_ORE.M_ore)}, I_ore "
+        f"{c1['I_ore_kg_m2']:.0f} kg m2{paper('', f'{TABLE4_ORE.I_ore:.0f}')}, a_ore "
+        f"{c1['a_ore_m']:.4f} m{paper('', TABLE4_ORE.a_ore)}, h_ore {c1['h_ore_m']:.4f} m"
+        f"{paper('', TABLE4_ORE.h_ore)}; spheres in "
         f"slots {c1['in_slots_count_mean']:.0f} ({c1['in_slots_mass_slice_kg_mean']:.1f} kg "
         f"of the slice)",
         "- partition (share of each class's leavers over the upper deck's end; over the "

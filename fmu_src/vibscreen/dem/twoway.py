@@ -41,7 +41,6 @@ from .. import orbit
 from ..dem_catalogue import load_table
 from ..dem_replay import DemTableReplay
 from ..model import ScreenModel
-from ..parameters import reference_empty_screen
 from ..simulation import OreMode, ScreenSimulation, SimulationConfig
 from .checkpoint import read_checkpoint, write_checkpoint
 from .config import MotionHarmonic, load_config
@@ -57,7 +56,7 @@ def settled_motion(table, *, settle_s: float = 30.0, h_max: float = 2.5e-4,
     """The empty screen driven by a table's force (Case 2, linear), settled for settle_s from
     its steady state, then sampled over one loop of the table (whole periods): the cm's
     motion in the DEM frame as a 1X-4X series, and how well the series holds the orbit."""
-    screen = reference_empty_screen()
+    screen, _ = table.screen()
     replay = DemTableReplay(table, float(table.metadata["dem_scale"]) if scale is None else scale)
     sim = ScreenSimulation(SimulationConfig(screen=screen, ore_mode=OreMode.DEM_TABLE,
                                             dem_table=replay, h_max=h_max, start_steady=True))
@@ -79,10 +78,11 @@ def settled_motion(table, *, settle_s: float = 30.0, h_max: float = 2.5e-4,
                 mean_q_m=q[:-1].mean(axis=0).tolist(), frequency_hz=screen.f)
 
 
-def response_of(harmonics, frequency_hz: float) -> dict:
+def response_of(harmonics, frequency_hz: float, screen) -> dict:
     """Stroke and direction at support A and the theta amplitude of a periodic cm motion
-    (the series, DEM frame), read as the model reads its outputs (linear support motion)."""
-    model = ScreenModel(reference_empty_screen())
+    (the series, DEM frame) of ``screen`` (ScreenParameters), read as the model reads its
+    outputs (linear support motion)."""
+    model = ScreenModel(screen)
     t = np.arange(4 * SAMPLES_PER_PERIOD + 1) / (SAMPLES_PER_PERIOD * frequency_hz)
     q = model_to_dem(evaluate(harmonics, frequency_hz, t))     # the mirror is its own inverse
     motion = model.support_motion(q, np.zeros_like(q), False)
@@ -199,7 +199,7 @@ def ship_converged(here: Path, history: list, dest: Path, plan: dict, history_pa
 
 
 def main(argv=None) -> int:
-    from .postprocess import make_table
+    from .postprocess import make_table, screen_of
     from .run_folder import DONE_FILE
     from .runner import run
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.twoway",
@@ -220,6 +220,7 @@ def main(argv=None) -> int:
     base_path = (here / plan["base_config"]).resolve()
     base_text = base_path.read_text()
     base_cfg = load_config(base_path)
+    screen, _ = screen_of(base_cfg)
     tol = plan["tolerance"]
     history_path = here / "history.json"
     history = json.loads(history_path.read_text()) if history_path.exists() else []
@@ -231,7 +232,7 @@ def main(argv=None) -> int:
         motion = _pad(base_cfg.motion_harmonics)
         history.append(dict(iteration=0, table=os.path.relpath(table_dir, here),
                             checkpoint=plan["first_checkpoint"], driven_with=[h.as_dict() for h in motion],
-                            driven_response=response_of(motion, base_cfg.frequency_hz),
+                            driven_response=response_of(motion, base_cfg.frequency_hz, screen),
                             note="the production run: Table 2"))
     while True:
         last = history[-1]
@@ -240,7 +241,8 @@ def main(argv=None) -> int:
             settled = settled_motion(table, settle_s=plan["settle_s"])
             last["model"] = dict(harmonics=[h.as_dict() for h in settled["harmonics"]],
                                  residual=settled["residual"], mean_q_m=settled["mean_q_m"],
-                                 response=response_of(settled["harmonics"], base_cfg.frequency_hz))
+                                 response=response_of(settled["harmonics"], base_cfg.frequency_hz,
+                                                     table.screen()[0]))
             meta = table.metadata
             last["table_numbers"] = dict(
                 holdup_slice_kg=meta["loop"]["mean_ore_mass_kg"],
@@ -300,7 +302,7 @@ def main(argv=None) -> int:
             write_checkpoint(run_dir, ckpt_dir)
         history.append(dict(iteration=k, table=name, checkpoint=f"{name}_end",
                             driven_with=[h.as_dict() for h in motion],
-                            driven_response=response_of(motion, base_cfg.frequency_hz)))
+                            driven_response=response_of(motion, base_cfg.frequency_hz, screen)))
         _write_json(history_path, history)
 
 

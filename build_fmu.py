@@ -1,6 +1,7 @@
 """Build dist/VibratingScreen.fmu (FMI 2.0 co-simulation) and prove it valid.
 
     python build_fmu.py [--dest DIR]
+    python build_fmu.py --screen SCREEN.toml [--tables DIR [--default-table NAME]] --dest DIR
 
 1. pythonfmu 0.7 packs fmu_src/VibratingScreen.py, the vibscreen library (Python sources
    only) and the DEM tables of dem_tables/ (each table folder, not the run configs) as
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 import os
 import re
@@ -90,10 +92,13 @@ def _fmu_unit(unit):
     return name
 
 
-def _stage(stage: Path) -> list[Path]:
-    """Copy what the FMU needs at run time into stage/; return the project files."""
+def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None = None) -> list[Path]:
+    """Copy what the FMU needs at run time into stage/; return the project files:
+    the library, the tables of ``tables_folder`` and, for a screen's own FMU, its start
+    values (vibscreen.interface.PARAMETER_STARTS_FILE)."""
     sys.path.insert(0, str(SRC))
     from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
+    from vibscreen.interface import PARAMETER_STARTS_FILE
     lib = stage / "vibscreen"
     # the compiled one-step path is compiled for the FMU below, not copied from an install
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "*.so", "*.c")
@@ -108,20 +113,79 @@ def _stage(stage: Path) -> list[Path]:
     files = [lib]
     # the table folders (data and metadata) and the families naming them; not the run
     # configurations, probes, checkpoints or the two-way iterations' working tables
-    tables = [TABLES / name for name in available_tables(TABLES)]
+    tables = ([] if tables_folder is None else
+              [tables_folder / name for name in available_tables(tables_folder)])
     if tables:
         dest = stage / "dem_tables"
         dest.mkdir()
         for d in tables:
             shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns("__pycache__"))
-        if (TABLES / FAMILIES_FILE).is_file():
-            shutil.copy(TABLES / FAMILIES_FILE, dest / FAMILIES_FILE)
+        if (tables_folder / FAMILIES_FILE).is_file():
+            shutil.copy(tables_folder / FAMILIES_FILE, dest / FAMILIES_FILE)
         files.append(dest)
+    if starts:
+        path = stage / PARAMETER_STARTS_FILE
+        path.write_text(json.dumps(starts, indent=1) + "\n", encoding="utf-8")
+        files.append(path)
     return files
+
+
+def screen_starts(screen_file: Path, tables_folder: Path | None, default_table=None):
+    """(the start values of a screen's own FMU, the notes to print): the screen file's
+    parameters (vibscreen.screen_file) and feed; with a tables folder (the tables of that
+    screen's DEM runs), ore_mode 2 on ``default_table`` (or the folder's only table or
+    family), its dem_scale and its Case 1 ore; without, ore_mode 0 (empty). The whole set is
+    checked as the FMU checks it at initialisation, so that the FMU starts from valid values."""
+    sys.path.insert(0, str(SRC))
+    from vibscreen.dem_catalogue import available_tables, families, load_family
+    from vibscreen.interface import (config_from_parameters, interface_with_starts,
+                                     parameter_defaults)
+    from vibscreen.screen_file import fmu_parameters, load_screen_file
+    raw = load_screen_file(screen_file)
+    starts, _ = fmu_parameters(raw)
+    starts["feed_rate"] = float(raw["feed"]["rate_t_per_h"]) / 3.6
+    notes = [f"parameters and feed_rate ({starts['feed_rate'] * 3.6:g} t/h) from {screen_file}"]
+    if tables_folder is None:
+        starts["ore_mode"] = 0
+        notes.append("no tables (--tables): ore_mode starts at 0 (empty); M_ore, I_ore, a_ore, "
+                     "h_ore are the reference screen's (Table 4): set them for ore_mode 1")
+    else:
+        names = sorted(set(families(tables_folder)) | set(available_tables(tables_folder)))
+        choices = sorted(families(tables_folder)) or names
+        if default_table is None:
+            if len(choices) != 1:
+                raise SystemExit(f"build_fmu: {tables_folder} holds {choices or 'no tables'}: "
+                                 "expected one table or family, or --default-table naming one")
+            default_table = choices[0]
+        elif default_table not in names:
+            raise SystemExit(f"build_fmu: --default-table {default_table!r} is not in "
+                             f"{tables_folder}: expected one of {names}")
+        family = load_family(default_table, 1.0, tables_folder)
+        reference = family.reference.table
+        ore = reference.case1_ore()
+        starts.update(ore_mode=2, dem_table=default_table,
+                      dem_scale=float(reference.metadata["dem_scale"]), M_ore=ore.M_ore,
+                      I_ore=ore.I_ore, a_ore=ore.a_ore, h_ore=ore.h_ore)
+        notes.append(f"ore_mode 2 on {default_table!r} of {tables_folder} (dem_scale "
+                     f"{starts['dem_scale']:g}); M_ore, I_ore, a_ore, h_ore: its Case 1 ore")
+    values = parameter_defaults(interface_with_starts(starts))
+    try:
+        config_from_parameters(values, tables_dir=tables_folder)
+    except ValueError as e:
+        raise SystemExit(f"build_fmu: the screen's start values do not make a valid FMU: {e}")
+    return starts, notes
 
 
 def _fmt(x: float) -> str:
     return repr(float(x))
+
+
+def _start_text(tag: str, value) -> str:
+    if tag == "Real":
+        return _fmt(value)
+    if tag == "Boolean":
+        return "true" if value else "false"
+    return str(int(value)) if tag == "Integer" else str(value)
 
 
 def complete_model_description(xml_text: bytes, interface) -> bytes:
@@ -138,6 +202,8 @@ def complete_model_description(xml_text: bytes, interface) -> bytes:
             raise SystemExit(f"build_fmu: variable {spec['name']!r} has no description")
         sv.set("description", spec["description"])
         typed = sv[0]
+        if typed.get("start") is not None:   # a screen's own FMU declares its own starts
+            typed.set("start", _start_text(typed.tag, spec["start"]))
         unit = _fmu_unit(spec.get("unit"))
         if typed.tag == "Real" and unit is not None:
             typed.set("unit", unit)
@@ -183,12 +249,26 @@ def complete_model_description(xml_text: bytes, interface) -> bytes:
         indent="  ", encoding="UTF-8")
 
 
-def build(dest: Path = ROOT / "dist") -> Path:
-    """Build, complete and validate the FMU; return its path. Raises SystemExit on problems."""
+def build(dest: Path = ROOT / "dist", screen_file: Path | None = None,
+          tables_folder: Path | None = None, default_table: str | None = None) -> Path:
+    """Build, complete and validate the FMU; return its path. Raises SystemExit on problems.
+    Without a screen file: the reference screen with the tables of dem_tables/; with one, that
+    screen's FMU (``screen_starts``), with the tables of ``tables_folder`` (or none)."""
     sys.path.insert(0, str(SRC))
     import VibratingScreen  # noqa: E402 - the slave's INTERFACE table
     from vibscreen.fmu_state import MAX_BYTES
-    return build_slave(SLAVE, VibratingScreen.INTERFACE, dest, stage=_stage,
+    from vibscreen.interface import interface_with_starts
+    interface, starts = VibratingScreen.INTERFACE, None
+    if screen_file is not None:
+        starts, notes = screen_starts(Path(screen_file), tables_folder, default_table)
+        interface = interface_with_starts(starts, source=Path(screen_file).name)
+        for note in notes:
+            print(f"build_fmu: {note}")
+    elif tables_folder is not None:
+        raise SystemExit("build_fmu: --tables needs --screen (the tables are a screen's)")
+    folder = TABLES if screen_file is None else tables_folder
+
+    return build_slave(SLAVE, interface, dest, stage=lambda d: _stage(d, folder, starts),
                        max_state_bytes=MAX_BYTES,
                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
@@ -447,13 +527,23 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dest", type=Path, default=ROOT / "dist",
                         help="folder for VibratingScreen.fmu (default: dist/)")
+    parser.add_argument("--screen", type=Path, default=None,
+                        help="a screen file (vibscreen.screen_file): build that screen's FMU, "
+                             "its parameters' start values from the file")
+    parser.add_argument("--tables", type=Path, default=None,
+                        help="with --screen: the folder of that screen's DEM tables (made by "
+                             "vibscreen.dem.postprocess from the runs of its DEM "
+                             "configuration); without, the FMU starts empty (ore_mode 0)")
+    parser.add_argument("--default-table", default=None,
+                        help="with --tables holding several: the table or family dem_table "
+                             "starts at")
     parser.add_argument("--interface-md", action="store_true",
                         help="print the variable table as Markdown instead of building")
     args = parser.parse_args(argv)
     if args.interface_md:
         print(interface_markdown(), end="")
         return
-    path = build(args.dest)
+    path = build(args.dest, args.screen, args.tables, args.default_table)
     print(f"built {path} ({path.stat().st_size / 1e3:.0f} kB); fmpy validate_fmu: no problems")
 
 

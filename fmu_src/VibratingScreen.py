@@ -36,7 +36,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from vibscreen import fmu_state, native
-from vibscreen.interface import INTERFACE, LAYOUT, build_stepper
+from vibscreen.interface import (INTERFACE, LAYOUT, build_stepper, interface_with_starts,
+                                 read_parameter_starts)
 from vibscreen.parameters import ParameterError
 from vibscreen.stepper import StepRejected
 
@@ -80,7 +81,10 @@ class VibratingScreen(Fmi2Slave):
         self._kind = [None] * n              # "parameter" / "input" / "output"
         self._vr = {}
         real_vrs = []
-        for vr, spec in enumerate(INTERFACE):
+        # a screen's own FMU starts from its screen's values (build_fmu.py --screen; the
+        # build has checked them); pythonfmu's builder instantiates without them
+        interface = interface_with_starts(read_parameter_starts(self.resources))
+        for vr, spec in enumerate(interface):
             name, type_, causality = spec["name"], spec["type"], spec["causality"]
             self._vr[name] = vr
             self._kind[vr] = causality

@@ -9,6 +9,7 @@ checks parameter values against the same table and turns them into a SimulationC
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -27,7 +28,8 @@ from .steady_state import periodic_steady_state
 
 __all__ = ["INTERFACE", "OUTPUTS", "INPUTS", "FLOW_OUTPUTS", "LAYOUT", "ParametersInvalid",
            "CLASS_SIZES_MM", "FEED_RATE_MAX_KG_S",
-           "config_from_parameters", "build_stepper", "parameter_defaults"]
+           "config_from_parameters", "build_stepper", "parameter_defaults",
+           "PARAMETER_STARTS_FILE", "interface_with_starts", "read_parameter_starts"]
 
 _REF = reference_empty_screen()
 _LIB_UNIT = {"kg m2": "kg.m2", "N s/m": "N.s/m", "N m": "N.m"}   # FMI names units with dots
@@ -279,9 +281,64 @@ class ParametersInvalid(ParameterError):
         self.name, self.value, self.allowed = None, None, None
 
 
-def parameter_defaults() -> dict:
-    """The FMU's parameters at their start values."""
-    return {v["name"]: v["start"] for v in INTERFACE if v["causality"] == "parameter"}
+def parameter_defaults(interface=None) -> dict:
+    """The FMU's parameters at their start values (of INTERFACE, or of ``interface``: a
+    screen's own, ``interface_with_starts``)."""
+    return {v["name"]: v["start"] for v in (INTERFACE if interface is None else interface)
+            if v["causality"] == "parameter"}
+
+
+# A screen's own FMU (build_fmu.py --screen) declares other start values than INTERFACE's:
+# this file of its resources holds them ({name: value}), and the slave starts from them.
+PARAMETER_STARTS_FILE = "parameter_starts.json"
+
+
+# Where INTERFACE's descriptions say a start value comes from: a start of another screen's
+# cites its own source there instead.
+_START_CITATIONS = ("parameter card, Table 3", "Table 4", "the slice is 1/12 of the width",
+                    "default: the production DEM run's, 938.8 t/h")
+
+
+def interface_with_starts(starts: dict, source: str | None = None) -> list:
+    """INTERFACE with other start values for some parameters and inputs (names as declared;
+    a Real may be given as an int); ``source`` (e.g. the screen file's name) replaces the
+    citation of the reference's values in their descriptions. Raises ParametersInvalid
+    listing every unknown name, every output and every value outside its variable's range."""
+    problems = [f"{name!r} is not a parameter or input of the FMU" for name in starts
+                if name not in _SPEC or _SPEC[name]["causality"] == "output"]
+    out = []
+    for spec in INTERFACE:
+        name = spec["name"]
+        if name in starts and spec["causality"] != "output":
+            value = starts[name]
+            if spec["type"] == "Real" and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            spec = dict(spec, start=value)
+            if source is not None:
+                for citation in _START_CITATIONS:
+                    spec["description"] = spec["description"].replace(citation,
+                                                                      f"start: {source}")
+            text = problem(spec, value)
+            if text is not None:
+                problems.append(f"start value: {text}")
+        out.append(spec)
+    if problems:
+        raise ParametersInvalid(problems)
+    return out
+
+
+def read_parameter_starts(resources) -> dict:
+    """The start values an FMU's resources declare (PARAMETER_STARTS_FILE), {} if none."""
+    if resources is None:
+        return {}
+    path = Path(resources) / PARAMETER_STARTS_FILE
+    if not path.is_file():
+        return {}
+    starts = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(starts, dict):
+        raise ParametersInvalid([f"{path}: a JSON {type(starts).__name__}; expected an object "
+                                 "of start values by variable name"])
+    return starts
 
 
 def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:

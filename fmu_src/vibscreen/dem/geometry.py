@@ -1,6 +1,6 @@
 """Triangle meshes of the DEM slice, generated from the configuration (never drawn by hand).
 
-DEM frame (parameter card, "Geometry and frames"): x_dem horizontal from the feed end
+DEM frame (docs/model.md, "The DEM frame"): x_dem horizontal from the feed end
 toward the discharge end, y_dem up from the floor, z across the slice (0 .. width).
 Each deck is a plate of the configured thickness that descends from the feed end at the
 slope beta; its top surface passes through (0, y_feed) and carries rectangular slots that

@@ -238,3 +238,62 @@ def test_deck_frame_equals_moving_meshes_for_a_resting_particle(tmp_path):
         assert abs(dk[name][2] - mm[name][2]) < math.radians(1.0), name
     # and the vibration is really there: its 1X is a sizeable part of the weight
     assert mm["fy"][1] > 0.2 * mass * 9.81
+
+
+@needs_liggghts
+def test_a_history_drives_the_deck_frame_as_its_harmonic_motion_does(tmp_path):
+    """The harmonic motion given as a history (samples every 10 steps, linear between
+    them, a LIGGGHTS loop of one run per interval) loads a resting particle as the harmonic deck
+    frame does: linear interpolation of a 1X acceleration at 128 samples a period is off
+    by at most (pi / 128)^2 / 8 = 7.5e-5 of it, so the 1X of the force agrees to 1e-3."""
+    import dataclasses
+    from vibscreen.dem.config import load_config
+    from vibscreen.dem.coastdown import _harmonic_accelerations
+    from vibscreen.dem.input_deck import deck_frame_commands, run_commands
+    from vibscreen.dem.motion_history import MotionHistory
+    cfg = load_config(REPO / "dem_tables" / "configs" / "smoke.toml")
+    periods = 20
+    cfg = dataclasses.replace(cfg, simulated_time_s=periods * cfg.period_s,
+                              motion_harmonics=tuple(h.scaled(1 / 8, 1 / 8, 5 / 8)
+                                                     for h in cfg.motion_harmonics))
+    n = cfg.total_steps // 10
+    t = np.arange(n // 4, n + 1) * 10 * cfg.dt_s          # from period 5 on
+    acc = _harmonic_accelerations(cfg, t)
+    hist = MotionHistory("<test>", "", tuple(t), *(tuple(acc[:, j]) for j in range(4)),
+                         tuple(np.full(t.size, cfg.frequency_hz)))
+    for name, tri in (("upper", ((0.0, 1.0, 0.0), (0.0, 1.0, 0.3), (1.0, 1.0, 0.3), (1.0, 1.0, 0.0))),
+                      ("lower", ((0.0, 0.7, 0.0), (0.0, 0.7, 0.3), (0.2, 0.7, 0.3), (0.2, 0.7, 0.0))),
+                      ("walls", ((0.9, 1.1, 0.0), (0.9, 1.1, 0.3), (0.9, 1.3, 0.3), (0.9, 1.3, 0.0)))):
+        g.write_ascii_stl(str(tmp_path / f"{name}.stl"), name, g.rectangle_triangles(*tri))
+    spp_out = cfg.steps_per_period // 10
+    results = {}
+    for mode, c in (("harmonic", cfg), ("history", dataclasses.replace(cfg, motion_history=hist))):
+        text = FRAME_TEST.format(materials=materials_block(c, c.dt_s), cx=c.cm_x_m, cy=c.cm_y_m,
+                                 steps=c.total_steps, gravity=deck_frame_commands(c), movers="")
+        runs, _, files = run_commands(c, 0, "seg00", has_feed=False)
+        text = text.replace(f"run {c.total_steps}\n", runs)
+        d = tmp_path / mode
+        d.mkdir()
+        (d / "in.frame").write_text(text)
+        for rel, content in files.items():
+            (d / rel).parent.mkdir(parents=True, exist_ok=True)
+            (d / rel).write_text(content)
+        for name in ("upper", "lower", "walls"):
+            shutil.copy(tmp_path / f"{name}.stl", d / f"{name}.stl")
+        out = subprocess.run(["liggghts", "-in", "in.frame"], cwd=d, capture_output=True,
+                             text=True, timeout=600)
+        assert out.returncode == 0, out.stdout[-1500:]
+        a = np.loadtxt(d / "forces.txt")[-10 * spp_out:]     # the last 10 periods: history
+        res = {}
+        for col, name in ((1, "fx"), (2, "fy"), (3, "mz")):
+            k = np.fft.rfft(a[:, col] - a[:, col].mean())[10]
+            res[name] = (a[:, col].mean(), 2 * abs(k) / len(a), np.angle(k))
+        results[mode] = res
+    assert "loop" in text and text.count("\nrun ") < 10   # a loop, not a run per interval
+    hm, hs = results["harmonic"], results["history"]
+    for name in ("fx", "fy", "mz"):
+        print(f"{name}: 1X {hm[name][1]:.6g} (harmonic) {hs[name][1]:.6g} (history), mean "
+              f"{hm[name][0]:.6g} {hs[name][0]:.6g}")
+        assert hs[name][1] == pytest.approx(hm[name][1], rel=1e-3), name
+        assert abs(hs[name][2] - hm[name][2]) < 1e-3, name
+        assert hs[name][0] == pytest.approx(hm[name][0], rel=1e-3, abs=1e-3 * hm["fy"][1])

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..parameters import paper_names_of_screen, reference_deck_geometry, reference_empty_screen
 from .geometry import DECK_TOPS, DeckSpec, SlotPattern, slot_pattern
+from .motion_history import HistoryError, MotionHistory, read_history
 
 __all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config", "read_raw",
            "merged"]
@@ -151,6 +152,10 @@ class DemConfig:
     # the screen the run is for ([screen]: the empty screen's FMU parameters and the deck
     # geometry of vibscreen.parameters.DeckGeometry), or None for the reference screen
     screen: dict | None = None
+    # a transient ([motion.history]: vibscreen.dem.motion_history), after the harmonic
+    # motion up to its first sample; and the time the feed stops ([feed] stop_s: a trip)
+    motion_history: MotionHistory | None = None
+    feed_stop_s: float | None = None
 
     # ---- derived ----
     @property
@@ -283,6 +288,17 @@ def _start_checkpoint(raw: dict, path: Path) -> str | None:
     if not (folder / "checkpoint.json").exists():
         raise ConfigError(f"[start] checkpoint = {ck!r}: {folder} holds no checkpoint.json")
     return str(folder)
+
+
+def _motion_history(mot, path: Path) -> MotionHistory | None:
+    spec = mot.get("history")
+    if spec is None:
+        return None
+    f = _get(spec, "file", "motion.history", str)
+    try:
+        return read_history((path.parent / f).resolve())
+    except HistoryError as e:
+        raise ConfigError(f"[motion.history] file = {f!r}: {e}") from None
 
 
 def _processors(run: dict):
@@ -486,6 +502,9 @@ def load_config(path: str | Path) -> DemConfig:
         start_checkpoint=_start_checkpoint(raw, path),
         deck_top=_choice(geo, "deck_top", "geometry", DECK_TOPS, "grid"),
         screen=_screen(raw),
+        motion_history=_motion_history(mot, path),
+        feed_stop_s=(_get(feed, "stop_s", "feed", positive=True, allow_zero=True)
+                     if "stop_s" in feed else None),
     )
     unknown = raw.unknown()
     if unknown:
@@ -498,6 +517,19 @@ def load_config(path: str | Path) -> DemConfig:
     if cfg.motion_frame not in ("deck", "moving_mesh"):
         raise ConfigError(f"[motion] frame = {cfg.motion_frame!r}; expected 'deck' or "
                           "'moving_mesh'")
+    hist = cfg.motion_history
+    if hist is not None:
+        if cfg.motion_frame != "deck":
+            raise ConfigError(f"[motion.history] needs frame = 'deck' (the history gives the "
+                              f"frame's accelerations); frame = {cfg.motion_frame!r}")
+        try:
+            hist.steps(cfg.dt_s)
+        except HistoryError as e:
+            raise ConfigError(f"[motion.history]: {e}") from None
+        if hist.end_s < cfg.total_steps * cfg.dt_s * (1.0 - 1e-12):
+            raise ConfigError(f"[motion.history] {hist.path} ends at {hist.end_s!r} s; the run "
+                              f"ends at {cfg.total_steps * cfg.dt_s!r} s: expected a history "
+                              "that covers it")
     if not 0 < cfg.poisson < 0.5:
         raise ConfigError(f"[materials] poisson = {cfg.poisson}; expected 0 < nu < 0.5")
     for name in ("restitution_pp", "restitution_pw"):

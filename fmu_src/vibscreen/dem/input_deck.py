@@ -14,6 +14,7 @@ its origin is carried by the translations).
 """
 from __future__ import annotations
 
+import bisect
 import hashlib
 import json
 import math
@@ -125,7 +126,7 @@ fix pts1 all particletemplate/sphere 15485863 atom_type 1 density constant $rho 
 $templates
 fix pdd all particledistribution/discrete/massbased $seed_dist $n_classes $dist_pairs
 fix inface all mesh/surface/planar file meshes/inlet.stl type 2
-fix ins all insert/stream seed $seed_ins distributiontemplate pdd mass $feed_mass massrate $massrate overlapcheck yes all_in yes vel constant 0.0 $feed_vy 0.0 insertion_face inface extrude_length $extrude
+$insertion
 
 fix integr all nve/sphere
 
@@ -146,11 +147,7 @@ restart         $restart_every restart/a.restart restart/b.restart
 thermo_style    custom step atoms ke cpu
 thermo          $thermo
 thermo_modify   lost ignore norm no
-run             $total_steps upto
-# the feed's state makes LIGGGHTS 3.8 refuse write_restart after a resumed run; the final
-# state is for analysis and extensions start from the a/b files, so drop the feed first
-unfix           ins
-write_restart   restart/final.restart
+${runs}write_restart   restart/final.restart
 """)
 
 
@@ -179,15 +176,23 @@ def deck_frame_commands(cfg: DemConfig) -> str:
         return series(lambda h: -(h.order * om) ** 2 * amplitude(h), phase)
 
     theta_phase = lambda h: h.theta_phase_rad  # noqa: E731
+    harmonic = dict(
+        theta=series(lambda h: h.theta_amplitude_rad, theta_phase, 9),
+        # accelerations of the cm and the angular acceleration: d2/dt2 of C cos(k Om t + ph)
+        acx=acceleration(lambda h: h.x_amplitude_m, lambda h: h.x_phase_rad),
+        acy=acceleration(lambda h: h.y_amplitude_m, lambda h: h.y_phase_rad),
+        # (1X alone: -Omega^2 theta, the form the Table 2 inputs were rendered with)
+        alph=(f"{-om * om:.12g}*v_theta" if len(hs) == 1 and hs[0].order == 1
+              else acceleration(lambda h: h.theta_amplitude_rad, theta_phase)))
+    if cfg.motion_history is not None:
+        # the harmonic motion until h_on turns to 1 (run_commands), then the history's,
+        # linear over each interval (one formula each: never redefined, see HISTORY_FILES)
+        harmonic["alph"] = acceleration(lambda h: h.theta_amplitude_rad, theta_phase)
+        harmonic = {name: f"(1.0-v_h_on)*({formula})+v_h_on*(v_{v}+v_{dv}*(v_tsim-v_h_t0))"
+                    for (name, formula), (v, dv) in zip(harmonic.items(), _HISTORY_PAIRS)}
     return "\n".join([
         f"variable tsim equal step*{cfg.dt_s:.15g}",
-        f"variable theta equal {series(lambda h: h.theta_amplitude_rad, theta_phase, 9)}",
-        # accelerations of the cm and the angular acceleration: d2/dt2 of C cos(k Om t + ph)
-        f"variable acx equal {acceleration(lambda h: h.x_amplitude_m, lambda h: h.x_phase_rad)}",
-        f"variable acy equal {acceleration(lambda h: h.y_amplitude_m, lambda h: h.y_phase_rad)}",
-        # (1X alone: -Omega^2 theta, the form the Table 2 inputs were rendered with)
-        f"variable alph equal {-om * om:.12g}*v_theta" if len(hs) == 1 and hs[0].order == 1
-        else f"variable alph equal {acceleration(lambda h: h.theta_amplitude_rad, theta_phase)}",
+        *(f"variable {name} equal {formula}" for name, formula in harmonic.items()),
         f"variable gx equal {-cfg.gravity_m_s2:.9g}*sin(v_theta)-v_acx",
         f"variable gy equal {-cfg.gravity_m_s2:.9g}*cos(v_theta)-v_acy",
         f"variable bfx atom mass*(v_gx+v_alph*(y-{cfg.cm_y_m:.9g}))",
@@ -305,8 +310,139 @@ def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
     return counts
 
 
+INSERTION = ("fix ins all insert/stream seed {seed} distributiontemplate pdd mass {mass} "
+             "massrate {rate} overlapcheck yes all_in yes vel constant 0.0 {vy} 0.0 "
+             "insertion_face inface extrude_length {extrude}")
+
+
+# The history's numbers reach LIGGGHTS through file-style variables, one file each (a
+# value per sample interval), advanced by ``next`` between runs, which needs no setup of
+# the run. The deck frame's variables are defined once, switching from the harmonic
+# motion to the history when h_on (a file-style variable too) turns to 1: LIGGGHTS 3.8
+# re-creates a redefined equal-style variable at the end of its list, which leaves fix
+# addforce's cached index on another variable (a segfault under "pre no") and its file
+# readers misplaced (a double close at exit).
+HISTORY_FILES = (("h_on", "on"), ("h_t0", "t0"), ("h_th", "theta"), ("h_dth", "theta_rate"),
+                 ("h_ax", "acx"), ("h_dax", "acx_rate"), ("h_ay", "acy"),
+                 ("h_day", "acy_rate"), ("h_al", "alph"), ("h_dal", "alph_rate"))
+_HISTORY_PAIRS = (("h_th", "h_dth"), ("h_ax", "h_dax"), ("h_ay", "h_day"), ("h_al", "h_dal"))
+
+
+def run_commands(cfg: DemConfig, start_step: int, seg_dir: str = "seg00",
+                 has_feed: bool = True) -> tuple[str, bool, dict]:
+    """(the run commands of a segment from start_step to the end, whether the feed is on
+    at its start, the files they read: {path relative to the run folder: text}).
+
+    The harmonic motion runs in one command. A history (cfg.motion_history, samples at
+    equal intervals of steps) takes over at its first sample: the deck frame's theta,
+    acx, acy and alph become linear in time over each interval, their numbers read from
+    files under seg_dir/motion/, and a loop runs interval by interval without LIGGGHTS'
+    setup. The feed stops at cfg.feed_stop_s (the run split there, setup again).
+    ``has_feed`` False: an input without the feed's insertion (a test's)."""
+    total = cfg.total_steps
+    stop = None if cfg.feed_stop_s is None else int(round(cfg.feed_stop_s / cfg.dt_s))
+    feeding_at_start = has_feed and stop is not None and start_step < stop or (
+        has_feed and stop is None)
+    st = dict(p=start_step, pre=True, feeding=feeding_at_start)
+    lines, files = [], {}
+
+    def run_to(end):
+        """Run from the current step to ``end``, stopping the feed on the way."""
+        if st["feeding"] and stop is not None and st["p"] < stop <= end:
+            lines.append(_run_line(stop, st["pre"]))
+            lines.append("unfix           ins")
+            st.update(feeding=False, pre=True, p=stop)
+        if st["p"] < end:
+            lines.append(_run_line(end, st["pre"]))
+            st.update(pre=False, p=end)
+
+    hist = cfg.motion_history
+    if hist is None:
+        run_to(total)
+    else:
+        samples = hist.steps(cfg.dt_s)
+        s0, every = samples[0], samples[1] - samples[0]
+        if any(b - a != every for a, b in zip(samples, samples[1:])):
+            raise ValueError(f"motion history {hist.path}: samples at unequal step intervals; "
+                             f"expected every {every} steps")
+        k = max(0, (start_step - s0) // every)         # the interval the history starts in
+        n_intervals = max(1, -(-(total - s0) // every))
+        lines += _history_setup(hist, k, n_intervals, seg_dir, files, on=start_step >= s0)
+        run_to(min(s0, total))
+        if st["p"] < total and start_step < s0:
+            lines.append("next            h_on")
+        nexts = "next            " + " ".join(v for v, _ in HISTORY_FILES[1:])
+        while st["p"] < total:
+            begin, end = s0 + k * every, min(s0 + (k + 1) * every, total)
+            stops_inside = st["feeding"] and stop is not None and st["p"] < stop <= end
+            if st["p"] != begin or stops_inside or st["pre"] or end < begin + every:
+                run_to(end)                            # one interval on its own
+                lines.append(nexts)
+                k += 1
+                continue
+            # whole intervals up to the one the feed stops in (or the last whole one)
+            last = (total - s0) // every
+            if st["feeding"] and stop is not None and stop < total:
+                last = min(last, (stop - s0 - 1) // every)
+            n = last - k
+            if n <= 0:
+                run_to(end)
+                lines.append(nexts)
+                k += 1
+                continue
+            lines += _interval_loop(n, every, nexts, label=f"h{len(lines)}")
+            k += n
+            st["p"] = s0 + k * every
+    if st["feeding"]:
+        lines += ["# the feed's state makes LIGGGHTS 3.8 refuse write_restart after a resumed "
+                  "run; the final",
+                  "# state is for analysis and extensions start from the a/b files, so drop "
+                  "the feed first",
+                  "unfix           ins"]
+    return "\n".join(lines) + "\n", feeding_at_start, files
+
+
+def _run_line(end: int, pre: bool) -> str:
+    return f"run             {end} upto" + ("" if pre else " pre no post no")
+
+
+def _history_setup(hist, k0: int, k1: int, seg_dir: str, files: dict, on: bool) -> list[str]:
+    """The file-style variables of intervals k0 .. k1 - 1 (files written into ``files``),
+    h_on 1 from the start (``on``) or after one ``next``."""
+    t = hist.t_s
+    cols = dict(t0=t, theta=hist.theta_rad, acx=hist.a_x_m_s2, acy=hist.a_y_m_s2,
+                alph=hist.alpha_rad_s2)
+    lines = []
+    for var, name in HISTORY_FILES:
+        if name == "on":
+            values = [1.0, 1.0] if on else [0.0, 1.0]
+        elif name.endswith("_rate"):
+            c = cols[name[:-5]]
+            values = [(c[k + 1] - c[k]) / (t[k + 1] - t[k]) for k in range(k0, k1)]
+        else:
+            values = cols[name][k0:k1]
+        path = f"{seg_dir}/motion/{name}.txt"
+        # one line more than is read, so that no file runs out (an exhausted file-style
+        # variable is deleted, the case the comment on HISTORY_FILES warns of)
+        files[path] = "".join(f"{float(v)!r}\n" for v in list(values) + [values[-1]])
+        lines.append(f"variable {var} file {path}")
+    return lines
+
+
+def _interval_loop(n: int, every: int, nexts: str, label: str) -> list[str]:
+    """n runs of one interval each, the history's files advanced after each."""
+    return [f"variable {label}n loop {n}",
+            f"label           {label}",
+            f"run             {every} pre no post no",
+            nexts,
+            f"next            {label}n",
+            f"jump            SELF {label}"]
+
+
 def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
-                 feed_mass_kg: float) -> str:
+                 feed_mass_kg: float, start_step: int = 0, files: dict | None = None) -> str:
+    """The input of a segment from start_step; the files it reads (a history's) go into
+    ``files`` ({path relative to the run folder: text}) when it is given."""
     lay = outlet_layout(cfg)
     box = lay["box"]
     classes = cfg.size_classes
@@ -324,6 +460,9 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
     weights[-1] = round(1.0 - sum(weights[:-1]), 9)
     pairs = [f"pts{k} {wk:.9f}" for k, wk in enumerate(weights, start=1)]
     max_d = max(c.diameter_m for c in classes)
+    runs, feeding, extra = run_commands(cfg, start_step, seg_dir)
+    if files is not None:
+        files.update(extra)
     header = _HEADER.substitute(
         config_path=cfg.source_path, name=cfg.name,
         preamble=granular_preamble("f f p" if cfg.side_boundaries == "periodic" else "f f f"))
@@ -349,14 +488,16 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
         seg_dir=seg_dir, rho=f"{cfg.density_kg_m3:.9g}", r1=f"{0.5 * classes[0].diameter_m:.9g}",
         templates="\n".join(templates), seed_dist=_PRIMES[-1],
         n_classes=len(classes), dist_pairs=" ".join(pairs),
-        seed_ins=cfg.seed, feed_mass=f"{feed_mass_kg:.9g}", massrate=f"{cfg.mass_flow_kg_s:.9g}",
-        feed_vy="-1.0", extrude=f"{max(0.15, 2.0 * max_d):.9g}",
+        insertion=(INSERTION.format(seed=cfg.seed, mass=f"{feed_mass_kg:.9g}",
+                                    rate=f"{cfg.mass_flow_kg_s:.9g}", vy="-1.0",
+                                    extrude=f"{max(0.15, 2.0 * max_d):.9g}")
+                   if feeding else "# the feed has stopped (feed stop_s): no insertion"),
+        runs=runs,
         xd=f"{cfg.upper.discharge_x_m:.9g}", yl0=f"{cfg.lower.y_feed_m:.9g}",
         yu0=f"{cfg.upper.y_feed_m:.9g}", tan_b=f"{math.tan(cfg.slope_rad):.12g}",
         below=f"{cfg.deck_thickness_m / math.cos(cfg.slope_rad) + 0.005:.9g}",
         band=f"{cfg.band_above_upper_m:.9g}", nout=cfg.force_output_every_steps,
-        dump_every=dump_every, restart_every=restart_every, thermo=cfg.thermo_every_steps,
-        total_steps=cfg.total_steps)
+        dump_every=dump_every, restart_every=restart_every, thermo=cfg.thermo_every_steps)
     return header + start + body
 
 
@@ -387,7 +528,12 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
     else:
         feed_mass = origin["feed_inserted_kg"] + cfg.mass_flow_kg_s * (
             cfg.simulated_time_s - origin["time_s"] + 1.0)
-    text = render_input(cfg, seg_dir, restart_file, feed_mass)
+    files = {}
+    text = render_input(cfg, seg_dir, restart_file, feed_mass,
+                        int(round(start_time_s / cfg.dt_s)), files)
+    for rel, content in files.items():
+        (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(run_dir / rel, content)
     name = "in.liggghts" if restart_file is None else f"in.resume.{segment:02d}"
     path = run_dir / name
     _atomic_write(path, text)
@@ -405,6 +551,10 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
         upper_slots=[cfg.upper.pattern.rows_along_flow, cfg.upper.pattern.columns_across],
         lower_slots=[cfg.lower.pattern.rows_along_flow, cfg.lower.pattern.columns_across],
         feed_mass_limit_kg=feed_mass,
+        feed_stop_s=cfg.feed_stop_s,
+        motion_history=(None if cfg.motion_history is None else dict(
+            path=cfg.motion_history.path, sha256=cfg.motion_history.sha256,
+            start_s=cfg.motion_history.start_s, end_s=cfg.motion_history.end_s)),
     )
     if origin is not None:
         info["origin"] = origin

@@ -1,0 +1,220 @@
+"""DEM runs of transients (no LIGGGHTS here; tests/test_dem_liggghts.py runs one): the
+motion history's file and checks, the run commands a history and a feed stop render to,
+the coast-down law against a numerical integration of its equation, and the coast-down's
+history against the harmonic motion it starts from and the model's steady motion."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from vibscreen.dem.coastdown import CoastDownLaw, _harmonic_accelerations, coastdown_history  # noqa: E402
+from vibscreen.dem.config import ConfigError, load_config  # noqa: E402
+from vibscreen.dem.input_deck import render_input, run_commands  # noqa: E402
+from vibscreen.dem.motion_history import (HISTORY_COLUMNS, HistoryError, MotionHistory,  # noqa: E402
+                                          read_history, write_history)
+
+CONFIGS = ROOT / "dem_tables" / "configs"
+
+
+def _history(cfg, t0_s, t1_s, every=10):
+    t = np.arange(round(t0_s / cfg.dt_s / every), round(t1_s / cfg.dt_s / every) + 1) \
+        * every * cfg.dt_s
+    acc = _harmonic_accelerations(cfg, t)
+    return MotionHistory("<test>", "", tuple(t), *(tuple(acc[:, j]) for j in range(4)),
+                         tuple(np.full(t.size, cfg.frequency_hz)))
+
+
+def _smoke(**changes):
+    return dataclasses.replace(load_config(CONFIGS / "smoke.toml"), **changes)
+
+
+def test_harmonic_runs_render_as_before_and_a_feed_stop_splits_the_run():
+    cfg = _smoke()
+    text, feeding, files = run_commands(cfg, 0)
+    assert feeding and not files
+    assert text.splitlines()[0] == f"run             {cfg.total_steps} upto"
+    assert text.splitlines()[-1] == "unfix           ins"
+    stopped = dataclasses.replace(cfg, feed_stop_s=1.0)
+    stop = round(1.0 / cfg.dt_s)
+    lines = run_commands(stopped, 0)[0].splitlines()
+    assert lines == [f"run             {stop} upto", "unfix           ins",
+                     f"run             {cfg.total_steps} upto"]     # setup again after unfix
+    # resumed after the stop: no insertion at all, nothing to remove
+    after = render_input(stopped, "seg01", "restart/a.restart", 10.0, stop + 2000)
+    assert "insert/stream" not in after and "unfix" not in after
+    assert f"run             {cfg.total_steps} upto" in after
+
+
+def _simulate_commands(text: str, files: dict, start: int) -> list:
+    """Follow the commands as LIGGGHTS does: [(from step, to step, interval read)]: which
+    line of the history's files each run reads (None before the history)."""
+    lines = text.splitlines()
+    on_values = [float(v) for v in files[next(f for f in files if f.endswith("/on.txt"))].split()]
+    step, line_no, out, i, loops, on = start, None, [], 0, {}, None
+    labels = {ln.split()[1]: j for j, ln in enumerate(lines) if ln.startswith("label")}
+    skip_jump = False
+    while i < len(lines):
+        ln = lines[i].split()
+        if ln[0] == "variable" and ln[2] == "file":
+            line_no = 0 if line_no is None else line_no
+            if ln[1] == "h_on":
+                on = on_values[0]
+        elif ln[0] == "variable" and ln[2] == "loop":
+            loops[ln[1]] = int(ln[3])
+        elif ln[0] == "run":
+            end = int(ln[1]) if "upto" in ln else step + int(ln[1])
+            assert end > step
+            out.append((step, end, line_no if on == 1.0 else None))
+            step = end
+        elif ln[0] == "next":
+            for v in ln[1:]:
+                if v in loops:
+                    loops[v] -= 1
+                    skip_jump |= loops[v] == 0
+            if "h_t0" in ln:
+                line_no += 1
+            if "h_on" in ln:
+                on = on_values[1]
+        elif ln[0] == "jump":
+            if not skip_jump:
+                i = labels[ln[2]]
+            skip_jump = False
+        i += 1
+    return out
+
+
+def test_a_history_runs_interval_by_interval_with_its_numbers():
+    cfg = _smoke()
+    hist = _history(cfg, 1.0, cfg.total_steps * cfg.dt_s)
+    samples = hist.steps(cfg.dt_s)
+    every = samples[1] - samples[0]
+    # the feed stops in the middle of an interval, which it splits
+    stop = samples[1000] + 5
+    c = dataclasses.replace(cfg, motion_history=hist, feed_stop_s=stop * cfg.dt_s)
+    text, feeding, files = run_commands(c, 0, "seg00")
+    assert feeding and len(text.splitlines()) < 60        # loops, not a run per interval
+    runs = _simulate_commands(text, files, 0)
+    assert runs[0] == (0, samples[0], None)                # the harmonic motion first
+    assert runs[-1][1] == cfg.total_steps
+    for a, b, line in runs[1:]:
+        k = (a - samples[0]) // every                      # the interval the run lies in
+        assert line == k and b <= samples[0] + (k + 1) * every
+    assert any(b == stop for _, b, _ in runs) and text.count("unfix           ins") == 1
+    assert text.index("unfix") < text.index(f"run             {samples[1001]} upto")
+    # the files: interval k's value at its start and its slope to the next sample
+    acy = files["seg00/motion/acy.txt"].split()
+    rate = files["seg00/motion/acy_rate.txt"].split()
+    t0 = files["seg00/motion/t0.txt"].split()
+    k = 37
+    assert float(t0[k]) == hist.t_s[k] and float(acy[k]) == hist.a_y_m_s2[k]
+    assert float(acy[k]) + float(rate[k]) * (hist.t_s[k + 1] - hist.t_s[k]) == pytest.approx(
+        hist.a_y_m_s2[k + 1], rel=1e-12, abs=1e-12)
+    assert len(acy) == len(samples)      # one more than read (the last one repeated)
+    # a resume inside the history starts with the interval that holds its step
+    start = samples[100] + 3
+    text2, _, files2 = run_commands(c, start, "seg01")
+    runs2 = _simulate_commands(text2, files2, start)
+    assert runs2[0] == (start, samples[101], 0)
+    assert float(files2["seg01/motion/t0.txt"].split()[0]) == hist.t_s[100]
+    assert runs2[-1][1] == cfg.total_steps
+    # LIGGGHTS' setup on the segment's first run and after the feed stops only
+    runs_text = [ln for ln in text.splitlines() if ln.startswith("run")]
+    assert [("pre no" not in r) for r in runs_text].count(True) == 2
+
+
+def test_history_file_round_trip_and_errors(tmp_path):
+    cols = {c: [0.0, 1.0, 2.0] for c in HISTORY_COLUMNS}
+    cols["t_s"] = [0.0, 0.5, 1.0]
+    p = write_history(tmp_path / "h.csv", cols, ["made by a test"])
+    h = read_history(p)
+    assert h.t_s == (0.0, 0.5, 1.0) and h.a_y_m_s2 == (0.0, 1.0, 2.0) and len(h.sha256) == 64
+    assert p.stat().st_mode & 0o777 == 0o644
+    text = p.read_text()
+    for bad, message in ((text.replace("t_s,", "time,"), "header"),
+                         (text.replace("\n1,", "\nnan,"), "expected a finite number"),
+                         (text.replace("\n1,", "\n0.25,"), "expected increasing times")):
+        (tmp_path / "bad.csv").write_text(bad)
+        with pytest.raises(HistoryError, match=message):
+            read_history(tmp_path / "bad.csv")
+    with pytest.raises(HistoryError, match="not on the run's step grid"):
+        h.steps(0.3)
+
+
+def test_a_configuration_refuses_a_history_that_cannot_drive_it(tmp_path):
+    cfg = load_config(CONFIGS / "smoke.toml")
+    dt = cfg.dt_s
+
+    def config_with(times, frame=None):
+        cols = {c: [0.0] * len(times) for c in HISTORY_COLUMNS}
+        cols["t_s"] = times
+        write_history(tmp_path / "m.csv", cols, [])
+        extra = f'\nframe = "{frame}"' if frame else ""
+        (tmp_path / "c.toml").write_text(
+            f'base = "{(CONFIGS / "smoke.toml").as_posix()}"\n[motion]{extra}\n'
+            '[motion.history]\nfile = "m.csv"\n')
+        return tmp_path / "c.toml"
+    good = [k * 10 * dt for k in range(0, int(3.0 / dt / 10) + 2)]
+    assert load_config(config_with(good)).motion_history.end_s >= 3.0
+    with pytest.raises(ConfigError, match="expected a history that covers it"):
+        load_config(config_with(good[:-20]))
+    with pytest.raises(ConfigError, match="not on the run's step grid"):
+        load_config(config_with([t + 0.3 * dt for t in good]))
+    with pytest.raises(ConfigError, match="needs frame = 'deck'"):
+        load_config(config_with(good, "moving_mesh"))
+
+
+def test_the_coast_down_law_is_its_equation_integrated():
+    from scipy.integrate import solve_ivp
+    law = CoastDownLaw()
+    w0 = 2.0 * math.pi * 15.75
+    tc = law.coulomb_share * law.torque_rated_n_m
+
+    def rhs(t, w):
+        return [-(tc + (law.torque_rated_n_m - tc) * (w[0] / law.speed_rated_rad_s) ** 2)
+                / law.inertia_kg_m2]
+    stop = law.stop_time_s(w0)
+    sol = solve_ivp(rhs, (0.0, stop), [w0], rtol=1e-12, atol=1e-12, dense_output=True)
+    for t in np.linspace(0.0, stop, 13):
+        assert law.speed(t, w0) == pytest.approx(sol.sol(t)[0], abs=1e-8 * w0)
+    assert abs(sol.y[0, -1]) < 1e-7 * w0              # at rest exactly at the stop time
+    assert law.speed(stop + 1.0, w0) == 0.0 and law.speed(-1.0, w0) == w0
+    # the plant example's motor coasts to 1 % of its speed in 11.85 s (README): the same law
+    t1 = next(t for t in np.arange(0.0, stop, 1e-3) if law.speed(t, w0) < 0.01 * w0)
+    assert t1 == pytest.approx(11.85, abs=0.01)
+
+
+def test_the_coast_down_history_joins_the_run_and_follows_the_model():
+    from vibscreen.dem_catalogue import load_table
+    from vibscreen.loading import loaded_screen
+    from vibscreen.model import ScreenModel
+    from vibscreen.steady_state import periodic_steady_state
+    cfg = load_config(CONFIGS / "production_19mm.toml")
+    table = load_table("production_19mm")
+    cols, stop = coastdown_history(cfg, table, trip_s=151.0, after_s=0.5)
+    t = cols["t_s"]
+    harm = _harmonic_accelerations(cfg, t[:1])
+    # the first sample is the run's own harmonic motion: no jump where the history begins
+    assert cols["a_y_m_s2"][0] == pytest.approx(harm[0, 2], rel=1e-12)
+    assert cols["theta_rad"][0] == pytest.approx(harm[0, 0], rel=1e-12)
+    # at the trip the model's steady motion of the screen carrying the table's bed (Case
+    # 1): its a_y at the trip, against the closed-form steady state (Newmark at h 0.5 ms:
+    # (omega h)^2 / 12 = 8e-5 of the amplitude, plus the settling of 0.5 s from its exact
+    # start: none, it starts on the steady state)
+    empty, _ = table.screen()
+    body = loaded_screen(empty, table.case1_ore())
+    ss = periodic_steady_state(ScreenModel(body), body.F, body.omega)
+    k = int(np.argmin(abs(t - 151.0)))
+    amp = abs(ss.Q[1]) * body.omega ** 2
+    assert cols["a_y_m_s2"][k] == pytest.approx(ss.a(t[k])[1], abs=2e-4 * amp)
+    assert cols["exciter_speed_hz"][k] == pytest.approx(15.75, rel=1e-12)
+    assert cols["exciter_speed_hz"][-1] == 0.0 and t[-1] >= 151.0 + stop + 0.5 - 1e-9
+    assert stop == pytest.approx(12.035, abs=1e-3)

@@ -2,8 +2,10 @@
 thing, its answer a number with a noise estimate.
 
     python bench/dem_cost_probes.py fines RUN_ROOT          # (a) after the probe runs
+    python bench/dem_cost_probes.py slots                   # (b) the decks' slots per width
+    python bench/dem_cost_probes.py width RUN_ROOT          # (b) after the probe runs
     python bench/dem_cost_probes.py mesh RUN_ROOT [--periods 16] [--cases base seed2 ...]
-    python bench/dem_cost_probes.py scaling RUN_DIR [--stage N ...] [--steps 1280]
+    python bench/dem_cost_probes.py scaling RUN_DIR [--stage N ...] [--steps 640] [--np 1]
 
 fines: reads the runs of ``dem_tables/probes/fines_dt.toml`` (``python -m
 vibscreen.dem.probe``; RUN_ROOT/<variant>): per size class the particles through the
@@ -17,16 +19,18 @@ smaller radius of the contact. Results: dem_tables/probes/fines_dt_measured.json
 mesh: short continuations of ``checkpoints/production_19mm_t150`` (the 19 mm set-up's
 steady bed, 22 000 particles) with ``configs/production_19mm.toml``, one per case (a
 case changes configuration keys: the insertion seed, the deck top's triangulation,
-``geometry.deck_top``), run one after another at --np 1: ms per step (LIGGGHTS' loop
-time), F_y mean and 1X over the whole continuation and its per-deck means, and the 1X on
+``geometry.deck_top``), run one after another at --np 1, the screen's mesh fixes renamed
+so that LIGGGHTS reads the configuration's STL files (under the checkpoint's IDs it takes
+the restart file's mesh): ms per step (LIGGGHTS' loop time; CPU time of the process), F_y mean and 1X over the whole continuation and its per-deck means, and the 1X on
 pieces of 4 periods. Results: dem_tables/probes/mesh_results.json / .md.
 
 scaling: the cost per step at the full distribution's particle count. The 19 mm bed of
 the checkpoint is continued with ``configs/full_distribution.toml``'s input (all six
-classes in the feed, T/1280; the clock is re-numbered so that the deck motion's phase
+classes in the feed, T/1280; the deck frame's clock offset so that the motion's phase
 runs on), and 12 and 10 mm spheres (Table 1's mass ratio 4.37 : 17.99) are inserted into a
-slab above the lower deck in stages; after each stage the run is timed over a few blocks
-of --steps steps (LIGGGHTS' loop time per block, particles at its end). A built state, not
+slab above the lower deck in stages (falling at 1.5 m/s); after each stage --settle steps
+let them land, then the run is timed over --blocks blocks of --steps steps (LIGGGHTS'
+loop time and the process's CPU time per block, particles at its end). A built state, not
 a steady one: it measures what a step costs at that count and size mix. Results:
 dem_tables/probes/scaling_results.json / .md.
 """
@@ -309,6 +313,39 @@ def fines(root: Path, t0: float) -> int:
 
 # ---------------------------------------------------------------------------------- width
 
+def slots() -> int:
+    """(b) by construction: which slot pattern each deck gets at a slice width (the
+    pipeline's rule: the integer arrangement closest to the nominal open area), and the
+    widths whose periodic sides keep a deck's own column pitch."""
+    from vibscreen.dem.geometry import slot_pattern
+    cfg = load_config(CONFIGS / "production.toml")
+    lines = ["Issue 27 (b): the decks' slot patterns at slice widths (`python "
+             "bench/dem_cost_probes.py slots`: `vibscreen.dem.geometry.slot_pattern`, the "
+             "pipeline's rule, on 0.305 m modules).", "",
+             "| width (m) | fraction of 3.66 m | deck | rows x columns per module | column pitch (mm) "
+             "| bar between slots (mm) | open area |", "|---|---|---|---|---|---|---|"]
+    for w in (0.305, 0.1525, 0.1642, 0.1408):
+        for deck in (cfg.upper, cfg.lower):
+            q = deck.pattern
+            p = slot_pattern(q.slot_length_m, q.slot_width_m, 0.30 if deck.name == "upper"
+                             else 0.36, cfg.module_length_m, w)
+            pitch = w / p.columns_across
+            lines.append(f"| {w:g} | 1/{3.66 / w:.1f} | {deck.name} | {p.rows_along_flow} x "
+                         f"{p.columns_across} | {1e3 * pitch:.2f} | "
+                         f"{1e3 * (pitch - p.slot_width_m):.2f} | {p.open_area_fraction:.2%} |")
+    up = cfg.upper.pattern.module_width_m / cfg.upper.pattern.columns_across
+    lo = cfg.lower.pattern.module_width_m / cfg.lower.pattern.columns_across
+    lines += ["", f"Column pitch at 1/12: upper {1e3 * up:.2f} mm (6 per 0.305 m), lower "
+              f"{1e3 * lo:.2f} mm (13 per 0.305 m). A periodic slice keeps a deck's slots only "
+              "if its width is a whole number of that deck's pitches; a width that is both is "
+              "a multiple of 0.305 m (6 and 13 are coprime). 0.1408 m (6 lower pitches) is "
+              "also narrower than twice the 76 mm sphere."]
+    _write(PROBES / "width_geometry.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+
 def width(root: Path, t0: float) -> int:
     """The width probe's runs per metre of width: holdup, F_y mean and 1X, the classes
     through the upper deck (those through its slots reach the outlets below it: under, or
@@ -339,7 +376,7 @@ def width(root: Path, t0: float) -> int:
                          speed_along_deck_m_s=spec[name]["measured"]["speed_along_deck_m_s"])
     _write(PROBES / "width_measured.json", json.dumps(res, indent=1))
     lines = ["Issue 27 (b): the slice width on the upper deck alone (`configs/probe_width.toml`, "
-             f"8 modules, 15 s from an empty deck), per metre of width over {t0:g} s to the end "
+             f"8 modules, 12 s from an empty deck), per metre of width over {t0:g} s to the end "
              "(`python bench/dem_cost_probes.py width RUN_ROOT`; every number in "
              "`width_measured.json`).", "",
              "| run | width (m) | ore (kg/m) | F_y mean (N/m) | F_y 1X (N/m) | F_y 2X (N/m) | "
@@ -593,9 +630,10 @@ def main(argv=None) -> int:
     a = sub.add_parser("fines")
     a.add_argument("root", type=Path)
     a.add_argument("--from-s", type=float, default=3.0)
+    sub.add_parser("slots")
     b = sub.add_parser("width")
     b.add_argument("root", type=Path)
-    b.add_argument("--from-s", type=float, default=8.0)
+    b.add_argument("--from-s", type=float, default=7.0)
     c = sub.add_parser("mesh")
     c.add_argument("root", type=Path)
     c.add_argument("--cases", nargs="+", default=["base", "merged_bars", "seed2"],
@@ -615,6 +653,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.what == "fines":
         return fines(args.root, args.from_s)
+    if args.what == "slots":
+        return slots()
     if args.what == "width":
         return width(args.root, args.from_s)
     if args.what == "mesh":

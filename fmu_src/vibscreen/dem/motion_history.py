@@ -123,7 +123,9 @@ def write_history(path: str | Path, columns: dict, comments: list[str]) -> Path:
             w = csv.writer(fh)
             w.writerow(HISTORY_COLUMNS)
             for row in zip(*(columns[c] for c in HISTORY_COLUMNS)):
-                w.writerow([f"{float(v):.12g}" for v in row])
+                # the times in full (they must fall on a run's step grid), the motion to 12
+                # digits (far below the linear interpolation's 1e-4 between samples)
+                w.writerow([repr(float(row[0]))] + [f"{float(v):.12g}" for v in row[1:]])
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:

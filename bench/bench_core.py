@@ -56,18 +56,18 @@ def newmark(h, nonlinear, reference=None):
 
 def dop853_run(rtol, nonlinear=False):
     """(CPU s, stroke at A over the last period in m, steps) of one solve_ivp call."""
-    Minv = 1.0 / np.array(MODEL.mass_diagonal)
+    Minv = np.linalg.inv(MODEL.M)
     K, C, e = MODEL.K, MODEL.C, MODEL.force_direction
 
     if nonlinear:
         def rhs(t, z):
             f_int = MODEL.internal_force(z[:3], z[3:])[0]
             f_ext = MODEL.exciter_load(z[2], P.F * math.sin(P.omega * t))
-            return np.concatenate((z[3:], Minv * (np.array(f_ext) - np.array(f_int))))
+            return np.concatenate((z[3:], Minv @ (np.array(f_ext) - np.array(f_int))))
     else:
         def rhs(t, z):
             q, v = z[:3], z[3:]
-            return np.concatenate((v, Minv * (P.F * math.sin(P.omega * t) * e - C @ v - K @ q)))
+            return np.concatenate((v, Minv @ (P.F * math.sin(P.omega * t) * e - C @ v - K @ q)))
 
     t_eval = np.linspace(T_END - T, T_END, 257)
     z0 = np.concatenate((SS.q(0.0), SS.v(0.0)))

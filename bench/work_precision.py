@@ -197,19 +197,19 @@ def case2_table():
 
 def _rhs(scene):
     model = scene.model
-    Minv = 1.0 / np.array(model.mass_diagonal)
+    Minv = np.linalg.inv(model.M)
     K, C = model.K, model.C
 
     if scene.nonlinear:
         def rhs(t, z):
             f_int = model.internal_force(z[:3], z[3:])[0]
             ext = model.exciter_load(z[2], scene.exciter_force(t))
-            return np.concatenate((z[3:], Minv * (np.array(ext) + scene.extra_force(t) - np.array(f_int))))
+            return np.concatenate((z[3:], Minv @ (np.array(ext) + scene.extra_force(t) - np.array(f_int))))
     else:
         e = model.force_direction
 
         def rhs(t, z):
-            return np.concatenate((z[3:], Minv * (scene.exciter_force(t) * e + scene.extra_force(t)
+            return np.concatenate((z[3:], Minv @ (scene.exciter_force(t) * e + scene.extra_force(t)
                                                   - C @ z[3:] - K @ z[:3])))
     return rhs
 

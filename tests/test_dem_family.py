@@ -159,19 +159,20 @@ def _holdup_law_from(m0_kg, feed_points, t_s):
 
 def test_feed_ramp_fills_the_decks_and_the_load_follows(scenes):
     """From empty decks: the stroke is the empty screen's until the feed arrives; then the
-    holdup only grows and the ore force carried is its weight (the tables' mean force is
-    their ore's weight within 2 %, checked above)."""
+    holdup only grows and the ore force carried is the weight of all the ore on the decks,
+    the simulated holdup's and the unsimulated classes' carried with it (the tables' mean
+    force is their ore's weight within 2 %, checked above)."""
     fs, res, s, stop = scenes
     r = res["ramp"]
     empty, loaded = s["empty_stroke_m"], s["loaded_stroke_m"]
     (t0, m0, st0, _), (t1, m1, _, _), (t2, m2, st2, _) = s["rows"]["ramp"]
     last = r["time"] > stop - 4.0                       # 63 periods
-    weight = 9.81 * r["ore_holdup"][last].mean()
+    weight = 9.81 * (r["ore_holdup"][last].mean() + r["unsimulated_holdup"][last].mean())
     carried = -r["F_load_y"][last].mean()
     print(f"ramp: empty {empty * 1e3:.3f} mm, loaded {loaded * 1e3:.3f} mm; holdup {m0:.0f} / "
           f"{m1:.0f} / {m2:.0f} kg at {t0:.0f} / {t1:.0f} / {t2:.0f} s; stroke {st0 * 1e3:.3f} -> "
           f"{st2 * 1e3:.3f} mm; over the last 4 s the ore force carries {carried / 1e3:.2f} kN "
-          f"against the holdup's weight {weight / 1e3:.2f} kN")
+          f"against the weight of the ore on the decks {weight / 1e3:.2f} kN")
     assert m0 == 0.0
     # no ore before the feed arrives: the empty screen's run, sample for sample
     assert st0 == pytest.approx(fs.at(res["empty"], t0, "stroke_A"), rel=1e-12)
@@ -180,9 +181,10 @@ def test_feed_ramp_fills_the_decks_and_the_load_follows(scenes):
     # weight within 2 % (the tables) plus 2 % for the holdup rising and the tables' own
     # fluctuation over 63 periods
     assert carried == pytest.approx(weight, rel=0.04)
-    # the loaded screen's stroke is 2 % below the empty one's and single periods of the
-    # DEM force scatter by about as much: the stroke stays within that band
-    assert abs(st2 / empty - 1.0) < 0.05
+    # part-filled decks: the stroke between the full decks' (8 % below the empty
+    # screen's: the carried classes' mass) and the empty screen's, widened by the 2 % that
+    # single periods of the DEM force scatter by
+    assert 0.98 * loaded < st2 < 1.02 * empty
 
 
 def test_feed_trip_drains_along_the_runs_law(scenes):

@@ -140,8 +140,8 @@ def test_history_file_round_trip_and_errors(tmp_path):
     assert p.stat().st_mode & 0o777 == 0o644
     text = p.read_text()
     for bad, message in ((text.replace("t_s,", "time,"), "header"),
-                         (text.replace("\n1,", "\nnan,"), "expected a finite number"),
-                         (text.replace("\n1,", "\n0.25,"), "expected increasing times")):
+                         (text.replace("\n1.0,", "\nnan,"), "expected a finite number"),
+                         (text.replace("\n1.0,", "\n0.25,"), "expected increasing times")):
         (tmp_path / "bad.csv").write_text(bad)
         with pytest.raises(HistoryError, match=message):
             read_history(tmp_path / "bad.csv")

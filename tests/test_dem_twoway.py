@@ -80,13 +80,17 @@ def test_the_iteration_converged_and_its_history_is_the_committed_one():
 def test_the_fmu_on_it_moves_as_its_decks_were_driven():
     """The FMU at its defaults but for the table, settled 30 s, read over 126 periods
     (medians of the per-step stroke outputs, the mean per-period theta amplitude): the
-    motion the last DEM run was driven with, within the plan's stopping tolerance."""
+    motion the last DEM run was driven with, within the plan's stopping tolerance. The
+    iteration's model carried no unsimulated classes (they were not in the runs), so the
+    FMU runs without them here (carry_unsimulated false); with them, 48 % of this coarse
+    family's feed, its stroke is 11 % smaller (docs/fmu.md, "Carried ore")."""
     f = TABLE.frequency_hz
     n_read = 126
     settle_s = 30.0
     step = 1.0 / (64 * f)
     stop = (math.ceil(settle_s * f) + n_read) / f
-    res = simulate({"dem_table": PLAN["converged_table"]}, stop_time=stop, step=step,
+    res = simulate({"dem_table": PLAN["converged_table"], "carry_unsimulated": False},
+                   stop_time=stop, step=step,
                    output=["stroke_A", "stroke_angle_A", "theta"])
     last = res[-n_read * 64:]
     stroke = float(np.median(last["stroke_A"]))

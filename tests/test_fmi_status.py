@@ -326,7 +326,10 @@ def test_the_hosts_folder_does_not_replace_a_shipped_table(tmp_path, monkeypatch
         rows = []
         for _ in range(200):
             assert a.step(1e-3) == OK
-            rows.append(a.get(["F_load_y"])[0])
+            # the table's force: F_load_y less the carried classes' weight (docs/fmu.md,
+            # "Carried ore"), which the table's scaling does not touch
+            f_y, carried = a.get(["F_load_y", "unsimulated_holdup"])
+            rows.append(f_y + 9.81 * carried)
         runs[label] = (np.array(rows), list(a.messages))
         a.free()
     by_name, by_path = runs["name"][0], runs["path"][0]

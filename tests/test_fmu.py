@@ -224,12 +224,22 @@ def test_case2_dem_table(tmp_path, table):
     res = simulate({**params, "feed_rate": feed}, stop_time=0.5)
     lib = library_run(params, 500, 1e-3, tables_dir=tables_dir)
     assert rel_err(columns(res), lib).max() < 1e-10
-    want = replay.force(2 * math.pi * 15.75 * res["time"])
     got = np.column_stack([res[k] for k in ("F_load_x", "F_load_y", "M_load_z")])
+    # the classes the runs did not simulate add their weight at the cm of the reference
+    # run's bed (Case 1 ore: a_ore along AB from A, h_ore above AB; the empty cm at a_em,
+    # h_em): -g m_unsimulated in y, and its moment about the cm
+    carried = 9.81 * np.asarray(res["unsimulated_holdup"])
+    r_x = 0.0
+    if carried.any():
+        ore = replay.table.case1_ore()
+        beta = math.radians(5.0)
+        r_x = (ore.a_ore - 2.054) * math.cos(beta) - (ore.h_ore - 0.298) * math.sin(beta)
+    weight = np.column_stack([0 * carried, -carried, -carried * r_x])
+    want = replay.force(2 * math.pi * 15.75 * res["time"]) + weight
     assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
     # the table's own replay by time agrees (its exciter angle at t = 0 applied)
     by_time = np.array([replay.table.force_at(t) for t in res["time"]]) * (10.0 / 12.0)
-    assert np.allclose(got, by_time, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+    assert np.allclose(got - weight, by_time, rtol=1e-9, atol=1e-9 * np.abs(want).max())
 
 
 def test_case2_static_offset_of_the_ore_weight(tmp_path):

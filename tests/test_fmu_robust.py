@@ -452,7 +452,8 @@ def test_an_absurd_start_is_refused_naming_what_sets_it(tmp_path):
     within them, the start state gets the checks of every step's end (on the supports,
     finite outputs), and the message names the parameter that sets it and its limit."""
     text = _init_error({"F": 1e13})
-    assert "parameter F = 10000000000000.0 is invalid: expected at most 3.07e+08 N" in text, text
+    # the default Case 2 screen carries the unsimulated classes' mass (docs/fmu.md)
+    assert "parameter F = 10000000000000.0 is invalid: expected at most 3.26e+08 N" in text, text
     assert "or start_steady = false" in text
     assert _init_error({"F": 1e13, "start_steady": False}) is None       # at rest: on them
     assert _init_error({"F": 3.0e8}) is None

@@ -172,3 +172,40 @@ def test_nonlinear_forces_equal_a_direct_sum_over_the_supports():
             total += (f[0], f[1], lever[0] * f[1] - lever[1] * f[0])
         scale = np.abs(total).max()
         np.testing.assert_allclose(model.internal_force(q, v)[0], -total, rtol=0, atol=1e-12 * scale + 1e-6)
+
+
+def test_a_bed_carried_off_the_cm_moves_as_case_1s_loaded_body():
+    """Table 4's ore kept apart (loading.BedMass, the empty screen's coordinates) and the
+    same ore merged into the body by equations (2a)-(2g) are one rigid body described
+    from two points: the same natural frequencies, and the same support motion under the
+    exciter, steady (closed form) and from rest (Newmark is invariant under a constant
+    change of coordinates, so to round-off)."""
+    from vibscreen.loading import BedMass
+    from vibscreen.integrators import Integrator, Load, Scheme
+    bed = BedMass.of_ore(EMPTY, TABLE4_ORE)
+    apart = ScreenModel(EMPTY, bed)
+    merged = ScreenModel(loaded_screen(EMPTY, TABLE4_ORE))
+    assert np.allclose(apart.natural_frequencies_hz(), merged.natural_frequencies_hz(),
+                       rtol=1e-12, atol=0.0)
+    # the bed's cm is where (2b)-(2d) put the ore: from the empty cm, a_ore - a along AB
+    loaded = loaded_screen(EMPTY, TABLE4_ORE)
+    shift = np.array([bed.r_x_m, bed.r_y_m]) * TABLE4_ORE.M_ore / loaded.M
+    cb, sb = math.cos(EMPTY.beta), math.sin(EMPTY.beta)
+    assert shift @ (cb, sb) == pytest.approx(loaded.a - EMPTY.a, abs=1e-14)
+    assert shift @ (-sb, cb) == pytest.approx(loaded.h - EMPTY.h, abs=1e-14)
+    strokes = []
+    for model in (apart, merged):
+        ss = periodic_steady_state(model, EMPTY.F, EMPTY.omega)
+        t = np.linspace(0.0, 1.0 / EMPTY.f, 257)
+        q = np.array([ss.q(tk) for tk in t])
+        strokes.append(np.ptp(model.support_motion(q, 0 * q, False)["A"][0], axis=0))
+    assert np.allclose(strokes[0], strokes[1], rtol=1e-11, atol=0.0)
+    motions = []
+    for model in (apart, merged):
+        integ = Integrator(model, Scheme.average_acceleration(), 5e-4)
+        load = Load(lambda t: EMPTY.F * np.sin(EMPTY.omega * np.asarray(t)))
+        state = integ.initial_state(0.0, np.zeros(3), np.zeros(3), load)
+        state, (times, Z) = integ.advance(state, 0.5, load, record=True)
+        motions.append(model.support_motion(Z[:, 0:3], Z[:, 3:6], False)["B"][0])
+    scale = np.abs(motions[1]).max()
+    assert np.abs(motions[0] - motions[1]).max() < 1e-10 * scale

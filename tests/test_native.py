@@ -58,7 +58,7 @@ def test_the_compiled_kernel_is_built_from_the_current_source():
 
 def test_records_hold_every_field_and_refuse_unknown_ones():
     fields = {f: 1.0 for f in K.MODEL_FIELDS}
-    assert len(K.MODEL_FIELDS) == 59 and PY.MODEL_FIELDS == K.MODEL_FIELDS
+    assert len(K.MODEL_FIELDS) == 61 and PY.MODEL_FIELDS == K.MODEL_FIELDS
     for kernel in (K, PY):
         kernel.ModelConstants(**fields)
         with pytest.raises(TypeError, match=r"fields \['m0'\] are missing"):

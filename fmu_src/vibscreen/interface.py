@@ -18,7 +18,7 @@ import numpy as np
 from . import dem_catalogue, dem_table
 from .fmi_variables import check_parameters, problem, variable
 from .integrators import Scheme
-from .loading import TABLE4_ORE, OreProperties
+from .loading import TABLE4_ORE, BedMass, CarriedOre, OreProperties
 from .parameters import (PAPER_NAME_OF_FIELD, DeckGeometry, ParameterError, ScreenParameters,
                          field_info, reference_empty_screen, screen_from_paper_names)
 from .stepper import Stepper
@@ -180,8 +180,9 @@ _FLOW_SPEC = {
     "ore_holdup": ("ore_mode 2: ore of the simulated size classes on the decks: the ore whose "
                    "DEM force is applied " + _DEPENDS, "kg"),
     "unsimulated_holdup": ("ore_mode 2: feed of the size classes the DEM runs did not simulate, "
-                           "on the decks (residence time of the simulated ore at its holdup); no "
-                           "force of it is applied " + _DEPENDS, "kg"),
+                           "on the decks (residence time of the simulated ore at its holdup), "
+                           "carried as mass at the reference run's bed with its weight in "
+                           "F_load " + _DEPENDS, "kg"),
     **{f"{product}_{d:g}mm_rate": (f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if "
                                    f"the DEM runs did not simulate it) {_DEPENDS}", "kg/s", "t/h")
        for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM},
@@ -215,6 +216,9 @@ INTERFACE = (
           "or a path to a table folder"),
        _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
           "machine's (the slice is 1/12 of the width)", "1", range_of="dem_scale"),
+       _p("carry_unsimulated", "Boolean", True, "ore_mode 2: true: the feed's size classes the "
+          "DEM runs did not simulate (unsimulated_holdup) ride with the screen as mass, their "
+          "weight in F_load; false: they load nothing, as in the runs themselves"),
        _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "
           "mass m_e driven by the input exciter_speed, force m_e exciter_speed^2 sin(phase)",
           min=0, max=1, choices=_EXCITERS),
@@ -385,11 +389,12 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
             raise ParameterError("m_e", m_e, f"an unbalance > 0 kg m for exciter 1, or 0 with "
                                  f"F > 0 to derive it as F / (2 pi f)^2 (F = {screen.F!r} N, f = "
                                  f"{screen.f!r} Hz give {derived!r} kg m)")
-    table = None
+    table = carried = None
     if ore_mode == OreMode.DEM_TABLE:
         table = load_dem_table(values["dem_table"], float(values["dem_scale"]), tables_dir)
+        carried = carried_ore(table, screen) if values["carry_unsimulated"] else None
     return SimulationConfig(
-        screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table,
+        screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table, carried_ore=carried,
         nonlinear=bool(values["nonlinear"]), exciter=exciter,
         unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
         scheme=Scheme.newmark(float(values["newmark_gamma"]), float(values["newmark_beta"])),
@@ -409,6 +414,25 @@ def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
         raise ParameterError("dem_table", name_or_path, e.expected) from None
     except (dem_table.TableError, OSError) as e:
         raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
+
+
+def carried_ore(family, screen: ScreenParameters):
+    """The feed's classes a family's runs did not simulate, as mass moving with the screen
+    (loading.CarriedOre): (1 - s) / s kg of them for every kg of simulated ore (s the
+    simulated share of the feed), placed as the family's reference run placed its bed
+    (its Case 1 ore: where its cm sits, its radius of gyration), the only place the runs
+    show for ore on these decks. None where the runs simulated the whole feed, or the
+    family cannot follow a holdup (a table without its run's holdup or feed)."""
+    if family.fixed_reason is not None:
+        return None
+    share = family.simulated_share
+    if share >= 1.0:
+        return None
+    try:
+        ore = family.reference.table.case1_ore()
+    except dem_table.TableError:
+        return None
+    return CarriedOre(BedMass.of_ore(screen, ore), (1.0 - share) / share)
 
 
 def _ore_holdup(family, values: dict, feed_kg_s: float):

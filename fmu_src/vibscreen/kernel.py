@@ -67,7 +67,7 @@ def _fill(record, values: dict, fields: tuple):
 # ------------------------------------------------------------------------------ records
 @cython.cclass
 class ModelConstants:
-    """The screen model's numbers as the arithmetic reads them (SI): the mass diagonal, the
+    """The screen model's numbers as the arithmetic reads them (SI): the mass matrix, the
     exciter's direction, the linear K and C, the support sums that make the nonlinear
     forces a trigonometric polynomial in theta (model._SupportMoments) and each support's
     lever arm and spring-dampers. Built by ``model.ScreenModel`` (``constants``)."""
@@ -75,6 +75,10 @@ class ModelConstants:
     m0 = cython.declare(cython.double, visibility="public")
     m1 = cython.declare(cython.double, visibility="public")
     m2 = cython.declare(cython.double, visibility="public")
+    # the mass matrix's couplings of x and y with theta: a bed carried off the cm
+    # (loading.BedMass); the x-y coupling is always 0
+    m02 = cython.declare(cython.double, visibility="public")
+    m12 = cython.declare(cython.double, visibility="public")
     # the exciter: its angle from x (alpha + beta) and its moment arm about the cm; d: the
     # linear model's generalised direction (cos, sin of the angle, the arm)
     force_angle = cython.declare(cython.double, visibility="public")
@@ -367,6 +371,8 @@ def newton_substeps(mc: ModelConstants, sc: SchemeConstants, z, h: cython.double
     m0: cython.double = mc.m0
     m1: cython.double = mc.m1
     m2: cython.double = mc.m2
+    m02: cython.double = mc.m02
+    m12: cython.double = mc.m12
     hb: cython.double = h * h * b
     hg: cython.double = h * g
     cm: cython.double = 1.0 - am
@@ -412,9 +418,9 @@ def newton_substeps(mc: ModelConstants, sc: SchemeConstants, z, h: cython.double
         vp1: cython.double = v1 + h_g * a1
         vp2: cython.double = v2 + h_g * a2
         # residual terms that do not change during the iterations
-        c0: cython.double = am * m0 * a0 + af * f0 - ex0
-        c1: cython.double = am * m1 * a1 + af * f1 - ex1
-        c2: cython.double = am * m2 * a2 + af * f2 - ex2
+        c0: cython.double = am * (m0 * a0 + m02 * a2) + af * f0 - ex0
+        c1: cython.double = am * (m1 * a1 + m12 * a2) + af * f1 - ex1
+        c2: cython.double = am * (m02 * a0 + m12 * a1 + m2 * a2) + af * f2 - ex2
         b0: cython.double = a0
         b1: cython.double = a1
         b2: cython.double = a2
@@ -436,9 +442,9 @@ def newton_substeps(mc: ModelConstants, sc: SchemeConstants, z, h: cython.double
             e0 = Fk * ca
             e1 = Fk * sa
             e2 = Fk * mc.moment_arm
-            r0: cython.double = cm * m0 * b0 + cf * mc._f0 - e0 + c0
-            r1: cython.double = cm * m1 * b1 + cf * mc._f1 - e1 + c1
-            r2: cython.double = cm * m2 * b2 + cf * mc._f2 - e2 + c2
+            r0: cython.double = cm * (m0 * b0 + m02 * b2) + cf * mc._f0 - e0 + c0
+            r1: cython.double = cm * (m1 * b1 + m12 * b2) + cf * mc._f1 - e1 + c1
+            r2: cython.double = cm * (m02 * b0 + m12 * b1 + m2 * b2) + cf * mc._f2 - e2 + c2
             if -tol <= r0 <= tol and -tol <= r1 <= tol and -tol <= r2 <= tol:
                 converged = True
                 break
@@ -456,12 +462,12 @@ def newton_substeps(mc: ModelConstants, sc: SchemeConstants, z, h: cython.double
             dey: cython.double = Fk * ca
             j00: cython.double = cm * m0 + cf * (hb * mc.Kx + hg * mc.Cx)
             j01: cython.double = cf * (hb * 0.0 + hg * 0.0)
-            j02: cython.double = cf * (hb * (mc._t02 - dex) + hg * mc._s02)
+            j02: cython.double = cm * m02 + cf * (hb * (mc._t02 - dex) + hg * mc._s02)
             j10: cython.double = cf * (hb * 0.0 + hg * 0.0)
             j11: cython.double = cm * m1 + cf * (hb * mc.Ky + hg * mc.Cy)
-            j12: cython.double = cf * (hb * (mc._t12 - dey) + hg * mc._s12)
-            j20: cython.double = cf * (hb * mc._t20 + hg * mc._s02)
-            j21: cython.double = cf * (hb * mc._t21 + hg * mc._s12)
+            j12: cython.double = cm * m12 + cf * (hb * (mc._t12 - dey) + hg * mc._s12)
+            j20: cython.double = cm * m02 + cf * (hb * mc._t20 + hg * mc._s02)
+            j21: cython.double = cm * m12 + cf * (hb * mc._t21 + hg * mc._s12)
             j22: cython.double = cm * m2 + cf * (hb * mc._t22 + hg * mc._s22)
             # Cramer's rule: the tangent is well conditioned here
             g00: cython.double = j11 * j22 - j12 * j21
@@ -523,8 +529,13 @@ def equilibrium_acceleration(mc: ModelConstants, q, v, F_t: cython.double, extra
         f1 = mc.k10 * x + mc.k11 * y + mc.k12 * th + mc.c10 * vx + mc.c11 * vy + mc.c12 * w
         f2 = mc.k20 * x + mc.k21 * y + mc.k22 * th + mc.c20 * vx + mc.c21 * vy + mc.c22 * w
         e0, e1, e2 = F_t * mc.d0, F_t * mc.d1, F_t * mc.d2
-    return ((e0 + extra[0] - f0) / mc.m0, (e1 + extra[1] - f1) / mc.m1,
-            (e2 + extra[2] - f2) / mc.m2)
+    # M = ((m0, 0, m02), (0, m1, m12), (m02, m12, m2)): theta first, by elimination
+    r0: cython.double = e0 + extra[0] - f0
+    r1: cython.double = e1 + extra[1] - f1
+    r2: cython.double = e2 + extra[2] - f2
+    a2: cython.double = ((r2 - mc.m02 * (r0 / mc.m0) - mc.m12 * (r1 / mc.m1))
+                         / (mc.m2 - mc.m02 * (mc.m02 / mc.m0) - mc.m12 * (mc.m12 / mc.m1)))
+    return ((r0 - mc.m02 * a2) / mc.m0, (r1 - mc.m12 * a2) / mc.m1, a2)
 
 
 # ------------------------------------------------------------------------------ readout

@@ -2,6 +2,9 @@
 
 Equations (1a)-(1f) of the paper turn DEM particles into the ore's mass, inertia and
 centre of mass; equations (2a)-(2g) combine ore and empty screen into the loaded body.
+``BedMass`` is the same ore kept apart, described from the empty screen's cm: what a
+simulation whose coordinates stay the empty screen's adds to its mass matrix (ore whose
+amount changes while the screen runs).
 """
 from __future__ import annotations
 
@@ -12,7 +15,8 @@ import numpy as np
 
 from .parameters import DeckGeometry, ParameterError, ScreenParameters
 
-__all__ = ["OreProperties", "ore_from_particles", "loaded_screen", "reference_loaded_screen", "TABLE4_ORE"]
+__all__ = ["OreProperties", "BedMass", "CarriedOre", "ore_from_particles", "loaded_screen",
+           "reference_loaded_screen", "TABLE4_ORE"]
 
 PARTICLE_INERTIA_FACTORS = {
     # (1d) as printed uses m r^2; a solid sphere about its centre has (2/5) m r^2.
@@ -107,6 +111,67 @@ def loaded_screen(empty: ScreenParameters, ore: OreProperties) -> ScreenParamete
     # a line of action along AB (alpha = 0 or pi, where d_tilde is at infinity) is fine.
     p = empty.p + empty.h - h + (a - empty.a) * math.tan(empty.alpha)          # (2f)-(2g)
     return empty.replace(M=M, I=I, a=a, b=b, h=h, p=p)
+
+
+@dataclass(frozen=True)
+class BedMass:
+    """Ore moving with the screen, from the empty screen's cm: its mass (kg), its own cm
+    at (r_x, r_y) from the empty screen's (model frame, m) and its inertia about its own
+    cm (kg m2).
+
+    In the coordinates q = (x, y, theta) of the empty screen's cm, a point mass at r moves
+    with (x' - theta' r_y, y' + theta' r_x), so the bed adds
+
+        m ((1, 0, -r_y), (0, 1, r_x), (-r_y, r_x, r_x^2 + r_y^2)) + diag(0, 0, J)
+
+    to the mass matrix (at theta = 0: turned by theta the arm changes by theta |r|, some
+    1e-3 of it, and the centripetal force theta'^2 m |r| is below 1e-4 of the bed's weight)
+    and its weight (0, -m g, -m g r_x) to the load: the empty screen's equilibrium, from
+    which q counts, does not carry it.
+    """
+
+    mass_kg: float
+    r_x_m: float
+    r_y_m: float
+    inertia_kg_m2: float
+
+    @classmethod
+    def of_ore(cls, empty: ScreenParameters, ore: OreProperties) -> "BedMass":
+        """The ore of Table 4's form (a_ore from support A along AB, h_ore above AB) on
+        the empty screen: its cm is a_ore - a along AB and h_ore - h normal to it from
+        the empty screen's."""
+        cb, sb = math.cos(empty.beta), math.sin(empty.beta)
+        along, up = ore.a_ore - empty.a, ore.h_ore - empty.h
+        return cls(ore.M_ore, along * cb - up * sb, along * sb + up * cb, ore.I_ore)
+
+    def with_mass(self, mass_kg: float) -> "BedMass":
+        """The same bed's shape holding another mass: position and radius of gyration kept."""
+        return BedMass(mass_kg, self.r_x_m, self.r_y_m,
+                       self.inertia_kg_m2 * (mass_kg / self.mass_kg) if self.mass_kg else 0.0)
+
+    def mass_matrix(self) -> np.ndarray:
+        m, rx, ry = self.mass_kg, self.r_x_m, self.r_y_m
+        return np.array([[m, 0.0, -m * ry], [0.0, m, m * rx],
+                         [-m * ry, m * rx, m * (rx * rx + ry * ry) + self.inertia_kg_m2]])
+
+    def weight(self, g: float) -> tuple:
+        """Its weight as a force and moment at the empty screen's cm (N, N, N m)."""
+        w = self.mass_kg * g
+        return (0.0, -w, -w * self.r_x_m)
+
+
+@dataclass(frozen=True)
+class CarriedOre:
+    """Ore that moves with the screen in proportion to another holdup: the size classes a
+    Case 2 family's DEM runs did not simulate, ``kg_per_holdup_kg`` of them for every kg of
+    the simulated ore on the decks (the feed's composition), placed as ``shape`` (a
+    BedMass: where its cm sits and its radius of gyration; its own mass is a scale only)."""
+
+    shape: BedMass
+    kg_per_holdup_kg: float
+
+    def at(self, holdup_kg: float) -> BedMass:
+        return self.shape.with_mass(self.kg_per_holdup_kg * holdup_kg)
 
 
 def reference_loaded_screen() -> ScreenParameters:

@@ -86,10 +86,13 @@ class _SupportMoments:
 
 
 class ScreenModel:
-    """The 3-DOF screen: mass matrix, linear K and C, nonlinear forces and tangents."""
+    """The 3-DOF screen: mass matrix, linear K and C, nonlinear forces and tangents.
+    ``bed`` (loading.BedMass): ore carried as mass, added to the mass matrix about the
+    cm of ``params``' body, whose coordinates q stay."""
 
-    def __init__(self, params: ScreenParameters):
+    def __init__(self, params: ScreenParameters, bed=None):
         self.params = params
+        self.bed = bed
         cb, sb = math.cos(params.beta), math.sin(params.beta)
         t = (cb, sb)             # along AB, from A to B
         n = (-sb, cb)            # normal to AB, up
@@ -99,8 +102,9 @@ class ScreenModel:
             Support("A", r_A[0], r_A[1], params.K_ax, params.K_ay, params.C_ax, params.C_ay),
             Support("B", r_B[0], r_B[1], params.K_bx, params.K_by, params.C_bx, params.C_by),
         )
-        self.mass_diagonal = (params.M, params.M, params.I)
-        self.M = np.diag(self.mass_diagonal)
+        self.M = np.diag((params.M, params.M, params.I))
+        if bed is not None:
+            self.M = self.M + bed.mass_matrix()
         self.K = sum(s.G.T @ np.diag((s.K_x, s.K_y)) @ s.G for s in self.supports)
         self.C = sum(s.G.T @ np.diag((s.C_x, s.C_y)) @ s.G for s in self.supports)
         self._force_angle = params.alpha + params.beta
@@ -113,7 +117,8 @@ class ScreenModel:
         # The one place the model's numbers enter the kernel's record (kernel.py,
         # ModelConstants, says what each is).
         self.constants = kernel.ModelConstants(
-            m0=params.M, m1=params.M, m2=params.I, force_angle=self._force_angle,
+            m0=self.M[0, 0], m1=self.M[1, 1], m2=self.M[2, 2], m02=self.M[0, 2],
+            m12=self.M[1, 2], force_angle=self._force_angle,
             moment_arm=self._exciter_moment_arm,
             **dict(zip(("d0", "d1", "d2"), self.force_direction.tolist())),
             **{f"k{i}{j}": self.K[i, j] for i in range(3) for j in range(3)},

@@ -152,11 +152,13 @@ def commit(sim: ScreenSimulation, plan: Plan, k: int):
         raise ValueError(f"commit k = {k!r} is invalid: expected 1 <= k <= {plan.n}")
     j = k - 1
     sim.set_state(float(plan.t[j]), plan.Z[j].tolist(), plan.inputs)
-    if plan.holdups_kg is not None:
-        sim.ore_holdup_kg = plan.holdups_kg[k]
     ex = sim.exciter
     ex.set_state(plan.exciter_start)
     ex.begin_step(plan.t_start, plan.inputs[3], 0.0)
     ex.end_step(float(plan.t[j]))
     e, f = int(plan.ends[j]), int(plan.firsts[j])
     sim.stroke_window.set_samples(plan.win_phase[f:e + 1], plan.win_points[f:e + 1])
+    if plan.holdups_kg is not None:
+        # last: a holdup that changes the carried mass takes the acceleration again at
+        # the state's time, with the exciter there
+        sim.ore_holdup_kg = plan.holdups_kg[k]

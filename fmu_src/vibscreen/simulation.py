@@ -21,8 +21,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
-from .integrators import Integrator, Load, Scheme, State
-from .loading import TABLE4_ORE, OreProperties, loaded_screen
+from .integrators import G_STANDARD, Integrator, Load, Scheme, State
+from .loading import TABLE4_ORE, CarriedOre, OreProperties, loaded_screen
 from .model import ScreenModel
 from .native import kernel
 from .parameters import ParameterError, ScreenParameters, reference_empty_screen
@@ -93,6 +93,9 @@ class SimulationConfig:
     # ore_holdup_kg (default: that of the table the family is named after)
     dem_table: Optional[object] = None
     ore_holdup_kg: Optional[float] = None
+    # ore_mode 2: the feed's classes the tables did not simulate, carried as mass in
+    # proportion to the holdup (loading.CarriedOre), their weight applied; None: none
+    carried_ore: Optional[CarriedOre] = None
     nonlinear: bool = False
     exciter: ExciterMode = ExciterMode.CONSTANT_SPEED
     unbalance_kg_m: Optional[float] = None  # m_u e of exciters 1, 2; default F / (2 pi f)^2
@@ -128,7 +131,7 @@ def make_exciter(config: SimulationConfig, body: ScreenParameters):
 class ScreenSimulation:
     """A running screen. Construct from a ``SimulationConfig``; then ``step`` repeatedly."""
 
-    SNAPSHOT_VERSION = 2
+    SNAPSHOT_VERSION = 3
 
     def __init__(self, config: SimulationConfig):
         self.config = config
@@ -140,21 +143,29 @@ class ScreenSimulation:
                                  f"a step >= {1.05 / (self.body.f * WINDOW_CAP):.3g} s: the stroke "
                                  f"window holds {WINDOW_CAP} substeps, one period at f = {self.body.f:g} Hz "
                                  "must fit")
-        self.model = ScreenModel(self.body)
-        self.integrator = Integrator(self.model, config.scheme, config.h_max,
-                                     nonlinear=config.nonlinear)
         self.nonlinear = bool(config.nonlinear)
         self.exciter = make_exciter(config, self.body)
+        self._z = None
+        self._restart_acceleration = not (config.scheme.alpha_m or config.scheme.alpha_f)
         self._dem = None
-        self.ore_holdup_kg = 0.0      # ore whose force is applied (ore_mode 2), kg
+        self._carried = None
+        self._carried_kg = None       # the carried ore's mass in the model now (None: none)
+        self._ore_holdup_kg = 0.0
+        holdup = 0.0
         if config.ore_mode == OreMode.DEM_TABLE:
             dem = config.dem_table
             self._dem = dem.family()
-            self.ore_holdup_kg = float(self._dem.reference_holdup_kg
-                                       if config.ore_holdup_kg is None else config.ore_holdup_kg)
+            holdup = float(self._dem.reference_holdup_kg
+                           if config.ore_holdup_kg is None else config.ore_holdup_kg)
+            self._carried = config.carried_ore
+        if self._carried is not None:
+            self._carried_unit_weight = np.asarray(self._carried.shape.with_mass(1.0).weight(
+                G_STANDARD))
+        self._set_model(None if self._carried is None else self._carried.at(holdup).mass_kg)
+        self.ore_holdup_kg = holdup   # ore whose force is applied (ore_mode 2), kg
         # Newmark's a_n is an equilibrium acceleration, taken again after a jump of the
-        # held inputs (start_of_step); generalised-alpha's is not.
-        self._restart_acceleration = not (config.scheme.alpha_m or config.scheme.alpha_f)
+        # held inputs (start_of_step) or of the carried mass (_set_model); generalised-
+        # alpha's is not.
         self._held = (0.0, 0.0, 0.0, 0.0)
         self.load = Load(self.exciter.force, self.applied_forces)
         self.stroke_window = StrokeWindow()
@@ -167,13 +178,76 @@ class ScreenSimulation:
         t0 = cfg.t0
         q0 = np.zeros(3)
         v0 = np.zeros(3)
+        static = None
+        if self._dem is not None:
+            static = self._dem.mean_force(self.ore_holdup_kg) + self._carried_weight(
+                self.ore_holdup_kg)
         if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED:
-            static = None if self._dem is None else self._dem.mean_force(self.ore_holdup_kg)
             ss = periodic_steady_state(self.model, self.body.F, self.body.omega, 0.0, static)
             q0, v0 = ss.q(t0), ss.v(t0)
         elif cfg.start_steady and self._dem is not None:
-            q0 = np.linalg.solve(self.model.K, self._dem.mean_force(self.ore_holdup_kg))
+            q0 = np.linalg.solve(self.model.K, static)
         return self.integrator.initial_state(t0, q0, v0, self.load)
+
+    # ---------------------------------------------------------------- carried ore
+    # The carried ore's mass enters the model (its mass matrix, the integrator's
+    # recurrences) in steps: the model is rebuilt when the mass it carries and the mass
+    # the holdup gives part by more than this share of the body's whole mass, so that its
+    # natural frequencies are within half of it (5e-4) of those of the exact mass, and a
+    # holdup that moves with the feed does not rebuild it at every step. Its weight, a
+    # force, follows the holdup exactly.
+    CARRIED_MASS_REL_STEP = 1e-3
+
+    def _set_model(self, carried_kg, keep_state: bool = False):
+        bed = None if carried_kg is None else self._carried.shape.with_mass(carried_kg)
+        self.model = ScreenModel(self.body, bed)
+        self.integrator = Integrator(self.model, self.config.scheme, self.config.h_max,
+                                     nonlinear=self.config.nonlinear)
+        self._carried_kg = carried_kg
+        if not keep_state and self._z is not None and self._restart_acceleration:
+            # the mass changed, the motion did not: Newmark's a_n is the equilibrium
+            # acceleration of the new mass (as after a jump of the load, start_of_step)
+            t, z = self._t, self._z
+            self._z = z[0:6] + self.integrator.equilibrium_acceleration(
+                z[0:3], z[3:6], self.exciter.force_at(t), self._applied_force_at(t, self._held))
+
+    def _needs_model(self, holdup_kg: float) -> bool:
+        """Whether a step starting at this holdup needs the model rebuilt."""
+        if self._carried is None:
+            return False
+        target = self._carried.kg_per_holdup_kg * holdup_kg
+        return abs(target - self._carried_kg) > self.CARRIED_MASS_REL_STEP * (
+            self.body.M + target)
+
+    def steps_on_this_model(self, holdups_kg) -> int:
+        """How many of these holdups in a row (a plan's, step by step) keep the model."""
+        for j, m in enumerate(holdups_kg):
+            if self._needs_model(m):
+                return j
+        return len(holdups_kg)
+
+    @property
+    def ore_holdup_kg(self) -> float:
+        return self._ore_holdup_kg
+
+    @ore_holdup_kg.setter
+    def ore_holdup_kg(self, value: float):
+        self._ore_holdup_kg = float(value)
+        if self._needs_model(self._ore_holdup_kg):
+            self._set_model(self._carried.kg_per_holdup_kg * self._ore_holdup_kg)
+
+    @property
+    def carried_ore_kg(self) -> float:
+        """The carried ore's mass now (its weight is applied), kg; 0 without it."""
+        return 0.0 if self._carried is None else self._carried.kg_per_holdup_kg * self._ore_holdup_kg
+
+    def _carried_weight(self, holdup_kg) -> np.ndarray:
+        """The carried ore's weight at the cm for one holdup or an array of them."""
+        if self._carried is None:
+            return np.zeros(3) if np.ndim(holdup_kg) == 0 else np.zeros((np.size(holdup_kg), 3))
+        w = self._carried_unit_weight
+        m = self._carried.kg_per_holdup_kg * np.asarray(holdup_kg, dtype=float)
+        return m * w if np.ndim(holdup_kg) == 0 else m[:, None] * w
 
     # ---------------------------------------------------------------- state
     @property
@@ -211,7 +285,8 @@ class ScreenSimulation:
         """Everything that evolves, as plain data (floats, lists; versioned)."""
         return dict(version=self.SNAPSHOT_VERSION, t=self._t, z=list(self._z),
                     inputs=list(self._held), exciter=list(self.exciter.state()),
-                    ore_holdup_kg=self.ore_holdup_kg, window=self.stroke_window.snapshot())
+                    ore_holdup_kg=self.ore_holdup_kg, carried_kg=self._carried_kg,
+                    window=self.stroke_window.snapshot())
 
     def restore(self, snap: dict):
         if snap.get("version") != self.SNAPSHOT_VERSION:
@@ -220,8 +295,15 @@ class ScreenSimulation:
         # a state off the supports is none this simulation could have reached: refused
         # before anything changes, not left for every later step to fail on
         self.integrator.check_state(float(snap["t"]), snap["z"])
+        carried = snap["carried_kg"]
+        if (carried is None) != (self._carried is None):
+            raise ValueError(f"simulation snapshot carried_kg = {carried!r} is invalid: "
+                             f"expected {'a mass' if self._carried else 'None'} (this "
+                             f"simulation {'carries' if self._carried else 'carries no'} ore)")
+        if carried is not None and float(carried) != self._carried_kg:
+            self._set_model(float(carried), keep_state=True)    # the state's own model
         self.set_state(snap["t"], snap["z"], snap["inputs"])
-        self.ore_holdup_kg = float(snap["ore_holdup_kg"])
+        self._ore_holdup_kg = float(snap["ore_holdup_kg"])
         self.exciter.set_state(tuple(snap["exciter"]))
         self.stroke_window.restore(snap["window"])
 
@@ -244,8 +326,10 @@ class ScreenSimulation:
         the current one) plus the held external inputs (N, N, N m)."""
         fx, fy, m, _ = self._held
         if self._dem is not None:
-            f = self._dem.force(self.exciter.phase(t),
-                                self.ore_holdup_kg if holdup_kg is None else holdup_kg)
+            holdup = self.ore_holdup_kg if holdup_kg is None else holdup_kg
+            f = self._dem.force(self.exciter.phase(t), holdup)
+            if self._carried is not None:
+                f = f + self._carried_weight(holdup)
         else:
             f = np.zeros((np.size(t), 3))
         if fx or fy or m:
@@ -256,7 +340,15 @@ class ScreenSimulation:
         if self._dem is None:
             return (held[0], held[1], held[2])
         f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self.ore_holdup_kg)
-        return (f0 + held[0], f1 + held[1], f2 + held[2])
+        c0, c1, c2 = self._held_and_carried(held)
+        return (f0 + c0, f1 + c1, f2 + c2)
+
+    def _held_and_carried(self, held) -> tuple:
+        """The held external forces plus the carried ore's weight (N, N, N m)."""
+        if self._carried is None:
+            return (held[0], held[1], held[2])
+        w0, w1, w2 = self._carried_weight(self._ore_holdup_kg).tolist()
+        return (held[0] + w0, held[1] + w1, held[2] + w2)
 
     def applied_force_now(self) -> tuple:
         """Force applied at the cm now besides the exciter (model frame, N, N, N m): the DEM
@@ -324,7 +416,8 @@ class ScreenSimulation:
                 extra = [(held[0], held[1], held[2])] * (c1 - c0)
             else:
                 extra = self._dem.forces_at_phases([phase_at(t) for t in t_load],
-                                                   self.ore_holdup_kg, held)
+                                                   self.ore_holdup_kg,
+                                                   self._held_and_carried(held))
             rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]
             integ.check_state(t0 + ends[-1], z)

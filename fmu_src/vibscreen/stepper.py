@@ -247,7 +247,16 @@ class Stepper:
             else:
                 holdups = (None if self.holdup is None else
                            self.holdup.masses_after(H, feed_kg_s, n))
-                plan = compute_plan(sim, H, n, held, holdups)
+                if holdups is not None:
+                    # a plan runs on one model: it ends before the step after which the
+                    # carried ore's mass rebuilds it (ScreenSimulation.CARRIED_MASS_REL_STEP),
+                    # which is taken alone, its outputs read on the new model
+                    n = max(1, min(n, sim.steps_on_this_model(holdups[1:n + 1])))
+                    holdups = holdups[:n + 1]
+                if n == 1:
+                    sim.step(H, held)
+                else:
+                    plan = compute_plan(sim, H, n, held, holdups)
             after = None
             if self.holdup is not None:
                 after = self.holdup.masses_after(H, feed_kg_s, 1) if n == 1 else holdups

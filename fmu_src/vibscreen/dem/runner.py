@@ -51,12 +51,12 @@ def liggghts_version() -> str:
 
 
 def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
-                  recent_cpu_s: float, n_atoms: int) -> str:
+                  recent_wall_s: float, n_atoms: int) -> str:
     """One progress line. The rate and the ETA use the recent steps only: the cost per
     step grows with the particle count while the decks fill, so an average since the start
     would promise too early an end."""
     sim_t = step * dt_s
-    rate = recent_steps / recent_cpu_s if recent_cpu_s > 0 else float("nan")
+    rate = recent_steps / recent_wall_s if recent_wall_s > 0 else float("nan")
     eta_s = (total_steps - step) / rate if rate > 0 else float("nan")
     return (f"t_sim {sim_t:8.3f} s of {total_steps * dt_s:.3f} s | {n_atoms:6d} particles | "
             f"{rate:7.1f} steps/s = {rate * dt_s * 3600:6.2f} s_sim per hour | "
@@ -181,11 +181,15 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
             log.write(line)
             m = _THERMO.match(line)
             if m:
-                step, n_atoms, cpu = int(m.group(1)), int(m.group(2)), float(m.group(4))
-                recent = (recent + [(step, cpu)])[-6:]
-                if len(recent) > 1 and step > recent[0][0]:
-                    echo(progress_line(step, cfg.total_steps, cfg.dt_s, step - recent[0][0],
-                                       cpu - recent[0][1], n_atoms))
+                # the rate by the wall clock: LIGGGHTS' CPU column restarts with every run
+                # command, and a motion history runs one per sample interval
+                step, n_atoms = int(m.group(1)), int(m.group(2))
+                now = time.monotonic()
+                if not recent or step >= recent[-1][0] + cfg.thermo_every_steps:
+                    recent = (recent + [(step, now)])[-6:]
+                    if len(recent) > 1 and step > recent[0][0]:
+                        echo(progress_line(step, cfg.total_steps, cfg.dt_s,
+                                           step - recent[0][0], now - recent[0][1], n_atoms))
         rc = proc.wait()
     wall_s = time.time() - wall0
     meta.update(return_code=rc, wall_time_s=wall_s, finished_utc=_utc_now())

@@ -218,3 +218,48 @@ def test_the_coast_down_history_joins_the_run_and_follows_the_model():
     assert cols["exciter_speed_hz"][k] == pytest.approx(15.75, rel=1e-12)
     assert cols["exciter_speed_hz"][-1] == 0.0 and t[-1] >= 151.0 + stop + 0.5 - 1e-9
     assert stop == pytest.approx(12.035, abs=1e-3)
+
+
+def test_the_transient_record_reads_phase_throw_and_windows_as_stated():
+    """The exciter's phase along the coast-down's history is the integral of its speed
+    (against the law integrated by quadrature); a translation normal to the decks of
+    amplitude A at omega has the throw number A omega^2 / (g cos beta) at both ends; a
+    rotation alone gives the ends throws of opposite sign about the cm in proportion to
+    their lever arms; windows are whole revolutions of at least 0.25 s."""
+    from scipy.integrate import quad
+    from vibscreen.dem import transient
+    from vibscreen.dem_catalogue import load_table
+    cfg = load_config(CONFIGS / "production_19mm.toml")
+    cols, stop = coastdown_history(cfg, load_table("production_19mm"), trip_s=151.0,
+                                   after_s=0.5)
+    hist = MotionHistory("<test>", "", *(tuple(cols[c]) for c in HISTORY_COLUMNS))
+    c = dataclasses.replace(cfg, motion_history=hist, simulated_time_s=float(cols["t_s"][-1]))
+    law = CoastDownLaw()
+    w0 = 2 * math.pi * 15.75
+    for t in (150.2, 151.0, 153.7, 160.0, 163.5):
+        want = w0 * min(t, 151.0) + (quad(lambda u: law.speed(u - 151.0, w0), 151.0, t,
+                                          limit=200)[0] if t > 151.0 else 0.0)
+        got = transient.exciter_phase(c, np.array([t]))[0]
+        # the speed is linear between samples 1 ms apart: the phase within 1e-6 rad
+        assert got == pytest.approx(want, abs=2e-6), t
+    # a pure translation normal to the deck, A = 1 mm at 15.75 Hz
+    b = cfg.slope_rad
+    t = np.linspace(0.0, 1.0 / 15.75, 257)
+    a_n = -1e-3 * w0 ** 2 * np.cos(w0 * t)
+    motion = dict(a_x=a_n * math.sin(b), a_y=a_n * math.cos(b), alpha=0 * t, theta=0 * t)
+    feed, dis = transient.deck_end_throw(cfg, motion)
+    for end in (feed, dis):
+        assert 0.5 * np.ptp(end) == pytest.approx(1e-3 * w0 ** 2 / (9.81 * math.cos(b)),
+                                                  rel=1e-12)
+    # a rotation alone
+    motion = dict(a_x=0 * t, a_y=0 * t, alpha=np.cos(w0 * t), theta=0 * t)
+    feed, dis = transient.deck_end_throw(cfg, motion)
+    assert np.sign(feed[0]) == -np.sign(dis[0])
+    # windows: whole revolutions at speed
+    phase = transient.exciter_phase(c, np.arange(150.0, 152.0, 1e-3))
+    edges, _ = transient._window_edges(c, np.arange(150.0, 152.0, 1e-3), phase, 0.25, 1.0)
+    for (ta, rev), (tb, _) in zip(edges, edges[1:]):
+        assert rev is not None and tb - ta >= 0.25 - 1e-3
+        d = np.interp(tb, np.arange(150.0, 152.0, 1e-3), phase) - np.interp(
+            ta, np.arange(150.0, 152.0, 1e-3), phase)
+        assert d == pytest.approx(2 * math.pi * rev, abs=1e-6)

@@ -12,7 +12,7 @@ from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError
 
 __all__ = ["DEFAULT_TABLE_NAME", "FAMILIES_FILE", "TableNotFound", "tables_dir",
            "available_tables", "default_table_path", "is_path", "find_table", "load_table",
-           "families", "load_family", "load_replay"]
+           "families", "load_family", "load_replay", "regime_law"]
 
 DEFAULT_TABLE_NAME = "production_19mm"     # a family (families.toml) and its reference table
 # Families: tables of one set-up at several feeds under one name (the ore force then
@@ -121,8 +121,32 @@ def load_family(name_or_path: str | Path, scale: float,
         return load_replay(name_or_path, scale, folder).family()
     members = [load_replay(m, scale, folder) for m in fams[name]]
     ref = fams[name].index(name) if name in fams[name] else 0
-    return DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])})",
-                          reference=ref)
+    family = DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])})",
+                            reference=ref)
+    family.regime_law = regime_law(name, folder)
+    return family
+
+
+def regime_law(name: str, folder: str | Path | None = None):
+    """The regime law of a family (families.toml: regime_law, a file relative to the
+    tables' folder; vibscreen.bed_regime), or None where it has none."""
+    import tomllib
+    from .bed_regime import RegimeLaw
+    root = Path(folder) if folder is not None else tables_dir()
+    path = root / FAMILIES_FILE
+    if not path.is_file():
+        return None
+    spec = tomllib.loads(path.read_text()).get(name, {})
+    rel = spec.get("regime_law") if isinstance(spec, dict) else None
+    if rel is None:
+        return None
+    if not isinstance(rel, str):
+        raise TableError(f"{path}: [{name}] regime_law = {rel!r}; expected the path of a "
+                         "regime law file relative to the tables' folder")
+    try:
+        return RegimeLaw.from_file(root / rel)
+    except ValueError as e:
+        raise TableError(f"{path}: [{name}] regime_law: {e}") from None
 
 
 def load_replay(name_or_path: str | Path, scale: float,

@@ -180,6 +180,9 @@ class DemTableFamily:
         self.source = source
         self.reference = members[reference]
         self.fixed_reason = None
+        # how the ore acts away from the runs' throw (bed_regime.RegimeLaw), if the
+        # family has one (families.toml)
+        self.regime_law = None
         try:
             laws = [(r.holdup_kg, r.feed_kg_s, r.simulated_share) for r in members]
         except TableError as e:
@@ -303,10 +306,12 @@ class DemTableFamily:
                 [phase], self.weights(holdup_kg), (0.0, 0.0, 0.0))[0])
         return self._force_at[1]
 
-    def forces_at_phases(self, phases: list, holdup_kg: float, held) -> list:
+    def forces_at_phases(self, phases: list, holdup_kg: float, held, share: float = 1.0) -> list:
         """(F_x, F_y, M) at each of a step's exciter phases for the holdup held over it,
-        plus the external forces ``held`` (3 numbers): the kernel's loop."""
-        return self.kernel.forces(phases, self.weights(holdup_kg), held)
+        times ``share`` (vibscreen.bed_regime's coupling), plus the external forces
+        ``held`` (3 numbers): the kernel's loop."""
+        w = self.weights(holdup_kg)
+        return self.kernel.forces(phases, w if share == 1.0 else [share * x for x in w], held)
 
     def mean_force(self, holdup_kg: float) -> np.ndarray:
         out = np.zeros(3)

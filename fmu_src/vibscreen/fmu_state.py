@@ -219,11 +219,13 @@ def _check_stepper(path, snap):
 
 def _check_simulation(path, snap):
     _dict(path, snap, ("version", "t", "z", "inputs", "exciter", "ore_holdup_kg",
-                       "carried_kg", "window"))
+                       "carried_kg", "regime_speed", "window"))
     _version(path, snap, ScreenSimulation.SNAPSHOT_VERSION)
     _number(f"{path}.ore_holdup_kg", snap["ore_holdup_kg"], low=0.0)
     if snap["carried_kg"] is not None:
         _number(f"{path}.carried_kg", snap["carried_kg"], low=0.0)
+    if snap["regime_speed"] is not None:
+        _number(f"{path}.regime_speed", snap["regime_speed"], low=0.0)
     _number(f"{path}.t", snap["t"])
     _numbers(f"{path}.z", snap["z"], _N_STATE)
     _numbers(f"{path}.inputs", snap["inputs"], LAYOUT.n_inputs)

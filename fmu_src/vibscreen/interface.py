@@ -168,6 +168,7 @@ _OUTPUT_SPEC = {
                        "period has passed", "rad", "deg", 0.0, math.pi),
 }
 FLOW_OUTPUTS = (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
+                + ("throw_number_feed", "throw_number_discharge", "ore_regime")
                 + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM))
 _FLOW_SPEC = {
     **{f"{product}_rate": (f"ore_mode 2: {what} {_DEPENDS}", "kg/s", "t/h")
@@ -183,6 +184,14 @@ _FLOW_SPEC = {
                            "on the decks (residence time of the simulated ore at its holdup), "
                            "carried as mass at the reference run's bed with its weight in "
                            "F_load " + _DEPENDS, "kg"),
+    **{f"throw_number_{end}": (f"ore_mode 2: throw number at the upper deck's {end} end: "
+                               "amplitude of the deck-normal acceleration over g cos(beta) of "
+                               "the steady motion at the exciter's present speed (0 without a "
+                               "regime law, and in other ore modes)", "1")
+       for end in ("feed", "discharge")},
+    "ore_regime": ("ore_mode 2: how the ore acts (docs/fmu.md, Regimes): 0 exciter at rest, 1 "
+                   "riding the decks as mass, 2 between, 3 the DEM tables' force (0 in other "
+                   "ore modes)", "1"),
     **{f"{product}_{d:g}mm_rate": (f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if "
                                    f"the DEM runs did not simulate it) {_DEPENDS}", "kg/s", "t/h")
        for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM},
@@ -192,8 +201,8 @@ INTERFACE = (
     [_screen("F"), _screen("f"), _screen("alpha", display="deg"), _screen("beta", display="deg")]
     + [_screen(n, "empty screen: ") for n in ("M_em", "I_em", "h_em", "a_em", "b_em", "p_em")]
     + [_from_library(n, DeckGeometry, n, {"c": 1.065, "d": 1.220}[n],
-                     suffix=" (parameter card, Table 3; geometry only, the dynamics do not "
-                            "depend on it)") for n in ("c", "d")]
+                     suffix=" (parameter card, Table 3; the deck's end for the throw numbers "
+                            "of ore_mode 2, otherwise geometry only)") for n in ("c", "d")]
     + [_screen(n, display=("kN/mm" if n.startswith("K") else None))
        for n in ("K_ax", "K_bx", "K_ay", "K_by", "C_ax", "C_bx", "C_ay", "C_by")]
     + [_p("M_ore", "Real", TABLE4_ORE.M_ore, "Case 1: mass of the ore on the decks, full machine "
@@ -392,9 +401,11 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
     table = carried = None
     if ore_mode == OreMode.DEM_TABLE:
         table = load_dem_table(values["dem_table"], float(values["dem_scale"]), tables_dir)
-        carried = carried_ore(table, screen) if values["carry_unsimulated"] else None
+        carried = carried_ore(table, screen, bool(values["carry_unsimulated"]))
     return SimulationConfig(
         screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table, carried_ore=carried,
+        regime_law=None if carried is None else table.regime_law,
+        deck_ends_m=(float(values["c"]), float(values["d"])),
         nonlinear=bool(values["nonlinear"]), exciter=exciter,
         unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
         scheme=Scheme.newmark(float(values["newmark_gamma"]), float(values["newmark_beta"])),
@@ -416,23 +427,25 @@ def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
         raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
 
 
-def carried_ore(family, screen: ScreenParameters):
-    """The feed's classes a family's runs did not simulate, as mass moving with the screen
-    (loading.CarriedOre): (1 - s) / s kg of them for every kg of simulated ore (s the
-    simulated share of the feed), placed as the family's reference run placed its bed
-    (its Case 1 ore: where its cm sits, its radius of gyration), the only place the runs
-    show for ore on these decks. None where the runs simulated the whole feed, or the
-    family cannot follow a holdup (a table without its run's holdup or feed)."""
+def carried_ore(family, screen: ScreenParameters, unsimulated: bool = True):
+    """The ore a family's Case 2 screen carries as mass (loading.CarriedOre), placed as the
+    family's reference run placed its bed (its Case 1 ore: where its cm sits, its radius
+    of gyration), the only place the runs show for ore on these decks: the feed's classes
+    its runs did not simulate, (1 - s) / s kg for every kg of simulated ore (s the
+    simulated share of the feed; none with ``unsimulated`` false), and, with a regime law,
+    the ore that rides the decks. None where there is nothing to carry, or the family
+    cannot follow a holdup (a table without its run's holdup or feed)."""
     if family.fixed_reason is not None:
         return None
     share = family.simulated_share
-    if share >= 1.0:
+    per_kg = (1.0 - share) / share if unsimulated and share < 1.0 else 0.0
+    if per_kg == 0.0 and family.regime_law is None:
         return None
     try:
         ore = family.reference.table.case1_ore()
     except dem_table.TableError:
         return None
-    return CarriedOre(BedMass.of_ore(screen, ore), (1.0 - share) / share)
+    return CarriedOre(BedMass.of_ore(screen, ore), per_kg)
 
 
 def _ore_holdup(family, values: dict, feed_kg_s: float):

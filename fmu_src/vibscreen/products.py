@@ -124,6 +124,9 @@ class FamilyHoldup:
             raise ValueError(f"{len(splits)} splits for {len(family.members)} runs")
         self.splits = None if splits is None else tuple(splits)
         self.mass_kg = _mass("holdup mass_kg", mass_kg)
+        # the share of the law's outflow the decks convey now (vibscreen.bed_regime: 1
+        # at the runs' throw, 0 where the bed rides the decks), set by the stepper
+        self.transport = 1.0
 
     # ---- the measured law
     def _piece_below(self, m: float) -> int:
@@ -183,6 +186,17 @@ class FamilyHoldup:
         return out
 
     def _advanced(self, m: float, H: float, f: float) -> float:
+        """The holdup after H seconds at the simulated feed f with the outflow tau Q(m)
+        (tau = ``transport``): dm/dt = tau (f / tau - Q(m)), the law's own over tau H at
+        the feed f / tau; with nothing conveyed the feed only fills the decks."""
+        tau = self.transport
+        if tau == 1.0:
+            return self._advanced_law(m, H, f)
+        if tau == 0.0:
+            return m + f * H
+        return self._advanced_law(m, tau * H, f / tau)
+
+    def _advanced_law(self, m: float, H: float, f: float) -> float:
         """The holdup after H seconds at the simulated feed f, exact: piece by piece toward
         the feed's steady holdup m*, which the last piece visited contains."""
         target = self.steady_mass_kg(f)
@@ -238,7 +252,7 @@ class FamilyHoldup:
     def rates(self) -> list[float]:
         """Mass flow of each product now (kg/s), in PRODUCT_NAMES order (0 for the three
         split products when the runs lack partition data)."""
-        q = self.outflow_kg_s(self.mass_kg)
+        q = self.transport * self.outflow_kg_s(self.mass_kg)
         over, mid, under = self.shares()
         return [q * over, q * mid, q * under,
                 (1.0 - self.simulated_share) / self.simulated_share * q]
@@ -248,7 +262,7 @@ class FamilyHoldup:
         they sum to ``rates()``' first three."""
         if self.splits is None:
             return {}
-        q = self.outflow_kg_s(self.mass_kg) / self.simulated_share
+        q = self.transport * self.outflow_kg_s(self.mass_kg) / self.simulated_share
         out: dict = {}
         for sp, w in self._split_weights():
             for d, *parts in sp.classes:

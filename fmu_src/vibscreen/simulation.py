@@ -21,6 +21,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
+from .bed_regime import RegimeLaw, deck_end_positions, steady_throw_numbers
 from .integrators import G_STANDARD, Integrator, Load, Scheme, State
 from .loading import TABLE4_ORE, CarriedOre, OreProperties, loaded_screen
 from .model import ScreenModel
@@ -94,8 +95,14 @@ class SimulationConfig:
     dem_table: Optional[object] = None
     ore_holdup_kg: Optional[float] = None
     # ore_mode 2: the feed's classes the tables did not simulate, carried as mass in
-    # proportion to the holdup (loading.CarriedOre), their weight applied; None: none
+    # proportion to the holdup (loading.CarriedOre: where the ore sits, kg per kg of
+    # holdup), their weight applied; None: none
     carried_ore: Optional[CarriedOre] = None
+    # ore_mode 2: how the ore acts at the decks' present throw (bed_regime.RegimeLaw; it
+    # needs carried_ore's placing for the ore that rides), with the upper deck's ends
+    # beyond the supports (c, d, m); None: the tables' force at every speed
+    regime_law: Optional[RegimeLaw] = None
+    deck_ends_m: tuple = (1.065, 1.220)
     nonlinear: bool = False
     exciter: ExciterMode = ExciterMode.CONSTANT_SPEED
     unbalance_kg_m: Optional[float] = None  # m_u e of exciters 1, 2; default F / (2 pi f)^2
@@ -150,6 +157,11 @@ class ScreenSimulation:
         self._dem = None
         self._carried = None
         self._carried_kg = None       # the carried ore's mass in the model now (None: none)
+        self._law = None
+        # the regime (bed_regime): the DEM force's share, the conveyed share, the throw
+        # numbers at the deck's ends, the regime and the speed they were read at
+        self._coupling, self._transport = 1.0, 1.0
+        self._throws, self._regime, self._regime_speed = (0.0, 0.0), 3, None
         self._ore_holdup_kg = 0.0
         holdup = 0.0
         if config.ore_mode == OreMode.DEM_TABLE:
@@ -157,11 +169,24 @@ class ScreenSimulation:
             self._dem = dem.family()
             holdup = float(self._dem.reference_holdup_kg
                            if config.ore_holdup_kg is None else config.ore_holdup_kg)
-            self._carried = config.carried_ore
-        if self._carried is not None:
-            self._carried_unit_weight = np.asarray(self._carried.shape.with_mass(1.0).weight(
-                G_STANDARD))
-        self._set_model(None if self._carried is None else self._carried.at(holdup).mass_kg)
+            carried = config.carried_ore
+            if carried is not None and (carried.kg_per_holdup_kg > 0.0 or config.regime_law):
+                self._carried = carried
+                self._carried_unit_weight = np.asarray(carried.shape.with_mass(1.0).weight(
+                    G_STANDARD))
+            if config.regime_law is not None:
+                if self._carried is None:
+                    raise ParameterError("regime_law", config.regime_law,
+                                         "a law together with carried_ore (where the ore that "
+                                         "rides the decks sits)")
+                self._law = config.regime_law
+                # the throw is read off the screen as its DEM runs moved it: carrying its
+                # unsimulated classes at the runs' own holdup, not the ore that rides
+                self._throw_model = ScreenModel(self.body, carried.at(
+                    float(self._dem.reference_holdup_kg)))
+                self._deck_ends = deck_end_positions(self.body, *config.deck_ends_m)
+                self._set_regime(self._speed_now(config.t0, 0.0))
+        self._set_model(None if self._carried is None else self._per_kg() * holdup)
         self.ore_holdup_kg = holdup   # ore whose force is applied (ore_mode 2), kg
         # Newmark's a_n is an equilibrium acceleration, taken again after a jump of the
         # held inputs (start_of_step) or of the carried mass (_set_model); generalised-
@@ -180,8 +205,8 @@ class ScreenSimulation:
         v0 = np.zeros(3)
         static = None
         if self._dem is not None:
-            static = self._dem.mean_force(self.ore_holdup_kg) + self._carried_weight(
-                self.ore_holdup_kg)
+            static = self._coupling * self._dem.mean_force(self.ore_holdup_kg) \
+                + self._carried_weight(self.ore_holdup_kg)
         if cfg.start_steady and cfg.exciter == ExciterMode.CONSTANT_SPEED:
             ss = periodic_steady_state(self.model, self.body.F, self.body.omega, 0.0, static)
             q0, v0 = ss.q(t0), ss.v(t0)
@@ -211,11 +236,45 @@ class ScreenSimulation:
             self._z = z[0:6] + self.integrator.equilibrium_acceleration(
                 z[0:3], z[3:6], self.exciter.force_at(t), self._applied_force_at(t, self._held))
 
+    # ---------------------------------------------------------------- regime
+    def _speed_now(self, t: float, held_speed: float) -> float:
+        """The exciter's speed for a step from t (rad/s): its own, or the held input."""
+        if self.config.exciter == ExciterMode.CONSTANT_SPEED:
+            return self.body.omega
+        if self.config.exciter == ExciterMode.UNBALANCED_INPUT:
+            return float(held_speed)
+        return float(self.exciter.speed(t))
+
+    def _set_regime(self, speed: float) -> None:
+        """The throw numbers, the DEM force's share and the conveyed share at this speed
+        (bed_regime); the same speed, the same regime."""
+        if speed == self._regime_speed:
+            return
+        exciter = self.config.exciter
+        force = self.body.F if exciter == ExciterMode.CONSTANT_SPEED else (
+            self.exciter.unbalance_kg_m * speed * speed)
+        self._throws = steady_throw_numbers(self._throw_model, force, speed, self._deck_ends)
+        self._coupling, self._transport = self._law.at(0.5 * (self._throws[0] + self._throws[1]))
+        self._regime = RegimeLaw.regime(speed, self._coupling)
+        self._regime_speed = speed
+
+    def _per_kg(self) -> float:
+        """The carried ore per kg of holdup: the unsimulated classes, and the share of the
+        holdup that rides the decks instead of acting through the DEM force."""
+        r = self._carried.kg_per_holdup_kg
+        return r + (1.0 - self._coupling) if self._law is not None else r
+
+    @property
+    def regime(self) -> tuple:
+        """(throw number at the feed end, at the discharge end, ore_regime, the DEM force's
+        share, the conveyed share): ore_mode 2 with a regime law; else (0, 0, 3, 1, 1)."""
+        return (*self._throws, self._regime, self._coupling, self._transport)
+
     def _needs_model(self, holdup_kg: float) -> bool:
         """Whether a step starting at this holdup needs the model rebuilt."""
         if self._carried is None:
             return False
-        target = self._carried.kg_per_holdup_kg * holdup_kg
+        target = self._per_kg() * holdup_kg
         return abs(target - self._carried_kg) > self.CARRIED_MASS_REL_STEP * (
             self.body.M + target)
 
@@ -234,19 +293,19 @@ class ScreenSimulation:
     def ore_holdup_kg(self, value: float):
         self._ore_holdup_kg = float(value)
         if self._needs_model(self._ore_holdup_kg):
-            self._set_model(self._carried.kg_per_holdup_kg * self._ore_holdup_kg)
+            self._set_model(self._per_kg() * self._ore_holdup_kg)
 
     @property
     def carried_ore_kg(self) -> float:
         """The carried ore's mass now (its weight is applied), kg; 0 without it."""
-        return 0.0 if self._carried is None else self._carried.kg_per_holdup_kg * self._ore_holdup_kg
+        return 0.0 if self._carried is None else self._per_kg() * self._ore_holdup_kg
 
     def _carried_weight(self, holdup_kg) -> np.ndarray:
         """The carried ore's weight at the cm for one holdup or an array of them."""
         if self._carried is None:
             return np.zeros(3) if np.ndim(holdup_kg) == 0 else np.zeros((np.size(holdup_kg), 3))
         w = self._carried_unit_weight
-        m = self._carried.kg_per_holdup_kg * np.asarray(holdup_kg, dtype=float)
+        m = self._per_kg() * np.asarray(holdup_kg, dtype=float)
         return m * w if np.ndim(holdup_kg) == 0 else m[:, None] * w
 
     # ---------------------------------------------------------------- state
@@ -286,7 +345,7 @@ class ScreenSimulation:
         return dict(version=self.SNAPSHOT_VERSION, t=self._t, z=list(self._z),
                     inputs=list(self._held), exciter=list(self.exciter.state()),
                     ore_holdup_kg=self.ore_holdup_kg, carried_kg=self._carried_kg,
-                    window=self.stroke_window.snapshot())
+                    regime_speed=self._regime_speed, window=self.stroke_window.snapshot())
 
     def restore(self, snap: dict):
         if snap.get("version") != self.SNAPSHOT_VERSION:
@@ -300,6 +359,14 @@ class ScreenSimulation:
             raise ValueError(f"simulation snapshot carried_kg = {carried!r} is invalid: "
                              f"expected {'a mass' if self._carried else 'None'} (this "
                              f"simulation {'carries' if self._carried else 'carries no'} ore)")
+        speed = snap["regime_speed"]
+        if (speed is None) != (self._law is None):
+            raise ValueError(f"simulation snapshot regime_speed = {speed!r} is invalid: "
+                             f"expected {'a speed' if self._law else 'None'} (this simulation "
+                             f"{'has' if self._law else 'has no'} regime law)")
+        if speed is not None:
+            self._regime_speed = None
+            self._set_regime(float(speed))
         if carried is not None and float(carried) != self._carried_kg:
             self._set_model(float(carried), keep_state=True)    # the state's own model
         self.set_state(snap["t"], snap["z"], snap["inputs"])
@@ -328,6 +395,8 @@ class ScreenSimulation:
         if self._dem is not None:
             holdup = self.ore_holdup_kg if holdup_kg is None else holdup_kg
             f = self._dem.force(self.exciter.phase(t), holdup)
+            if self._coupling != 1.0:
+                f = self._coupling * f
             if self._carried is not None:
                 f = f + self._carried_weight(holdup)
         else:
@@ -341,6 +410,9 @@ class ScreenSimulation:
             return (held[0], held[1], held[2])
         f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self.ore_holdup_kg)
         c0, c1, c2 = self._held_and_carried(held)
+        w = self._coupling
+        if w != 1.0:
+            return (w * f0 + c0, w * f1 + c1, w * f2 + c2)
         return (f0 + c0, f1 + c1, f2 + c2)
 
     def _held_and_carried(self, held) -> tuple:
@@ -386,14 +458,23 @@ class ScreenSimulation:
         grid = self.integrator.substep_grid(H)
         saved_inputs, saved_exciter = self._held, self.exciter.state()
         saved_window = self.stroke_window.snapshot() if grid[0] > _CHUNK_SUBSTEPS else None
+        saved_regime = (self._coupling, self._transport, self._throws, self._regime,
+                        self._regime_speed, self.model, self.integrator, self._carried_kg,
+                        self._z)
         try:
             self._held = held
+            if self._law is not None:
+                # the regime of this step's speed, and the model that carries its ore
+                self._set_regime(self._speed_now(self._t, held[3]))
+                self.ore_holdup_kg = self._ore_holdup_kg
             self._advance(H, grid, held != saved_inputs or exciter_rate != 0.0, exciter_rate)
         except Exception:
             self._held = saved_inputs
             self.exciter.set_state(saved_exciter)
             if saved_window is not None:
                 self.stroke_window.restore(saved_window)
+            (self._coupling, self._transport, self._throws, self._regime, self._regime_speed,
+             self.model, self.integrator, self._carried_kg, self._z) = saved_regime
             raise
 
     def _advance(self, H: float, grid, jumped: bool, exciter_rate: float):
@@ -417,7 +498,7 @@ class ScreenSimulation:
             else:
                 extra = self._dem.forces_at_phases([phase_at(t) for t in t_load],
                                                    self.ore_holdup_kg,
-                                                   self._held_and_carried(held))
+                                                   self._held_and_carried(held), self._coupling)
             rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]
             integ.check_state(t0 + ends[-1], z)

@@ -15,7 +15,7 @@ import math
 from .fmi_variables import problem, variable
 from .integrators import SimulationError, substep_count
 from .planner import Plan, commit, compute_plan
-from .simulation import INPUT_NAMES, ScreenSimulation
+from .simulation import INPUT_NAMES, OreMode, ScreenSimulation
 
 __all__ = ["Stepper", "StepRejected"]
 
@@ -121,13 +121,18 @@ class Stepper:
     def _flow_row(self) -> list:
         """The product flows, the two holdups and the per-class flows (FLOW_OUTPUTS order)."""
         holdup = self.holdup
+        feed_end, discharge_end, regime = self.sim.regime[:3]
+        if self.sim.config.ore_mode != OreMode.DEM_TABLE:
+            regime = 0
         if holdup is None:
             # no holdup law (other ore modes, or tables without holdup data): the ore whose
             # force is applied is the simulation's, held
-            return ([0.0] * 4 + [self.sim.ore_holdup_kg]
-                    + [0.0] * (1 + 3 * len(self.class_sizes_mm)))
+            return ([0.0] * 4 + [self.sim.ore_holdup_kg, 0.0, feed_end, discharge_end,
+                                 float(regime)] + [0.0] * (3 * len(self.class_sizes_mm)))
+        holdup.transport = self.sim.regime[4]
         by_class = holdup.class_rates()
-        row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg]
+        row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg, feed_end,
+                                discharge_end, float(regime)]
         for k in range(3):
             row += [by_class.get(d, (0.0, 0.0, 0.0))[k] for d in self.class_sizes_mm]
         return row
@@ -233,6 +238,9 @@ class Stepper:
             since_start = t - self._offset
             if abs(since_start - sim.t) <= snap:
                 sim.snap_time(since_start, snap)
+            if self.holdup is not None:
+                # the share of the outflow the decks convey at the speed they move now
+                self.holdup.transport = sim.regime[4]
             n = 1
             if same:
                 # Long communication steps have many substeps each: bound the plan's memory
@@ -259,6 +267,8 @@ class Stepper:
                     plan = compute_plan(sim, H, n, held, holdups)
             after = None
             if self.holdup is not None:
+                # a step taken alone set the regime of its own speed
+                self.holdup.transport = sim.regime[4]
                 after = self.holdup.masses_after(H, feed_kg_s, 1) if n == 1 else holdups
         except (SimulationError, ValueError) as e:
             self._next_n = 1

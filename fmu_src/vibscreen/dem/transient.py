@@ -47,8 +47,9 @@ __all__ = ["exciter_phase", "deck_end_throw", "windows", "main", "COLUMNS"]
 G = 9.81
 COLUMNS = ("t_start_s", "t_end_s", "exciter_hz", "revolutions", "throw_feed", "throw_discharge",
            "ore_kg", "ore_rate_kg_s", "dem_Fx_mean_N", "dem_Fy_mean_N", "dem_M_mean_Nm",
-           "dem_Fy_1X_N", "dem_Fy_min_N", "dem_Fy_max_N", "bed_Fy_mean_N", "bed_Fy_1X_N",
-           "bed_Fy_min_N", "bed_Fy_max_N", "table_Fy_mean_N", "table_Fy_1X_N", "fmu_ore_kg")
+           "dem_Fy_1X_N", "dem_Fy_1X_deg", "dem_Fy_min_N", "dem_Fy_max_N", "bed_Fy_mean_N",
+           "bed_Fy_1X_N", "bed_Fy_1X_deg", "bed_Fy_min_N", "bed_Fy_max_N", "table_Fy_mean_N",
+           "table_Fy_1X_N", "table_Fy_1X_deg", "fmu_ore_kg")
 
 
 def motion_at(cfg: DemConfig, t: np.ndarray) -> dict:
@@ -180,14 +181,20 @@ def windows(run_dir: Path, cfg: DemConfig, family_name=None, window_s: float = 0
                    dem_Fy_min_N=float(fy[sel].min()), dem_Fy_max_N=float(fy[sel].max()))
         e = np.exp(-1j * phase[sel])
 
-        def first(x):
-            return float(2.0 * abs(np.mean((x[sel] - x[sel].mean()) * e))) if rev else None
-        row["dem_Fy_1X_N"] = first(fy)
+        def first(name, x):
+            # the component along e^{i phase}: amplitude and phase (deg) of 2 mean(x e^-i ph)
+            if not rev:
+                return {f"{name}_Fy_1X_N": None, f"{name}_Fy_1X_deg": None}
+            z = 2.0 * np.mean((x[sel] - x[sel].mean()) * e)
+            return {f"{name}_Fy_1X_N": float(abs(z)),
+                    f"{name}_Fy_1X_deg": float(math.degrees(np.angle(z)))}
+        row.update(first("dem", fy))
         if bed_fy is not None:
-            row.update(bed_Fy_mean_N=float(bed_fy[sel].mean()), bed_Fy_1X_N=first(bed_fy),
+            row.update(bed_Fy_mean_N=float(bed_fy[sel].mean()),
                        bed_Fy_min_N=float(bed_fy[sel].min()), bed_Fy_max_N=float(bed_fy[sel].max()),
-                       table_Fy_mean_N=float(table_fy[sel].mean()), table_Fy_1X_N=first(table_fy),
-                       fmu_ore_kg=float(fmu_ore[sel].mean()))
+                       table_Fy_mean_N=float(table_fy[sel].mean()),
+                       fmu_ore_kg=float(fmu_ore[sel].mean()), **first("bed", bed_fy),
+                       **first("table", table_fy))
         rows.append({c: row.get(c) for c in COLUMNS})
     return rows
 

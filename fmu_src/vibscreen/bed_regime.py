@@ -1,0 +1,122 @@
+"""How the ore on the decks acts on the screen in Case 2, from how fast the decks move.
+
+The DEM tables hold the ore's force at the runs' own motion: the decks thrown at 3-4 g,
+the bed in flight for part of each period. At a standstill, in a start-up, a coast-down
+or at a low drive speed the decks move far less, the bed cannot leave them and rides them
+as mass. What decides is the throw number, the amplitude of the deck-normal acceleration
+over g cos(beta):
+
+- ``steady_throw_numbers``: at the upper deck's feed and discharge ends, of the screen's
+  steady motion at the exciter's present speed (the linear model's closed form, the
+  model the screen runs on but without the ore this module puts on it, so that the throw
+  does not depend on the regime it sets). A rigid body's deck-normal displacement at a
+  point s along AB from the cm's foot is n . u_cm + theta s, whatever the point's height.
+  The decks reach that motion within their damping time (about 0.6 s); in a fast
+  transient or a resonance crossing their own motion differs (there the throw is far
+  below lift-off).
+- ``RegimeLaw``: from the throw number (the two ends' mean), the share w of the DEM
+  family's force that acts (the rest of the ore rides as mass: its mass in the model, its
+  weight in the load) and the share tau of the family's outflow that is conveyed. Below
+  ``riding_below`` w = tau = 0 (the bed rides, nothing leaves, the holdup grows with the
+  feed); from ``dem_from`` on w = tau = 1 (the tables as they are); between, the law's
+  nodes, measured on a DEM run of the decks passing through (vibscreen.dem.transient).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["REGIME_NAMES", "RegimeLaw", "steady_throw_numbers", "deck_end_positions"]
+
+G = 9.81
+# ore_regime's values: 0 the exciter at rest, 1 the bed riding the decks (w = 0),
+# 2 between (0 < w < 1), 3 the DEM tables as they are (w = 1)
+REGIME_NAMES = ("standstill", "riding the decks", "transition", "DEM")
+
+
+def deck_end_positions(screen, deck_c: float, deck_d: float) -> tuple[float, float]:
+    """The upper deck's feed and discharge ends along AB from the cm's foot (m): beyond B
+    by c, beyond A by d."""
+    return screen.b + deck_c, -(screen.a + deck_d)
+
+
+def steady_throw_numbers(model, force_n: float, omega: float, ends) -> tuple[float, float]:
+    """(feed, discharge) throw numbers of the steady motion under an exciter force of
+    amplitude ``force_n`` at ``omega`` (rad/s) on ``model`` (linear, closed form)."""
+    if omega == 0.0 or force_n == 0.0:
+        return 0.0, 0.0
+    beta = model.params.beta
+    e = model.force_direction * force_n
+    Q = np.linalg.solve(model.K - omega * omega * model.M + 1j * omega * model.C, e)
+    normal = -math.sin(beta) * Q[0] + math.cos(beta) * Q[1]
+    scale = omega * omega / (G * math.cos(beta))
+    return tuple(float(scale * abs(normal + Q[2] * s)) for s in ends)
+
+
+@dataclass(frozen=True)
+class RegimeLaw:
+    """w and tau against the throw number (piecewise linear on ``throws``, increasing,
+    from ``riding_below``, where both are 0, to ``dem_from``, where both are 1)."""
+
+    throws: tuple
+    coupling: tuple
+    transport: tuple
+    source: str = "<memory>"
+
+    def __post_init__(self):
+        n = len(self.throws)
+        if n < 2 or len(self.coupling) != n or len(self.transport) != n:
+            raise ValueError(f"{self.source}: a regime law needs at least 2 nodes, each with "
+                             f"a coupling and a transport; got {len(self.throws)}, "
+                             f"{len(self.coupling)}, {len(self.transport)}")
+        if any(b <= a for a, b in zip(self.throws, self.throws[1:])) or self.throws[0] < 0:
+            raise ValueError(f"{self.source}: throw numbers {list(self.throws)}: expected "
+                             "increasing values >= 0")
+        for name, col in (("coupling", self.coupling), ("transport", self.transport)):
+            if col[0] != 0.0 or col[-1] != 1.0 or any(not 0.0 <= v <= 1.0 for v in col):
+                raise ValueError(f"{self.source}: {name} {list(col)}: expected values in "
+                                 "[0, 1] from 0 at the first node to 1 at the last")
+
+    @property
+    def riding_below(self) -> float:
+        return self.throws[0]
+
+    @property
+    def dem_from(self) -> float:
+        return self.throws[-1]
+
+    def at(self, throw: float) -> tuple[float, float]:
+        """(w, tau) at this throw number."""
+        if throw <= self.throws[0]:
+            return 0.0, 0.0
+        if throw >= self.throws[-1]:
+            return 1.0, 1.0
+        return (float(np.interp(throw, self.throws, self.coupling)),
+                float(np.interp(throw, self.throws, self.transport)))
+
+    @staticmethod
+    def regime(speed_rad_s: float, coupling: float) -> int:
+        if speed_rad_s == 0.0:
+            return 0
+        if coupling == 0.0:
+            return 1
+        return 3 if coupling == 1.0 else 2
+
+    @classmethod
+    def from_file(cls, path) -> "RegimeLaw":
+        path = Path(path)
+        try:
+            raw = json.loads(path.read_text(encoding="utf-8"))
+            return cls(tuple(float(v) for v in raw["throw_numbers"]),
+                       tuple(float(v) for v in raw["coupling"]),
+                       tuple(float(v) for v in raw["transport"]), str(path))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"regime law {path}: {e}") from None
+
+    def to_dict(self) -> dict:
+        return dict(throw_numbers=list(self.throws), coupling=list(self.coupling),
+                    transport=list(self.transport))

@@ -1,0 +1,142 @@
+"""The ore's regime in Case 2 (vibscreen.bed_regime, issue 23 items 1-2), on a law given
+here (the measured one is tests/test_regime_law.py's): the steady throw numbers against
+the deck ends' accelerations of a simulated steady motion; at the runs' throw the
+tables act exactly as without a law; at a standstill the whole ore rides as mass with its
+weight and nothing is conveyed; through a run-up the regime passes in order, and a state
+set back mid-way restores it exactly."""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from vibscreen.bed_regime import RegimeLaw, deck_end_positions, steady_throw_numbers  # noqa: E402
+from vibscreen.interface import FLOW_OUTPUTS, build_stepper, parameter_defaults  # noqa: E402
+from vibscreen.model import ScreenModel  # noqa: E402
+from vibscreen.parameters import reference_empty_screen  # noqa: E402
+from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
+
+NAMES = list(OUTPUT_NAMES) + list(FLOW_OUTPUTS)
+FEED = 12.0 * 78.231 / 3.6
+LAW = RegimeLaw((1.0, 2.0, 3.0), (0.0, 0.3, 1.0), (0.0, 0.5, 1.0))
+
+
+def _stepper(monkeypatch, **params):
+    """The FMU's stepper on the default family with LAW as its regime law."""
+    from vibscreen import dem_catalogue
+    real = dem_catalogue.load_family
+
+    def with_law(*a, **k):
+        fam = real(*a, **k)
+        fam.regime_law = LAW
+        return fam
+    monkeypatch.setattr(dem_catalogue, "load_family", with_law)
+    values = {**parameter_defaults(), **params}
+    return build_stepper(values, params.get("_feed", FEED))[0]
+
+
+def test_steady_throw_numbers_are_the_deck_ends_accelerations():
+    empty = reference_empty_screen()
+    model = ScreenModel(empty)
+    ends = deck_end_positions(empty, 1.065, 1.220)
+    feed, dis = steady_throw_numbers(model, empty.F, empty.omega, ends)
+    # the same from a simulated steady motion: the deck-normal acceleration of each end,
+    # n . a_cm + alpha s (s along AB from the cm's foot), over a period late in the run
+    from vibscreen.integrators import Integrator, Load, Scheme
+    integ = Integrator(model, Scheme.average_acceleration(), 1e-4)
+    load = Load(lambda t: empty.F * np.sin(empty.omega * np.asarray(t)))
+    state = integ.initial_state(0.0, np.zeros(3), np.zeros(3), load)
+    state = integ.advance(state, 20.0, load)            # the transient decays (0.6 s)
+    _, (t, Z) = integ.advance(state, 1.0 / empty.f, load, record=True)
+    b = empty.beta
+    a_n = -math.sin(b) * Z[:, 6] + math.cos(b) * Z[:, 7]
+    for s, got in zip(ends, (feed, dis)):
+        amp = 0.5 * np.ptp(a_n + s * Z[:, 8])
+        # Newmark at omega h = 0.0099: amplitude within (omega h)^2 / 12 = 8e-6, the
+        # sampled peak within (pi / 636)^2 / 2 = 1.2e-5
+        assert got == pytest.approx(amp / (9.81 * math.cos(b)), rel=5e-5)
+    print(f"empty reference screen at 15.75 Hz: throw numbers {feed:.3f} (feed end), "
+          f"{dis:.3f} (discharge end)")
+    assert 2.0 < dis < feed < 6.0         # the feed end, further from the cm, rocks more
+    assert steady_throw_numbers(model, 0.0, empty.omega, ends) == (0.0, 0.0)
+
+
+def test_a_law_says_what_is_wrong():
+    with pytest.raises(ValueError, match="increasing"):
+        RegimeLaw((1.0, 1.0), (0.0, 1.0), (0.0, 1.0))
+    with pytest.raises(ValueError, match="from 0 at the first node to 1 at the last"):
+        RegimeLaw((1.0, 2.0), (0.1, 1.0), (0.0, 1.0))
+    assert LAW.at(0.5) == (0.0, 0.0) and LAW.at(5.0) == (1.0, 1.0)
+    assert LAW.at(2.5) == pytest.approx((0.65, 0.75))
+
+
+def test_at_the_runs_throw_the_tables_act_as_without_a_law(monkeypatch):
+    plain, _ = build_stepper(parameter_defaults(), FEED)
+    ruled = _stepper(monkeypatch)
+    assert ruled.sim.regime[2] == 3 and ruled.sim.regime[3] == 1.0
+    t = 0.0
+    for _ in range(500):
+        a = plain.step(t, 1e-3, [0.0] * 4, FEED) + plain.flows
+        b = ruled.step(t, 1e-3, [0.0] * 4, FEED) + ruled.flows
+        t += 1e-3
+    a, b = np.array(a), np.array(b)
+    keep = [i for i, n in enumerate(NAMES) if not n.startswith("throw_number")]
+    assert np.array_equal(a[keep], b[keep])
+
+
+def test_at_a_standstill_the_ore_rides_as_mass_and_nothing_is_conveyed(monkeypatch):
+    st = _stepper(monkeypatch, exciter=1, start_steady=True)
+    sim = st.sim
+    m0 = st.holdup.mass_kg
+    H = 1e-3
+    t = 0.0
+    for _ in range(2000):
+        row = st.step(t, H, [0.0] * 4, FEED) + st.flows
+        t += H
+    r = dict(zip(NAMES, row))
+    assert r["ore_regime"] == 0 and r["throw_number_feed"] == 0.0
+    assert r["oversize_rate"] == 0.0 and r["middlings_rate"] == 0.0
+    # the holdup grows with the simulated feed exactly
+    share = st.holdup.simulated_share
+    assert r["ore_holdup"] == pytest.approx(m0 + share * FEED * 2.0, rel=1e-12)
+    # the whole ore on the decks, simulated and not, rides as mass: its weight, no force
+    # of the tables
+    total = r["ore_holdup"] + r["unsimulated_holdup"]
+    assert r["F_load_y"] == pytest.approx(-9.81 * total, rel=1e-12)
+    # (the simulation's own holdup is a plan's origin while its rows are handed out)
+    carried = sim.carried_ore_kg
+    assert carried == pytest.approx(sim.ore_holdup_kg / share, rel=1e-12)
+    assert abs(sim._carried_kg - carried) <= sim.CARRIED_MASS_REL_STEP * (sim.body.M + carried)
+
+
+def test_a_run_up_passes_the_regimes_in_order_and_a_state_restores_its_own(monkeypatch):
+    st = _stepper(monkeypatch, exciter=1, start_steady=False)
+    H = 1e-3
+    omega = 2 * math.pi * 15.75
+    t, regimes, rows, snap, first = 0.0, [], [], None, None
+    for k in range(6000):
+        speed = omega * min(1.0, k * H / 5.0)            # 0 -> 15.75 Hz in 5 s
+        row = st.step(t, H, [0.0, 0.0, 0.0, speed], FEED) + st.flows
+        t += H
+        regimes.append(dict(zip(NAMES, row))["ore_regime"])
+        if k == 3500:
+            snap, t_snap = st.snapshot(), t
+        if k > 3500:
+            rows.append(row)
+    assert regimes[0] == 0 and regimes[-1] == 3
+    assert all(b >= a for a, b in zip(regimes, regimes[1:]))   # in order, never back
+    assert {1, 2} <= set(regimes)
+    st.restore(snap)
+    again = []
+    t = t_snap
+    for k in range(3501, 6000):
+        speed = omega * min(1.0, k * H / 5.0)
+        again.append(st.step(t, H, [0.0, 0.0, 0.0, speed], FEED) + st.flows)
+        t += H
+    assert np.array_equal(np.array(rows), np.array(again))

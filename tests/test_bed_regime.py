@@ -140,3 +140,25 @@ def test_a_run_up_passes_the_regimes_in_order_and_a_state_restores_its_own(monke
         again.append(st.step(t, H, [0.0, 0.0, 0.0, speed], FEED) + st.flows)
         t += H
     assert np.array_equal(np.array(rows), np.array(again))
+
+
+def test_the_log_says_when_the_ore_leaves_the_runs_regime_and_speed(monkeypatch):
+    st = _stepper(monkeypatch, exciter=1, start_steady=False)
+    H = 1e-3
+    omega = 2 * math.pi * 15.75
+    said, t = [], 0.0
+    for k in range(6000):
+        st.step(t, H, [0.0, 0.0, 0.0, omega * min(1.0, k * H / 5.0)], FEED)
+        t += H
+        said += [("warning", m) for m in st.warnings] + [("info", m) for m in st.notes]
+        st.warnings.clear()
+        st.notes.clear()
+    text = "\n".join(f"{lvl}: {m}" for lvl, m in said)
+    print(text)
+    assert sum("ore regime 0 (standstill)" in m for _, m in said) == 1
+    assert sum("ore regime 1 (riding the decks)" in m for _, m in said) == 1
+    assert sum("ore regime 2 (transition)" in m for _, m in said) == 1
+    assert sum("back in the DEM runs' regime" in m for lvl, m in said if lvl == "info") == 1
+    assert sum("the DEM tables were run at 15.75 Hz" in m for lvl, m in said
+               if lvl == "warning") == 1
+    assert sum("back within 2%" in m for _, m in said) == 1

@@ -187,7 +187,7 @@ def check(state, interface) -> dict:
 
 def _check_stepper(path, snap):
     _dict(path, snap, ("version", "sim", "t", "plan", "k", "next_n", "last", "holdup_kg",
-                       "warned_beyond", "row", "flows"))
+                       "warned_beyond", "said", "row", "flows"))
     _version(path, snap, Stepper.SNAPSHOT_VERSION)
     _check_simulation(f"{path}.sim", snap["sim"])
     _number(f"{path}.t", snap["t"])
@@ -213,6 +213,10 @@ def _check_stepper(path, snap):
         _number(f"{path}.holdup_kg", snap["holdup_kg"], low=0.0)
     if not isinstance(snap["warned_beyond"], bool):
         _fail(f"{path}.warned_beyond", snap["warned_beyond"], "true or false")
+    said = snap["said"]
+    if not (isinstance(said, list) and len(said) == 2 and isinstance(said[1], bool)):
+        _fail(f"{path}.said", said, "[ore regime said last, off speed said last]")
+    _integer(f"{path}.said[0]", said[0], 0, 3)
     _numbers(f"{path}.row", snap["row"], LAYOUT.n_outputs)
     _numbers(f"{path}.flows", snap["flows"], LAYOUT.n_flows)
 

@@ -47,7 +47,7 @@ class Stepper:
     # 2.9e-11 s) keep their steps, and stays a small fraction of any step H that |t| can
     # still resolve.
     TIME_ULPS = 4.0
-    SNAPSHOT_VERSION = 2
+    SNAPSHOT_VERSION = 3
 
     def __init__(self, sim: ScreenSimulation, holdup=None, class_sizes_mm=(), input_specs=None,
                  start_time=None):
@@ -74,6 +74,10 @@ class Stepper:
         self.warnings: list[str] = []   # for the FMU to log (and clear)
         self.notes: list[str] = []      # the same, at info
         self._warned_beyond = False
+        # what was last said of the ore's regime and of the drive's speed against the
+        # tables' (ore_mode 2): said again whenever it changes
+        self._said_regime = 3
+        self._said_off_speed = False
         if holdup is not None:
             sim.ore_holdup_kg = holdup.mass_kg
             self._check_beyond(sim.t + self._offset)
@@ -148,6 +152,49 @@ class Stepper:
                 "measured range): the "
                 "ore force is that run's scaled by the holdup ratio, and the holdup follows the "
                 "heaviest runs' holdup-outflow slope; said once")
+
+    # the drive's speed may differ from the tables' by this share before the FMU says the
+    # tables are replayed at another speed than their runs'
+    OFF_SPEED_REL = 0.02
+
+    def _check_outside_data(self, t: float) -> None:
+        """Say when the ore's regime changes (bed_regime) and when the drive leaves or
+        returns to the speed the tables were run at: outside those the force is not one a
+        DEM run measured."""
+        sim = self.sim
+        dem = sim._dem
+        if dem is None:
+            return
+        feed_end, discharge_end, regime, coupling, transport = sim.regime
+        if regime != self._said_regime:
+            from .bed_regime import REGIME_NAMES
+            self._said_regime = regime
+            if regime == 3:
+                self.notes.append(f"t = {t:.6g} s: the ore is back in the DEM runs' regime "
+                                  f"(throw numbers {feed_end:.2f} / {discharge_end:.2f}): the "
+                                  "tables' force as it is")
+            else:
+                self.warnings.append(
+                    f"t = {t:.6g} s: ore regime {regime} ({REGIME_NAMES[regime]}): throw "
+                    f"numbers {feed_end:.2f} (feed end) / {discharge_end:.2f} (discharge end) "
+                    f"against the runs' {sim._law.dem_from:.2f}; {coupling:.1%} of the DEM "
+                    f"tables' force acts, the rest of the ore rides the decks as mass, "
+                    f"{transport:.1%} of the outflow is conveyed (outside what the DEM runs "
+                    "measured: the regime law of the family, docs/fmu.md)")
+        f_table = dem.reference.table.frequency_hz
+        speed_hz = sim._speed_now(sim.t, sim.inputs[3]) / (2.0 * math.pi)
+        off = speed_hz > 0.0 and abs(speed_hz / f_table - 1.0) > self.OFF_SPEED_REL
+        if off != self._said_off_speed:
+            self._said_off_speed = off
+            if off:
+                self.warnings.append(
+                    f"t = {t:.6g} s: the exciter runs at {speed_hz:.4g} Hz; the DEM tables were "
+                    f"run at {f_table:g} Hz: their force is replayed by exciter phase at a speed "
+                    "no run measured (said again when it returns within "
+                    f"{self.OFF_SPEED_REL:.0%})")
+            else:
+                self.notes.append(f"t = {t:.6g} s: the exciter is back within "
+                                  f"{self.OFF_SPEED_REL:.0%} of the tables' {f_table:g} Hz")
 
     def _set_holdup(self, mass_kg: float, sync_sim: bool) -> None:
         """The holdup after a step just taken; ``sync_sim``: the simulation is at the
@@ -281,6 +328,7 @@ class Stepper:
                                "the state is kept at the last good step") from None
         self._last = (H, held, feed_key)
         self._t = t + H_importer
+        self._check_outside_data(t)
         if after is not None:
             self._set_holdup(after[1], n == 1)
         if n == 1:
@@ -310,7 +358,8 @@ class Stepper:
             last=None if self._last is None else [self._last[0], list(self._last[1]),
                                                   self._last[2]],
             holdup_kg=None if holdup is None else holdup.mass_kg,
-            warned_beyond=self._warned_beyond, row=list(self.row), flows=list(self.flows))
+            warned_beyond=self._warned_beyond, said=[self._said_regime, self._said_off_speed],
+            row=list(self.row), flows=list(self.flows))
 
     def restore(self, snap: dict):
         if snap.get("version") != self.SNAPSHOT_VERSION:
@@ -325,6 +374,7 @@ class Stepper:
         if holdup is not None and snap["holdup_kg"] is not None:
             holdup.mass_kg = float(snap["holdup_kg"])
         self._warned_beyond = bool(snap["warned_beyond"])
+        self._said_regime, self._said_off_speed = int(snap["said"][0]), bool(snap["said"][1])
         self.row, self.flows = list(snap["row"]), list(snap["flows"])
         self._drop_plan()
         if snap["plan"] is not None:

@@ -401,3 +401,16 @@ def test_deck_top_triangulations_keep_the_slots_and_the_default_renders_as_run(t
     with pytest.raises(ConfigError, match="deck_top = 'strips'"):
         load_config(_edited(tmp_path, "n_modules = 2 ", 'deck_top = "strips"\nn_modules = 2 ',
                             "bad.toml", base="smoke.toml"))
+
+
+def test_the_feed_inlet_speed_is_a_key(tmp_path):
+    (tmp_path / "c.toml").write_text(
+        f'base = "{(CONFIGS / "smoke.toml").as_posix()}"\n[feed]\ninlet_speed_m_s = 2.5\n')
+    cfg = load_config(tmp_path / "c.toml")
+    assert cfg.feed_inlet_speed_m_s == 2.5
+    assert "vel constant 0.0 -2.5 0.0" in render_input(cfg, "seg00", None, 100.0)
+    assert load_config(CONFIGS / "smoke.toml").feed_inlet_speed_m_s == 1.0
+    (tmp_path / "c.toml").write_text(
+        f'base = "{(CONFIGS / "smoke.toml").as_posix()}"\n[feed]\ninlet_speed_m_s = 0.0\n')
+    with pytest.raises(ConfigError, match="inlet_speed_m_s = 0.0; expected a positive number"):
+        load_config(tmp_path / "c.toml")

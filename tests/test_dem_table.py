@@ -240,3 +240,25 @@ def test_a_table_gives_the_screen_it_was_made_for(tmp_path):
     (other / "metadata.json").write_text(json.dumps(meta))
     with pytest.raises(TableError, match="metadata 'screen' has no 'K_ay'"):
         load_table(other).screen()
+
+
+def test_a_family_outside_the_shipped_tables_is_given_by_path(tmp_path):
+    """A folder with its own families.toml: by the folder (one family in it) or by
+    <folder>/<family name>; the members are the folder's tables, not the shipped ones."""
+    import shutil as sh
+    from vibscreen.dem_catalogue import load_family, TableNotFound, tables_dir
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    for name in ("production_19mm_feed50", "production_19mm"):
+        sh.copytree(tables_dir() / name, folder / name)
+    (folder / "families.toml").write_text(
+        '[mine]\ntables = ["production_19mm_feed50", "production_19mm"]\n')
+    for given in (folder, folder / "mine"):
+        fam = load_family(str(given), 12.0)
+        assert [m.table.source for m in fam.members] == [
+            str(folder / "production_19mm_feed50"), str(folder / "production_19mm")]
+    (folder / "families.toml").write_text(
+        '[a]\ntables = ["production_19mm"]\n[b]\ntables = ["production_19mm_feed50"]\n')
+    with pytest.raises(TableNotFound, match=r"holds \['a', 'b'\]"):
+        load_family(str(folder), 12.0)
+    assert len(load_family(str(folder / "b"), 12.0).members) == 1

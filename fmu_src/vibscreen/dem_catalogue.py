@@ -114,10 +114,25 @@ def families(folder: str | Path | None = None) -> dict:
 def load_family(name_or_path: str | Path, scale: float,
                 folder: str | Path | None = None) -> "DemTableFamily":
     """The family of that name (families.toml), or one table (by name or path) as a family
-    of one: what a Case 2 screen in a plant applies at its ore holdup."""
+    of one: what a Case 2 screen in a plant applies at its ore holdup. A family outside the
+    shipped tables is given by path: a folder whose families.toml holds one family, or
+    <folder>/<family name>."""
+    if is_path(name_or_path):
+        p = Path(name_or_path)
+        if not (p / DATA_FILE).is_file():
+            if (p / FAMILIES_FILE).is_file():
+                names = sorted(families(p))
+                if len(names) != 1:
+                    raise TableNotFound(name_or_path, f"a folder whose {FAMILIES_FILE} holds "
+                                        f"one family ({p / FAMILIES_FILE} holds {names}), or "
+                                        f"<folder>/<family name>")
+                return load_family(names[0], scale, p)
+            if (p.parent / FAMILIES_FILE).is_file() and p.name in families(p.parent):
+                return load_family(p.name, scale, p.parent)
+        return load_replay(name_or_path, scale, folder).family()
     fams = families(folder)
     name = str(name_or_path)
-    if is_path(name_or_path) or name not in fams:   # a family's name wins over its table
+    if name not in fams:   # a family's name wins over its table
         return load_replay(name_or_path, scale, folder).family()
     members = [load_replay(m, scale, folder) for m in fams[name]]
     ref = fams[name].index(name) if name in fams[name] else 0

@@ -222,7 +222,8 @@ INTERFACE = (
        _p("dem_table", "String", dem_catalogue.DEFAULT_TABLE_NAME,
           "ore_mode 2: name of a DEM force table or of a family of tables at several feeds "
           "(dem_tables/families.toml) shipped in the FMU's resources (dem_tables/<name>), "
-          "or a path to a table folder"),
+          "or a path: to a table folder, to a folder whose families.toml holds one family, "
+          "or <folder>/<family name>"),
        _p("dem_scale", "Real", 12.0, "ore_mode 2: factor from the DEM slice's forces to the "
           "machine's (the slice is 1/12 of the width)", "1", range_of="dem_scale"),
        _p("carry_unsimulated", "Boolean", True, "ore_mode 2: true: the feed's size classes the "
@@ -546,16 +547,16 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
     stepper = Stepper(sim, holdup, CLASS_SIZES_MM, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
     if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
-        stepper.notes.append(_outside_table_note(values["dem_table"]))
+        stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))
     return stepper, warnings
 
 
-def _outside_table_note(path: str) -> str:
-    """What identifies a table from outside the FMU's own: where it is and its digest."""
-    folder = dem_catalogue.find_table(path)
-    return (f"dem_table = {path!r}: a table folder outside the FMU's resources, "
-            f"{str(folder.resolve())!r}, SHA-256 of forces.csv + metadata.json "
-            f"{dem_table.folder_digest(folder)}")
+def _outside_table_note(path: str, family) -> str:
+    """What identifies tables from outside the FMU's own: where each is and its digest."""
+    parts = [f"{str(Path(m.table.source).resolve())!r}, SHA-256 of forces.csv + "
+             f"metadata.json {dem_table.folder_digest(m.table.source)}" for m in family.members]
+    what = "a table folder" if len(parts) == 1 else f"a family of {len(parts)} table folders"
+    return f"dem_table = {path!r}: {what} outside the FMU's resources, " + "; ".join(parts)
 
 
 def _changed(values: dict) -> str:

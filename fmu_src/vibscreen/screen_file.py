@@ -30,7 +30,8 @@ A screen file (TOML; SI units unless a key's suffix says otherwise):
 [decks]     width_m, module_length_m, thickness_m; [decks.upper], [decks.lower]:
             cm_to_deck_m (normal to the deck), slot_length_mm, slot_width_mm,
             open_area_percent
-[feed]      rate_t_per_h (all classes, full machine), diameters_mm, mass_percent
+[feed]      rate_t_per_h (all classes, full machine), diameters_mm, mass_percent;
+            inlet_speed_m_s (how fast it leaves the chute, down; default 1 m/s)
 [dem]       optional: slice_width_m (default one module), upper_deck_height_m (DEM frame,
             at the feed end), chute_height_m, cm_dem_m ([x, y], default from the
             geometry), materials and contact (default: the paper's Table 1), motion (the
@@ -318,7 +319,9 @@ def dem_config_text(raw: dict, params: dict) -> tuple[str, list[str]]:
         _table("materials", dict(_MATERIALS, **dem.get("materials", {}))),
         _table("feed", dict(mass_flow_t_per_h=feed_slice, diameters_mm=[float(d) for d in diameters],
                             mass_percent=[float(s) for s in shares],
-                                   min_diameter_mm=float(dem.get("min_diameter_mm", min(diameters))))),
+                            min_diameter_mm=float(dem.get("min_diameter_mm", min(diameters))),
+                            inlet_speed_m_s=_get(feed, "inlet_speed_m_s", "feed", default=1.0,
+                                                 positive=True))),
         _table("motion", motion),
         _table("contact", dict(_CONTACT, **dem.get("contact", {}))),
         _table("scale", dict(dem_scale=scale)),

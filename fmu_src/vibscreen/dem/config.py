@@ -156,6 +156,9 @@ class DemConfig:
     # motion up to its first sample; and the time the feed stops ([feed] stop_s: a trip)
     motion_history: MotionHistory | None = None
     feed_stop_s: float | None = None
+    # the speed the feed leaves the chute's insertion face with, straight down ([feed]
+    # inlet_speed_m_s; the shipped runs' 1 m/s)
+    feed_inlet_speed_m_s: float = 1.0
 
     # ---- derived ----
     @property
@@ -505,6 +508,8 @@ def load_config(path: str | Path) -> DemConfig:
         motion_history=_motion_history(mot, path),
         feed_stop_s=(_get(feed, "stop_s", "feed", positive=True, allow_zero=True)
                      if "stop_s" in feed else None),
+        feed_inlet_speed_m_s=(_get(feed, "inlet_speed_m_s", "feed", positive=True)
+                              if "inlet_speed_m_s" in feed else 1.0),
     )
     unknown = raw.unknown()
     if unknown:

@@ -111,7 +111,7 @@ def test_twoway_configuration_is_the_base_with_the_new_motion(tmp_path):
 
 def test_toml_string_round_trips_what_a_source_or_path_may_hold():
     import tomllib
-    from vibscreen.dem.motion import toml_string
+    from vibscreen.files import toml_string
     for text in ("the model's \"motion\"", "C:\\runs\\k01", "tab\tnewline\n", "DEL\x7f",
                  "beyond the BMP \U0001F600", ""):
         assert tomllib.loads("s = " + toml_string(text))["s"] == text

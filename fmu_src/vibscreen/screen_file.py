@@ -49,6 +49,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
+from .files import toml_value, write_text_atomically
 from .parameters import DeckGeometry, paper_names_of_screen, screen_from_paper_names
 
 __all__ = ["ScreenFileError", "load_screen_file", "fmu_parameters", "dem_config_text", "main"]
@@ -208,20 +209,8 @@ _RUN = dict(steps_per_period=640, simulated_time_s=100.0, force_output_every_ste
             neighbor_skin_m=0.006, seed=32452867)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as a TOML value")
-
-
 def _table(name: str, values: dict) -> str:
-    return "\n".join([f"[{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in values.items()]) + "\n"
+    return "\n".join([f"[{name}]"] + [f"{k} = {toml_value(v)}" for k, v in values.items()]) + "\n"
 
 
 def _model_motion(params: dict) -> list:
@@ -335,17 +324,6 @@ def dem_config_text(raw: dict, params: dict) -> tuple[str, list[str]]:
     return text, notes
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vibscreen.screen_file",
                                 description="a screen file -> the FMU's parameters and the "
@@ -364,7 +342,7 @@ def main(argv=None) -> int:
             staged = Path(tmp) / "dem_config.toml"
             staged.write_text(config, encoding="utf-8")
             load_config(staged)                      # the pipeline takes it, or nothing is written
-            _write_atomically(out / "fmu_parameters.json", json.dumps(
+            write_text_atomically(out / "fmu_parameters.json", json.dumps(
                 dict(parameters=params, derived=notes + dem_notes,
                      screen_file=str(a.screen_file)), indent=2) + "\n")
             os.replace(staged, out / "dem_config.toml")

@@ -156,6 +156,10 @@ def main(argv=None) -> int:
     if a.out.exists():
         print(f"coastdown: {a.out} exists; refusing to overwrite it", file=sys.stderr)
         return 2
+    if not a.out.parent.is_dir():
+        print(f"coastdown: {a.out.parent} is not a folder: expected the folder the "
+              "configuration goes into", file=sys.stderr)
+        return 2
     trip_s = float(ck["time_s"]) + 1.0 if a.trip_s is None else a.trip_s
     if not trip_s - 0.5 >= float(ck["time_s"]):
         print(f"coastdown: --trip-s {trip_s!r} s: expected at least 0.5 s after the "
@@ -171,7 +175,7 @@ def main(argv=None) -> int:
         f"the motor trips at {trip_s!r} s (and the feeder); the exciter stops {stop_s:.4f} s "
         f"later ({law})",
         f"screen and bed: {a.table} (Case 1 ore held as mass), linear model, h_max 5e-4 s",
-        f"DEM frame; blended from the configuration's harmonic motion over 0.5 s before the trip",
+        "DEM frame; blended from the configuration's harmonic motion over 0.5 s before the trip",
     ]
     end_s = float(columns["t_s"][-1])
     nout = cfg.force_output_every_steps

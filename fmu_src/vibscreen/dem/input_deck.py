@@ -14,15 +14,13 @@ its origin is carried by the translations).
 """
 from __future__ import annotations
 
-import bisect
 import hashlib
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from string import Template
 
+from ..files import write_text_atomically
 from . import geometry as g
 from .config import DemConfig
 
@@ -256,18 +254,6 @@ def outlet_layout(cfg: DemConfig) -> dict:
                  zlo=0.0, zhi=cfg.width_m),
         top_y_m=cfg.chute_y_m + 0.3,
     )
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_meshes(cfg: DemConfig, mesh_dir: Path) -> dict:
@@ -534,10 +520,10 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
                         int(round(start_time_s / cfg.dt_s)), files)
     for rel, content in files.items():
         (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write(run_dir / rel, content)
+        write_text_atomically(run_dir / rel, content)
     name = "in.liggghts" if restart_file is None else f"in.resume.{segment:02d}"
     path = run_dir / name
-    _atomic_write(path, text)
+    write_text_atomically(path, text)
     digest = hashlib.sha256(text.encode()).hexdigest()
     info = dict(
         run_info_version=RUN_INFO_VERSION, config=cfg.name, config_path=cfg.source_path,
@@ -559,5 +545,5 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
     )
     if origin is not None:
         info["origin"] = origin
-    _atomic_write(run_dir / "run_info.json", json.dumps(info, indent=2))
+    write_text_atomically(run_dir / "run_info.json", json.dumps(info, indent=2))
     return path, digest

@@ -9,15 +9,15 @@ the deck-frame forces use (vibscreen.dem.config.MotionHarmonic).
 """
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 
+from ..files import toml_string
+
 from .config import MotionHarmonic
 
-__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem",
-           "toml_string"]
+__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem"]
 
 
 def model_to_dem(q: np.ndarray) -> np.ndarray:
@@ -82,13 +82,6 @@ def orbit_residual(harmonics, frequency_hz: float, t_s, q_dem) -> np.ndarray:
     q = q - q.mean(axis=0)
     fit = evaluate(harmonics, frequency_hz, t)
     return np.max(np.abs(q - fit), axis=0) / np.ptp(q, axis=0)
-
-
-def toml_string(text: str) -> str:
-    """``text`` as a TOML basic string. A JSON string is one once DEL is escaped too (TOML
-    forbids it raw); ensure_ascii off, because JSON's surrogate pairs for characters
-    beyond U+FFFF are not TOML."""
-    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def motion_toml(harmonics, *, frequency_hz: float, cm_x_m: float, cm_y_m: float,

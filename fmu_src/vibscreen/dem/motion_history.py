@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from ..files import write_text_atomically
 
 __all__ = ["HISTORY_COLUMNS", "MotionHistory", "read_history", "write_history"]
 
@@ -110,26 +111,18 @@ def read_history(path: str | Path) -> MotionHistory:
 
 def write_history(path: str | Path, columns: dict, comments: list[str]) -> Path:
     """Write a history (columns by HISTORY_COLUMNS name, equal lengths) with its comments,
-    atomically: a failed write leaves no partial file."""
+    whole or not at all (vibscreen.files)."""
     path = Path(path)
     n = {len(columns[c]) for c in HISTORY_COLUMNS}
     if len(n) != 1:
         raise HistoryError(f"motion history {path}: columns of lengths {sorted(n)}")
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            for c in comments:
-                fh.write(f"# {c}\n")
-            w = csv.writer(fh)
-            w.writerow(HISTORY_COLUMNS)
-            for row in zip(*(columns[c] for c in HISTORY_COLUMNS)):
-                # the times in full (they must fall on a run's step grid), the motion to 12
-                # digits (far below the linear interpolation's 1e-4 between samples)
-                w.writerow([repr(float(row[0]))] + [f"{float(v):.12g}" for v in row[1:]])
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    out = io.StringIO()
+    for c in comments:
+        out.write(f"# {c}\n")
+    w = csv.writer(out)          # rows end in \r\n, as the committed histories were written
+    w.writerow(HISTORY_COLUMNS)
+    for row in zip(*(columns[c] for c in HISTORY_COLUMNS)):
+        # the times in full (they must fall on a run's step grid), the motion to 12 digits
+        # (far below the linear interpolation's 1e-4 between samples)
+        w.writerow([repr(float(row[0]))] + [f"{float(v):.12g}" for v in row[1:]])
+    return write_text_atomically(path, out.getvalue())

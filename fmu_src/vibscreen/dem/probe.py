@@ -16,9 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 import tomllib
 from pathlib import Path
 
@@ -27,22 +25,11 @@ import numpy as np
 from .config import ConfigError, DemConfig, load_config, merged, read_raw
 from .run_folder import DONE_FILE, RunError, dump_files, read_dump, read_run
 from .runner import run
+from ..files import toml_value, write_text_atomically
 from .spectra import spectrum_multiples, weight_check
 from .transport import DeckMotion, throw_number, transport_speed
 
 __all__ = ["measure", "load_probes", "toml_text", "main"]
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as a TOML value")
 
 
 def toml_text(data: dict, prefix: str = "") -> str:
@@ -52,7 +39,7 @@ def toml_text(data: dict, prefix: str = "") -> str:
     out = []
     if prefix and scalars:
         out.append(f"[{prefix}]")
-    out += [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    out += [f"{k} = {toml_value(v)}" for k, v in scalars.items()]
     if out:
         out.append("")
     for k, v in tables.items():
@@ -196,13 +183,6 @@ def _outlet_diameters_in(run_dir: Path, name: str, cfg: DemConfig, t0: float, t1
     return np.array(out)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def _table(spec: dict, rows: list[dict]) -> str:
     base = next((r for r in rows if r["name"] == "base"), None)
     lines = [f"Probes of `{Path(spec['path']).name}` on `{Path(spec['base']).name}`, measured "
@@ -251,7 +231,7 @@ def main(argv=None) -> int:
         run_dir.mkdir(exist_ok=True)
         cfg_path = run_dir / "config.toml"
         if not cfg_path.exists():
-            _write_atomic(cfg_path, f"# {v['name']}: {v['note']}\n" + toml_text(v["raw"]))
+            write_text_atomically(cfg_path, f"# {v['name']}: {v['note']}\n" + toml_text(v["raw"]))
         cfg = load_config(cfg_path)
         try:
             if not (run_dir / DONE_FILE).exists():
@@ -265,9 +245,9 @@ def main(argv=None) -> int:
                                   wall_time_s=done["wall_time_s"], np_procs=done["np_procs"])
         print(f"{v['name']}: speed {m['speed_along_deck_m_s']:.3f} m/s, ore "
               f"{m['ore_mass_kg']:.1f} kg, layers {m['layers']:.2f}", flush=True)
-        _write_atomic(out_json, json.dumps(results, indent=1))
+        write_text_atomically(out_json, json.dumps(results, indent=1))
     rows = [results[v["name"]] for v in variants if v["name"] in results]
-    _write_atomic(probes.with_name(probes.stem + "_results.md"), _table(spec, rows))
+    write_text_atomically(probes.with_name(probes.stem + "_results.md"), _table(spec, rows))
     return 0
 
 

@@ -14,10 +14,10 @@ import os
 import re
 import shutil
 import subprocess
-import tempfile
 import time
 from pathlib import Path
 
+from ..files import write_json_atomically
 from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run
@@ -168,7 +168,7 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                 processors=list(cfg.processors) if cfg.processors else None,
                 restart_file=restart_file, start_step=start_step,
                 liggghts_version=liggghts_version(), started_utc=_utc_now())
-    _write_json(run_dir / f"seg{segment:02d}" / "segment.json", meta)
+    write_json_atomically(run_dir / f"seg{segment:02d}" / "segment.json", meta)
     echo(f"segment {segment}: {' '.join(cmd)} (from step {start_step})")
     wall0 = time.time()
     # '-screen none' crashes LIGGGHTS 3.8's STL reader, so the screen output is captured.
@@ -193,7 +193,7 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
         rc = proc.wait()
     wall_s = time.time() - wall0
     meta.update(return_code=rc, wall_time_s=wall_s, finished_utc=_utc_now())
-    _write_json(run_dir / f"seg{segment:02d}" / "segment.json", meta)
+    write_json_atomically(run_dir / f"seg{segment:02d}" / "segment.json", meta)
     if rc != 0:
         tail = log_path.read_text().splitlines()[-15:]
         raise RunError(f"LIGGGHTS exited with code {rc}; last lines of {log_path}:\n"
@@ -204,7 +204,7 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                        f"{cfg.total_steps}; see {log_path}")
     total_wall = sum(json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
                      .get("wall_time_s", 0.0) for k in segments(run_dir))
-    _write_json(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
+    write_json_atomically(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
                                           segments=segments(run_dir), wall_time_s=total_wall,
                                           np_procs=np_procs, launcher=prefix,
                                           finished_utc=_utc_now()))
@@ -237,10 +237,3 @@ def loop_timing(log_text: str) -> dict:
 
 def _utc_now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-
-
-def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2)
-    os.replace(tmp, path)

@@ -29,16 +29,15 @@ machine, model frame (vibscreen.dem_table's conversion):
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..files import write_text_atomically
 from .config import DemConfig, load_config
 from .run_folder import read_run
 
@@ -199,26 +198,13 @@ def windows(run_dir: Path, cfg: DemConfig, family_name=None, window_s: float = 0
     return rows
 
 
-def _write_atomic(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_record(out_dir: Path, rows: list[dict], meta: dict) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     lines = [",".join(COLUMNS)]
     for r in rows:
         lines.append(",".join("" if r[c] is None else repr(float(r[c])) for c in COLUMNS))
-    _write_atomic(out_dir / "windows.csv", "\n".join(lines) + "\n")
-    _write_atomic(out_dir / "metadata.json", json.dumps(meta, indent=1) + "\n")
+    write_text_atomically(out_dir / "windows.csv", "\n".join(lines) + "\n")
+    write_text_atomically(out_dir / "metadata.json", json.dumps(meta, indent=1) + "\n")
 
 
 def plot(rows: list[dict], path: Path, title: str) -> None:

@@ -42,9 +42,10 @@ from ..dem_catalogue import load_table
 from ..dem_replay import DemTableReplay
 from ..model import ScreenModel
 from ..simulation import OreMode, ScreenSimulation, SimulationConfig
+from ..files import toml_string, write_json_atomically
 from .checkpoint import read_checkpoint, write_checkpoint
 from .config import MotionHarmonic, load_config
-from .motion import evaluate, fourier_motion, model_to_dem, motion_toml, orbit_residual, toml_string
+from .motion import evaluate, fourier_motion, model_to_dem, motion_toml, orbit_residual
 
 __all__ = ["settled_motion", "response_of", "relax", "harmonics_from_rows", "main"]
 
@@ -121,13 +122,6 @@ def _pad(harmonics, orders=(1, 2, 3, 4)):
     return tuple(have.get(k, MotionHarmonic(k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)) for k in orders)
 
 
-def _write_json(path: Path, data) -> None:
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=".tmp_")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1)
-    os.replace(tmp, path)
-
-
 def _changes(a: dict, b: dict) -> dict:
     return dict(stroke_A_rel=abs(b["stroke_A_m"] / a["stroke_A_m"] - 1.0),
                 direction_A_deg=abs(b["direction_A_deg"] - a["direction_A_deg"]),
@@ -187,13 +181,13 @@ def ship_converged(here: Path, history: list, dest: Path, plan: dict, history_pa
                 adapt_s=plan["adapt_s"], window_s=plan["window_s"], settle_s=plan["settle_s"],
                 history=[{k: v for k, v in row.items() if k != "table"}
                          | {"table": Path(row["table"]).name} for row in history])
-            _write_json(meta_path, meta)
+            write_json_atomically(meta_path, meta)
             os.replace(tmp, dest)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     last["table"] = os.path.relpath(dest, here)
-    _write_json(history_path, history)
+    write_json_atomically(history_path, history)
     if src.exists():
         shutil.rmtree(src)
 
@@ -253,7 +247,7 @@ def main(argv=None) -> int:
             if len(history) > 1:
                 last["change_from_previous"] = _changes(history[-2]["model"]["response"],
                                                         last["model"]["response"])
-            _write_json(history_path, history)
+            write_json_atomically(history_path, history)
         r = last["model"]["response"]
         print(f"iteration {last['iteration']}: model on its table: stroke A "
               f"{r['stroke_A_m'] * 1e3:.4f} mm at {r['direction_A_deg']:.3f} deg, theta "
@@ -303,7 +297,7 @@ def main(argv=None) -> int:
         history.append(dict(iteration=k, table=name, checkpoint=f"{name}_end",
                             driven_with=[h.as_dict() for h in motion],
                             driven_response=response_of(motion, base_cfg.frequency_hz, screen)))
-        _write_json(history_path, history)
+        write_json_atomically(history_path, history)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
 
 NAMES = list(OUTPUT_NAMES) + list(FLOW_OUTPUTS)
 FEED = 12.0 * 78.231 / 3.6
-LAW = RegimeLaw((1.0, 2.0, 3.0), (0.0, 0.3, 1.0), (0.0, 0.5, 1.0))
+LAW = RegimeLaw((1.0, 2.0, 3.0), (0.0, 0.3, 1.0), (0.0, 1.4, 1.0), (0.0, 0.5, 1.0))
 
 
 def _stepper(monkeypatch, **params):
@@ -69,11 +69,13 @@ def test_steady_throw_numbers_are_the_deck_ends_accelerations():
 
 def test_a_law_says_what_is_wrong():
     with pytest.raises(ValueError, match="increasing"):
-        RegimeLaw((1.0, 1.0), (0.0, 1.0), (0.0, 1.0))
+        RegimeLaw((1.0, 1.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0))
     with pytest.raises(ValueError, match="from 0 at the first node to 1 at the last"):
-        RegimeLaw((1.0, 2.0), (0.1, 1.0), (0.0, 1.0))
-    assert LAW.at(0.5) == (0.0, 0.0) and LAW.at(5.0) == (1.0, 1.0)
-    assert LAW.at(2.5) == pytest.approx((0.65, 0.75))
+        RegimeLaw((1.0, 2.0), (0.1, 1.0), (0.0, 1.0), (0.0, 1.0))
+    with pytest.raises(ValueError, match=r"pulsation .* expected values in \[0, 3\]"):
+        RegimeLaw((1.0, 2.0, 3.0), (0.0, 0.5, 1.0), (0.0, 3.5, 1.0), (0.0, 0.5, 1.0))
+    assert LAW.at(0.5) == (0.0, 0.0, 0.0) and LAW.at(5.0) == (1.0, 1.0, 1.0)
+    assert LAW.at(2.5) == pytest.approx((0.65, 1.2, 0.75))
 
 
 def test_at_the_runs_throw_the_tables_act_as_without_a_law(monkeypatch):
@@ -162,3 +164,34 @@ def test_the_log_says_when_the_ore_leaves_the_runs_regime_and_speed(monkeypatch)
     assert sum("the DEM tables were run at 15.75 Hz" in m for lvl, m in said
                if lvl == "warning") == 1
     assert sum("back within 2%" in m for _, m in said) == 1
+
+
+def test_between_the_mean_load_is_the_weight_of_the_ore(monkeypatch):
+    """In the transition the tables' oscillating force is scaled by p, their mean by w, and
+    the rest of the ore rides as mass with its weight: over whole periods of the table's
+    loop the mean F_load_y is the ore's weight (to the DEM's own weight error, w of it)."""
+    omega = 2 * math.pi * 15.75 * 0.78
+    st = _stepper(monkeypatch, exciter=1, start_steady=True)
+    sim = st.sim
+    table = sim._dem.reference.table
+    H = 2 * math.pi / omega / 64
+    t, fy = 0.0, []
+    for _ in range(table.n_periods * 64):
+        row = st.step(t, H, [0.0, 0.0, 0.0, omega], 0.0)      # no feed: the bed drains
+        t += H
+    # at this speed, settled: now hold the holdup (no feed, nothing conveyed below)
+    feed_end, dis_end, regime, w, p, tau = sim.regime
+    assert regime == 2 and 0.0 < w < 1.0 and p != w
+    for _ in range(table.n_periods * 64):
+        row = dict(zip(NAMES, st.step(t, H, [0.0, 0.0, 0.0, omega], 0.0) + st.flows))
+        fy.append((row["F_load_y"], row["ore_holdup"] + row["unsimulated_holdup"]))
+        t += H
+    f, m = np.array(fy).T
+    err = table.metadata["checks"]["weight"]["relative_error"]
+    print(f"transition at {omega / 2 / math.pi:.2f} Hz: throw {feed_end:.2f} / {dis_end:.2f}, "
+          f"w {w:.3f}, p {p:.3f}, tau {tau:.3f}; mean F_load_y {f.mean() / 1e3:.3f} kN "
+          f"against the ore's weight {-9.81 * m.mean() / 1e3:.3f} kN")
+    # the holdup drains over the loop (tau > 0): the table's loop mean is exact only for
+    # a held holdup, so allow its change over the loop besides the DEM's weight error
+    drift = (m.max() - m.min()) / m.mean()
+    assert f.mean() == pytest.approx(-9.81 * m.mean(), rel=abs(err) + drift + 1e-3)

@@ -14,12 +14,20 @@ over g cos(beta):
   The decks reach that motion within their damping time (about 0.6 s); in a fast
   transient or a resonance crossing their own motion differs (there the throw is far
   below lift-off).
-- ``RegimeLaw``: from the throw number (the two ends' mean), the share w of the DEM
-  family's force that acts (the rest of the ore rides as mass: its mass in the model, its
-  weight in the load) and the share tau of the family's outflow that is conveyed. Below
-  ``riding_below`` w = tau = 0 (the bed rides, nothing leaves, the holdup grows with the
-  feed); from ``dem_from`` on w = tau = 1 (the tables as they are); between, the law's
-  nodes, measured on a DEM run of the decks passing through (vibscreen.dem.transient).
+- ``RegimeLaw``: from the throw number (the two ends' mean), three shares. ``coupling``
+  w: the share of the ore that acts through the DEM family (its mean force, the ore's
+  weight, for that share); the rest, 1 - w, rides the decks as mass (its mass in the
+  model, its weight in the load). ``pulsation`` p: the share of the family's oscillating
+  force (the force less its mean) that acts; the bed in flight at a lower throw lands
+  harder and more in step, so p may exceed 1. ``transport`` tau: the share of the
+  family's outflow that is conveyed. Below ``riding_below`` all three are 0 (the bed
+  rides, nothing leaves, the holdup grows with the feed); from ``dem_from`` on all are 1
+  (the tables as they are); between, the law's nodes, measured on a DEM run of the decks
+  passing through (vibscreen.dem.transient, vibscreen.dem.regime_fit). So the load is
+
+      F = w mean_F(m) + p (F(phase, m) - mean_F(m)) + (1 - w) m (g and the decks' motion)
+
+  whose mean is the weight of the ore at every throw.
 """
 from __future__ import annotations
 
@@ -57,29 +65,38 @@ def steady_throw_numbers(model, force_n: float, omega: float, ends) -> tuple[flo
     return tuple(float(scale * abs(normal + Q[2] * s)) for s in ends)
 
 
+# the pulsation share may exceed 1 (a bed landing in step), up to this
+PULSATION_MAX = 3.0
+
+
 @dataclass(frozen=True)
 class RegimeLaw:
-    """w and tau against the throw number (piecewise linear on ``throws``, increasing,
-    from ``riding_below``, where both are 0, to ``dem_from``, where both are 1)."""
+    """w (coupling), p (pulsation) and tau (transport) against the throw number
+    (piecewise linear on ``throws``, increasing, from ``riding_below``, where all are 0,
+    to ``dem_from``, where all are 1)."""
 
     throws: tuple
     coupling: tuple
+    pulsation: tuple
     transport: tuple
     source: str = "<memory>"
 
     def __post_init__(self):
         n = len(self.throws)
-        if n < 2 or len(self.coupling) != n or len(self.transport) != n:
+        if n < 2 or not len(self.coupling) == len(self.pulsation) == len(self.transport) == n:
             raise ValueError(f"{self.source}: a regime law needs at least 2 nodes, each with "
-                             f"a coupling and a transport; got {len(self.throws)}, "
-                             f"{len(self.coupling)}, {len(self.transport)}")
+                             f"a coupling, a pulsation and a transport; got {n}, "
+                             f"{len(self.coupling)}, {len(self.pulsation)}, "
+                             f"{len(self.transport)}")
         if any(b <= a for a, b in zip(self.throws, self.throws[1:])) or self.throws[0] < 0:
             raise ValueError(f"{self.source}: throw numbers {list(self.throws)}: expected "
                              "increasing values >= 0")
-        for name, col in (("coupling", self.coupling), ("transport", self.transport)):
-            if col[0] != 0.0 or col[-1] != 1.0 or any(not 0.0 <= v <= 1.0 for v in col):
+        for name, col, top in (("coupling", self.coupling, 1.0),
+                               ("pulsation", self.pulsation, PULSATION_MAX),
+                               ("transport", self.transport, 1.0)):
+            if col[0] != 0.0 or col[-1] != 1.0 or any(not 0.0 <= v <= top for v in col):
                 raise ValueError(f"{self.source}: {name} {list(col)}: expected values in "
-                                 "[0, 1] from 0 at the first node to 1 at the last")
+                                 f"[0, {top:g}] from 0 at the first node to 1 at the last")
 
     @property
     def riding_below(self) -> float:
@@ -89,14 +106,14 @@ class RegimeLaw:
     def dem_from(self) -> float:
         return self.throws[-1]
 
-    def at(self, throw: float) -> tuple[float, float]:
-        """(w, tau) at this throw number."""
+    def at(self, throw: float) -> tuple[float, float, float]:
+        """(w, p, tau) at this throw number."""
         if throw <= self.throws[0]:
-            return 0.0, 0.0
+            return 0.0, 0.0, 0.0
         if throw >= self.throws[-1]:
-            return 1.0, 1.0
-        return (float(np.interp(throw, self.throws, self.coupling)),
-                float(np.interp(throw, self.throws, self.transport)))
+            return 1.0, 1.0, 1.0
+        return tuple(float(np.interp(throw, self.throws, col))
+                     for col in (self.coupling, self.pulsation, self.transport))
 
     @staticmethod
     def regime(speed_rad_s: float, coupling: float) -> int:
@@ -111,12 +128,11 @@ class RegimeLaw:
         path = Path(path)
         try:
             raw = json.loads(path.read_text(encoding="utf-8"))
-            return cls(tuple(float(v) for v in raw["throw_numbers"]),
-                       tuple(float(v) for v in raw["coupling"]),
-                       tuple(float(v) for v in raw["transport"]), str(path))
+            return cls(*(tuple(float(v) for v in raw[k]) for k in (
+                "throw_numbers", "coupling", "pulsation", "transport")), str(path))
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"regime law {path}: {e}") from None
 
     def to_dict(self) -> dict:
         return dict(throw_numbers=list(self.throws), coupling=list(self.coupling),
-                    transport=list(self.transport))
+                    pulsation=list(self.pulsation), transport=list(self.transport))

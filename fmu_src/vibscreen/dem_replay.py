@@ -313,9 +313,16 @@ class DemTableFamily:
         w = self.weights(holdup_kg)
         return self.kernel.forces(phases, w if share == 1.0 else [share * x for x in w], held)
 
-    def mean_force(self, holdup_kg: float) -> np.ndarray:
-        out = np.zeros(3)
-        for member, w in zip(self.members, self.weights(holdup_kg)):
-            if w:
-                out = out + w * member.mean_force()
+    def mean_force(self, holdup_kg) -> np.ndarray:
+        """The mean force at one holdup (3,), or at each of an array of them (N, 3)."""
+        if np.ndim(holdup_kg) == 0:
+            out = np.zeros(3)
+            for member, w in zip(self.members, self.weights(float(holdup_kg))):
+                if w:
+                    out = out + w * member.mean_force()
+            return out
+        m = np.asarray(holdup_kg, dtype=float)
+        out = np.zeros((m.size, 3))
+        for member, w in zip(self.members, self._weights_array(m)):
+            out += w[:, None] * member.mean_force()
         return out

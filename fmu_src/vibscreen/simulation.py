@@ -160,7 +160,7 @@ class ScreenSimulation:
         self._law = None
         # the regime (bed_regime): the DEM force's share, the conveyed share, the throw
         # numbers at the deck's ends, the regime and the speed they were read at
-        self._coupling, self._transport = 1.0, 1.0
+        self._coupling, self._pulsation, self._transport = 1.0, 1.0, 1.0
         self._throws, self._regime, self._regime_speed = (0.0, 0.0), 3, None
         self._ore_holdup_kg = 0.0
         holdup = 0.0
@@ -254,7 +254,8 @@ class ScreenSimulation:
         force = self.body.F if exciter == ExciterMode.CONSTANT_SPEED else (
             self.exciter.unbalance_kg_m * speed * speed)
         self._throws = steady_throw_numbers(self._throw_model, force, speed, self._deck_ends)
-        self._coupling, self._transport = self._law.at(0.5 * (self._throws[0] + self._throws[1]))
+        self._coupling, self._pulsation, self._transport = self._law.at(
+            0.5 * (self._throws[0] + self._throws[1]))
         self._regime = RegimeLaw.regime(speed, self._coupling)
         self._regime_speed = speed
 
@@ -266,9 +267,10 @@ class ScreenSimulation:
 
     @property
     def regime(self) -> tuple:
-        """(throw number at the feed end, at the discharge end, ore_regime, the DEM force's
-        share, the conveyed share): ore_mode 2 with a regime law; else (0, 0, 3, 1, 1)."""
-        return (*self._throws, self._regime, self._coupling, self._transport)
+        """(throw number at the feed end, at the discharge end, ore_regime, the coupling w,
+        the pulsation p, the transport tau; bed_regime): ore_mode 2 with a regime law;
+        else (0, 0, 3, 1, 1, 1)."""
+        return (*self._throws, self._regime, self._coupling, self._pulsation, self._transport)
 
     def _needs_model(self, holdup_kg: float) -> bool:
         """Whether a step starting at this holdup needs the model rebuilt."""
@@ -395,8 +397,10 @@ class ScreenSimulation:
         if self._dem is not None:
             holdup = self.ore_holdup_kg if holdup_kg is None else holdup_kg
             f = self._dem.force(self.exciter.phase(t), holdup)
-            if self._coupling != 1.0:
-                f = self._coupling * f
+            w, p = self._coupling, self._pulsation
+            if w != 1.0 or p != 1.0:
+                # the regime's shares: p of the oscillating force, w of its mean
+                f = p * f + (w - p) * self._dem.mean_force(holdup)
             if self._carried is not None:
                 f = f + self._carried_weight(holdup)
         else:
@@ -410,16 +414,21 @@ class ScreenSimulation:
             return (held[0], held[1], held[2])
         f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self.ore_holdup_kg)
         c0, c1, c2 = self._held_and_carried(held)
-        w = self._coupling
-        if w != 1.0:
-            return (w * f0 + c0, w * f1 + c1, w * f2 + c2)
+        p = self._pulsation
+        if p != 1.0 or self._coupling != 1.0:
+            return (p * f0 + c0, p * f1 + c1, p * f2 + c2)
         return (f0 + c0, f1 + c1, f2 + c2)
 
     def _held_and_carried(self, held) -> tuple:
-        """The held external forces plus the carried ore's weight (N, N, N m)."""
+        """The held external forces plus the carried ore's weight and, with a regime, the
+        share w - p of the tables' mean force that p leaves out (N, N, N m)."""
         if self._carried is None:
             return (held[0], held[1], held[2])
-        w0, w1, w2 = self._carried_weight(self._ore_holdup_kg).tolist()
+        extra = self._carried_weight(self._ore_holdup_kg)
+        d = self._coupling - self._pulsation
+        if d != 0.0:
+            extra = extra + d * self._dem.mean_force(self._ore_holdup_kg)
+        w0, w1, w2 = extra.tolist()
         return (held[0] + w0, held[1] + w1, held[2] + w2)
 
     def applied_force_now(self) -> tuple:
@@ -458,7 +467,7 @@ class ScreenSimulation:
         grid = self.integrator.substep_grid(H)
         saved_inputs, saved_exciter = self._held, self.exciter.state()
         saved_window = self.stroke_window.snapshot() if grid[0] > _CHUNK_SUBSTEPS else None
-        saved_regime = (self._coupling, self._transport, self._throws, self._regime,
+        saved_regime = (self._coupling, self._pulsation, self._transport, self._throws, self._regime,
                         self._regime_speed, self.model, self.integrator, self._carried_kg,
                         self._z)
         try:
@@ -473,7 +482,8 @@ class ScreenSimulation:
             self.exciter.set_state(saved_exciter)
             if saved_window is not None:
                 self.stroke_window.restore(saved_window)
-            (self._coupling, self._transport, self._throws, self._regime, self._regime_speed,
+            (self._coupling, self._pulsation, self._transport, self._throws, self._regime,
+             self._regime_speed,
              self.model, self.integrator, self._carried_kg, self._z) = saved_regime
             raise
 
@@ -498,7 +508,7 @@ class ScreenSimulation:
             else:
                 extra = self._dem.forces_at_phases([phase_at(t) for t in t_load],
                                                    self.ore_holdup_kg,
-                                                   self._held_and_carried(held), self._coupling)
+                                                   self._held_and_carried(held), self._pulsation)
             rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]
             integ.check_state(t0 + ends[-1], z)

@@ -133,7 +133,7 @@ class Stepper:
             # force is applied is the simulation's, held
             return ([0.0] * 4 + [self.sim.ore_holdup_kg, 0.0, feed_end, discharge_end,
                                  float(regime)] + [0.0] * (3 * len(self.class_sizes_mm)))
-        holdup.transport = self.sim.regime[4]
+        holdup.transport = self.sim.regime[5]
         by_class = holdup.class_rates()
         row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg, feed_end,
                                 discharge_end, float(regime)]
@@ -165,7 +165,7 @@ class Stepper:
         dem = sim._dem
         if dem is None:
             return
-        feed_end, discharge_end, regime, coupling, transport = sim.regime
+        feed_end, discharge_end, regime, coupling, pulsation, transport = sim.regime
         if regime != self._said_regime:
             from .bed_regime import REGIME_NAMES
             self._said_regime = regime
@@ -177,8 +177,9 @@ class Stepper:
                 self.warnings.append(
                     f"t = {t:.6g} s: ore regime {regime} ({REGIME_NAMES[regime]}): throw "
                     f"numbers {feed_end:.2f} (feed end) / {discharge_end:.2f} (discharge end) "
-                    f"against the runs' {sim._law.dem_from:.2f}; {coupling:.1%} of the DEM "
-                    f"tables' force acts, the rest of the ore rides the decks as mass, "
+                    f"against the runs' {sim._law.dem_from:.2f}; {coupling:.1%} of the ore "
+                    f"acts through the DEM tables ({pulsation:.1%} of their oscillating force), "
+                    "the rest rides the decks as mass, "
                     f"{transport:.1%} of the outflow is conveyed (outside what the DEM runs "
                     "measured: the regime law of the family, docs/fmu.md)")
         f_table = dem.reference.table.frequency_hz
@@ -287,7 +288,7 @@ class Stepper:
                 sim.snap_time(since_start, snap)
             if self.holdup is not None:
                 # the share of the outflow the decks convey at the speed they move now
-                self.holdup.transport = sim.regime[4]
+                self.holdup.transport = sim.regime[5]
             n = 1
             if same:
                 # Long communication steps have many substeps each: bound the plan's memory
@@ -315,7 +316,7 @@ class Stepper:
             after = None
             if self.holdup is not None:
                 # a step taken alone set the regime of its own speed
-                self.holdup.transport = sim.regime[4]
+                self.holdup.transport = sim.regime[5]
                 after = self.holdup.masses_after(H, feed_kg_s, 1) if n == 1 else holdups
         except (SimulationError, ValueError) as e:
             self._next_n = 1

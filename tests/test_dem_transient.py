@@ -263,3 +263,48 @@ def test_the_transient_record_reads_phase_throw_and_windows_as_stated():
         d = np.interp(tb, np.arange(150.0, 152.0, 1e-3), phase) - np.interp(
             ta, np.arange(150.0, 152.0, 1e-3), phase)
         assert d == pytest.approx(2 * math.pi * rev, abs=1e-6)
+
+
+def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path):
+    """A record made from known shares (the DEM's 1X = p x the table's + (1 - w) x the
+    bed's, its drain tau x the law's outflow) gives them back at each window's throw."""
+    from vibscreen.dem import regime_fit, transient
+    from vibscreen.dem_catalogue import load_family
+    from vibscreen.products import FamilyHoldup
+    fam = load_family("production_19mm", 12.0)
+    holdup = FamilyHoldup(fam)
+    rows, truth = [], {}
+    rng = np.random.default_rng(3)
+    speeds = np.linspace(15.75, 4.0, 48)
+    for k, f in enumerate(speeds):
+        throw = np.mean(regime_fit.fmu_throw(fam, fam.reference.table.screen()[0],
+                                             2 * math.pi * f, 1.065, 1.22))
+        w = float(np.clip((throw - 1.0) / 2.5, 0.0, 1.0))
+        p = float(np.clip(1.3 * (throw - 1.0) / 2.5, 0.0, 1.3)) if throw < 3.5 else 1.0
+        tau = w
+        table = 60e3 * np.exp(1j * math.radians(23.0 + rng.normal(0, 2)))
+        bed = 100e3 * (f / 15.75) ** 2 * np.exp(1j * math.radians(92.0))
+        dem = p * table + (1.0 - w) * bed
+        ore = 5000.0 - 20.0 * k
+        r = {c: None for c in transient.COLUMNS}
+        r.update(t_start_s=151.0 + 0.3 * k, t_end_s=151.3 + 0.3 * k, exciter_hz=f,
+                 revolutions=4.0, ore_kg=ore, ore_rate_kg_s=-tau * holdup.outflow_kg_s(ore),
+                 dem_Fy_mean_N=-9.81 * ore)
+        for name, z in (("dem", dem), ("table", table), ("bed", bed)):
+            r[f"{name}_Fy_1X_N"] = abs(z)
+            r[f"{name}_Fy_1X_deg"] = math.degrees(np.angle(z))
+        rows.append(r)
+        truth[round(throw, 9)] = (w, p, tau)
+    transient.write_record(tmp_path, rows, dict(family="production_19mm", dem_scale=12.0,
+                                                feed_stop_s=151.0))
+    out = regime_fit.fit(tmp_path, bin_width=0.05)
+    for win in out["windows"]:
+        w, p, tau = truth[round(win["throw"], 9)]
+        assert win["coupling"] == pytest.approx(w, abs=1e-9)
+        assert win["pulsation"] == pytest.approx(p, abs=1e-9)
+        assert win["transport"] == pytest.approx(tau, rel=1e-9, abs=1e-12)
+    assert out["riding_below"] <= 1.05 and out["dem_from"] > 3.5
+    # the law (bin medians of exact shares) reproduces the DEM's 1X where the shares are
+    # smooth: within 3 % away from the kinks
+    inner = [w for w in out["windows"] if 1.2 < w["throw"] < 3.3]
+    assert max(w["err_law"] for w in inner) < 0.03

@@ -1,0 +1,167 @@
+"""The regime law of a family (vibscreen.bed_regime) from a transient DEM run's record.
+
+    python -m vibscreen.dem.regime_fit RECORD_DIR OUT.json [--bin 0.25]
+
+RECORD_DIR is what ``python -m vibscreen.dem.transient RUN RECORD_DIR --family NAME``
+wrote. Per window with a first harmonic, at the throw number the FMU reads at the
+window's exciter speed (bed_regime.steady_throw_numbers on the screen as the family's
+runs moved it: empty, carrying its unsimulated classes at the reference holdup):
+
+- p and w from the complex first harmonic of F_y: the DEM's = p x the family's + (1 - w) x
+  the bed's as mass (two real equations, two unknowns), all three at the DEM's own ore
+  on the decks and exciter phase;
+- tau = the DEM's drain rate over the family's outflow law at that holdup, where the feed
+  had stopped.
+
+The windows are binned by throw (``--bin`` wide) and each bin's medians are the law's
+nodes, w and tau made non-decreasing with the throw (a bed that rides more at a higher
+throw is noise); the law runs from 0 at the highest throw where the bed rides (w and p
+below ``riding_share``, 5 %) to 1 at the family's own throw (its runs' speed). The JSON
+records every window's numbers beside the law, and how the models compare: the relative
+error of the first harmonic of Case 2 as the FMU had it (the tables whatever the throw),
+of the bed as mass, and of the law.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..files import write_json_atomically
+
+__all__ = ["fit", "main"]
+
+
+def _rows(record: Path) -> list[dict]:
+    with open(record / "windows.csv", newline="") as fh:
+        return [{k: (float(v) if v != "" else None) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+def _complex(r, name):
+    a, ph = r[f"{name}_Fy_1X_N"], r[f"{name}_Fy_1X_deg"]
+    return None if a is None else a * np.exp(1j * math.radians(ph))
+
+
+def fmu_throw(family, screen, speed_rad_s: float, deck_c: float, deck_d: float):
+    """(feed, discharge) throw numbers the FMU reads at this speed (its exciter 1 with the
+    unbalance of F at the screen's f)."""
+    from ..bed_regime import deck_end_positions, steady_throw_numbers
+    from ..interface import carried_ore
+    from ..model import ScreenModel
+    carried = carried_ore(family, screen)
+    model = ScreenModel(screen, None if carried is None else carried.at(
+        float(family.reference_holdup_kg)))
+    force = screen.unbalance_kg_m * speed_rad_s ** 2
+    return steady_throw_numbers(model, force, speed_rad_s,
+                                deck_end_positions(screen, deck_c, deck_d))
+
+
+def fit(record: Path, bin_width: float = 0.25, riding_share: float = 0.05) -> dict:
+    from ..dem_catalogue import load_family
+    from ..products import FamilyHoldup
+    meta = json.loads((record / "metadata.json").read_text())
+    family = load_family(meta["family"], float(meta["dem_scale"]))
+    screen, deck = family.reference.table.screen()
+    holdup = FamilyHoldup(family)
+    stop = meta.get("feed_stop_s")
+    windows = []
+    for r in _rows(record):
+        dem, fam, bed = (_complex(r, n) for n in ("dem", "table", "bed"))
+        throws = fmu_throw(family, screen, 2 * math.pi * r["exciter_hz"], deck.c, deck.d)
+        throw = 0.5 * (throws[0] + throws[1])
+        row = dict(t_start_s=r["t_start_s"], t_end_s=r["t_end_s"], exciter_hz=r["exciter_hz"],
+                   throw=throw, throw_feed=throws[0], throw_discharge=throws[1],
+                   ore_kg=r["ore_kg"], dem_Fy_mean_N=r["dem_Fy_mean_N"])
+        if dem is not None:
+            A = np.array([[fam.real, bed.real], [fam.imag, bed.imag]])
+            p, rides = np.linalg.solve(A, [dem.real, dem.imag])
+            row.update(pulsation=float(p), coupling=float(1.0 - rides), dem_1X=dem,
+                       table_1X=fam, bed_1X=bed)
+        if stop is not None and r["t_start_s"] >= stop and r["ore_kg"] > 0:
+            law = holdup.outflow_kg_s(r["ore_kg"])
+            row["transport"] = float(-r["ore_rate_kg_s"] / law) if law > 0 else None
+        windows.append(row)
+    fitted = [w for w in windows if "pulsation" in w and w["t_start_s"] >= (stop or 0.0)]
+    # the family's own throw: the FMU's at the runs' speed
+    run_throws = fmu_throw(family, screen, screen.omega, deck.c, deck.d)
+    dem_from = 0.5 * (run_throws[0] + run_throws[1])
+    # the highest throw at which the bed still rides: w and p both below riding_share
+    riding = [w["throw"] for w in fitted if w["coupling"] < riding_share
+              and abs(w["pulsation"]) < riding_share]
+    riding_below = max(riding) if riding else min(w["throw"] for w in fitted)
+    inner = [w for w in fitted if riding_below < w["throw"] < dem_from]
+    edges = np.arange(riding_below, dem_from + bin_width, bin_width)
+    nodes = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = [w for w in inner if lo <= w["throw"] < hi]
+        if not sel:
+            continue
+        taus = [w["transport"] for w in sel if w.get("transport") is not None]
+        nodes.append((float(np.median([w["throw"] for w in sel])),
+                      float(np.clip(np.median([w["coupling"] for w in sel]), 0.0, 1.0)),
+                      float(np.clip(np.median([w["pulsation"] for w in sel]), 0.0, 3.0)),
+                      float(np.clip(np.median(taus), 0.0, 1.0)) if taus else None))
+    throws = [riding_below] + [n[0] for n in nodes] + [dem_from]
+    coupling = np.maximum.accumulate([0.0] + [n[1] for n in nodes] + [1.0])
+    pulsation = [0.0] + [n[2] for n in nodes] + [1.0]
+    tau_nodes = [0.0] + [n[3] for n in nodes] + [1.0]
+    known = [(t, v) for t, v in zip(throws, tau_nodes) if v is not None]
+    transport = np.maximum.accumulate(np.interp(throws, *zip(*known)))
+    transport[-1] = 1.0
+    from ..bed_regime import RegimeLaw
+    law = RegimeLaw(tuple(throws), tuple(float(v) for v in coupling), tuple(pulsation),
+                    tuple(float(v) for v in transport), str(record))
+    # how each model's first harmonic compares with the DEM's, per window
+    for w in windows:
+        if "dem_1X" not in w:
+            continue
+        c, p, _ = law.at(w["throw"])
+        new = p * w["table_1X"] + (1.0 - c) * w["bed_1X"]
+        d = abs(w["dem_1X"])
+        w.update(err_case2=float(abs(w["table_1X"] - w["dem_1X"]) / d),
+                 err_bed=float(abs(w["bed_1X"] - w["dem_1X"]) / d),
+                 err_law=float(abs(new - w["dem_1X"]) / d),
+                 dem_1X_N=float(d), dem_1X_deg=float(math.degrees(np.angle(w["dem_1X"]))))
+        for k in ("dem_1X", "table_1X", "bed_1X"):
+            del w[k]
+    return dict(format="vibscreen-regime-law", format_version=1, family=meta["family"],
+                record=str(record), bin_width=bin_width, riding_share=riding_share,
+                **law.to_dict(), riding_below=law.riding_below, dem_from=law.dem_from,
+                windows=windows)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m vibscreen.dem.regime_fit",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("record", type=Path)
+    p.add_argument("out", type=Path)
+    p.add_argument("--bin", type=float, default=0.25)
+    a = p.parse_args(argv)
+    try:
+        out = fit(a.record, a.bin)
+    except (OSError, ValueError, KeyError) as e:
+        print(f"regime_fit: {e}", file=sys.stderr)
+        return 2
+    out["record"] = str(Path(out["record"]).resolve().relative_to(a.out.resolve().parent)) \
+        if a.out.resolve().parent in Path(out["record"]).resolve().parents else out["record"]
+    write_json_atomically(a.out, out, indent=1)
+    print(f"{a.out}: law of {len(out['throw_numbers'])} nodes from throw "
+          f"{out['riding_below']:.3f} to {out['dem_from']:.3f}")
+    for w in out["windows"]:
+        if "err_law" in w:
+            print(f"  {w['t_start_s']:7.2f} s {w['exciter_hz']:5.2f} Hz throw {w['throw']:.2f}: "
+                  f"w {w['coupling']:+.2f} p {w['pulsation']:+.2f} tau "
+                  f"{w.get('transport') if w.get('transport') is None else round(w['transport'], 2)}"
+                  f" | 1X error case 2 {w['err_case2']:.1%}, bed {w['err_bed']:.1%}, law "
+                  f"{w['err_law']:.1%}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -163,8 +163,25 @@ def test_a_slowly_filling_deck_is_not_steady_even_within_the_band():
     # stays within +-3 %, but the deck is still filling at 58 % of a 11.3 kg/s feed
     t = np.arange(64 * 40) * (1 / 15.75 / 64)
     mass = 300.0 + 6.5 * (t - t[-1])
-    with pytest.raises(NotSteadyError, match="accumulation below 0.565 kg/s"):
+    with pytest.raises(NotSteadyError, match="accumulation below 0.452 kg/s, 80% of the limit "
+                                             "0.565 kg/s"):
         find_steady_window(_run_data(mass), 640, 11.3, band=0.03, min_periods=16)
+
+
+def test_a_window_keeps_a_margin_to_its_limit():
+    """Filling at 90 % of the limit (5 % of the feed) is steady only narrowly: refused; at
+    70 % the window passes, and its steadiness says the margin and the halves' rates."""
+    t = np.arange(64 * 40) * 1e-3                   # _run_data's clock: dt 1e-4 s, 10 a sample
+    for share, ok in ((0.9, False), (0.7, True)):
+        mass = 300.0 + share * 0.05 * 11.3 * (t - t[-1])
+        if not ok:
+            with pytest.raises(NotSteadyError):
+                find_steady_window(_run_data(mass), 640, 11.3, band=0.03, min_periods=16)
+            continue
+        win = find_steady_window(_run_data(mass), 640, 11.3, band=0.03, min_periods=16)
+        st = win.steadiness
+        assert st["whole_margin"] == pytest.approx(0.7, rel=1e-3)
+        assert st["first_half_kg_s"] == pytest.approx(st["second_half_kg_s"], rel=1e-3)
 
 
 def test_spectrum_amplitudes_at_multiples_of_running_speed():

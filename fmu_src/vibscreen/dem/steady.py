@@ -9,7 +9,8 @@ import numpy as np
 
 from .run_folder import RunData
 
-__all__ = ["NotSteadyError", "SteadyWindow", "find_steady_window"]
+__all__ = ["NotSteadyError", "SteadyWindow", "find_steady_window", "steadiness", "STEADY_MARGIN",
+           "main"]
 
 
 
@@ -30,6 +31,28 @@ class SteadyWindow:
     accumulation_kg_s: float      # fitted rate of change of the ore mass in the window
     max_accumulation_kg_s: float  # the steadiness limit on it
     per_period_mass_kg: list
+    steadiness: dict | None = None    # ``steadiness`` of the window
+
+
+# A steady window's fitted rate of change is at most this share of its limit (the shipped
+# tables made before it: 0.39-0.98, dem_tables/README "Steadiness").
+STEADY_MARGIN = 0.8
+
+
+def steadiness(per_period_mass_kg, period_s: float, max_rate_kg_s: float) -> dict:
+    """How steady a window is, against its limit on the rate of change: the fitted rate
+    over the window (``whole_margin``: its share of the limit) and over each half
+    (``margin``: the largest of the three as a share of the limit)."""
+    pm = np.asarray(per_period_mass_kg, dtype=float)
+
+    def rate(x):
+        return float(np.polyfit(np.arange(x.size) * period_s, x, 1)[0]) if x.size > 1 else 0.0
+    half = pm.size // 2
+    whole, first, second = rate(pm), rate(pm[:half]), rate(pm[half:])
+    return dict(accumulation_kg_s=whole, first_half_kg_s=first, second_half_kg_s=second,
+                limit_kg_s=float(max_rate_kg_s),
+                margin=float(max(abs(whole), abs(first), abs(second)) / max_rate_kg_s),
+                whole_margin=float(abs(whole) / max_rate_kg_s))
 
 
 def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
@@ -41,7 +64,10 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
     on the decks is steady: every per-period mean within +-band of the window's mean, and
     the fitted rate of change of the mass below max_accumulation times the feed rate
     (outflow balances inflow; a band alone would pass a short window of a filling deck).
-    Periods start at whole multiples of the period in DEM time. ``not_before_s``: the
+    The fitted rate must keep a margin: at most STEADY_MARGIN of the limit (a window at 98
+    % of it is steady only narrowly); ``steadiness`` also gives each half's rate, which the
+    holdup's own fluctuation (+-3 %) makes too noisy to decide on. Periods start at whole
+    multiples of the period in DEM time. ``not_before_s``: the
     window starts no earlier (a run continued from another state with a new feed or
     motion: the bed needs about a residence time to adapt, which a band can miss when the
     change is small). ``periods_multiple``: the window's number of periods is a multiple
@@ -78,9 +104,10 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
             continue
         tail = pm[k:]
         mean = tail.mean()
-        rate = np.polyfit(np.arange(tail.size) * period_s, tail, 1)[0]
-        rates.append(rate)
-        if mean > 0 and np.max(np.abs(tail - mean)) <= band * mean and abs(rate) <= max_rate:
+        st = steadiness(tail, period_s, max_rate)
+        rates.append(st["accumulation_kg_s"])
+        if (mean > 0 and np.max(np.abs(tail - mean)) <= band * mean
+                and st["whole_margin"] <= STEADY_MARGIN):
             chosen = k
             break
     steady = chosen is not None
@@ -91,6 +118,7 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
             raise NotSteadyError(
                 f"the ore on the decks is not steady over any window of at least "
                 f"{min_periods} periods (band +-{band:.0%}, accumulation below "
+                f"{STEADY_MARGIN * max_rate:.3f} kg/s, {STEADY_MARGIN:.0%} of the limit "
                 f"{max_rate:.3f} kg/s = {max_accumulation:.0%} of the feed): {last}; "
                 f"per-period means of the last periods: "
                 f"{np.round(pm[-min_periods:], 2).tolist()} kg. Run it longer (--extend after "
@@ -112,4 +140,44 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                         start_s=(start_step + 0.5) * data.dt_s, band=band, steady=steady,
                         mean_mass_kg=float(tail.mean()), accumulation_kg_s=rate,
                         max_accumulation_kg_s=max_rate,
-                        per_period_mass_kg=[round(float(v), 4) for v in pm])
+                        per_period_mass_kg=[round(float(v), 4) for v in pm],
+                        steadiness=steadiness(tail, period_s, max_rate))
+
+
+def main(argv=None) -> int:
+    """``python -m vibscreen.dem.steady TABLE...``: each table's window's steadiness from
+    its own samples (the ore on the decks per period), printed and recorded in its
+    metadata as loop.steadiness (added; nothing else changes)."""
+    import argparse
+    import json
+    from pathlib import Path
+    from ..dem_table import DemForceTable
+    from ..files import write_json_atomically
+    p = argparse.ArgumentParser(prog="python -m vibscreen.dem.steady", description=main.__doc__)
+    p.add_argument("tables", nargs="+", type=Path)
+    p.add_argument("--write", action="store_true", help="record it in each metadata.json")
+    a = p.parse_args(argv)
+    for folder in a.tables:
+        table = DemForceTable.from_folder(folder)
+        import csv
+        with open(folder / "forces.csv", newline="") as fh:
+            mass = np.array([float(r["ore_mass_kg"]) for r in csv.DictReader(fh)])
+        per = mass.size // table.n_periods
+        pm = mass[:per * table.n_periods].reshape(table.n_periods, per).mean(axis=1)
+        loop = table.metadata["loop"]
+        st = steadiness(pm, 1.0 / table.frequency_hz, loop["max_accumulation_kg_s"])
+        st["steady_by_today"] = bool(loop.get("steady")) and st["whole_margin"] <= STEADY_MARGIN
+        print(f"{folder.name}: {table.n_periods} periods, rate {st['accumulation_kg_s']:+.3f} "
+              f"kg/s ({st['whole_margin']:.2f} of the limit {st['limit_kg_s']:.3f}), halves "
+              f"{st['first_half_kg_s']:+.3f} / {st['second_half_kg_s']:+.3f} kg/s; steady by "
+              f"today's criterion ({STEADY_MARGIN:.0%} of the limit): {st['steady_by_today']}")
+        if a.write:
+            meta = json.loads((folder / "metadata.json").read_text())
+            meta["loop"]["steadiness"] = st
+            write_json_atomically(folder / "metadata.json", meta, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

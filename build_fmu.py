@@ -119,7 +119,9 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
         dest = stage / "dem_tables"
         dest.mkdir()
         for d in tables:
-            shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns("__pycache__"))
+            # the data and metadata the FMU reads; not the run's inputs, records or charts
+            shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns(
+                "__pycache__", "inputs", "records", "*.png"))
         if (tables_folder / FAMILIES_FILE).is_file():
             shutil.copy(tables_folder / FAMILIES_FILE, dest / FAMILIES_FILE)
         files.append(dest)

@@ -166,6 +166,19 @@ def test_smoke_run_interrupt_resume_postprocess_and_load(tmp_path):
         assert c["in_box_start"] + c["fed_counted"] == (
             c["in_box_end"] + c["left_over_upper"] + c["left_over_lower"] + c["passed_lower"])
     assert (tmp_path / "smoke_table" / "force_history_spectrum.png").stat().st_size > 10000
+    # the run's records kept beside the table (the ledger's source), with their digests,
+    # and the meshes' digests
+    import gzip
+    import hashlib
+    records = meta["run"]["records"]
+    assert any(k.endswith("out_lower.txt") for k in records) and any(
+        k.startswith("seg01/") for k in records)
+    for rel, digest in records.items():
+        kept = tmp_path / "smoke_table" / "records" / (rel + ".gz")
+        assert hashlib.sha256(gzip.decompress(kept.read_bytes())).hexdigest() == digest
+    assert set(meta["run"]["mesh_sha256"]) >= {"upper.stl", "lower.stl", "walls.stl"}
+    assert meta["run"]["mesh_sha256"]["upper.stl"] == hashlib.sha256(
+        (run_dir / "meshes" / "upper.stl").read_bytes()).hexdigest()
 
 
 FRAME_TEST = GRANULAR_PREAMBLE + """\

@@ -73,6 +73,46 @@ def peak_deck_acceleration_m_s2(cfg: DemConfig) -> float:
                for h in cfg.motion_harmonics)
 
 
+# What a table keeps of its run beside its data, compressed: every segment's outlet logs
+# (the ledger's source) and LIGGGHTS' own log, so that the ledger and the run's story can
+# be read again from the repository (the run folder itself is not kept).
+RECORDS_FOLDER = "records"
+_RECORD_GLOBS = ("out_*.txt", "out_*.txt.[0-9]*", "log.liggghts", "mass.txt")
+
+
+def _record_files(run_dir: Path) -> list[Path]:
+    out = []
+    for seg in sorted(Path(run_dir).glob("seg[0-9][0-9]")):
+        for pattern in _RECORD_GLOBS:
+            out += sorted(seg.glob(pattern))
+    return out
+
+
+def record_digests(run_dir: Path) -> dict:
+    """SHA-256 of each record file as the run wrote it, by its path in the run folder."""
+    import hashlib
+    return {str(p.relative_to(run_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in _record_files(run_dir)}
+
+
+def mesh_digests(run_dir: Path) -> dict:
+    """SHA-256 of each STL mesh the run read (meshes/), by file name."""
+    import hashlib
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted((Path(run_dir) / "meshes").glob("*.stl"))}
+
+
+def keep_records(run_dir: Path, dest: Path) -> None:
+    """The record files, gzip-compressed, under dest/<segment>/ (their digests, of the
+    uncompressed bytes, are in the metadata: ``record_digests``)."""
+    import gzip
+    for p in _record_files(run_dir):
+        target = dest / p.relative_to(run_dir).parent / (p.name + ".gz")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with gzip.open(target, "wb", compresslevel=9) as fh:
+            fh.write(p.read_bytes())
+
+
 def screen_of(cfg: DemConfig):
     """(ScreenParameters of the empty screen, DeckGeometry) the run is for: its
     configuration's [screen], or the reference screen where it has none (the shipped
@@ -301,6 +341,8 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         partition=parts,
     )
     out_dir = Path(out_dir)
+    meta["run"]["mesh_sha256"] = mesh_digests(run_dir)
+    meta["run"]["records"] = record_digests(run_dir)
 
     def add_files(folder: Path) -> None:
         # the rendered inputs as run (their hashes are in the metadata), so the table can
@@ -309,6 +351,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         for sg in segs:
             src = run_dir / sg["input"]
             (folder / "inputs" / src.name).write_text(src.read_text())
+        keep_records(run_dir, folder / RECORDS_FOLDER)
         plot_history(folder / "force_history_spectrum.png", t_table, s * fy, -s * fx, mass, spp,
               f"{meta['name']}: ore force on the screen, {win.n_periods} periods "
               f"({'steady' if win.steady else 'not steady'})")

@@ -308,3 +308,31 @@ def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path):
     # smooth: within 3 % away from the kinks
     inner = [w for w in out["windows"] if 1.2 < w["throw"] < 3.3]
     assert max(w["err_law"] for w in inner) < 0.03
+
+
+def test_a_steady_run_at_another_speed_keeps_the_clock_and_moves_as_the_library(tmp_path):
+    """The speed run's configuration: the base's time step (768 steps a period at 13.125
+    Hz = 640 at 15.75), its motion replacing the base's Table 2 form, the steady 1X of the
+    screen carrying the table's bed under F (f / f_0)^2; a speed off the step grid refused."""
+    from vibscreen.dem.motion import steady_harmonic
+    from vibscreen.dem.speed_run import main, speed_config_text
+    from vibscreen.dem_catalogue import load_table
+    from vibscreen.loading import loaded_screen
+    from vibscreen.model import ScreenModel
+    base = CONFIGS / "production_19mm.toml"
+    out = tmp_path / "fast.toml"
+    ck = ROOT / "dem_tables" / "checkpoints" / "production_19mm_t150"
+    assert main([str(base), "production_19mm", str(out), "--frequency", "13.125",
+                 "--checkpoint", str(ck), "--simulated-time", "190"]) == 0
+    cfg, cfg0 = load_config(out), load_config(base)
+    assert cfg.dt_s == pytest.approx(cfg0.dt_s, rel=1e-15) and cfg.steps_per_period == 768
+    table = load_table("production_19mm")
+    screen, _ = table.screen()
+    om = 2 * math.pi * 13.125
+    want = steady_harmonic(ScreenModel(loaded_screen(screen, table.case1_ore())),
+                           screen.unbalance_kg_m * om ** 2, om)
+    (h,) = cfg.motion_harmonics
+    assert h.y_amplitude_m == pytest.approx(want.y_amplitude_m, rel=1e-8)
+    assert h.theta_phase_rad == pytest.approx(want.theta_phase_rad, abs=1e-8)
+    with pytest.raises(ConfigError, match="whole number"):
+        speed_config_text(base, table, 13.0, ck, 190.0, tmp_path / "x.toml", "x")

@@ -217,16 +217,13 @@ def _model_motion(params: dict) -> list:
     """The empty screen's steady cm motion at f in the tables' form: peak-to-peak x, y,
     theta in the DEM frame (x and theta mirrored), phases of cos (deg), the DEM's t = 0
     at the exciter's angle 0."""
-    import numpy as np
+    from .dem.motion import steady_harmonic
     from .model import ScreenModel
-    from .steady_state import periodic_steady_state
     screen = screen_from_paper_names(params)
-    ss = periodic_steady_state(ScreenModel(screen), screen.F, screen.omega)
-    Q = np.asarray(ss.Q) * np.array([-1.0, 1.0, -1.0])         # model -> DEM frame
-    # q(t) = Im(Q e^{i w t}) = |Q| cos(w t + arg Q - 90 deg)
-    phases = [math.degrees(np.angle(z)) - 90.0 for z in Q]
-    return [float(2.0 * abs(Q[0]) * 1e3), float(2.0 * abs(Q[1]) * 1e3), float(2.0 * abs(Q[2])),
-            *[float(ph % 360.0) for ph in phases]]
+    h = steady_harmonic(ScreenModel(screen), screen.F, screen.omega)
+    return [2e3 * h.x_amplitude_m, 2e3 * h.y_amplitude_m, 2.0 * h.theta_amplitude_rad,
+            *[math.degrees(p) % 360.0 for p in (h.x_phase_rad, h.y_phase_rad,
+                                                h.theta_phase_rad)]]
 
 
 def dem_config_text(raw: dict, params: dict) -> tuple[str, list[str]]:

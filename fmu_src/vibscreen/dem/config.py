@@ -342,10 +342,16 @@ def _size_classes(feed: dict) -> tuple[SizeClass, ...]:
 
 def merged(base: dict, over: dict) -> dict:
     """``over`` laid on ``base``, as a new dict (neither is changed): tables merge key by
-    key, any other value replaces."""
+    key, any other value replaces; a table of ``over`` with ``replaces_base = true``
+    replaces the base's whole (a motion of another form, whose keys would not mix)."""
     out = {k: merged(v, {}) if isinstance(v, dict) else v for k, v in base.items()}
     for k, v in over.items():
-        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        if isinstance(v, dict) and v.get("replaces_base") is True:
+            out[k] = merged({kk: vv for kk, vv in v.items() if kk != "replaces_base"}, {})
+        elif isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merged(out[k], v)
+        else:
+            out[k] = v
     return out
 
 

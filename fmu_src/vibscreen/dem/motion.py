@@ -17,7 +17,8 @@ from ..files import toml_string
 
 from .config import MotionHarmonic
 
-__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem"]
+__all__ = ["fourier_motion", "evaluate", "orbit_residual", "motion_toml", "model_to_dem",
+           "steady_harmonic"]
 
 
 def model_to_dem(q: np.ndarray) -> np.ndarray:
@@ -99,3 +100,15 @@ def motion_toml(harmonics, *, frequency_hz: float, cm_x_m: float, cm_y_m: float,
                   f"theta_amplitude_rad = {h.theta_amplitude_rad:.9g}",
                   f"theta_phase_deg = {math.degrees(h.theta_phase_rad):.9g}"]
     return "\n".join(lines) + "\n"
+
+
+def steady_harmonic(model, force_n: float, omega: float) -> MotionHarmonic:
+    """The steady cm motion of ``model`` under F sin(omega t) (closed form) as the 1X term
+    of a deck motion: DEM frame (x and theta mirrored), u = A cos(omega t + phase), the
+    DEM's t = 0 at the exciter's angle 0."""
+    from ..steady_state import periodic_steady_state
+    Q = np.asarray(periodic_steady_state(model, force_n, omega).Q) * np.array([-1.0, 1.0, -1.0])
+    # q(t) = Im(Q e^{i w t}) = |Q| cos(w t + arg Q - pi/2)
+    ph = [float(np.angle(z)) - 0.5 * math.pi for z in Q]
+    return MotionHarmonic(1, float(abs(Q[0])), ph[0], float(abs(Q[1])), ph[1],
+                          float(abs(Q[2])), ph[2])

@@ -728,3 +728,30 @@ def test_a_state_whose_restore_fails_leaves_the_fmu_as_it_was(path, value, error
     for k in range(40, 100):
         step(k)
     assert np.array_equal(outputs(s), outputs(twin))
+
+
+def test_classes_without_their_own_outputs_are_said(tmp_path):
+    """A table whose runs simulated a class the FMU has no per-class outputs for: said at
+    initialisation, not left at 0 without a word."""
+    import json
+    import shutil as sh
+    from vibscreen.interface import build_stepper, parameter_defaults
+    src = Path(__file__).resolve().parents[1] / "dem_tables" / "production_19mm"
+    dst = tmp_path / "other_classes"
+    sh.copytree(src, dst)
+    meta = json.loads((dst / "metadata.json").read_text())
+    # the 19 mm class called 18 mm throughout: the feed, the run's classes, the partition
+    def rename(d):
+        return 18.0 if d == 19.0 else d
+    run = meta["run"]
+    run["size_classes_mm"] = [rename(d) for d in run["size_classes_mm"]]
+    feed = run["config_values"]["feed"]
+    feed["diameters_mm"] = [rename(d) for d in feed["diameters_mm"]]
+    for group in (meta["partition"]["classes"], meta["partition"]["mass_balance"]["classes"]):
+        for c in group:
+            c["diameter_mm"] = rename(c["diameter_mm"])
+    (dst / "metadata.json").write_text(json.dumps(meta))
+    _, warnings = build_stepper({**parameter_defaults(), "dem_table": str(dst)})
+    assert any("size classes 18 mm have no per-class outputs" in w for w in warnings), warnings
+    _, warnings = build_stepper(parameter_defaults())
+    assert not any("per-class outputs" in w for w in warnings)

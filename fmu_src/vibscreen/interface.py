@@ -531,6 +531,15 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
     if cfg.ore_mode == OreMode.DEM_TABLE:
         holdup, warnings = _ore_holdup(cfg.dem_table, values, feed_kg_s)
         warnings = _table_mismatches(cfg.dem_table, values) + warnings
+        if holdup is not None and holdup.splits is not None:
+            sizes = sorted({float(d) for sp in holdup.splits for d, *_ in sp.classes})
+            missing = [d for d in sizes if d not in CLASS_SIZES_MM]
+            if missing:
+                warnings.append(
+                    f"the DEM runs' size classes {', '.join(f'{d:g}' for d in missing)} mm "
+                    f"have no per-class outputs in this FMU (it has "
+                    f"{', '.join(f'{d:g}' for d in CLASS_SIZES_MM)} mm): their flows are in "
+                    "oversize_rate, middlings_rate and undersize_rate only")
         if holdup is not None:
             cfg.ore_holdup_kg = holdup.mass_kg
     try:

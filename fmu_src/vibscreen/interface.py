@@ -229,6 +229,10 @@ INTERFACE = (
        _p("carry_unsimulated", "Boolean", True, "ore_mode 2: true: the feed's size classes the "
           "DEM runs did not simulate (unsimulated_holdup) ride with the screen as mass, their "
           "weight in F_load; false: they load nothing, as in the runs themselves"),
+       _p("ore_regimes", "Boolean", True, "ore_mode 2: true: the ore acts as the decks' throw "
+          "says (the family's regime law: riding as mass at a standstill and low speeds, the "
+          "DEM tables at the runs' speed; docs/fmu.md, Regimes); false: the tables' force "
+          "whatever the speed"),
        _p("exciter", "Integer", 0, "exciter: 0 constant speed, F sin(2 pi f t); 1 unbalanced "
           "mass m_e driven by the input exciter_speed, force m_e exciter_speed^2 sin(phase)",
           min=0, max=1, choices=_EXCITERS),
@@ -402,10 +406,11 @@ def config_from_parameters(values: dict, tables_dir=None) -> SimulationConfig:
     table = carried = None
     if ore_mode == OreMode.DEM_TABLE:
         table = load_dem_table(values["dem_table"], float(values["dem_scale"]), tables_dir)
-        carried = carried_ore(table, screen, bool(values["carry_unsimulated"]))
+        law = table.regime_law if values["ore_regimes"] else None
+        carried = carried_ore(table, screen, bool(values["carry_unsimulated"]), law)
     return SimulationConfig(
         screen=screen, ore_mode=ore_mode, ore=ore, dem_table=table, carried_ore=carried,
-        regime_law=None if carried is None else table.regime_law,
+        regime_law=None if carried is None else law,
         deck_ends_m=(float(values["c"]), float(values["d"])),
         nonlinear=bool(values["nonlinear"]), exciter=exciter,
         unbalance_kg_m=None if m_e == 0.0 else m_e, h_max=float(values["h_max"]),
@@ -428,19 +433,21 @@ def load_dem_table(name_or_path: str, scale: float, tables_dir=None):
         raise ParameterError("dem_table", name_or_path, f"a valid DEM force table ({e})") from None
 
 
-def carried_ore(family, screen: ScreenParameters, unsimulated: bool = True):
+def carried_ore(family, screen: ScreenParameters, unsimulated: bool = True, law="family"):
     """The ore a family's Case 2 screen carries as mass (loading.CarriedOre), placed as the
     family's reference run placed its bed (its Case 1 ore: where its cm sits, its radius
     of gyration), the only place the runs show for ore on these decks: the feed's classes
     its runs did not simulate, (1 - s) / s kg for every kg of simulated ore (s the
-    simulated share of the feed; none with ``unsimulated`` false), and, with a regime law,
-    the ore that rides the decks. None where there is nothing to carry, or the family
+    simulated share of the feed; none with ``unsimulated`` false), and, with a regime law
+    (``law``: the family's own by default, None for none), the ore that rides the decks. None where there is nothing to carry, or the family
     cannot follow a holdup (a table without its run's holdup or feed)."""
     if family.fixed_reason is not None:
         return None
     share = family.simulated_share
     per_kg = (1.0 - share) / share if unsimulated and share < 1.0 else 0.0
-    if per_kg == 0.0 and family.regime_law is None:
+    if law == "family":
+        law = family.regime_law
+    if per_kg == 0.0 and law is None:
         return None
     try:
         ore = family.reference.table.case1_ore()

@@ -92,13 +92,14 @@ def _fmu_unit(unit):
     return name
 
 
-def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None = None) -> list[Path]:
+def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None = None,
+           class_sizes=None) -> list[Path]:
     """Copy what the FMU needs at run time into stage/; return the project files:
     the library, the tables of ``tables_folder`` and, for a screen's own FMU, its start
     values (vibscreen.interface.PARAMETER_STARTS_FILE)."""
     sys.path.insert(0, str(SRC))
     from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
-    from vibscreen.interface import PARAMETER_STARTS_FILE
+    from vibscreen.interface import CLASS_SIZES_FILE, CLASS_SIZES_MM, PARAMETER_STARTS_FILE
     lib = stage / "vibscreen"
     # the compiled one-step path is compiled for the FMU below, not copied from an install
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "*.so", "*.c")
@@ -124,12 +125,31 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
                 "__pycache__", "inputs", "records", "*.png"))
         if (tables_folder / FAMILIES_FILE).is_file():
             shutil.copy(tables_folder / FAMILIES_FILE, dest / FAMILIES_FILE)
+            # each family's regime law, at the path families.toml gives it
+            import tomllib
+            for spec in tomllib.loads((tables_folder / FAMILIES_FILE).read_text()).values():
+                rel = spec.get("regime_law") if isinstance(spec, dict) else None
+                if rel:
+                    (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(tables_folder / rel, dest / rel)
         files.append(dest)
     if starts:
         path = stage / PARAMETER_STARTS_FILE
         path.write_text(json.dumps(starts, indent=1) + "\n", encoding="utf-8")
         files.append(path)
+    if class_sizes is not None and tuple(class_sizes) != CLASS_SIZES_MM:
+        path = stage / CLASS_SIZES_FILE
+        path.write_text(json.dumps(list(class_sizes)) + "\n", encoding="utf-8")
+        files.append(path)
     return files
+
+
+def screen_class_sizes(screen_file: Path) -> tuple:
+    """The size classes of a screen file's feed (its per-class flows), largest first."""
+    sys.path.insert(0, str(SRC))
+    from vibscreen.screen_file import load_screen_file
+    diameters = load_screen_file(screen_file)["feed"]["diameters_mm"]
+    return tuple(sorted((float(d) for d in diameters), reverse=True))
 
 
 def screen_starts(screen_file: Path, tables_folder: Path | None, default_table=None):
@@ -259,18 +279,20 @@ def build(dest: Path = ROOT / "dist", screen_file: Path | None = None,
     sys.path.insert(0, str(SRC))
     import VibratingScreen  # noqa: E402 - the slave's INTERFACE table
     from vibscreen.fmu_state import MAX_BYTES
-    from vibscreen.interface import interface_with_starts
-    interface, starts = VibratingScreen.INTERFACE, None
+    from vibscreen.interface import interface_with_starts, make_interface
+    interface, starts, sizes = VibratingScreen.INTERFACE, None, None
     if screen_file is not None:
         starts, notes = screen_starts(Path(screen_file), tables_folder, default_table)
-        interface = interface_with_starts(starts, source=Path(screen_file).name)
+        sizes = screen_class_sizes(Path(screen_file))
+        interface = interface_with_starts(starts, source=Path(screen_file).name,
+                                          interface=make_interface(sizes))
         for note in notes:
             print(f"build_fmu: {note}")
     elif tables_folder is not None:
         raise SystemExit("build_fmu: --tables needs --screen (the tables are a screen's)")
     folder = TABLES if screen_file is None else tables_folder
 
-    return build_slave(SLAVE, interface, dest, stage=lambda d: _stage(d, folder, starts),
+    return build_slave(SLAVE, interface, dest, stage=lambda d: _stage(d, folder, starts, sizes),
                        max_state_bytes=MAX_BYTES,
                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 

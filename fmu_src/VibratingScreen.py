@@ -36,10 +36,15 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from vibscreen import fmu_state, native
-from vibscreen.interface import (INTERFACE, LAYOUT, build_stepper, interface_with_starts,
-                                 read_parameter_starts)
+from vibscreen.interface import (INTERFACE, Layout, build_stepper, interface_with_starts,
+                                 make_interface, read_class_sizes, read_parameter_starts)
 from vibscreen.parameters import ParameterError
 from vibscreen.stepper import StepRejected
+
+# The variables of this FMU's instances (a screen's own FMU may have other size classes'
+# flows): what its deserialisation, a static method without an instance, checks against.
+# Each FMU loads this module under a name of its own (build_fmu.py), so it is this FMU's.
+_INTERFACE = INTERFACE
 
 # The FMI 2.0 co-simulation states an instance can be in (pythonfmu's fmi2Reset makes a
 # new instance: instantiated). A discarded step leaves the FMU at its last good step, i.e.
@@ -76,14 +81,20 @@ class VibratingScreen(Fmi2Slave):
         super().__init__(**kwargs)
         self._state = _INSTANTIATED
         self._start_time = 0.0
-        n = len(INTERFACE)
+        # a screen's own FMU starts from its screen's values and has its tables' size
+        # classes (build_fmu.py --screen; the build has checked them); pythonfmu's builder
+        # instantiates without them
+        global _INTERFACE
+        self._class_sizes = read_class_sizes(self.resources)
+        interface = interface_with_starts(read_parameter_starts(self.resources),
+                                          interface=make_interface(self._class_sizes))
+        self._interface = _INTERFACE = interface
+        layout = Layout(interface)
+        n = len(interface)
         self._values = [None] * n            # current value of every variable, by vr
         self._kind = [None] * n              # "parameter" / "input" / "output"
         self._vr = {}
         real_vrs = []
-        # a screen's own FMU starts from its screen's values (build_fmu.py --screen; the
-        # build has checked them); pythonfmu's builder instantiates without them
-        interface = interface_with_starts(read_parameter_starts(self.resources))
         for vr, spec in enumerate(interface):
             name, type_, causality = spec["name"], spec["type"], spec["causality"]
             self._vr[name] = vr
@@ -101,11 +112,11 @@ class VibratingScreen(Fmi2Slave):
             if type_ == "Real":
                 real_vrs.append(vr)
         self._real_vrs = frozenset(real_vrs)
-        self._in0, self._in1 = LAYOUT.inputs.start, LAYOUT.inputs.stop   # the dynamics' inputs
-        self._feed_vr = LAYOUT.feed
-        self._out0, self._out1 = LAYOUT.outputs.start, LAYOUT.outputs.stop
-        self._flow0, self._flow1 = LAYOUT.flows.start, LAYOUT.flows.stop
-        self._every0, self._every1 = LAYOUT.every_output.start, LAYOUT.every_output.stop
+        self._in0, self._in1 = layout.inputs.start, layout.inputs.stop   # the dynamics' inputs
+        self._feed_vr = layout.feed
+        self._out0, self._out1 = layout.outputs.start, layout.outputs.stop
+        self._flow0, self._flow1 = layout.flows.start, layout.flows.stop
+        self._every0, self._every1 = layout.every_output.start, layout.every_output.stop
         self._out_vrs = list(range(self._every0, self._every1))
         self._stepper = None
         self._built_from = None
@@ -130,7 +141,7 @@ class VibratingScreen(Fmi2Slave):
         if kind == "parameter":
             if not self._state & _ALLOWED["fmi2Set* (parameter)"]:
                 self._illegal("fmi2Set* (parameter)",
-                              f" and parameter {INTERFACE[vr]['name']} is fixed (fmi2Reset "
+                              f" and parameter {self._interface[vr]['name']} is fixed (fmi2Reset "
                               "makes an instance whose parameters can be set)")
                 return
             self._values[vr] = value
@@ -138,7 +149,7 @@ class VibratingScreen(Fmi2Slave):
             if self._legal("fmi2Set* (input)"):
                 self._values[vr] = value
         else:
-            self._fail(f"output {INTERFACE[vr]['name']} cannot be set")
+            self._fail(f"output {self._interface[vr]['name']} cannot be set")
 
     def _not_real(self, call, vrs):
         """Log the valueReferences among ``vrs`` that are not Real; whether there were any.
@@ -203,6 +214,8 @@ class VibratingScreen(Fmi2Slave):
         self._state = _STEP_COMPLETE
         self._write_outputs()
 
+    # the parameters come first and are the same in every FMU of this slave, whatever its
+    # size classes
     @staticmethod
     def _parameter_values(values, start_time):
         vals = {spec["name"]: values[vr] for vr, spec in enumerate(INTERFACE)
@@ -218,7 +231,7 @@ class VibratingScreen(Fmi2Slave):
 
     def _build_from(self, values, feed_kg_s):
         tables = os.path.join(self.resources, "dem_tables") if self.resources else None
-        stepper, warnings = build_stepper(values, feed_kg_s, tables)
+        stepper, warnings = build_stepper(values, feed_kg_s, tables, self._class_sizes)
         for text in warnings:
             self.log(text, Fmi2Status.warning)
         self._log_notes(stepper)
@@ -269,7 +282,7 @@ class VibratingScreen(Fmi2Slave):
         values, the FMI state and the stepper's complete state (simulation, plan by its
         recipe, holdup)."""
         return dict(format=fmu_state.FORMAT, version=fmu_state.VERSION,
-                    variables=[spec["name"] for spec in INTERFACE],
+                    variables=[spec["name"] for spec in self._interface],
                     fmi_state=_STATE_NAMES[self._state], start_time=self._start_time,
                     values=list(self._values),
                     stepper=None if self._stepper is None else self._stepper.snapshot())
@@ -281,7 +294,7 @@ class VibratingScreen(Fmi2Slave):
         instance is put back as it was and the call returns fmi2Error with the reason."""
         backup = None
         try:
-            state = fmu_state.check(state, INTERFACE)
+            state = fmu_state.check(state, self._interface)
             values = list(state["values"])
             start_time = float(state["start_time"])
             snap = state["stepper"]
@@ -317,7 +330,7 @@ class VibratingScreen(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(data):
         try:
-            return fmu_state.from_bytes(data, INTERFACE)
+            return fmu_state.from_bytes(data, _INTERFACE)
         except fmu_state.StateRejected as e:
             # A static method: there is no instance to log with. pythonfmu logs the
             # exception's text (fmi2Fatal).

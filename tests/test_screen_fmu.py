@@ -53,6 +53,10 @@ def test_the_example_screens_fmu_runs_that_screen_empty(tmp_path):
     assert float(starts["feed_rate"]) == pytest.approx(500.0 / 3.6, rel=1e-15)
     assert "start: example_2400x6100.toml" in _descriptions(fmu)["M_em"]
     assert "Table 3" not in _descriptions(fmu)["K_ay"]
+    # its per-class flows are its own feed's classes
+    names = set(_descriptions(fmu))
+    assert {f"undersize_{d}mm_rate" for d in (90, 50, 30, 20)} <= names
+    assert "oversize_76mm_rate" not in names
     # nothing set: the slave starts from the file's values. The file asks for a 9 mm stroke
     # at the cm (the force derived from the linear steady state); the FMU's Newmark steps
     # (h_max 0.5 ms, omega h = 0.050) change the amplitude by O((omega h)^2 / 12) = 2e-4,

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 
-from .interface import LAYOUT
+from .interface import Layout
 from .simulation import ScreenSimulation
 from .stepper import Stepper
 from .stroke_window import SNAPSHOT_VERSION as _WINDOW_VERSION, WINDOW_CAP
@@ -181,15 +181,15 @@ def check(state, interface) -> dict:
         if stepper is not None:
             _fail("stepper", "an object", f"null in fmi_state {state['fmi_state']}")
     else:
-        _check_stepper("stepper", stepper)
+        _check_stepper("stepper", stepper, Layout(interface))
     return state
 
 
-def _check_stepper(path, snap):
+def _check_stepper(path, snap, layout):
     _dict(path, snap, ("version", "sim", "t", "plan", "k", "next_n", "last", "holdup_kg",
                        "warned_beyond", "said", "row", "flows"))
     _version(path, snap, Stepper.SNAPSHOT_VERSION)
-    _check_simulation(f"{path}.sim", snap["sim"])
+    _check_simulation(f"{path}.sim", snap["sim"], layout)
     _number(f"{path}.t", snap["t"])
     plan = snap["plan"]
     n = 0
@@ -198,7 +198,7 @@ def _check_stepper(path, snap):
             _fail(f"{path}.plan", plan, "null or [H, n, inputs]")
         _number(f"{path}.plan[0] (H)", plan[0], low=5e-324)
         _integer(f"{path}.plan[1] (n)", plan[1], 1, Stepper.MAX_PLAN_STEPS)
-        _numbers(f"{path}.plan[2] (inputs)", plan[2], LAYOUT.n_inputs)
+        _numbers(f"{path}.plan[2] (inputs)", plan[2], layout.n_inputs)
         n = plan[1]
     _integer(f"{path}.k", snap["k"], 0, n)
     _integer(f"{path}.next_n", snap["next_n"], 1, Stepper.MAX_PLAN_STEPS)
@@ -207,7 +207,7 @@ def _check_stepper(path, snap):
         if not (isinstance(last, list) and len(last) == 3):
             _fail(f"{path}.last", last, "null or [H, inputs, feed]")
         _number(f"{path}.last[0] (H)", last[0], low=5e-324)
-        _numbers(f"{path}.last[1] (inputs)", last[1], LAYOUT.n_inputs)
+        _numbers(f"{path}.last[1] (inputs)", last[1], layout.n_inputs)
         _number(f"{path}.last[2] (feed)", last[2], low=0.0)
     if snap["holdup_kg"] is not None:
         _number(f"{path}.holdup_kg", snap["holdup_kg"], low=0.0)
@@ -217,11 +217,11 @@ def _check_stepper(path, snap):
     if not (isinstance(said, list) and len(said) == 2 and isinstance(said[1], bool)):
         _fail(f"{path}.said", said, "[ore regime said last, off speed said last]")
     _integer(f"{path}.said[0]", said[0], 0, 3)
-    _numbers(f"{path}.row", snap["row"], LAYOUT.n_outputs)
-    _numbers(f"{path}.flows", snap["flows"], LAYOUT.n_flows)
+    _numbers(f"{path}.row", snap["row"], layout.n_outputs)
+    _numbers(f"{path}.flows", snap["flows"], layout.n_flows)
 
 
-def _check_simulation(path, snap):
+def _check_simulation(path, snap, layout):
     _dict(path, snap, ("version", "t", "z", "inputs", "exciter", "ore_holdup_kg",
                        "carried_kg", "regime_speed", "window"))
     _version(path, snap, ScreenSimulation.SNAPSHOT_VERSION)
@@ -232,7 +232,7 @@ def _check_simulation(path, snap):
         _number(f"{path}.regime_speed", snap["regime_speed"], low=0.0)
     _number(f"{path}.t", snap["t"])
     _numbers(f"{path}.z", snap["z"], _N_STATE)
-    _numbers(f"{path}.inputs", snap["inputs"], LAYOUT.n_inputs)
+    _numbers(f"{path}.inputs", snap["inputs"], layout.n_inputs)
     _numbers(f"{path}.exciter", snap["exciter"], max_n=4)
     _check_window(f"{path}.window", snap["window"])
 

@@ -29,7 +29,8 @@ from .steady_state import periodic_steady_state
 __all__ = ["INTERFACE", "OUTPUTS", "INPUTS", "FLOW_OUTPUTS", "LAYOUT", "ParametersInvalid",
            "CLASS_SIZES_MM", "FEED_RATE_MAX_KG_S",
            "config_from_parameters", "build_stepper", "parameter_defaults",
-           "PARAMETER_STARTS_FILE", "interface_with_starts", "read_parameter_starts"]
+           "PARAMETER_STARTS_FILE", "interface_with_starts", "read_parameter_starts",
+           "CLASS_SIZES_FILE", "read_class_sizes", "make_interface", "flow_outputs", "Layout"]
 
 _REF = reference_empty_screen()
 _LIB_UNIT = {"kg m2": "kg.m2", "N s/m": "N.s/m", "N m": "N.m"}   # FMI names units with dots
@@ -167,35 +168,45 @@ _OUTPUT_SPEC = {
     "stroke_angle_A": ("direction of the stroke at A from horizontal, in [0, pi); 0 until one "
                        "period has passed", "rad", "deg", 0.0, math.pi),
 }
-FLOW_OUTPUTS = (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
-                + ("throw_number_feed", "throw_number_discharge", "ore_regime")
-                + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM))
-_FLOW_SPEC = {
-    **{f"{product}_rate": (f"ore_mode 2: {what} {_DEPENDS}", "kg/s", "t/h")
-       for product, what in zip(PRODUCT_NAMES, (
-           "oversize: ore leaving over the upper deck's end",
-           "middlings: ore through the upper deck, leaving over the lower deck's end",
-           "undersize: ore through both decks",
-           "feed size classes the DEM runs did not simulate (below their smallest size), "
-           "leaving unsplit: the runs do not say where they go"))},
-    "ore_holdup": ("ore_mode 2: ore of the simulated size classes on the decks: the ore whose "
-                   "DEM force is applied " + _DEPENDS, "kg"),
-    "unsimulated_holdup": ("ore_mode 2: feed of the size classes the DEM runs did not simulate, "
-                           "on the decks (residence time of the simulated ore at its holdup), "
-                           "carried as mass at the reference run's bed with its weight in "
-                           "F_load " + _DEPENDS, "kg"),
-    **{f"throw_number_{end}": (f"ore_mode 2: throw number at the upper deck's {end} end: "
-                               "amplitude of the deck-normal acceleration over g cos(beta) of "
-                               "the steady motion at the exciter's present speed (0 without a "
-                               "regime law, and in other ore modes)", "1")
-       for end in ("feed", "discharge")},
-    "ore_regime": ("ore_mode 2: how the ore acts (docs/fmu.md, Regimes): 0 exciter at rest, 1 "
-                   "riding the decks as mass, 2 between, 3 the DEM tables' force (0 in other "
-                   "ore modes)", "1"),
-    **{f"{product}_{d:g}mm_rate": (f"ore_mode 2: {product} flow of the {d:g} mm size class (0 if "
-                                   f"the DEM runs did not simulate it) {_DEPENDS}", "kg/s", "t/h")
-       for product in PRODUCT_NAMES[:3] for d in CLASS_SIZES_MM},
-}
+def flow_outputs(class_sizes_mm=CLASS_SIZES_MM) -> tuple:
+    """The product flows, holdups and regime outputs, then the per-class flows of these
+    size classes (in this order)."""
+    return (tuple(f"{p}_rate" for p in PRODUCT_NAMES) + ("ore_holdup", "unsimulated_holdup")
+            + ("throw_number_feed", "throw_number_discharge", "ore_regime")
+            + tuple(f"{p}_{d:g}mm_rate" for p in PRODUCT_NAMES[:3] for d in class_sizes_mm))
+
+
+def _flow_spec(class_sizes_mm) -> dict:
+    return {
+        **{f"{product}_rate": (f"ore_mode 2: {what} {_DEPENDS}", "kg/s", "t/h")
+           for product, what in zip(PRODUCT_NAMES, (
+               "oversize: ore leaving over the upper deck's end",
+               "middlings: ore through the upper deck, leaving over the lower deck's end",
+               "undersize: ore through both decks",
+               "feed size classes the DEM runs did not simulate (below their smallest size), "
+               "leaving unsplit: the runs do not say where they go"))},
+        "ore_holdup": ("ore_mode 2: ore of the simulated size classes on the decks: the ore "
+                       "whose DEM force is applied " + _DEPENDS, "kg"),
+        "unsimulated_holdup": ("ore_mode 2: feed of the size classes the DEM runs did not "
+                               "simulate, on the decks (residence time of the simulated ore at "
+                               "its holdup), carried as mass at the reference run's bed with "
+                               "its weight in F_load " + _DEPENDS, "kg"),
+        **{f"throw_number_{end}": (f"ore_mode 2: throw number at the upper deck's {end} end: "
+                                   "amplitude of the deck-normal acceleration over g cos(beta) "
+                                   "of the steady motion at the exciter's present speed (0 "
+                                   "without a regime law, and in other ore modes)", "1")
+           for end in ("feed", "discharge")},
+        "ore_regime": ("ore_mode 2: how the ore acts (docs/fmu.md, Regimes): 0 exciter at rest, "
+                       "1 riding the decks as mass, 2 between, 3 the DEM tables' force (0 in "
+                       "other ore modes)", "1"),
+        **{f"{product}_{d:g}mm_rate": (f"ore_mode 2: {product} flow of the {d:g} mm size class "
+                                       f"(0 if the DEM runs did not simulate it) {_DEPENDS}",
+                                       "kg/s", "t/h")
+           for product in PRODUCT_NAMES[:3] for d in class_sizes_mm},
+    }
+
+
+FLOW_OUTPUTS = flow_outputs()
 
 INTERFACE = (
     [_screen("F"), _screen("f"), _screen("alpha", display="deg"), _screen("beta", display="deg")]
@@ -256,8 +267,19 @@ INTERFACE = (
                 "holdup, whose mass sets the DEM tables' ore force; the others go to "
                 "unsimulated_holdup", "kg/s", "t/h", min=0.0, max=FEED_RATE_MAX_KG_S)]
     + [variable(n, "Real", "output", None, *_OUTPUT_SPEC[n]) for n in OUTPUT_NAMES]
-    + [variable(n, "Real", "output", None, *_FLOW_SPEC[n], min=0.0) for n in FLOW_OUTPUTS]
 )
+
+
+def make_interface(class_sizes_mm=CLASS_SIZES_MM) -> list:
+    """The FMU's variables with per-class flows for these size classes (a screen's own
+    FMU: its tables' classes; the shipped FMU: Table 1's)."""
+    spec = _flow_spec(class_sizes_mm)
+    return list(_BASE_INTERFACE) + [variable(n, "Real", "output", None, *spec[n], min=0.0)
+                                    for n in flow_outputs(class_sizes_mm)]
+
+
+_BASE_INTERFACE = INTERFACE
+INTERFACE = make_interface()
 
 OUTPUTS = OUTPUT_NAMES + FLOW_OUTPUTS
 INPUTS = INPUT_NAMES + ("feed_rate",)
@@ -280,10 +302,18 @@ class Layout:
         self.inputs = span(INPUT_NAMES)
         self.feed = index["feed_rate"]
         self.outputs = span(OUTPUT_NAMES)
-        self.flows = span(FLOW_OUTPUTS)
-        self.every_output = span(OUTPUTS)      # what an importer reads after every step
+        # the flows: every output after the dynamics' (their per-class part depends on
+        # the FMU's size classes, make_interface)
+        flows = tuple(v["name"] for v in interface[self.outputs.stop:]
+                      if v["causality"] == "output")
+        self.flows = span(flows)
+        self.every_output = span(OUTPUT_NAMES + flows)   # what an importer reads after a step
         self.n_inputs, self.n_outputs, self.n_flows = (len(INPUT_NAMES), len(OUTPUT_NAMES),
-                                                       len(FLOW_OUTPUTS))
+                                                       len(flows))
+        # the per-class flows' size classes, in their order
+        self.class_sizes_mm = tuple(float(n[len("oversize_"):-len("mm_rate")])
+                                    for n in flows if n.startswith("oversize_")
+                                    and n.endswith("mm_rate"))
 
 
 LAYOUT = Layout(INTERFACE)
@@ -317,15 +347,16 @@ _START_CITATIONS = ("parameter card, Table 3", "Table 4", "the slice is 1/12 of 
                     "default: the production DEM run's, 938.8 t/h")
 
 
-def interface_with_starts(starts: dict, source: str | None = None) -> list:
+def interface_with_starts(starts: dict, source: str | None = None, interface=None) -> list:
     """INTERFACE with other start values for some parameters and inputs (names as declared;
     a Real may be given as an int); ``source`` (e.g. the screen file's name) replaces the
     citation of the reference's values in their descriptions. Raises ParametersInvalid
     listing every unknown name, every output and every value outside its variable's range."""
+    interface = INTERFACE if interface is None else interface
     problems = [f"{name!r} is not a parameter or input of the FMU" for name in starts
                 if name not in _SPEC or _SPEC[name]["causality"] == "output"]
     out = []
-    for spec in INTERFACE:
+    for spec in interface:
         name = spec["name"]
         if name in starts and spec["causality"] != "output":
             value = starts[name]
@@ -343,6 +374,24 @@ def interface_with_starts(starts: dict, source: str | None = None) -> list:
     if problems:
         raise ParametersInvalid(problems)
     return out
+
+
+# A screen's own FMU whose tables simulated other size classes than Table 1's lists them
+# in this file of its resources ([d_mm, ...]): its per-class flows are theirs.
+CLASS_SIZES_FILE = "class_sizes_mm.json"
+
+
+def read_class_sizes(resources) -> tuple:
+    """The per-class flows' size classes an FMU's resources declare (CLASS_SIZES_FILE), else
+    Table 1's."""
+    if resources is None or not (Path(resources) / CLASS_SIZES_FILE).is_file():
+        return CLASS_SIZES_MM
+    sizes = json.loads((Path(resources) / CLASS_SIZES_FILE).read_text(encoding="utf-8"))
+    if not (isinstance(sizes, list) and sizes and all(
+            isinstance(d, (int, float)) and not isinstance(d, bool) and d > 0 for d in sizes)):
+        raise ParametersInvalid([f"{Path(resources) / CLASS_SIZES_FILE}: {sizes!r}; expected a "
+                                 "list of size classes in mm"])
+    return tuple(float(d) for d in sizes)
 
 
 def read_parameter_starts(resources) -> dict:
@@ -525,7 +574,8 @@ def _table_mismatches(family, values: dict) -> list:
     return out
 
 
-def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables_dir=None):
+def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables_dir=None,
+                  class_sizes_mm=CLASS_SIZES_MM):
     """(Stepper, warnings) for the FMU's parameter values and the feed held at
     initialisation: the simulation, and in ore_mode 2 the ore holdup the feed drives, whose
     mass sets the tables' force (warnings: why there is none, if the tables lack partition
@@ -540,12 +590,12 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
         warnings = _table_mismatches(cfg.dem_table, values) + warnings
         if holdup is not None and holdup.splits is not None:
             sizes = sorted({float(d) for sp in holdup.splits for d, *_ in sp.classes})
-            missing = [d for d in sizes if d not in CLASS_SIZES_MM]
+            missing = [d for d in sizes if d not in class_sizes_mm]
             if missing:
                 warnings.append(
                     f"the DEM runs' size classes {', '.join(f'{d:g}' for d in missing)} mm "
                     f"have no per-class outputs in this FMU (it has "
-                    f"{', '.join(f'{d:g}' for d in CLASS_SIZES_MM)} mm): their flows are in "
+                    f"{', '.join(f'{d:g}' for d in class_sizes_mm)} mm): their flows are in "
                     "oversize_rate, middlings_rate and undersize_rate only")
         if holdup is not None:
             cfg.ore_holdup_kg = holdup.mass_kg
@@ -560,7 +610,7 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
                              f"parameters for which the model's arithmetic is defined "
                              f"({type(e).__name__}: {e})") from None
     _check_start(sim, cfg, values)
-    stepper = Stepper(sim, holdup, CLASS_SIZES_MM, [_SPEC[n] for n in INPUTS],
+    stepper = Stepper(sim, holdup, class_sizes_mm, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
     if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
         stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))

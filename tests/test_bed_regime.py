@@ -195,3 +195,18 @@ def test_between_the_mean_load_is_the_weight_of_the_ore(monkeypatch):
     # a held holdup, so allow its change over the loop besides the DEM's weight error
     drift = (m.max() - m.min()) / m.mean()
     assert f.mean() == pytest.approx(-9.81 * m.mean(), rel=abs(err) + drift + 1e-3)
+
+
+def test_one_table_far_from_its_own_holdup_is_said():
+    """dem_table a single member at another feed: its force is scaled with the holdup, which
+    no run measured: said (the issue's production_19mm_feed150 at the default feed)."""
+    st, _ = build_stepper({**parameter_defaults(), "dem_table": "production_19mm_feed150"}, FEED)
+    t = 0.0
+    for _ in range(3):
+        st.step(t, 1e-3, [0.0] * 4, FEED)
+        t += 1e-3
+    text = "\n".join(st.warnings)
+    assert "of the one DEM run of dem_table's" in text, text
+    st2, _ = build_stepper(parameter_defaults(), FEED)
+    st2.step(0.0, 1e-3, [0.0] * 4, FEED)
+    assert not any("one DEM run" in m for m in st2.warnings)

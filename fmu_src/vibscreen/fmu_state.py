@@ -214,8 +214,10 @@ def _check_stepper(path, snap, layout):
     if not isinstance(snap["warned_beyond"], bool):
         _fail(f"{path}.warned_beyond", snap["warned_beyond"], "true or false")
     said = snap["said"]
-    if not (isinstance(said, list) and len(said) == 2 and isinstance(said[1], bool)):
-        _fail(f"{path}.said", said, "[ore regime said last, off speed said last]")
+    if not (isinstance(said, list) and len(said) == 3 and isinstance(said[1], bool)
+            and isinstance(said[2], bool)):
+        _fail(f"{path}.said", said, "[ore regime said last, off speed said last, off holdup "
+              "said last]")
     _integer(f"{path}.said[0]", said[0], 0, 3)
     _numbers(f"{path}.row", snap["row"], layout.n_outputs)
     _numbers(f"{path}.flows", snap["flows"], layout.n_flows)

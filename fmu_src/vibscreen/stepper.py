@@ -78,6 +78,7 @@ class Stepper:
         # tables' (ore_mode 2): said again whenever it changes
         self._said_regime = 3
         self._said_off_speed = False
+        self._said_off_holdup = False
         if holdup is not None:
             sim.ore_holdup_kg = holdup.mass_kg
             self._check_beyond(sim.t + self._offset)
@@ -156,6 +157,9 @@ class Stepper:
     # the drive's speed may differ from the tables' by this share before the FMU says the
     # tables are replayed at another speed than their runs'
     OFF_SPEED_REL = 0.02
+    # a one-table family's holdup may differ from its run's by this share before the FMU
+    # says its force is scaled beyond the run
+    OFF_HOLDUP_REL = 0.10
 
     def _check_outside_data(self, t: float) -> None:
         """Say when the ore's regime changes (bed_regime) and when the drive leaves or
@@ -182,6 +186,24 @@ class Stepper:
                     "the rest rides the decks as mass, "
                     f"{transport:.1%} of the outflow is conveyed (outside what the DEM runs "
                     "measured: the regime law of the family, docs/fmu.md)")
+        if len(dem.members) == 1 and self.holdup is not None and dem.fixed_reason is None:
+            # one table: between its run's holdup and empty decks its force is that run's
+            # scaled with the holdup, which no run measured
+            own = dem.members[0].holdup_kg
+            ratio = self.holdup.mass_kg / own if own > 0 else 1.0
+            off = abs(ratio - 1.0) > self.OFF_HOLDUP_REL
+            if off != self._said_off_holdup:
+                self._said_off_holdup = off
+                if off:
+                    self.warnings.append(
+                        f"t = {t:.6g} s: the ore holdup is {ratio:.0%} of the one DEM run of "
+                        f"dem_table's ({self.holdup.mass_kg:.0f} against {own:.0f} kg): its "
+                        "force is that run's scaled with the holdup, which no run measured "
+                        "(a family of tables at several feeds follows the holdup; said again "
+                        f"when it returns within {self.OFF_HOLDUP_REL:.0%})")
+                else:
+                    self.notes.append(f"t = {t:.6g} s: the ore holdup is back within "
+                                      f"{self.OFF_HOLDUP_REL:.0%} of the DEM run's")
         f_table = dem.reference.table.frequency_hz
         speed_hz = sim._speed_now(sim.t, sim.inputs[3]) / (2.0 * math.pi)
         off = speed_hz > 0.0 and abs(speed_hz / f_table - 1.0) > self.OFF_SPEED_REL
@@ -359,7 +381,8 @@ class Stepper:
             last=None if self._last is None else [self._last[0], list(self._last[1]),
                                                   self._last[2]],
             holdup_kg=None if holdup is None else holdup.mass_kg,
-            warned_beyond=self._warned_beyond, said=[self._said_regime, self._said_off_speed],
+            warned_beyond=self._warned_beyond,
+            said=[self._said_regime, self._said_off_speed, self._said_off_holdup],
             row=list(self.row), flows=list(self.flows))
 
     def restore(self, snap: dict):
@@ -375,7 +398,8 @@ class Stepper:
         if holdup is not None and snap["holdup_kg"] is not None:
             holdup.mass_kg = float(snap["holdup_kg"])
         self._warned_beyond = bool(snap["warned_beyond"])
-        self._said_regime, self._said_off_speed = int(snap["said"][0]), bool(snap["said"][1])
+        self._said_regime = int(snap["said"][0])
+        self._said_off_speed, self._said_off_holdup = bool(snap["said"][1]), bool(snap["said"][2])
         self.row, self.flows = list(snap["row"]), list(snap["flows"])
         self._drop_plan()
         if snap["plan"] is not None:

@@ -210,3 +210,13 @@ def test_one_table_far_from_its_own_holdup_is_said():
     st2, _ = build_stepper(parameter_defaults(), FEED)
     st2.step(0.0, 1e-3, [0.0] * 4, FEED)
     assert not any("one DEM run" in m for m in st2.warnings)
+
+
+def test_a_support_that_tilts_the_decks_is_said():
+    """K_ay at 2 % (the issue's weakened spring): the ore's weight tilts the decks by about
+    3 deg of their 5 deg slope, which no DEM run had: said at initialisation."""
+    _, warnings = build_stepper({**parameter_defaults(), "K_ay": 0.02 * 4992000.0}, FEED)
+    said = [w for w in warnings if "tilts the decks" in w]
+    assert said and "+2.91 deg" in said[0], warnings
+    _, warnings = build_stepper(parameter_defaults(), FEED)
+    assert not any("tilts the decks" in w for w in warnings)

@@ -610,11 +610,32 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
                              f"parameters for which the model's arithmetic is defined "
                              f"({type(e).__name__}: {e})") from None
     _check_start(sim, cfg, values)
+    if cfg.ore_mode == OreMode.DEM_TABLE:
+        warnings += _static_tilt(sim, cfg)
     stepper = Stepper(sim, holdup, class_sizes_mm, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
     if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
         stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))
     return stepper, warnings
+
+
+# The decks' static tilt under the ore may change their slope by this share of it before
+# the FMU says the DEM tables (run on the design slope) no longer describe the bed.
+STATIC_TILT_REL = 0.05
+
+
+def _static_tilt(sim: ScreenSimulation, cfg: SimulationConfig) -> list:
+    """A warning when the ore's mean load (with a weakened support, say) tilts the decks
+    by STATIC_TILT_REL of their slope or more: the runs had the design slope."""
+    mean = sim._dem.mean_force(sim.ore_holdup_kg) + sim._carried_weight(sim.ore_holdup_kg)
+    q = np.linalg.solve(sim.model.K, mean)
+    beta = sim.body.beta
+    if abs(q[2]) < STATIC_TILT_REL * beta:
+        return []
+    return [f"the ore's mean load tilts the decks by {math.degrees(q[2]):+.2f} deg (sag "
+            f"{q[1] * 1e3:.0f} mm at the cm) against their slope of {math.degrees(beta):.2f} "
+            f"deg: the DEM tables were run on the design slope, so the bed's transport and "
+            "force at this slope are outside what they measured"]
 
 
 def _outside_table_note(path: str, family) -> str:

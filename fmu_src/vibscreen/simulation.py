@@ -180,10 +180,12 @@ class ScreenSimulation:
                                          "a law together with carried_ore (where the ore that "
                                          "rides the decks sits)")
                 self._law = config.regime_law
-                # the throw is read off the screen as its DEM runs moved it: carrying its
-                # unsimulated classes at the runs' own holdup, not the ore that rides
-                self._throw_model = ScreenModel(self.body, carried.at(
-                    float(self._dem.reference_holdup_kg)))
+                # the throw is read off one screen whatever is carried (the law was fitted
+                # on it, vibscreen.dem.regime_fit): the empty screen carrying the family's
+                # unsimulated classes at its reference holdup, not the ore that rides
+                share = self._dem.simulated_share
+                self._throw_model = ScreenModel(self.body, carried.shape.with_mass(
+                    (1.0 - share) / share * float(self._dem.reference_holdup_kg)))
                 self._deck_ends = deck_end_positions(self.body, *config.deck_ends_m)
                 self._set_regime(self._speed_now(config.t0, 0.0))
         self._set_model(None if self._carried is None else self._per_kg() * holdup)

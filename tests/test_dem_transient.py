@@ -303,7 +303,8 @@ def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path):
         assert win["coupling"] == pytest.approx(w, abs=1e-9)
         assert win["pulsation"] == pytest.approx(p, abs=1e-9)
         assert win["transport"] == pytest.approx(tau, rel=1e-9, abs=1e-12)
-    assert out["riding_below"] <= 1.05 and out["dem_from"] > 3.5
+    # riding (w below 5 %) up to w(throw) = 0.05: throw 1.125, to within the bins
+    assert out["riding_below"] <= 1.125 + 0.05 and out["dem_from"] > 3.5
     # the law (bin medians of exact shares) reproduces the DEM's 1X where the shares are
     # smooth: within 3 % away from the kinks
     inner = [w for w in out["windows"] if 1.2 < w["throw"] < 3.3]

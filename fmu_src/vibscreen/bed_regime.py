@@ -20,10 +20,13 @@ over g cos(beta):
   model, its weight in the load). ``pulsation`` p: the share of the family's oscillating
   force (the force less its mean) that acts; the bed in flight at a lower throw lands
   harder and more in step, so p may exceed 1. ``transport`` tau: the share of the
-  family's outflow that is conveyed. Below ``riding_below`` all three are 0 (the bed
-  rides, nothing leaves, the holdup grows with the feed); from ``dem_from`` on all are 1
-  (the tables as they are); between, the law's nodes, measured on a DEM run of the decks
-  passing through (vibscreen.dem.transient, vibscreen.dem.regime_fit). So the load is
+  family's outflow that is conveyed. At the law's first node all three are 0 (at rest
+  nothing moves the ore: it rides, nothing leaves, the holdup grows with the feed); from
+  ``dem_from`` on all are 1 (the tables as they are); between, the law's nodes, measured
+  on a DEM run of the decks
+  passing through (vibscreen.dem.transient, vibscreen.dem.regime_fit). The law's first
+  node may lie below ``riding_below``: a bed that rides may still be conveyed (it slides).
+  So the load is
 
       F = w mean_F(m) + p (F(phase, m) - mean_F(m)) + (1 - w) m (g and the decks' motion)
 
@@ -100,7 +103,9 @@ class RegimeLaw:
 
     @property
     def riding_below(self) -> float:
-        return self.throws[0]
+        """The largest throw at which the bed still rides (w below RIDING_SHARE)."""
+        ride = [t for t, w in zip(self.throws, self.coupling) if w < self.RIDING_SHARE]
+        return max(ride)
 
     @property
     def dem_from(self) -> float:
@@ -115,13 +120,17 @@ class RegimeLaw:
         return tuple(float(np.interp(throw, self.throws, col))
                      for col in (self.coupling, self.pulsation, self.transport))
 
-    @staticmethod
-    def regime(speed_rad_s: float, coupling: float) -> int:
+    # below this coupling the bed is said to ride the decks (ore_regime 1)
+    RIDING_SHARE = 0.05
+
+    def regime(self, speed_rad_s: float, throw: float) -> int:
+        """ore_regime at this speed and throw: 0 at rest, 1 riding (w below RIDING_SHARE),
+        3 from the runs' throw on, 2 between."""
         if speed_rad_s == 0.0:
             return 0
-        if coupling == 0.0:
-            return 1
-        return 3 if coupling == 1.0 else 2
+        if throw >= self.throws[-1]:
+            return 3
+        return 1 if self.at(throw)[0] < self.RIDING_SHARE else 2
 
     @classmethod
     def from_file(cls, path) -> "RegimeLaw":

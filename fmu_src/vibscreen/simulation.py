@@ -258,7 +258,7 @@ class ScreenSimulation:
         self._throws = steady_throw_numbers(self._throw_model, force, speed, self._deck_ends)
         self._coupling, self._pulsation, self._transport = self._law.at(
             0.5 * (self._throws[0] + self._throws[1]))
-        self._regime = RegimeLaw.regime(speed, self._coupling)
+        self._regime = self._law.regime(speed, 0.5 * (self._throws[0] + self._throws[1]))
         self._regime_speed = speed
 
     def _per_kg(self) -> float:

@@ -15,8 +15,8 @@ runs moved it: empty, carrying its unsimulated classes at the reference holdup):
 
 The windows are binned by throw (``--bin`` wide) and each bin's medians are the law's
 nodes, w and tau made non-decreasing with the throw (a bed that rides more at a higher
-throw is noise); the law runs from 0 at the highest throw where the bed rides (w and p
-below ``riding_share``, 5 %) to 1 at the family's own throw (its runs' speed). The JSON
+throw is noise); the law runs from 0 at rest (throw 0) to 1 at the family's own throw
+(its runs' speed). The JSON
 records every window's numbers beside the law, and how the models compare: the relative
 error of the first harmonic of Case 2 as the FMU had it (the tables whatever the throw),
 of the bed as mass, and of the law.
@@ -62,7 +62,7 @@ def fmu_throw(family, screen, speed_rad_s: float, deck_c: float, deck_d: float):
                                 deck_end_positions(screen, deck_c, deck_d))
 
 
-def fit(record: Path, bin_width: float = 0.25, riding_share: float = 0.05) -> dict:
+def fit(record: Path, bin_width: float = 0.25) -> dict:
     from ..dem_catalogue import load_family
     from ..products import FamilyHoldup
     meta = json.loads((record / "metadata.json").read_text())
@@ -91,12 +91,9 @@ def fit(record: Path, bin_width: float = 0.25, riding_share: float = 0.05) -> di
     # the family's own throw: the FMU's at the runs' speed
     run_throws = fmu_throw(family, screen, screen.omega, deck.c, deck.d)
     dem_from = 0.5 * (run_throws[0] + run_throws[1])
-    # the highest throw at which the bed still rides: w and p both below riding_share
-    riding = [w["throw"] for w in fitted if w["coupling"] < riding_share
-              and abs(w["pulsation"]) < riding_share]
-    riding_below = max(riding) if riding else min(w["throw"] for w in fitted)
-    inner = [w for w in fitted if riding_below < w["throw"] < dem_from]
-    edges = np.arange(riding_below, dem_from + bin_width, bin_width)
+    inner = [w for w in fitted if 0.0 < w["throw"] < dem_from]
+    lowest = min(w["throw"] for w in inner)
+    edges = np.arange(lowest, dem_from + bin_width, bin_width)
     nodes = []
     for lo, hi in zip(edges[:-1], edges[1:]):
         sel = [w for w in inner if lo <= w["throw"] < hi]
@@ -107,7 +104,9 @@ def fit(record: Path, bin_width: float = 0.25, riding_share: float = 0.05) -> di
                       float(np.clip(np.median([w["coupling"] for w in sel]), 0.0, 1.0)),
                       float(np.clip(np.median([w["pulsation"] for w in sel]), 0.0, 3.0)),
                       float(np.clip(np.median(taus), 0.0, 1.0)) if taus else None))
-    throws = [riding_below] + [n[0] for n in nodes] + [dem_from]
+    # at rest nothing moves the ore (the first node, throw 0); at the runs' throw the
+    # tables hold (the last)
+    throws = [0.0] + [n[0] for n in nodes] + [dem_from]
     coupling = np.maximum.accumulate([0.0] + [n[1] for n in nodes] + [1.0])
     pulsation = [0.0] + [n[2] for n in nodes] + [1.0]
     tau_nodes = [0.0] + [n[3] for n in nodes] + [1.0]
@@ -131,7 +130,7 @@ def fit(record: Path, bin_width: float = 0.25, riding_share: float = 0.05) -> di
         for k in ("dem_1X", "table_1X", "bed_1X"):
             del w[k]
     return dict(format="vibscreen-regime-law", format_version=1, family=meta["family"],
-                record=str(record), bin_width=bin_width, riding_share=riding_share,
+                record=str(record), bin_width=bin_width,
                 **law.to_dict(), riding_below=law.riding_below, dem_from=law.dem_from,
                 windows=windows)
 

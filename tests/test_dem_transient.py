@@ -309,6 +309,10 @@ def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path):
     # smooth: within 3 % away from the kinks
     inner = [w for w in out["windows"] if 1.2 < w["throw"] < 3.3]
     assert max(w["err_law"] for w in inner) < 0.03
+    # up to lift-off (throw 1) the law rides: w = p = 0 at its nodes, a node at 1 itself
+    law = dict(zip(out["throw_numbers"], zip(out["coupling"], out["pulsation"])))
+    assert law[regime_fit.LIFT_OFF_THROW] == (0.0, 0.0)
+    assert all(v == (0.0, 0.0) for t, v in law.items() if t <= regime_fit.LIFT_OFF_THROW)
 
 
 def test_a_steady_run_at_another_speed_keeps_the_clock_and_moves_as_the_library(tmp_path):

@@ -14,7 +14,8 @@ runs moved it: empty, carrying its unsimulated classes at the reference holdup):
   had stopped.
 
 The windows are binned by throw (``--bin`` wide) and each bin's medians are the law's
-nodes, w and tau made non-decreasing with the throw (a bed that rides more at a higher
+nodes; at and below lift-off (throw 1) w and p are 0 (the bed cannot leave the decks: a
+window's fit there is noise), tau stays measured; w and tau are made non-decreasing with the throw (a bed that rides more at a higher
 throw is noise); the law runs from 0 at rest (throw 0) to 1 at the family's own throw
 (its runs' speed). The JSON
 records every window's numbers beside the law, and how the models compare: the relative
@@ -34,7 +35,10 @@ import numpy as np
 
 from ..files import write_json_atomically
 
-__all__ = ["fit", "main"]
+__all__ = ["fit", "main", "LIFT_OFF_THROW"]
+
+# the throw number at which a bed on a deck in harmonic motion first leaves it
+LIFT_OFF_THROW = 1.0
 
 
 def _rows(record: Path) -> list[dict]:
@@ -104,6 +108,15 @@ def fit(record: Path, bin_width: float = 0.25) -> dict:
                       float(np.clip(np.median([w["coupling"] for w in sel]), 0.0, 1.0)),
                       float(np.clip(np.median([w["pulsation"] for w in sel]), 0.0, 3.0)),
                       float(np.clip(np.median(taus), 0.0, 1.0)) if taus else None))
+    # Below lift-off (throw 1: the decks never pull away faster than g cos(beta)) the bed
+    # cannot leave them: it rides as mass whatever a window's fit says, its w and p there
+    # are the fit's noise (the windows keep them); tau stays measured (a riding bed slides).
+    # A node at lift-off itself, so that the law rides all the way up to it.
+    if not any(n[0] == LIFT_OFF_THROW for n in nodes):
+        nodes.append((LIFT_OFF_THROW, 0.0, 0.0, None))
+        nodes.sort(key=lambda n: n[0])
+    nodes = [(t, 0.0, 0.0, tau) if t <= LIFT_OFF_THROW else (t, w, p, tau)
+             for t, w, p, tau in nodes]
     # at rest nothing moves the ore (the first node, throw 0); at the runs' throw the
     # tables hold (the last)
     throws = [0.0] + [n[0] for n in nodes] + [dem_from]

@@ -6,7 +6,7 @@ or at a low drive speed the decks move far less, the bed cannot leave them and r
 as mass. What decides is the throw number, the amplitude of the deck-normal acceleration
 over g cos(beta):
 
-- ``steady_throw_numbers``: at the upper deck's feed and discharge ends, of the screen's
+- ``SteadyThrow``: at the upper deck's feed and discharge ends, of the screen's
   steady motion at the exciter's present speed (the linear model's closed form, the
   model the screen runs on but without the ore this module puts on it, so that the throw
   does not depend on the regime it sets). A rigid body's deck-normal displacement at a
@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["REGIME_NAMES", "RegimeLaw", "steady_throw_numbers", "deck_end_positions"]
+__all__ = ["REGIME_NAMES", "RegimeLaw", "SteadyThrow", "steady_throw_numbers",
+           "deck_end_positions"]
 
 G = 9.81
 # ore_regime's values: 0 the exciter at rest, 1 the bed riding the decks (w = 0),
@@ -55,17 +56,44 @@ def deck_end_positions(screen, deck_c: float, deck_d: float) -> tuple[float, flo
     return screen.b + deck_c, -(screen.a + deck_d)
 
 
+class SteadyThrow:
+    """The throw numbers at given points along AB of a model's steady motion, at any
+    exciter speed: the deck-normal response as a sum over the model's six poles,
+    sum_k g_k / (i omega - lambda_k) (the state-space form's eigen-decomposition, taken once),
+    so that a drive whose speed changes at every step does not solve the model at every
+    step (a 3 x 3 complex solve costs about 20 us in numpy, the sum 2-3 us)."""
+
+    def __init__(self, model, ends):
+        n = 3
+        Minv = np.linalg.inv(model.M)
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ model.K, -Minv @ model.C]])
+        B = np.concatenate([np.zeros(n), Minv @ model.force_direction])
+        lam, V = np.linalg.eig(A)
+        inB = np.linalg.solve(V, B)
+        beta = model.params.beta
+        self._poles = [complex(v) for v in lam]
+        self._residues = []
+        for s in ends:
+            c = np.array([-math.sin(beta), math.cos(beta), s, 0.0, 0.0, 0.0])
+            self._residues.append([complex(v) for v in (c @ V) * inB])
+        self._g_cos_beta = G * math.cos(beta)
+
+    def __call__(self, force_n: float, omega: float) -> tuple[float, float]:
+        """(feed, discharge) throw numbers under an exciter force of amplitude ``force_n``
+        at ``omega`` (rad/s)."""
+        if omega == 0.0 or force_n == 0.0:
+            return 0.0, 0.0
+        s = 1j * omega
+        poles = self._poles
+        scale = force_n * omega * omega / self._g_cos_beta
+        return tuple(scale * abs(sum(g / (s - lam) for g, lam in zip(res, poles)))
+                     for res in self._residues)
+
+
 def steady_throw_numbers(model, force_n: float, omega: float, ends) -> tuple[float, float]:
     """(feed, discharge) throw numbers of the steady motion under an exciter force of
-    amplitude ``force_n`` at ``omega`` (rad/s) on ``model`` (linear, closed form)."""
-    if omega == 0.0 or force_n == 0.0:
-        return 0.0, 0.0
-    beta = model.params.beta
-    e = model.force_direction * force_n
-    Q = np.linalg.solve(model.K - omega * omega * model.M + 1j * omega * model.C, e)
-    normal = -math.sin(beta) * Q[0] + math.cos(beta) * Q[1]
-    scale = omega * omega / (G * math.cos(beta))
-    return tuple(float(scale * abs(normal + Q[2] * s)) for s in ends)
+    amplitude ``force_n`` at ``omega`` (rad/s) on ``model`` (linear)."""
+    return SteadyThrow(model, ends)(force_n, omega)
 
 
 # the pulsation share may exceed 1 (a bed landing in step), up to this
@@ -111,11 +139,18 @@ class RegimeLaw:
     def dem_from(self) -> float:
         return self.throws[-1]
 
+    # A throw within this share of the runs' own counts as theirs: the FMU's exciters give
+    # the runs' force as F or as m_e omega^2 (m_e = F / omega^2), equal but in the last bits.
+    DEM_FROM_REL = 1e-9
+
+    def _at_runs_throw(self, throw: float) -> bool:
+        return throw >= self.throws[-1] * (1.0 - self.DEM_FROM_REL)
+
     def at(self, throw: float) -> tuple[float, float, float]:
         """(w, p, tau) at this throw number."""
         if throw <= self.throws[0]:
             return 0.0, 0.0, 0.0
-        if throw >= self.throws[-1]:
+        if self._at_runs_throw(throw):
             return 1.0, 1.0, 1.0
         return tuple(float(np.interp(throw, self.throws, col))
                      for col in (self.coupling, self.pulsation, self.transport))
@@ -128,7 +163,7 @@ class RegimeLaw:
         3 from the runs' throw on, 2 between."""
         if speed_rad_s == 0.0:
             return 0
-        if throw >= self.throws[-1]:
+        if self._at_runs_throw(throw):
             return 3
         return 1 if self.at(throw)[0] < self.RIDING_SHARE else 2
 

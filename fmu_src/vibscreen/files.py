@@ -12,15 +12,15 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["write_text_atomically", "write_json_atomically", "toml_string", "toml_value"]
+__all__ = ["write_bytes_atomically", "write_text_atomically", "write_json_atomically", "toml_string", "toml_value"]
 
 
-def write_text_atomically(path: str | Path, text: str) -> Path:
+def write_bytes_atomically(path: str | Path, data: bytes) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
@@ -28,6 +28,10 @@ def write_text_atomically(path: str | Path, text: str) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def write_text_atomically(path: str | Path, text: str) -> Path:
+    return write_bytes_atomically(path, text.encode("utf-8"))
 
 
 def write_json_atomically(path: str | Path, data, indent: int = 2) -> Path:

@@ -21,7 +21,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
-from .bed_regime import RegimeLaw, deck_end_positions, steady_throw_numbers
+from .bed_regime import RegimeLaw, SteadyThrow, deck_end_positions
 from .integrators import G_STANDARD, Integrator, Load, Scheme, State
 from .loading import TABLE4_ORE, CarriedOre, OreProperties, loaded_screen
 from .model import ScreenModel
@@ -184,9 +184,9 @@ class ScreenSimulation:
                 # on it, vibscreen.dem.regime_fit): the empty screen carrying the family's
                 # unsimulated classes at its reference holdup, not the ore that rides
                 share = self._dem.simulated_share
-                self._throw_model = ScreenModel(self.body, carried.shape.with_mass(
-                    (1.0 - share) / share * float(self._dem.reference_holdup_kg)))
-                self._deck_ends = deck_end_positions(self.body, *config.deck_ends_m)
+                self._throw = SteadyThrow(ScreenModel(self.body, carried.shape.with_mass(
+                    (1.0 - share) / share * float(self._dem.reference_holdup_kg))),
+                    deck_end_positions(self.body, *config.deck_ends_m))
                 self._set_regime(self._speed_now(config.t0, 0.0))
         self._set_model(None if self._carried is None else self._per_kg() * holdup)
         self.ore_holdup_kg = holdup   # ore whose force is applied (ore_mode 2), kg
@@ -255,7 +255,7 @@ class ScreenSimulation:
         exciter = self.config.exciter
         force = self.body.F if exciter == ExciterMode.CONSTANT_SPEED else (
             self.exciter.unbalance_kg_m * speed * speed)
-        self._throws = steady_throw_numbers(self._throw_model, force, speed, self._deck_ends)
+        self._throws = self._throw(force, speed)
         self._coupling, self._pulsation, self._transport = self._law.at(
             0.5 * (self._throws[0] + self._throws[1]))
         self._regime = self._law.regime(speed, 0.5 * (self._throws[0] + self._throws[1]))

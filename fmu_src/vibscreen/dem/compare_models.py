@@ -1,9 +1,10 @@
 """The screen through a transient DEM run's drive, with each model of the ore: what the
 supports see, window by window.
 
-    python -m vibscreen.dem.compare_models RECORD_DIR RUN_DIR [--csv OUT] [--png CHART]
+    python -m vibscreen.dem.compare_models RECORD_DIR [--csv OUT] [--png CHART]
 
-RECORD_DIR is the run's transient record (vibscreen.dem.transient, with its family). The
+RECORD_DIR is the run's transient record (vibscreen.dem.transient, with its family: its
+force samples and configuration; the run folder is not needed). The
 FMU's stepper (vibscreen.interface.build_stepper: what doStep runs) is driven with the
 run's exciter speed (exciter 1, speed held per 1 ms step) and feed (the run's until its
 feed stop, none after), from ``settle_s`` before the history with the decks at the
@@ -33,30 +34,28 @@ import numpy as np
 
 from ..files import write_text_atomically
 
-__all__ = ["drive", "compare", "main"]
+__all__ = ["drive", "compare", "by_throw", "main"]
 
 MODELS = ("dem", "case2", "bed", "law")
 QUANTITIES = ("A.F_y", "B.F_y", "A.y")
 
 
-def drive(record: Path, run_dir: Path, settle_s: float = 10.0, H: float = 1e-3):
+def drive(record: Path, settle_s: float = 10.0, H: float = 1e-3):
     """(times, {model: rows of OUTPUT_NAMES}) of each model driven through the run."""
     from ..dem_catalogue import load_family
     from ..interface import build_stepper, parameter_defaults
     from ..simulation import OUTPUT_NAMES
     from .config import load_config
-    from .run_folder import read_run
-    from .transient import exciter_phase, motion_at
+    from .transient import exciter_phase, motion_at, read_forces
     meta = json.loads((record / "metadata.json").read_text())
-    info = json.loads((run_dir / "run_info.json").read_text())
-    cfg = load_config(info["config_path"])
+    cfg = load_config(record / meta["config_path"])
     family = load_family(meta["family"], float(meta["dem_scale"]))
     table = family.reference.table
     ore = table.case1_ore()
-    data = read_run(run_dir)
+    forces = read_forces(record)
     s = cfg.dem_scale
-    t_dem = data.t_center_s
-    f_dem = np.column_stack([-s * data.fx_dem_n, s * data.fy_dem_n, -s * data.mz_dem_nm])
+    t_dem = forces[:, 0]
+    f_dem = forces[:, 1:4]
     t0 = float(cfg.motion_history.start_s) - settle_s
     t_end = float(t_dem[-1])
     n = int((t_end - t0) / H)
@@ -118,6 +117,44 @@ def compare(record: Path, times, runs) -> list[dict]:
     return out
 
 
+def by_throw(law_fit: dict, rows: list[dict], edges) -> list[dict]:
+    """Per window of throw number [edges[i], edges[i+1]): the windows' medians of the
+    first harmonic's error of each model against the DEM (regime_fit's ``windows``), and of
+    each model's A.F_y peak-to-peak (``compare``'s rows, matched by window start)."""
+    pp = {round(r["t_start_s"], 9): r for r in rows}
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = [w for w in law_fit["windows"] if lo <= w["throw"] < hi and "err_law" in w]
+        if not sel:
+            continue
+        row = dict(throw_lo=lo, throw_hi=hi, windows=len(sel),
+                   exciter_hz=(min(w["exciter_hz"] for w in sel), max(w["exciter_hz"] for w in sel)),
+                   dem_1X_kN=float(np.median([w["dem_1X_N"] for w in sel])) / 1e3)
+        for m in ("case2", "bed", "law"):
+            row[f"err_{m}"] = float(np.median([w[f"err_{m}"] for w in sel]))
+        matched = [pp[k] for k in (round(w["t_start_s"], 9) for w in sel) if k in pp]
+        for m in MODELS:
+            vals = [r[f"{m}_A.F_y_pp"] for r in matched if f"{m}_A.F_y_pp" in r]
+            row[f"{m}_AFy_pp_kN"] = float(np.median(vals)) / 1e3 if vals else None
+        out.append(row)
+    return out
+
+
+def by_throw_markdown(table: list[dict]) -> str:
+    head = ("| throw | exciter (Hz) | windows | DEM F_y 1X (kN) | 1X error: Case 2 as it was "
+            "| bed as mass | the law | A.F_y pp (kN): DEM-driven | Case 2 as it was | bed "
+            "| law |")
+    lines = [head, "|" + "---|" * 11]
+    for r in table:
+        f = lambda v: "" if v is None else f"{v:.1f}"  # noqa: E731
+        lines.append(f"| {r['throw_lo']:.1f}-{r['throw_hi']:.1f} | {r['exciter_hz'][0]:.1f}-"
+                     f"{r['exciter_hz'][1]:.1f} | {r['windows']} | {r['dem_1X_kN']:.1f} | "
+                     f"{r['err_case2']:.0%} | {r['err_bed']:.0%} | {r['err_law']:.0%} | "
+                     f"{f(r['dem_AFy_pp_kN'])} | {f(r['case2_AFy_pp_kN'])} | "
+                     f"{f(r['bed_AFy_pp_kN'])} | {f(r['law_AFy_pp_kN'])} |")
+    return "\n".join(lines)
+
+
 def plot(rows, path: Path, title: str):
     import matplotlib
     matplotlib.use("Agg")
@@ -143,12 +180,14 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.compare_models",
                                 description=__doc__.splitlines()[0])
     p.add_argument("record", type=Path)
-    p.add_argument("run_dir", type=Path)
     p.add_argument("--csv", type=Path, default=None)
     p.add_argument("--png", type=Path, default=None)
+    p.add_argument("--by-throw", type=float, nargs="+", default=None, metavar="EDGE",
+                   help="also print the comparison per window of throw number between these "
+                        "edges (with RECORD_DIR/regime_law.json, vibscreen.dem.regime_fit's)")
     a = p.parse_args(argv)
     try:
-        times, runs = drive(a.record, a.run_dir)
+        times, runs = drive(a.record)
     except (OSError, ValueError, KeyError) as e:
         print(f"compare_models: {e}", file=sys.stderr)
         return 2
@@ -161,6 +200,9 @@ def main(argv=None) -> int:
         write_text_atomically(a.csv, buf.getvalue())
     if a.png:
         plot(rows, a.png, "the screen through the DEM coast-down: support forces per window")
+    if a.by_throw:
+        law_fit = json.loads((a.record / "regime_law.json").read_text())
+        print(by_throw_markdown(by_throw(law_fit, rows, a.by_throw)))
     for r in rows:
         print(f"{r['t_start_s']:7.2f} s {r['exciter_hz']:5.2f} Hz  A.F_y pp (kN): " + "  ".join(
             f"{m} {r[f'{m}_A.F_y_pp'] / 1e3:7.1f}" for m in MODELS if f"{m}_A.F_y_pp" in r))

@@ -58,9 +58,12 @@ def fmu_throw(family, screen, speed_rad_s: float, deck_c: float, deck_d: float):
     from ..bed_regime import deck_end_positions, steady_throw_numbers
     from ..interface import carried_ore
     from ..model import ScreenModel
+    # the screen the FMU reads the throw off (vibscreen.simulation): the empty screen
+    # carrying the unsimulated classes of the family's reference holdup
     carried = carried_ore(family, screen)
-    model = ScreenModel(screen, None if carried is None else carried.at(
-        float(family.reference_holdup_kg)))
+    share = family.simulated_share
+    model = ScreenModel(screen, None if carried is None else carried.shape.with_mass(
+        (1.0 - share) / share * float(family.reference_holdup_kg)))
     force = screen.unbalance_kg_m * speed_rad_s ** 2
     return steady_throw_numbers(model, force, speed_rad_s,
                                 deck_end_positions(screen, deck_c, deck_d))

@@ -23,8 +23,10 @@ machine, model frame (vibscreen.dem_table's conversion):
   exciter phase at that holdup, whatever the decks do); and the ore the FMU's holdup law
   would have on the decks (the feed held until the run's feed stop, none after).
 
-``OUT_DIR`` gets ``windows.csv`` (one row per window, the columns below) and
-``metadata.json`` (the run, the settings, the models' inputs).
+``OUT_DIR`` gets ``windows.csv`` (one row per window, the columns below),
+``forces.csv.gz`` (the DEM's force samples, model frame, full machine: what
+vibscreen.dem.compare_models drives the screen with, so that the record alone repeats the
+comparison) and ``metadata.json`` (the run, the settings, the models' inputs).
 """
 from __future__ import annotations
 
@@ -37,11 +39,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import write_text_atomically
+from ..files import write_bytes_atomically, write_text_atomically
 from .config import DemConfig, load_config
 from .run_folder import read_run
 
-__all__ = ["exciter_phase", "deck_end_throw", "windows", "main", "COLUMNS"]
+__all__ = ["exciter_phase", "deck_end_throw", "windows", "main", "COLUMNS", "FORCE_COLUMNS",
+           "read_forces"]
 
 G = 9.81
 COLUMNS = ("t_start_s", "t_end_s", "exciter_hz", "revolutions", "throw_feed", "throw_discharge",
@@ -49,6 +52,8 @@ COLUMNS = ("t_start_s", "t_end_s", "exciter_hz", "revolutions", "throw_feed", "t
            "dem_Fy_1X_N", "dem_Fy_1X_deg", "dem_Fy_min_N", "dem_Fy_max_N", "bed_Fy_mean_N",
            "bed_Fy_1X_N", "bed_Fy_1X_deg", "bed_Fy_min_N", "bed_Fy_max_N", "table_Fy_mean_N",
            "table_Fy_1X_N", "table_Fy_1X_deg", "fmu_ore_kg")
+FORCE_COLUMNS = ("t_s", "Fx_N", "Fy_N", "Mz_Nm", "ore_kg")
+FORCES_FILE = "forces.csv.gz"
 
 
 def motion_at(cfg: DemConfig, t: np.ndarray) -> dict:
@@ -134,14 +139,11 @@ def windows(run_dir: Path, cfg: DemConfig, family_name=None, window_s: float = 0
     belongs to (its reference table's bed for the bed-as-mass model, its force and holdup
     law for Case 2 as the FMU had it)."""
     from ..loading import BedMass
-    data = read_run(run_dir)
     s = cfg.dem_scale
-    t = data.t_center_s
+    t, fx, fy, mz, ore = model_frame_forces(run_dir, cfg).T
     motion = motion_at(cfg, t)
     phase = exciter_phase(cfg, t)
     throw_feed, throw_dis = deck_end_throw(cfg, motion)
-    fx, fy, mz = -s * data.fx_dem_n, s * data.fy_dem_n, -s * data.mz_dem_nm
-    ore = s * data.ore_mass_kg
     bed_fy = table_fy = fmu_ore = None
     if family_name is not None:
         from ..dem_catalogue import load_family
@@ -198,8 +200,34 @@ def windows(run_dir: Path, cfg: DemConfig, family_name=None, window_s: float = 0
     return rows
 
 
-def write_record(out_dir: Path, rows: list[dict], meta: dict) -> None:
+def model_frame_forces(run_dir: Path, cfg: DemConfig) -> np.ndarray:
+    """The run's force samples as FORCE_COLUMNS' columns: model frame, full machine."""
+    data = read_run(run_dir)
+    s = cfg.dem_scale
+    return np.column_stack([data.t_center_s, -s * data.fx_dem_n, s * data.fy_dem_n,
+                            -s * data.mz_dem_nm, s * data.ore_mass_kg])
+
+
+def read_forces(record: Path) -> np.ndarray:
+    """A record's force samples (FORCE_COLUMNS)."""
+    import gzip
+    with gzip.open(Path(record) / FORCES_FILE, "rt", encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+        if tuple(header) != FORCE_COLUMNS:
+            raise ValueError(f"{Path(record) / FORCES_FILE}: columns {header}; expected "
+                             f"{list(FORCE_COLUMNS)}")
+        return np.loadtxt(fh, delimiter=",", ndmin=2)
+
+
+def write_record(out_dir: Path, rows: list[dict], meta: dict, forces=None) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
+    if forces is not None:
+        import gzip
+        # 9 significant digits: far below the DEM's noise, a third of repr's bytes
+        text = ",".join(FORCE_COLUMNS) + "\n" + "".join(
+            ",".join(f"{v:.9g}" for v in row) + "\n" for row in forces)
+        write_bytes_atomically(out_dir / FORCES_FILE,
+                               gzip.compress(text.encode("ascii"), compresslevel=9, mtime=0))
     lines = [",".join(COLUMNS)]
     for r in rows:
         lines.append(",".join("" if r[c] is None else repr(float(r[c])) for c in COLUMNS))
@@ -266,7 +294,7 @@ def main(argv=None) -> int:
                 feed_stop_s=cfg.feed_stop_s, columns=list(COLUMNS),
                 frames="model frame, full machine (dem_scale); throw numbers from the "
                        "decks' imposed motion")
-    write_record(a.out_dir, rows, meta)
+    write_record(a.out_dir, rows, meta, model_frame_forces(a.run_dir, cfg))
     if a.png:
         plot(rows, a.png, f"{cfg.name}: DEM, the bed as mass, the start table replayed")
     print(f"{a.out_dir}: {len(rows)} windows from {rows[0]['t_start_s']:.3f} to "

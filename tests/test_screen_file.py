@@ -97,6 +97,11 @@ def test_a_datasheets_screen_gets_the_stroke_damping_and_inertia_it_asks_for(tmp
      "[body] mass_kg = 'heavy' is invalid: expected a finite number"),
     (lambda t: t.replace("module_length_m = 0.305", "module_length_m = 0.3"),
      "is not a whole number of modules of 0.3 m"),
+    (lambda t: t.replace("[decks.lower]\n", "[decks.lower]\nslope_deg = 12.0\n"),
+     "[decks.lower] slope_deg = 12.0: a deck cannot have its own slope_deg; both decks take "
+     "[geometry] slope_deg"),
+    (lambda t: t.replace("damping_ratio = 0.05", "damping_ration = 0.05"),
+     "[supports.A] damping_ration is not a key of this section: expected one of springs,"),
 ])
 def test_a_screen_file_that_describes_no_screen_is_refused_naming_the_key(tmp_path, change,
                                                                          words):

@@ -27,9 +27,10 @@ A screen file (TOML; SI units unless a key's suffix says otherwise):
             horizontal_rate_n_per_m (of one spring); vertical_damping_n_s_per_m and
             horizontal_damping_n_s_per_m (of the end), or damping_ratio (C = 2 zeta
             sqrt(K m), m the body's share that end carries)
-[decks]     width_m, module_length_m, thickness_m; [decks.upper], [decks.lower]:
-            cm_to_deck_m (normal to the deck), slot_length_mm, slot_width_mm,
-            open_area_percent
+[decks]     width_m, module_length_m, thickness_m (both decks have them, and the
+            geometry's slope: the DEM set-up builds both alike); [decks.upper],
+            [decks.lower]: cm_to_deck_m (normal to the deck), slot_length_mm,
+            slot_width_mm, open_area_percent
 [feed]      rate_t_per_h (all classes, full machine), diameters_mm, mass_percent;
             inlet_speed_m_s (how fast it leaves the chute, down; default 1 m/s)
 [dem]       optional: slice_width_m (default one module), upper_deck_height_m (DEM frame,
@@ -74,6 +75,53 @@ def _get(table: dict, key: str, where: str, default=None, positive=False):
     return float(value)
 
 
+# The keys each section takes (sub-tables of [dem] pass through to the DEM configuration,
+# which checks them): a key outside these is a typo or a value this file cannot express,
+# never ignored.
+_SUPPORT_KEYS = ("springs", "vertical_rate_n_per_m", "horizontal_rate_n_per_m",
+                 "vertical_damping_n_s_per_m", "horizontal_damping_n_s_per_m", "damping_ratio")
+_DECK_KEYS = ("cm_to_deck_m", "slot_length_mm", "slot_width_mm", "open_area_percent")
+KNOWN_KEYS = {
+    "screen": ("name", "description"),
+    "body": ("mass_kg", "inertia_kg_m2", "body_height_m"),
+    "geometry": ("slope_deg", "cm_to_support_a_m", "cm_to_support_b_m",
+                 "cm_height_above_supports_m", "support_b_to_feed_end_m",
+                 "support_a_to_discharge_end_m"),
+    "exciter": ("frequency_hz", "speed_rpm", "direction_deg", "moment_arm_m", "force_n",
+                "unbalance_kg_m", "stroke_mm", "stroke_at"),
+    "supports": ("A", "B"), "supports.A": _SUPPORT_KEYS, "supports.B": _SUPPORT_KEYS,
+    "decks": ("width_m", "module_length_m", "thickness_m", "upper", "lower"),
+    "decks.upper": _DECK_KEYS, "decks.lower": _DECK_KEYS,
+    "feed": ("rate_t_per_h", "diameters_mm", "mass_percent", "inlet_speed_m_s"),
+    "dem": ("slice_width_m", "upper_deck_height_m", "lower_deck_height_m", "chute_height_m",
+            "cm_dem_m", "min_diameter_mm", "materials", "contact", "motion", "simulated_time_s"),
+}
+# what one deck cannot have on its own: the DEM set-up builds both decks with one slope,
+# one module length and one thickness
+_SHARED_BY_THE_DECKS = {"slope_deg": "[geometry] slope_deg", "module_length_m":
+                        "[decks] module_length_m", "thickness_m": "[decks] thickness_m",
+                        "width_m": "[decks] width_m"}
+
+
+def _check_keys(raw: dict, path: Path) -> None:
+    for section, known in KNOWN_KEYS.items():
+        table = raw
+        for part in section.split("."):
+            table = table.get(part, {}) if isinstance(table, dict) else {}
+        if not isinstance(table, dict):
+            raise ScreenFileError(f"{path}: [{section}] is {table!r}: expected a table")
+        for key in table:
+            if key in known:
+                continue
+            if section.startswith("decks.") and key in _SHARED_BY_THE_DECKS:
+                raise ScreenFileError(
+                    f"{path}: [{section}] {key} = {table[key]!r}: a deck cannot have its own "
+                    f"{key}; both decks take {_SHARED_BY_THE_DECKS[key]} (the DEM set-up builds "
+                    "them with one slope, module length, thickness and width)")
+            raise ScreenFileError(f"{path}: [{section}] {key} is not a key of this section: "
+                                  f"expected one of {', '.join(known)}")
+
+
 def load_screen_file(path: str | Path) -> dict:
     """The screen file as a dict, with a clear error naming a missing section."""
     path = Path(path)
@@ -87,6 +135,7 @@ def load_screen_file(path: str | Path) -> dict:
     for end in ("A", "B"):
         if end not in raw["supports"]:
             raise ScreenFileError(f"{path}: section [supports.{end}] is missing")
+    _check_keys(raw, path)
     raw["_path"] = str(path)
     return raw
 

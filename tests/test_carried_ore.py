@@ -108,4 +108,7 @@ def test_a_family_that_simulated_the_whole_feed_carries_nothing(tmp_path):
     assert carried.shape.r_x_m == pytest.approx(
         (ore.a_ore - 2.054) * math.cos(b) - (ore.h_ore - 0.298) * math.sin(b), rel=1e-12)
     fam.simulated_share = 1.0
-    assert carried_ore(fam, reference_empty_screen()) is None
+    assert carried_ore(fam, reference_empty_screen(), law=None) is None
+    # with its regime law it still carries the ore that rides the decks, and nothing else
+    assert fam.regime_law is not None
+    assert carried_ore(fam, reference_empty_screen()).kg_per_holdup_kg == 0.0

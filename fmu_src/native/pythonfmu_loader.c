@@ -602,9 +602,32 @@ static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Stat
     if (status > in->logged && status <= fmi2Fatal) in->logged = status;
     if (!in->host.logger) return;
     if (status >= fmi2Discard || (in->logging_on && category_enabled(in, category))) {
-        /* passed on as pythonfmu gives it: the text is the message */
+        /* FMI's logger takes a printf format: hosts format it (fmpy's logger proxy,
+           libcosim), so the slave's text goes with each '%' doubled, or "within 2% of"
+           would reach the user as a conversion ("%o" printed a number in its place) */
         fmi2CallbackLogger log = in->host.logger;
-        log(in->host.componentEnvironment, name, status, category, message);
+        const char *text = message ? message : "";
+        size_t n = 0, percent = 0;
+        for (const char *c = text; *c; c++, n++)
+            if (*c == '%') percent++;
+        if (!percent) {
+            log(in->host.componentEnvironment, name, status, category, text);
+            return;
+        }
+        char *escaped = malloc(n + percent + 1);
+        if (!escaped) {
+            log(in->host.componentEnvironment, name, status, category,
+                "(a message with %% signs that could not be copied: out of memory)");
+            return;
+        }
+        char *o = escaped;
+        for (const char *c = text; *c; c++) {
+            *o++ = *c;
+            if (*c == '%') *o++ = '%';
+        }
+        *o = '\0';
+        log(in->host.componentEnvironment, name, status, category, escaped);
+        free(escaped);
     }
 }
 

@@ -174,6 +174,7 @@ class ScreenSimulation:
                 self._carried = carried
                 self._carried_unit_weight = np.asarray(carried.shape.with_mass(1.0).weight(
                     G_STANDARD))
+                self._carried_unit_weight_floats = tuple(self._carried_unit_weight.tolist())
             if config.regime_law is not None:
                 if self._carried is None:
                     raise ParameterError("regime_law", config.regime_law,
@@ -266,6 +267,12 @@ class ScreenSimulation:
         holdup that rides the decks instead of acting through the DEM force."""
         r = self._carried.kg_per_holdup_kg
         return r + (1.0 - self._coupling) if self._law is not None else r
+
+    @property
+    def transport(self) -> float:
+        """The share of the holdup law's outflow conveyed at the present regime (1 without
+        a regime law)."""
+        return self._transport
 
     @property
     def regime(self) -> tuple:
@@ -414,7 +421,7 @@ class ScreenSimulation:
     def _applied_force_at(self, t: float, held) -> tuple:
         if self._dem is None:
             return (held[0], held[1], held[2])
-        f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self.ore_holdup_kg)
+        f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self._ore_holdup_kg)
         c0, c1, c2 = self._held_and_carried(held)
         p = self._pulsation
         if p != 1.0 or self._coupling != 1.0:
@@ -426,11 +433,14 @@ class ScreenSimulation:
         share w - p of the tables' mean force that p leaves out (N, N, N m)."""
         if self._carried is None:
             return (held[0], held[1], held[2])
-        extra = self._carried_weight(self._ore_holdup_kg)
+        # plain floats: this runs two or three times a step
+        m = self._per_kg() * self._ore_holdup_kg
+        u0, u1, u2 = self._carried_unit_weight_floats
+        w0, w1, w2 = m * u0, m * u1, m * u2
         d = self._coupling - self._pulsation
         if d != 0.0:
-            extra = extra + d * self._dem.mean_force(self._ore_holdup_kg)
-        w0, w1, w2 = extra.tolist()
+            f0, f1, f2 = self._dem.mean_force(self._ore_holdup_kg).tolist()
+            w0, w1, w2 = w0 + d * f0, w1 + d * f1, w2 + d * f2
         return (held[0] + w0, held[1] + w1, held[2] + w2)
 
     def applied_force_now(self) -> tuple:
@@ -509,7 +519,7 @@ class ScreenSimulation:
                 extra = [(held[0], held[1], held[2])] * (c1 - c0)
             else:
                 extra = self._dem.forces_at_phases([phase_at(t) for t in t_load],
-                                                   self.ore_holdup_kg,
+                                                   self._ore_holdup_kg,
                                                    self._held_and_carried(held), self._pulsation)
             rows = integ.run_substeps(z, h, list(map(force_at, t_load)), extra, t_load)
             z = rows[-1]

@@ -79,6 +79,7 @@ class Stepper:
         self._said_regime = 3
         self._said_off_speed = False
         self._said_off_holdup = False
+        self._checked = None            # (speed, regime) the last check saw
         if holdup is not None:
             sim.ore_holdup_kg = holdup.mass_kg
             self._check_beyond(sim.t + self._offset)
@@ -87,7 +88,8 @@ class Stepper:
         self._next_n = 1                # length of the next plan if the assumption holds
         self._drop_plan()
         self.row = sim.output_row()
-        self.flows = self._flow_row()
+        self._flows_key = None
+        self._update_flows()
 
     @property
     def t(self) -> float:
@@ -134,7 +136,7 @@ class Stepper:
             # force is applied is the simulation's, held
             return ([0.0] * 4 + [self.sim.ore_holdup_kg, 0.0, feed_end, discharge_end,
                                  float(regime)] + [0.0] * (3 * len(self.class_sizes_mm)))
-        holdup.transport = self.sim.regime[5]
+        holdup.transport = self.sim.transport
         by_class = holdup.class_rates()
         row = holdup.rates() + [holdup.mass_kg, holdup.unsimulated_kg, feed_end,
                                 discharge_end, float(regime)]
@@ -169,6 +171,11 @@ class Stepper:
         dem = sim._dem
         if dem is None:
             return
+        speed = sim._speed_now(sim.t, sim._held[3])
+        key = (speed, sim._regime)
+        if key == self._checked and len(dem.members) > 1:
+            return          # nothing this says has changed since the last step
+        self._checked = key
         feed_end, discharge_end, regime, coupling, pulsation, transport = sim.regime
         if regime != self._said_regime:
             from .bed_regime import REGIME_NAMES
@@ -205,7 +212,7 @@ class Stepper:
                     self.notes.append(f"t = {t:.6g} s: the ore holdup is back within "
                                       f"{self.OFF_HOLDUP_REL:.0%} of the DEM run's")
         f_table = dem.reference.table.frequency_hz
-        speed_hz = sim._speed_now(sim.t, sim.inputs[3]) / (2.0 * math.pi)
+        speed_hz = speed / (2.0 * math.pi)
         off = speed_hz > 0.0 and abs(speed_hz / f_table - 1.0) > self.OFF_SPEED_REL
         if off != self._said_off_speed:
             self._said_off_speed = off
@@ -226,10 +233,21 @@ class Stepper:
         holdup = self.holdup
         if mass_kg != holdup.mass_kg:
             holdup.mass_kg = mass_kg
-            self.flows = self._flow_row()
+            self._update_flows()
             self._check_beyond(self._t)
         if sync_sim:
             self.sim.ore_holdup_kg = mass_kg
+
+    def _update_flows(self) -> None:
+        """The flow outputs again where what they are made of has changed: the holdup, or
+        the regime (its throw numbers, and the share of the outflow conveyed), which moves
+        with the speed while the holdup may sit still."""
+        sim = self.sim
+        key = (None if self.holdup is None else self.holdup.mass_kg, sim._throws, sim._regime,
+               sim._transport)
+        if key != self._flows_key:
+            self._flows_key = key
+            self.flows = self._flow_row()
 
     def step(self, t: float, H: float, inputs, feed_kg_s: float = 0.0) -> list:
         """Take the step [t, t + H] with ``inputs`` (the 4 of INPUT_NAMES, a list) held.
@@ -310,7 +328,7 @@ class Stepper:
                 sim.snap_time(since_start, snap)
             if self.holdup is not None:
                 # the share of the outflow the decks convey at the speed they move now
-                self.holdup.transport = sim.regime[5]
+                self.holdup.transport = sim.transport
             n = 1
             if same:
                 # Long communication steps have many substeps each: bound the plan's memory
@@ -338,7 +356,7 @@ class Stepper:
             after = None
             if self.holdup is not None:
                 # a step taken alone set the regime of its own speed
-                self.holdup.transport = sim.regime[5]
+                self.holdup.transport = sim.transport
                 after = self.holdup.masses_after(H, feed_kg_s, 1) if n == 1 else holdups
         except (SimulationError, ValueError) as e:
             self._next_n = 1
@@ -354,6 +372,7 @@ class Stepper:
         self._check_outside_data(t)
         if after is not None:
             self._set_holdup(after[1], n == 1)
+        self._update_flows()
         if n == 1:
             self._next_n = 1
             row = sim.output_row()          # with the holdup after the step
@@ -400,7 +419,9 @@ class Stepper:
         self._warned_beyond = bool(snap["warned_beyond"])
         self._said_regime = int(snap["said"][0])
         self._said_off_speed, self._said_off_holdup = bool(snap["said"][1]), bool(snap["said"][2])
+        self._checked = None
         self.row, self.flows = list(snap["row"]), list(snap["flows"])
+        self._flows_key = None      # the next step's flows are computed, not compared
         self._drop_plan()
         if snap["plan"] is not None:
             H, n, inputs = snap["plan"]

@@ -1,0 +1,168 @@
+"""The default family's measured regime law (dem_tables/transients/coastdown_19mm_record,
+issue 23 item 3) and what the FMU's stepper does with it: the law is what its fit gives
+from the committed record; below lift-off the ore rides as mass and the tables do not act;
+a loaded coast-down through every regime puts no jump into the motion; the comparison of
+the models with the DEM, per window of throw, is the committed record's."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmu_src"))
+
+from vibscreen.dem import regime_fit  # noqa: E402
+from vibscreen.dem.coastdown import CoastDownLaw  # noqa: E402
+from vibscreen.dem_catalogue import load_family  # noqa: E402
+from vibscreen.interface import FLOW_OUTPUTS, build_stepper, parameter_defaults  # noqa: E402
+from vibscreen.model import ScreenModel  # noqa: E402
+from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
+
+NAMES = list(OUTPUT_NAMES) + list(FLOW_OUTPUTS)
+COL = {n: i for i, n in enumerate(NAMES)}
+FEED = 12.0 * 78.231 / 3.6
+RECORD = ROOT / "dem_tables" / "transients" / "coastdown_19mm_record"
+OMEGA = 2 * math.pi * 15.75
+
+
+@pytest.fixture(scope="module")
+def family():
+    return load_family("production_19mm", 12.0)
+
+
+def test_the_shipped_law_is_the_fit_of_the_committed_record(family):
+    law = family.regime_law
+    assert law is not None, "families.toml: production_19mm has no regime_law"
+    fitted = regime_fit.fit(RECORD)
+    shipped = json.loads((RECORD / "regime_law.json").read_text())
+    for key in ("throw_numbers", "coupling", "pulsation", "transport"):
+        assert fitted[key] == pytest.approx(shipped[key], rel=1e-12, abs=1e-12)
+    assert list(law.throws) == pytest.approx(shipped["throw_numbers"], rel=1e-15)
+    # the tables from the runs' own throw: the FMU's at 15.75 Hz
+    screen, deck = family.reference.table.screen()
+    run_throw = np.mean(regime_fit.fmu_throw(family, screen, OMEGA, deck.c, deck.d))
+    assert law.dem_from == pytest.approx(run_throw, rel=1e-12)
+    # up to lift-off the bed rides: no DEM force, no pulsation
+    for throw in (0.2, 0.6, 1.0):
+        w, p, _ = law.at(throw)
+        assert (w, p) == (0.0, 0.0)
+
+
+def test_below_lift_off_the_tables_do_not_act_and_the_ore_rides_as_mass(family):
+    """At 6 Hz (throw about 0.6) the model carries the whole ore on the decks (Case 1's
+    equations: the mass matrix of the body with the bed at its position and inertia) and
+    the ore's load at every step is its weight there, nothing of the tables."""
+    speed = 2 * math.pi * 6.0
+    st, _ = build_stepper({**parameter_defaults(), "exciter": 1, "start_steady": True}, FEED)
+    sim = st.sim
+    t = 0.0
+    for k in range(1500):
+        row = dict(zip(NAMES, st.step(t, 1e-3, [0.0, 0.0, 0.0, speed], FEED) + st.flows))
+        t += 1e-3
+        if k == 0:
+            continue
+        assert row["ore_regime"] == 1 and 0.3 < row["throw_number_feed"] < 1.0
+        total = row["ore_holdup"] + row["unsimulated_holdup"]
+        weight = sim._carried_unit_weight * total
+        got = [row["F_load_x"], row["F_load_y"], row["M_load_z"]]
+        assert got == pytest.approx(weight.tolist(), rel=1e-12, abs=1e-9 * abs(weight[1]))
+        bed = sim._carried.shape.with_mass(sim._carried_kg)
+        assert np.array_equal(sim.model.M, ScreenModel(sim.body, bed).M)
+        assert abs(sim._carried_kg - total) <= sim.CARRIED_MASS_REL_STEP * (sim.body.M + total)
+
+
+def _coast_down(values, trip_s=2.0, stop_s=16.0, H=1e-3):
+    st, _ = build_stepper(values, FEED)
+    law = CoastDownLaw()
+    rows, t = [], 0.0
+    for _ in range(int(stop_s / H)):
+        speed = law.speed(t - trip_s, OMEGA)
+        feed = FEED if t < trip_s else 0.0
+        rows.append(st.step(t, H, [0.0, 0.0, 0.0, speed], feed) + st.flows)
+        t += H
+    return np.array(rows)
+
+
+def test_a_loaded_coast_down_through_the_regimes_puts_no_jump_into_the_motion():
+    """Through a trip of the loaded screen (the DEM run's drive law) the regime passes
+    3 -> 2 -> 1 -> 0. Where it changes, and wherever the carried mass is rebuilt, the step's
+    change of position, velocity and support force is no larger than the steps around it
+    give, the support force's by at most the load's own change there."""
+    rows = _coast_down({**parameter_defaults(), "exciter": 1, "start_steady": True})
+    regime = rows[:, COL["ore_regime"]]
+    changes = np.flatnonzero(np.diff(regime)) + 1
+    assert [int(regime[0])] + [int(regime[k]) for k in changes] == [3, 2, 1, 0]
+    # every step where the ore's model changed: the regime, and the carried mass's rebuilds
+    # (the load's step change besides the holdup's smooth drain)
+    d = np.abs(np.diff(rows, axis=0))
+    worst = {}
+    for k in changes:
+        around = np.r_[k - 21:k - 1, k + 1:k + 21] - 1
+        for q in ("y", "v_y", "theta", "v_theta"):
+            worst[q] = max(worst.get(q, 0.0), d[k - 1, COL[q]] / d[around, COL[q]].max())
+        for q, load in (("A.F_y", "F_load_y"), ("B.F_y", "F_load_y")):
+            bound = d[around, COL[q]].max() + d[k - 1, COL[load]]
+            worst[q] = max(worst.get(q, 0.0), d[k - 1, COL[q]] / bound)
+    print({q: round(v, 3) for q, v in worst.items()})
+    assert max(worst.values()) <= 1.0
+
+
+EDGES = [0, 0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4.1]
+# dem_tables/README.md, "What the coast-down measured": per window of throw, the 1X errors
+# (Case 2 as it was, the bed as mass, the law; %) and A.F_y peak-to-peak (kN: DEM-driven,
+# Case 2 as it was, the bed, the law)
+README_TABLE = {
+    (0.0, 0.5): ((532, 1, 1), (48.7, 115.8, 90.2, 90.3)),
+    (0.5, 1.0): ((245, 4, 4), (45.3, 55.6, 40.3, 42.1)),
+    (1.0, 1.5): ((113, 17, 5), (36.8, 42.1, 33.3, 34.3)),
+    (1.5, 2.0): ((62, 55, 1), (41.7, 42.2, 33.5, 36.3)),
+    (2.0, 2.5): ((23, 110, 2), (44.2, 41.6, 34.3, 39.9)),
+    (2.5, 3.0): ((23, 155, 17), (47.8, 42.7, 35.3, 42.5)),
+    (3.0, 3.5): ((23, 197, 22), (48.8, 44.3, 36.3, 44.2)),
+    (3.5, 4.1): ((4, 230, 4), (48.4, 45.6, 37.7, 45.6)),
+}
+
+
+@pytest.fixture(scope="module")
+def comparison():
+    """The FMU's stepper driven through the committed DEM run with each model of the ore
+    (vibscreen.dem.compare_models, from the record alone)."""
+    from vibscreen.dem import compare_models
+    times, runs = compare_models.drive(RECORD)
+    return compare_models.compare(RECORD, times, runs)
+
+
+def test_the_models_through_the_coast_down_are_the_committed_comparison(comparison):
+    import csv
+    with open(ROOT / "docs" / "coastdown_models.csv", newline="") as fh:
+        committed = list(csv.DictReader(fh))
+    assert len(committed) == len(comparison)
+    for mine, theirs in zip(comparison, committed):
+        for k, v in mine.items():
+            assert v == pytest.approx(float(theirs[k]), rel=1e-9, abs=1e-9), k
+
+
+def test_the_readmes_comparison_per_window_of_throw_is_the_record(comparison):
+    from vibscreen.dem import compare_models
+    table = compare_models.by_throw(regime_fit.fit(RECORD), comparison, EDGES)
+    got = {(r["throw_lo"], r["throw_hi"]): r for r in table}
+    assert set(got) == set(README_TABLE)
+    for key, (errors, swings) in README_TABLE.items():
+        r = got[key]
+        assert [round(100 * r[f"err_{m}"]) for m in ("case2", "bed", "law")] == list(errors)
+        assert [round(r[f"{m}_AFy_pp_kN"], 1) for m in ("dem", "case2", "bed", "law")] == \
+            list(swings)
+    # what the README concludes: the law within 5 % of the DEM's 1X outside the first
+    # second after the trip, the tables far off below a throw of 2, the bed below lift-off
+    for (lo, hi), r in got.items():
+        if not 2.5 <= lo < 3.5:
+            assert r["err_law"] <= 0.05
+        if hi <= 2.0:
+            assert r["err_case2"] >= 0.6
+        if hi <= 1.0:
+            assert r["err_bed"] <= 0.05

@@ -234,3 +234,45 @@ def test_plant_fmus_refuse_bad_parameters(plant_dir):
         with pytest.raises(FMICallException):
             simulate_fmu(str(plant_dir / f"{fmu}.fmu"), stop_time=0.01, output_interval=1e-3,
                          start_values=bad)
+
+
+# ---------------------------------------------------------------- loaded trip, variable speed
+
+@pytest.fixture(scope="module")
+def trip(plant_dir):
+    import trip_coastdown
+    res = trip_coastdown.run(6.0, 20.0, fmu_dir=plant_dir)
+    return res, trip_coastdown.summarise(res, 6.0)
+
+
+def test_a_loaded_trip_in_case_2_rides_the_support_modes_as_the_bed_does(trip):
+    """examples/trip_coastdown.py shortened (trip at 6 s): with the ore's regimes the
+    default Case 2 passes the support modes as Case 1 carrying the whole ore does (the
+    DEM coast-down's finding, dem_tables/README.md); the tables replayed whatever the speed
+    shake a screen at rest and put 1.5-1.9 times the swing on support A at the modes."""
+    res, out = trip
+    swing = {k: v["A_F_y_pp_N"] for k, v in out.items()}
+    assert swing[("at rest", "regimes")] < 1e3 < 30e3 < swing[("at rest", "tables")]
+    for phase in ("run-up", "coast-down"):            # 91.9 / 93.4 and 102.4 / 100.9 kN
+        assert swing[(phase, "regimes")] == pytest.approx(swing[(phase, "bed")], rel=0.03)
+        assert swing[(phase, "tables")] > 1.4 * swing[(phase, "regimes")]
+    # at speed the tables act (the motor's slip keeps the throw a little under the runs')
+    assert swing[("at speed", "regimes")] == pytest.approx(swing[("at speed", "tables")],
+                                                           rel=0.03)
+    assert out[("coast-down", "regimes")]["regimes"] == [0, 1, 2]
+    # the bed stays on decks that stop (4581 kg) where the holdup law drained it (2792 kg)
+    assert res["regimes.ore_holdup"][-1] > 1.5 * res["tables.ore_holdup"][-1]
+
+
+def test_a_variable_speed_drive_takes_the_ore_into_the_transition_and_says_so():
+    import speed_change
+    res, said = speed_change.run(built_fmu(), 20.0)
+    out = speed_change.summarise(res, 20.0)
+    full, slow = out["15.75 Hz"], out["13.125 Hz, settled"]
+    assert (full["regime"], slow["regime"]) == (3, 2)
+    assert (full["throw_feed"], full["throw_discharge"]) == pytest.approx((4.82, 3.17), abs=0.005)
+    assert (slow["throw_feed"], slow["throw_discharge"]) == pytest.approx((3.41, 2.24), abs=0.005)
+    assert slow["stroke_A_mm"] / full["stroke_A_mm"] == pytest.approx(9.68 / 11.19, rel=2e-3)
+    # the log reaches the host whole: a '%' of the message is not a printf conversion
+    assert any("ore regime 2 (transition)" in m and "100.0% of the ore acts" in m for m in said)
+    assert any("the DEM tables were run at 15.75 Hz" in m for m in said)

@@ -416,6 +416,10 @@ class Stepper:
         holdup = self.holdup
         if holdup is not None and snap["holdup_kg"] is not None:
             holdup.mass_kg = float(snap["holdup_kg"])
+        if holdup is not None:
+            # the conveyed share of the state's regime (the simulation's, just restored),
+            # with which the plan's holdups below were computed
+            holdup.transport = self.sim.transport
         self._warned_beyond = bool(snap["warned_beyond"])
         self._said_regime = int(snap["said"][0])
         self._said_off_speed, self._said_off_holdup = bool(snap["said"][1]), bool(snap["said"][2])

@@ -426,8 +426,7 @@ def _interval_loop(n: int, every: int, nexts: str, label: str) -> list[str]:
 
 
 def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
-                 feed_mass_kg: float, start_step: int = 0, files: dict | None = None,
-                 reset_step: int | None = None) -> str:
+                 feed_mass_kg: float, start_step: int = 0, files: dict | None = None) -> str:
     """The input of a segment from start_step; the files it reads (a history's) go into
     ``files`` ({path relative to the run folder: text}) when it is given."""
     lay = outlet_layout(cfg)
@@ -459,9 +458,6 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
         start = _CREATE.substitute(**{k: f"{v:.9g}" for k, v in box.items()})
     else:
         start = _RESTART.substitute(restart_file=restart_file)
-        if reset_step is not None:
-            # before any fix that counts steps (the insertion) is defined
-            start += f"reset_timestep  {int(reset_step)}\n"
     dump_every = max(1, int(round(cfg.dump_interval_s / cfg.dt_s)))
     restart_every = max(1, int(round(cfg.restart_interval_s / cfg.dt_s)))
     body = _BODY.substitute(
@@ -498,15 +494,12 @@ _PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 12294982
 
 
 def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | None,
-               start_time_s: float, origin: dict | None = None,
-               reset_step: int | None = None) -> tuple[Path, str]:
+               start_time_s: float, origin: dict | None = None) -> tuple[Path, str]:
     """Write meshes (first segment) and the input of one segment; return (path, sha256).
 
     start_time_s is where the segment begins (for the record). ``origin`` describes a run
     that starts from another run's checkpoint instead of empty decks: the checkpoint's
     time and the feed mass LIGGGHTS had inserted by then (``feed_inserted_kg``).
-    ``reset_step``: set LIGGGHTS' step counter to it after reading the restart (a
-    checkpoint at a coarser time step, vibscreen.dem.runner.checkpoint_step_in_run).
     """
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "restart").mkdir(exist_ok=True)
@@ -524,7 +517,7 @@ def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | 
             cfg.simulated_time_s - origin["time_s"] + 1.0)
     files = {}
     text = render_input(cfg, seg_dir, restart_file, feed_mass,
-                        int(round(start_time_s / cfg.dt_s)), files, reset_step)
+                        int(round(start_time_s / cfg.dt_s)), files)
     for rel, content in files.items():
         (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
         write_text_atomically(run_dir / rel, content)

@@ -50,20 +50,6 @@ def liggghts_version() -> str:
 
 
 
-def checkpoint_step_in_run(meta: dict, cfg, checkpoint) -> int:
-    """The step of the run that a checkpoint's time is: its own step where the time steps
-    are equal, k times it where the run's step is the checkpoint's over a whole k (a finer
-    step for a finer class, issue 27: the clock stays step x dt)."""
-    k = meta["dt_s"] / cfg.dt_s
-    if round(k) < 1 or abs(k - round(k)) > 1e-9 * k:
-        raise RunError(f"checkpoint {checkpoint} has dt {meta['dt_s']!r} s; the configuration "
-                       f"{cfg.name} has {cfg.dt_s!r} s: expected the same step or the "
-                       f"checkpoint's a whole multiple of the configuration's (the step count "
-                       f"is the DEM clock, so step {meta['step']} becomes step k x "
-                       f"{meta['step']})")
-    return int(meta["step"]) * int(round(k))
-
-
 def progress_line(step: int, total_steps: int, dt_s: float, recent_steps: int,
                   recent_wall_s: float, n_atoms: int) -> str:
     """One progress line. The rate and the ETA use the recent steps only: the cost per
@@ -148,34 +134,29 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
             newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
             restart_file = f"restart/{newest.name}"
             start_step = restart_step_from_logs(run_dir, newest.name)
-        origin_step = None if origin is None else origin.get("run_step", origin["step"])
-        if origin is not None and start_step < origin_step:
+        if origin is not None and start_step < origin["step"]:
             # interrupted before its first restart file: start from the checkpoint again
-            restart_file, start_step = "restart/start.restart", origin_step
+            restart_file, start_step = "restart/start.restart", origin["step"]
         segment = done_segments[-1] + 1
     elif checkpoint is not None:
         meta = read_checkpoint(checkpoint)
-        run_step = checkpoint_step_in_run(meta, cfg, checkpoint)
-        if run_step >= cfg.total_steps:
+        if abs(meta["dt_s"] - cfg.dt_s) > 1e-12 * cfg.dt_s:
+            raise RunError(f"checkpoint {checkpoint} has dt {meta['dt_s']} s; the configuration "
+                           f"{cfg.name} has {cfg.dt_s} s (the step count is the DEM clock)")
+        if meta["step"] >= cfg.total_steps:
             raise RunError(f"checkpoint {checkpoint} is at step {meta['step']}; the "
                            f"configuration ends at step {cfg.total_steps}: nothing to run")
         (run_dir / "restart").mkdir(parents=True, exist_ok=True)
         unpack_restart(meta, run_dir / "restart" / "start.restart")
-        restart_file, start_step = "restart/start.restart", run_step
+        restart_file, start_step = "restart/start.restart", int(meta["step"])
         origin = dict(checkpoint=meta["folder"], config=meta["config"], step=meta["step"],
                       time_s=meta["time_s"], feed_inserted_kg=meta["feed_inserted_kg"],
-                      restart_sha256=meta["restart_sha256"], dt_s=meta["dt_s"],
-                      run_step=run_step)
+                      restart_sha256=meta["restart_sha256"])
         segment = 0
     else:
         segment = 0
     start_time_s = start_step * cfg.dt_s
-    # a checkpoint at a coarser step: LIGGGHTS' counter is set to the run's step count at
-    # the checkpoint's time (the step count is the DEM clock), once, right after the restart
-    reset_step = (start_step if origin is not None and restart_file == "restart/start.restart"
-                  and origin.get("run_step", origin["step"]) != origin["step"] else None)
-    in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s, origin,
-                                 reset_step=reset_step)
+    in_path, digest = render_run(cfg, run_dir, segment, restart_file, start_time_s, origin)
     cmd = [exe, "-in", in_path.name, "-log", f"seg{segment:02d}/log.liggghts"]
     stdbuf = shutil.which("stdbuf")
     if stdbuf is not None:

@@ -341,3 +341,44 @@ def test_a_steady_run_at_another_speed_keeps_the_clock_and_moves_as_the_library(
     assert h.theta_phase_rad == pytest.approx(want.theta_phase_rad, abs=1e-8)
     with pytest.raises(ConfigError, match="whole number"):
         speed_config_text(base, table, 13.0, ck, 190.0, tmp_path / "x.toml", "x")
+
+
+def test_the_run_up_starts_from_rest_and_follows_the_motor_and_the_model(tmp_path):
+    """The run-up's drive is the plant example's motor (99 % of its speed 4.52 s after the
+    switch-on, as tests/test_plant.py measures that FMU), its history starts at rest (the
+    coast-down's end) and ends on the loaded screen's steady motion at 15.75 Hz."""
+    from vibscreen.dem.runup import DirectOnLineStart, main, runup_history
+    from vibscreen.dem.config import load_config
+    from vibscreen.dem_catalogue import load_table
+    from vibscreen.loading import loaded_screen
+    from vibscreen.model import ScreenModel
+    from vibscreen.steady_state import periodic_steady_state
+    motor = DirectOnLineStart()
+    t = np.arange(0.0, 8.0, 1e-3)
+    w = motor.speeds(t)
+    w_rated = 2 * math.pi * 15.75
+    assert t[np.argmax(w >= 0.99 * w_rated)] == pytest.approx(4.52, abs=2e-3)
+    assert w[-1] == pytest.approx(w_rated, rel=1e-6)
+    cfg = load_config(ROOT / "dem_tables" / "configs" / "production_19mm.toml")
+    table = load_table(ROOT / "dem_tables" / "production_19mm")
+    start = 166.03571428571428
+    cols = runup_history(cfg, table, start, 8.0)
+    assert cols["t_s"][0] == pytest.approx(start, abs=1e-9)
+    assert all(cols[k][0] == 0.0 for k in ("theta_rad", "a_x_m_s2", "a_y_m_s2", "alpha_rad_s2",
+                                           "exciter_speed_hz"))
+    # the last period: the steady motion of the screen carrying the bed, at 15.75 Hz
+    screen, _ = table.screen()
+    ss = periodic_steady_state(ScreenModel(loaded_screen(screen, table.case1_ore())), screen.F,
+                               screen.omega)
+    last = cols["t_s"] > cols["t_s"][-1] - 1.0 / 15.75
+    amp = 0.5 * np.ptp(cols["a_y_m_s2"][last])
+    assert amp == pytest.approx(0.5 * np.ptp(ss.a(cols["t_s"][last])[:, 1]), rel=0.01)
+    # the command line writes a configuration that loads, and refuses a run of no time
+    ck = ROOT / "dem_tables" / "checkpoints" / "coastdown_19mm_t166"
+    args = [str(ROOT / "dem_tables" / "configs" / "production_19mm.toml"),
+            str(ROOT / "dem_tables" / "production_19mm"), str(tmp_path / "runup.toml"),
+            "--checkpoint", str(ck)]
+    assert main(args + ["--run-s", "0"]) == 2 and not (tmp_path / "runup.toml").exists()
+    assert main(args + ["--run-s", "2"]) == 0
+    run_cfg = load_config(tmp_path / "runup.toml")
+    assert run_cfg.feed_stop_s == pytest.approx(start) and run_cfg.motion_history is not None

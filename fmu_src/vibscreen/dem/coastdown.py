@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config
-from .motion_history import write_history
+from .motion_history import write_history_run
 
 __all__ = ["CoastDownLaw", "coastdown_history", "main"]
 
@@ -167,8 +166,6 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     columns, stop_s = coastdown_history(cfg, table, trip_s, a.after_s)
-    name = a.out.stem
-    motion = a.out.with_name(f"{name}_motion.csv")
     law = CoastDownLaw()
     comments = [
         f"written by python -m vibscreen.dem.coastdown {' '.join(sys.argv[1:] if argv is None else argv)}",
@@ -177,43 +174,15 @@ def main(argv=None) -> int:
         f"screen and bed: {a.table} (Case 1 ore held as mass), linear model, h_max 5e-4 s",
         "DEM frame; blended from the configuration's harmonic motion over 0.5 s before the trip",
     ]
-    end_s = float(columns["t_s"][-1])
-    nout = cfg.force_output_every_steps
-    end_steps = int(math.floor(end_s / cfg.dt_s / nout)) * nout
-    base_rel = os.path.relpath(Path(a.base).resolve(), a.out.resolve().parent)
-    ck_rel = os.path.relpath(Path(a.checkpoint).resolve(), a.out.resolve().parent)
-    text = "\n".join([
-        f"# A coast-down of {cfg.name}: written by python -m vibscreen.dem.coastdown (its",
-        "# docstring says how the motion is made); the history holds the deck frame's motion.",
-        f'base = "{base_rel}"',
-        "",
-        "[run]",
-        f'name = "{name}"',
-        f"simulated_time_s = {end_steps * cfg.dt_s!r}",
-        "",
-        "[start]",
-        f'checkpoint = "{ck_rel}"',
-        "",
-        "[feed]",
-        f"stop_s = {trip_s!r}              # the feeder trips with the motor",
-        "",
-        "[motion.history]",
-        f'file = "{motion.name}"',
-        "",
-    ])
-    write_history(motion, columns, comments)
-    tmp = a.out.with_name(f".{a.out.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, a.out)
     try:
-        load_config(a.out)
-    except ConfigError as e:
-        os.unlink(a.out)
-        os.unlink(motion)
-        print(f"coastdown: the written configuration does not load: {e}", file=sys.stderr)
+        end_s = write_history_run(a.out, cfg, a.base, a.checkpoint, trip_s, columns, comments,
+                                  f"A coast-down of {cfg.name}",
+                                  "the feeder trips with the motor", "coastdown")
+    except ValueError as e:
+        print(f"coastdown: {e}", file=sys.stderr)
         return 2
     print(f"{a.out}: trip at {trip_s:g} s, exciter stopped at {trip_s + stop_s:.3f} s, run to "
-          f"{end_steps * cfg.dt_s:.3f} s; {motion}: {columns['t_s'].size} samples")
+          f"{end_s:.3f} s; {a.out.stem}_motion.csv: {columns['t_s'].size} samples")
     return 0
 
 

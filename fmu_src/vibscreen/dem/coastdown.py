@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config
-from .motion_history import write_history_run
+from .history_run import write_history_run
 
 __all__ = ["CoastDownLaw", "coastdown_history", "main"]
 

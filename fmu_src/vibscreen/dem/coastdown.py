@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config
-from .history_run import write_history_run
+from .history_run import load_inputs, write_history_run
 
 __all__ = ["CoastDownLaw", "coastdown_history", "main"]
 
@@ -129,7 +129,6 @@ def coastdown_history(cfg: DemConfig, table, trip_s: float, after_s: float = 3.0
 
 
 def main(argv=None) -> int:
-    from ..dem_catalogue import load_table
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.coastdown",
                                 description=__doc__.splitlines()[0])
     p.add_argument("base", help="the configuration of the steady run (its [start] checkpoint "
@@ -144,20 +143,10 @@ def main(argv=None) -> int:
     p.add_argument("--after-s", type=float, default=3.0,
                    help="simulated time after the exciter stops (default 3 s)")
     a = p.parse_args(argv)
-    from .checkpoint import read_checkpoint
     try:
-        cfg = load_config(a.base)
-        table = load_table(a.table)
-        ck = read_checkpoint(a.checkpoint)
-    except (ValueError, OSError) as e:
+        cfg, table, ck = load_inputs(a.base, a.table, a.out, a.checkpoint)
+    except ValueError as e:
         print(f"coastdown: {e}", file=sys.stderr)
-        return 2
-    if a.out.exists():
-        print(f"coastdown: {a.out} exists; refusing to overwrite it", file=sys.stderr)
-        return 2
-    if not a.out.parent.is_dir():
-        print(f"coastdown: {a.out.parent} is not a folder: expected the folder the "
-              "configuration goes into", file=sys.stderr)
         return 2
     trip_s = float(ck["time_s"]) + 1.0 if a.trip_s is None else a.trip_s
     if not trip_s - 0.5 >= float(ck["time_s"]):

@@ -8,7 +8,8 @@ force samples and configuration; the run folder is not needed). The
 FMU's stepper (vibscreen.interface.build_stepper: what doStep runs) is driven with the
 run's exciter speed (exciter 1, speed held per 1 ms step) and feed (the run's until its
 feed stop, none after), from ``settle_s`` before the history with the decks at the
-family's steady state, for:
+family's steady state (or, where the history starts at rest, at rest with the run's own
+ore on the decks and no feed), for:
 
 - ``dem``: the empty screen loaded with the DEM's own force history (ore_mode 3, the
   run's force samples as F_ext, M_ext: one-way, the force the decks' imposed motion gave);
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -62,6 +64,16 @@ def drive(record: Path, settle_s: float = 10.0, H: float = 1e-3):
     times = t0 + H * np.arange(1, n + 1)
     speed = 2 * math.pi * motion_at(cfg, times - 0.5 * H)["speed_hz"]
     feed_on = cfg.mass_flow_kg_s * s / family.simulated_share
+    # The models start as the run did: at the family's steady state where it started at
+    # speed (a coast-down), at rest with the run's own bed where its history starts at
+    # rest (a run-up from a coast-down's end): no feed, the DEM's ore on the decks.
+    from_rest = cfg.motion_history.exciter_speed_hz[0] == 0.0
+    start_ore = None
+    if from_rest:
+        speed[times - 0.5 * H < cfg.motion_history.start_s] = 0.0
+        feed_on = 0.0
+        start_ore = float(forces[0, 4])
+        ore = dataclasses.replace(ore, M_ore=start_ore, I_ore=ore.I_ore * start_ore / ore.M_ore)
     values = {**parameter_defaults(), "exciter": 1, "start_steady": True,
               "carry_unsimulated": False, "h_max": 5e-4}
     runs = {}
@@ -75,6 +87,8 @@ def drive(record: Path, settle_s: float = 10.0, H: float = 1e-3):
         if model == "case2":
             v["ore_regimes"] = False
         stepper, _ = build_stepper(v, feed_on)
+        if start_ore is not None and stepper.holdup is not None:
+            stepper._set_holdup(start_ore, True)
         if model == "law" and stepper.sim._law is None:
             print(f"compare_models: family {meta['family']!r} has no regime law "
                   "(families.toml): no 'law' model", file=sys.stderr)
@@ -84,9 +98,13 @@ def drive(record: Path, settle_s: float = 10.0, H: float = 1e-3):
         for k in range(n):
             tk = times[k] - H
             if model == "dem":
-                f = (f_dem[np.searchsorted(t_dem, tk + 0.5 * H).clip(0, len(t_dem) - 1)]
-                     if tk >= t_dem[0] else family.force(
-                         exciter_phase(cfg, np.array([tk + 0.5 * H])), float(family.reference_holdup_kg))[0])
+                if tk >= t_dem[0]:
+                    f = f_dem[np.searchsorted(t_dem, tk + 0.5 * H).clip(0, len(t_dem) - 1)]
+                elif from_rest:
+                    f = f_dem[0]                    # the bed at rest: its weight
+                else:
+                    f = family.force(exciter_phase(cfg, np.array([tk + 0.5 * H])),
+                                     float(family.reference_holdup_kg))[0]
                 inputs = [float(f[0]), float(f[1]), float(f[2]), float(speed[k])]
             else:
                 inputs = [0.0, 0.0, 0.0, float(speed[k])]

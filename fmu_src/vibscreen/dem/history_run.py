@@ -10,7 +10,7 @@ from ..files import write_text_atomically
 from .config import ConfigError, load_config
 from .motion_history import write_history
 
-__all__ = ["write_history_run"]
+__all__ = ["load_inputs", "write_history_run"]
 
 
 def write_history_run(out: Path, cfg, base_path, checkpoint_path, feed_stop_s: float,
@@ -46,3 +46,23 @@ def write_history_run(out: Path, cfg, base_path, checkpoint_path, feed_stop_s: f
         os.unlink(motion)
         raise ValueError(f"the written configuration does not load: {e}") from None
     return end_steps * cfg.dt_s
+
+
+def load_inputs(base, table_path, out: Path, checkpoint) -> tuple:
+    """(configuration, table, checkpoint metadata) of a history run's command line; a
+    ValueError names what is wrong (the output must not exist, its folder must)."""
+    from ..dem_catalogue import load_table
+    from .checkpoint import read_checkpoint
+    try:
+        cfg = load_config(base)
+        table = load_table(table_path)
+        ck = read_checkpoint(checkpoint)
+    except (ValueError, OSError) as e:
+        raise ValueError(str(e)) from None
+    out = Path(out)
+    if out.exists():
+        raise ValueError(f"{out} exists; refusing to overwrite it")
+    if not out.parent.is_dir():
+        raise ValueError(f"{out.parent} is not a folder: expected the folder the "
+                         "configuration goes into")
+    return cfg, table, ck

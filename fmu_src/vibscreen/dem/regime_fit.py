@@ -1,6 +1,6 @@
 """The regime law of a family (vibscreen.bed_regime) from a transient DEM run's record.
 
-    python -m vibscreen.dem.regime_fit RECORD_DIR OUT.json [--bin 0.25]
+    python -m vibscreen.dem.regime_fit RECORD_DIR OUT.json [--bin 0.25] [--judge LAW.json]
 
 RECORD_DIR is what ``python -m vibscreen.dem.transient RUN RECORD_DIR --family NAME``
 wrote. Per window with a first harmonic, at the throw number the FMU reads at the
@@ -69,7 +69,10 @@ def fmu_throw(family, screen, speed_rad_s: float, deck_c: float, deck_d: float):
                                 deck_end_positions(screen, deck_c, deck_d))
 
 
-def fit(record: Path, bin_width: float = 0.25) -> dict:
+def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
+    """The law the record's windows give, and per window how each model's first harmonic
+    compares with the DEM's: the law's is that of ``judged`` (a RegimeLaw: another run's,
+    to test it on this one) where given, else of the fitted law."""
     from ..dem_catalogue import load_family
     from ..products import FamilyHoldup
     meta = json.loads((record / "metadata.json").read_text())
@@ -133,10 +136,11 @@ def fit(record: Path, bin_width: float = 0.25) -> dict:
     law = RegimeLaw(tuple(throws), tuple(float(v) for v in coupling), tuple(pulsation),
                     tuple(float(v) for v in transport), str(record))
     # how each model's first harmonic compares with the DEM's, per window
+    judged = law if judged is None else judged
     for w in windows:
         if "dem_1X" not in w:
             continue
-        c, p, _ = law.at(w["throw"])
+        c, p, _ = judged.at(w["throw"])
         new = p * w["table_1X"] + (1.0 - c) * w["bed_1X"]
         d = abs(w["dem_1X"])
         w.update(err_case2=float(abs(w["table_1X"] - w["dem_1X"]) / d),
@@ -148,7 +152,7 @@ def fit(record: Path, bin_width: float = 0.25) -> dict:
     return dict(format="vibscreen-regime-law", format_version=1, family=meta["family"],
                 record=str(record), bin_width=bin_width,
                 **law.to_dict(), riding_below=law.riding_below, dem_from=law.dem_from,
-                windows=windows)
+                errors_of_law=judged.source, windows=windows)
 
 
 def main(argv=None) -> int:
@@ -157,9 +161,13 @@ def main(argv=None) -> int:
     p.add_argument("record", type=Path)
     p.add_argument("out", type=Path)
     p.add_argument("--bin", type=float, default=0.25)
+    p.add_argument("--judge", type=Path, default=None, metavar="LAW.json",
+                   help="the windows' law errors of this law (another run's) instead of "
+                        "the fitted one")
     a = p.parse_args(argv)
     try:
-        out = fit(a.record, a.bin)
+        from ..bed_regime import RegimeLaw
+        out = fit(a.record, a.bin, None if a.judge is None else RegimeLaw.from_file(a.judge))
     except (OSError, ValueError, KeyError) as e:
         print(f"regime_fit: {e}", file=sys.stderr)
         return 2

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, DemConfig, load_config
-from .history_run import write_history_run
+from .history_run import load_inputs, write_history_run
 
 __all__ = ["DirectOnLineStart", "runup_history", "main"]
 
@@ -126,8 +126,6 @@ def runup_history(cfg: DemConfig, table, start_s: float, run_s: float,
 
 
 def main(argv=None) -> int:
-    from ..dem_catalogue import load_table
-    from .checkpoint import read_checkpoint
     p = argparse.ArgumentParser(prog="python -m vibscreen.dem.runup",
                                 description=__doc__.splitlines()[0])
     p.add_argument("base", help="the configuration of the set-up the checkpoint belongs to")
@@ -142,21 +140,12 @@ def main(argv=None) -> int:
                         "seconds at speed)")
     a = p.parse_args(argv)
     try:
-        cfg = load_config(a.base)
-        table = load_table(a.table)
-        ck = read_checkpoint(a.checkpoint)
-    except (ValueError, OSError) as e:
+        cfg, table, ck = load_inputs(a.base, a.table, a.out, a.checkpoint)
+    except ValueError as e:
         print(f"runup: {e}", file=sys.stderr)
         return 2
     if not a.run_s > 0.0:
         print(f"runup: --run-s {a.run_s!r}: expected a time > 0 s", file=sys.stderr)
-        return 2
-    if a.out.exists():
-        print(f"runup: {a.out} exists; refusing to overwrite it", file=sys.stderr)
-        return 2
-    if not a.out.parent.is_dir():
-        print(f"runup: {a.out.parent} is not a folder: expected the folder the "
-              "configuration goes into", file=sys.stderr)
         return 2
     start_s = float(ck["time_s"])
     columns = runup_history(cfg, table, start_s, a.run_s)

@@ -166,3 +166,41 @@ def test_the_readmes_comparison_per_window_of_throw_is_the_record(comparison):
             assert r["err_case2"] >= 0.6
         if hi <= 1.0:
             assert r["err_bed"] <= 0.05
+
+
+RUNUP = ROOT / "dem_tables" / "transients" / "runup_19mm_record"
+# dem_tables/README.md, "What the run-up measured" (the coast-down's law judged on it)
+RUNUP_TABLE = {
+    (0.0, 0.5): ((4539, 1, 1), (38.3, 47.1, 36.7, 36.7)),
+    (0.5, 1.0): ((207, 4, 4), (96.4, 83.0, 88.6, 88.7)),
+    (1.0, 1.5): ((113, 16, 8), (42.5, 47.1, 43.6, 43.4)),
+    (1.5, 2.0): ((66, 44, 19), (45.3, 44.5, 50.4, 50.7)),
+    (2.0, 2.5): ((32, 95, 18), (41.0, 42.2, 41.2, 46.2)),
+    (2.5, 3.0): ((29, 159, 24), (45.5, 45.4, 47.7, 52.8)),
+    (3.0, 3.5): ((31, 194, 29), (47.1, 45.3, 47.2, 50.4)),
+    (3.5, 4.1): ((8, 222, 8), (45.8, 46.4, 42.2, 46.1)),
+}
+
+
+def test_the_run_up_is_the_committed_comparison_and_the_readmes(family):
+    """The models through the DEM run-up from the coast-down's bed, started at rest with
+    that bed, and the coast-down's law judged on its windows."""
+    import csv
+    from vibscreen.dem import compare_models
+    times, runs = compare_models.drive(RUNUP)
+    rows = compare_models.compare(RUNUP, times, runs)
+    with open(ROOT / "docs" / "runup_models.csv", newline="") as fh:
+        committed = list(csv.DictReader(fh))
+    assert len(committed) == len(rows)
+    for mine, theirs in zip(rows, committed):
+        for k, v in mine.items():
+            assert v == pytest.approx(float(theirs[k]), rel=1e-9, abs=1e-9), k
+    judged = regime_fit.fit(RUNUP, judged=family.regime_law)
+    table = {(r["throw_lo"], r["throw_hi"]): r
+             for r in compare_models.by_throw(judged, rows, EDGES)}
+    assert set(table) == set(RUNUP_TABLE)
+    for key, (errors, swings) in RUNUP_TABLE.items():
+        r = table[key]
+        assert [round(100 * r[f"err_{m}"]) for m in ("case2", "bed", "law")] == list(errors)
+        assert [round(r[f"{m}_AFy_pp_kN"], 1) for m in ("dem", "case2", "bed", "law")] == \
+            list(swings)

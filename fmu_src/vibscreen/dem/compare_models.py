@@ -202,7 +202,10 @@ def main(argv=None) -> int:
     p.add_argument("--png", type=Path, default=None)
     p.add_argument("--by-throw", type=float, nargs="+", default=None, metavar="EDGE",
                    help="also print the comparison per window of throw number between these "
-                        "edges (with RECORD_DIR/regime_law.json, vibscreen.dem.regime_fit's)")
+                        "edges (with the windows' errors of --fit)")
+    p.add_argument("--fit", type=Path, default=None, metavar="FIT.json",
+                   help="vibscreen.dem.regime_fit's output for the record (default "
+                        "RECORD_DIR/regime_law.json)")
     a = p.parse_args(argv)
     try:
         times, runs = drive(a.record)
@@ -219,7 +222,7 @@ def main(argv=None) -> int:
     if a.png:
         plot(rows, a.png, "the screen through the DEM coast-down: support forces per window")
     if a.by_throw:
-        law_fit = json.loads((a.record / "regime_law.json").read_text())
+        law_fit = json.loads((a.fit or a.record / "regime_law.json").read_text())
         print(by_throw_markdown(by_throw(law_fit, rows, a.by_throw)))
     for r in rows:
         print(f"{r['t_start_s']:7.2f} s {r['exciter_hz']:5.2f} Hz  A.F_y pp (kN): " + "  ".join(

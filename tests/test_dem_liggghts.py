@@ -310,3 +310,39 @@ def test_a_history_drives_the_deck_frame_as_its_harmonic_motion_does(tmp_path):
         assert hs[name][1] == pytest.approx(hm[name][1], rel=1e-3), name
         assert abs(hs[name][2] - hm[name][2]) < 1e-3, name
         assert hs[name][0] == pytest.approx(hm[name][0], rel=1e-3, abs=1e-3 * hm["fy"][1])
+
+
+@needs_liggghts
+def test_a_checkpoint_at_a_coarser_step_continues_at_a_finer_one(tmp_path):
+    """A run at half the time step from a checkpoint (the finer step a finer class needs,
+    issue 27): the checkpoint's restart is rewritten at twice its step count (the step
+    count is the DEM clock), the bed goes on where it was and the feed goes on."""
+    from vibscreen.dem.checkpoint import read_checkpoint, write_checkpoint
+    smoke = REPO / "dem_tables" / "configs" / "smoke.toml"
+    (tmp_path / "coarse.toml").write_text(
+        f'base = "{smoke}"\n[run]\nname = "smoke_coarse"\nsimulated_time_s = 0.6\n')
+    run(tmp_path / "coarse.toml", tmp_path / "coarse", echo=lambda s: None)
+    write_checkpoint(tmp_path / "coarse", tmp_path / "ck")
+    ck = read_checkpoint(tmp_path / "ck")
+    (tmp_path / "fine.toml").write_text(
+        f'base = "{smoke}"\n[run]\nname = "smoke_fine"\nsteps_per_period = 2560\n'
+        f'simulated_time_s = 0.8\n[start]\ncheckpoint = "ck"\n')
+    said = []
+    run(tmp_path / "fine.toml", tmp_path / "fine", echo=said.append)
+    assert any(f"rewritten at step {2 * ck['step']}" in s for s in said)
+    seg = json.loads((tmp_path / "fine" / "seg00" / "segment.json").read_text())
+    assert seg["start_step"] == 2 * ck["step"]
+    coarse, fine = read_run(tmp_path / "coarse"), read_run(tmp_path / "fine")
+    assert fine.dt_s == pytest.approx(0.5 * coarse.dt_s, rel=1e-12)
+    # the clock: the run's first samples within two output intervals of the checkpoint's
+    # time, on the run's own step count
+    assert 2 * ck["step"] < fine.step[0] <= 2 * ck["step"] + 2 * fine.nout
+    assert 0.0 < fine.t_center_s[0] - ck["time_s"] < 2 * fine.nout * fine.dt_s
+    assert np.all(np.diff(fine.step) == fine.nout) and fine.t_center_s[-1] < 0.8
+    # the bed goes on where the checkpoint left it, and the feed keeps inserting: the
+    # insertion's next batch, scheduled on the checkpoint's step count, comes at the start
+    # (one batch: 21.8 particles, 0.15 s of this feed), then on the run's own schedule
+    added = int(fine.n_particles[0]) - int(coarse.n_particles[-1])
+    assert 0 <= added <= 25
+    assert fine.n_particles[-1] > fine.n_particles[0]
+    assert fine.ore_mass_kg[0] == pytest.approx(coarse.ore_mass_kg[-1], rel=0.05, abs=0.5)

@@ -493,6 +493,32 @@ _PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 12294982
            160481183, 179424673]
 
 
+CONVERT_DIR = "convert"
+
+
+def render_step_conversion(cfg: DemConfig, run_dir: Path, restart_file: str, step: int,
+                           converted: str) -> Path:
+    """The input that rewrites a restart of a coarser time step as one of cfg's at ``step``
+    (the checkpoint's time over cfg's step), with every fix the run defines, so that their
+    states go into the new restart. LIGGGHTS 3.8 takes reset_timestep after a restart only
+    right before a run, and fix ave/time set its next output step when defined: the
+    outputs are dropped for the one 0-step run that writes the restart."""
+    write_meshes(cfg, run_dir / "meshes")
+    (run_dir / CONVERT_DIR).mkdir(parents=True, exist_ok=True)
+    files = {}
+    text = render_input(cfg, CONVERT_DIR, restart_file, 1.0, step, files)
+    for rel, content in files.items():
+        (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomically(run_dir / rel, content)
+    head = text[:text.index("\nrun ") + 1]
+    head += ("unfix           forces\nunfix           masses\nundump          parts\n"
+             f"reset_timestep  {int(step)}\nrun             0\n"
+             f"write_restart   {converted}\n")
+    path = run_dir / CONVERT_DIR / "in.convert"
+    write_text_atomically(path, head)
+    return path
+
+
 def render_run(cfg: DemConfig, run_dir: Path, segment: int, restart_file: str | None,
                start_time_s: float, origin: dict | None = None) -> tuple[Path, str]:
     """Write meshes (first segment) and the input of one segment; return (path, sha256).

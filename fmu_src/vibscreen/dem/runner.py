@@ -20,7 +20,7 @@ from pathlib import Path
 from ..files import write_json_atomically
 from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
-from .input_deck import render_run
+from .input_deck import render_run, render_step_conversion
 from .run_folder import DONE_FILE, RunError, last_step_of_segment, restart_step_from_logs, segments
 
 __all__ = ["loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
@@ -134,24 +134,33 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
             newest = max(candidates, key=lambda p: p.stat().st_mtime_ns)
             restart_file = f"restart/{newest.name}"
             start_step = restart_step_from_logs(run_dir, newest.name)
-        if origin is not None and start_step < origin["step"]:
+        origin_step = None if origin is None else origin.get("run_step", origin["step"])
+        if origin is not None and start_step < origin_step:
             # interrupted before its first restart file: start from the checkpoint again
-            restart_file, start_step = "restart/start.restart", origin["step"]
+            # (at a finer step: its restart as converted to the run's step count)
+            restart_file, start_step = "restart/start.restart", origin_step
         segment = done_segments[-1] + 1
     elif checkpoint is not None:
         meta = read_checkpoint(checkpoint)
-        if abs(meta["dt_s"] - cfg.dt_s) > 1e-12 * cfg.dt_s:
+        k = meta["dt_s"] / cfg.dt_s
+        if round(k) < 1 or abs(k - round(k)) > 1e-9 * k:
             raise RunError(f"checkpoint {checkpoint} has dt {meta['dt_s']} s; the configuration "
-                           f"{cfg.name} has {cfg.dt_s} s (the step count is the DEM clock)")
-        if meta["step"] >= cfg.total_steps:
+                           f"{cfg.name} has {cfg.dt_s} s: expected the same step or the "
+                           "checkpoint's a whole multiple of it (the step count is the DEM "
+                           "clock: step n of the checkpoint becomes step k n of the run)")
+        run_step = int(meta["step"]) * int(round(k))
+        if run_step >= cfg.total_steps:
             raise RunError(f"checkpoint {checkpoint} is at step {meta['step']}; the "
                            f"configuration ends at step {cfg.total_steps}: nothing to run")
         (run_dir / "restart").mkdir(parents=True, exist_ok=True)
         unpack_restart(meta, run_dir / "restart" / "start.restart")
-        restart_file, start_step = "restart/start.restart", int(meta["step"])
+        if run_step != int(meta["step"]):
+            _convert_restart(cfg, run_dir, exe, run_step, echo)
+        restart_file, start_step = "restart/start.restart", run_step
         origin = dict(checkpoint=meta["folder"], config=meta["config"], step=meta["step"],
                       time_s=meta["time_s"], feed_inserted_kg=meta["feed_inserted_kg"],
-                      restart_sha256=meta["restart_sha256"])
+                      restart_sha256=meta["restart_sha256"], dt_s=meta["dt_s"],
+                      run_step=run_step)
         segment = 0
     else:
         segment = 0
@@ -211,6 +220,26 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     echo(f"finished: {cfg.total_steps} steps, wall time {total_wall / 60:.1f} min")
     return run_dir
 
+
+
+def _convert_restart(cfg: DemConfig, run_dir: Path, exe: str, step: int, echo) -> None:
+    """restart/start.restart (a checkpoint's, at a coarser step) rewritten at ``step`` of
+    cfg's time step by one serial LIGGGHTS run of no steps (input_deck.
+    render_step_conversion), in place."""
+    path = render_step_conversion(cfg, run_dir, "restart/start.restart", step,
+                                  "restart/converted.restart")
+    log_path = path.parent / "liggghts.log"
+    with open(log_path, "w") as log:
+        rc = subprocess.run([exe, "-in", str(path.relative_to(run_dir)), "-log",
+                             str((path.parent / "log.liggghts").relative_to(run_dir))],
+                            cwd=run_dir, stdout=log, stderr=subprocess.STDOUT).returncode
+    converted = run_dir / "restart" / "converted.restart"
+    if rc != 0 or not converted.exists():
+        tail = log_path.read_text(errors="replace").splitlines()[-15:]
+        raise RunError(f"the restart's conversion to step {step} failed (LIGGGHTS exit code "
+                       f"{rc}); last lines of {log_path}:\n" + "\n".join(tail))
+    os.replace(converted, run_dir / "restart" / "start.restart")
+    echo(f"checkpoint restart rewritten at step {step} (dt {cfg.dt_s:.6g} s): {path.parent}")
 
 
 _LOOP = re.compile(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps")

@@ -5,13 +5,15 @@ at the production feed, through the FMU with fmpy.
 
 VibratingScreen.fmu at its defaults (Case 2 on the default family, the ore's regimes on)
 with ``exciter`` 1: the unbalance m_e = F / (2 pi f)^2 turns at the input exciter_speed,
-its force falling with the speed squared. The drive holds 15.75 Hz for 5 s, ramps to
+its force falling with the speed squared. The drive holds 15.75 Hz for 20 s, ramps to
 13.125 Hz over 5 s (a VFD's ramp) and holds it; the feed stays at the production run's
 938.8 t/h. At 13.125 Hz the decks' throw falls from 4.25 to about 2.9 (the mean of the
 feed and discharge ends): below the DEM runs' own throw, so the ore acts through the
 family's regime law (docs/fmu.md, "Regimes": measured on the loaded coast-down, a
 transient), and the log says that the drive runs off the tables' speed. The holdup grows
-toward the feed's steady holdup at the slower transport the law gives.
+toward the feed's steady holdup at the slower transport the law gives. The FMU starts at
+rest (exciter 1 takes its speed as an input), so the drive holds 15.75 Hz for 20 s, the
+start's transient through the support modes decaying in about 10 s, before the ramp.
 
 Prints per phase the strokes, the dynamic support force at A, the throw, the ore's regime,
 the ore on the decks and the products, and the FMU's warnings with their times; writes the
@@ -34,7 +36,12 @@ RECORD = ["stroke_A", "stroke_B", "stroke_angle_A", "A.F_y", "throw_number_feed"
           "middlings_rate", "F_load_y"]
 
 
-def speed_input(stop_s: float, hold_s=5.0, ramp_s=5.0):
+# the FMU starts at rest under exciter 1 (its speed is an input): the start's transient
+# through the support modes has decayed by about 10 s
+HOLD_S, RAMP_S = 20.0, 5.0
+
+
+def speed_input(stop_s: float, hold_s=HOLD_S, ramp_s=RAMP_S):
     w = lambda f: 2.0 * math.pi * f  # noqa: E731
     pts = [(0.0, w(F_FULL_HZ)), (hold_s, w(F_FULL_HZ)), (hold_s + ramp_s, w(F_SLOW_HZ)),
            (stop_s, w(F_SLOW_HZ))]
@@ -57,7 +64,7 @@ def run(fmu_path: Path, stop_s: float) -> tuple[dict, list]:
 
 def summarise(res: dict, stop_s: float, echo=print) -> dict:
     t = res["time"]
-    phases = {"15.75 Hz": (3.0, 5.0), "13.125 Hz, settled": (stop_s - 2.0, stop_s)}
+    phases = {"15.75 Hz": (HOLD_S - 2.0, HOLD_S), "13.125 Hz, settled": (stop_s - 2.0, stop_s)}
     out = {}
     echo(f"{'phase':20s} {'stroke A/B mm':>14s} {'angle':>6s} {'A.F_y pp kN':>11s} "
          f"{'throw f/d':>10s} {'regime':>6s} {'ore kg':>7s} {'over/mid t/h':>13s}")
@@ -111,14 +118,14 @@ def plot(res: dict, path: Path) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="hold 13.125 Hz for 10 s, not 50")
+    p.add_argument("--quick", action="store_true", help="hold 13.125 Hz for 15 s, not 55")
     p.add_argument("--fmu", type=Path, default=ROOT / "dist" / "VibratingScreen.fmu")
     p.add_argument("--png", type=Path, default=ROOT / "docs" / "speed_change.png")
     a = p.parse_args(argv)
     if not a.fmu.exists():
         print(f"{a.fmu} does not exist: build it first (python3 build_fmu.py)", file=sys.stderr)
         return 2
-    stop_s = 20.0 if a.quick else 60.0
+    stop_s = 40.0 if a.quick else 80.0
     res, said = run(a.fmu, stop_s)
     summarise(res, stop_s)
     print("the FMU's warnings:")

@@ -266,13 +266,15 @@ def test_a_loaded_trip_in_case_2_rides_the_support_modes_as_the_bed_does(trip):
 
 def test_a_variable_speed_drive_takes_the_ore_into_the_transition_and_says_so():
     import speed_change
-    res, said = speed_change.run(built_fmu(), 20.0)
-    out = speed_change.summarise(res, 20.0)
+    res, said = speed_change.run(built_fmu(), 40.0)          # --quick
+    out = speed_change.summarise(res, 40.0)
     full, slow = out["15.75 Hz"], out["13.125 Hz, settled"]
     assert (full["regime"], slow["regime"]) == (3, 2)
     assert (full["throw_feed"], full["throw_discharge"]) == pytest.approx((4.82, 3.17), abs=0.005)
     assert (slow["throw_feed"], slow["throw_discharge"]) == pytest.approx((3.41, 2.24), abs=0.005)
-    assert slow["stroke_A_mm"] / full["stroke_A_mm"] == pytest.approx(9.68 / 11.19, rel=2e-3)
+    # above the support modes the unbalance's stroke hardly moves with the speed
+    assert slow["stroke_A_mm"] / full["stroke_A_mm"] == pytest.approx(9.78 / 9.87, rel=2e-3)
+    assert slow["A_F_y_pp_kN"] / full["A_F_y_pp_kN"] == pytest.approx(41.3 / 43.3, rel=5e-3)
     # the log reaches the host whole: a '%' of the message is not a printf conversion
     assert any("ore regime 2 (transition)" in m and "100.0% of the ore acts" in m for m in said)
     assert any("the DEM tables were run at 15.75 Hz" in m for m in said)

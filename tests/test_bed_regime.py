@@ -220,3 +220,23 @@ def test_a_support_that_tilts_the_decks_is_said():
     assert said and "+2.91 deg" in said[0], warnings
     _, warnings = build_stepper(parameter_defaults(), FEED)
     assert not any("tilts the decks" in w for w in warnings)
+
+
+def test_the_throw_from_the_models_poles_is_the_steady_solution():
+    """SteadyThrow's sum over the six poles against the 3 x 3 complex solve of the steady
+    motion, 0.05 to 20 Hz (the unbalance's force at each speed): round-off of the
+    eigen-decomposition, measured 6e-14."""
+    from vibscreen.bed_regime import SteadyThrow
+    empty = reference_empty_screen()
+    model = ScreenModel(empty)
+    ends = deck_end_positions(empty, 1.065, 1.220)
+    throw = SteadyThrow(model, ends)
+    b = model.params.beta
+    for f in np.linspace(0.05, 20.0, 400):
+        om = 2 * math.pi * f
+        force = empty.unbalance_kg_m * om * om
+        Q = np.linalg.solve(model.K - om * om * model.M + 1j * om * model.C,
+                            model.force_direction * force)
+        normal = -math.sin(b) * Q[0] + math.cos(b) * Q[1]
+        direct = [om * om / (9.81 * math.cos(b)) * abs(normal + Q[2] * s) for s in ends]
+        assert throw(force, om) == pytest.approx(direct, rel=1e-12)

@@ -128,6 +128,30 @@ README_TABLE = {
 }
 
 
+def _assert_committed(rows, csv_path):
+    """The comparison's rows are the committed CSV's, to round-off."""
+    import csv
+    with open(csv_path, newline="") as fh:
+        committed = list(csv.DictReader(fh))
+    assert len(committed) == len(rows)
+    for mine, theirs in zip(rows, committed):
+        for k, v in mine.items():
+            assert v == pytest.approx(float(theirs[k]), rel=1e-9, abs=1e-9), k
+
+
+def _assert_table(table, expected):
+    """compare_models.by_throw's rows are the README's table: the 1X errors (%) and the
+    A.F_y swings (kN) as printed."""
+    got = {(r["throw_lo"], r["throw_hi"]): r for r in table}
+    assert set(got) == set(expected)
+    for key, (errors, swings) in expected.items():
+        r = got[key]
+        assert [round(100 * r[f"err_{m}"]) for m in ("case2", "bed", "law")] == list(errors)
+        assert [round(r[f"{m}_AFy_pp_kN"], 1) for m in ("dem", "case2", "bed", "law")] == \
+            list(swings)
+    return got
+
+
 @pytest.fixture(scope="module")
 def comparison():
     """The FMU's stepper driven through the committed DEM run with each model of the ore
@@ -138,25 +162,13 @@ def comparison():
 
 
 def test_the_models_through_the_coast_down_are_the_committed_comparison(comparison):
-    import csv
-    with open(ROOT / "docs" / "coastdown_models.csv", newline="") as fh:
-        committed = list(csv.DictReader(fh))
-    assert len(committed) == len(comparison)
-    for mine, theirs in zip(comparison, committed):
-        for k, v in mine.items():
-            assert v == pytest.approx(float(theirs[k]), rel=1e-9, abs=1e-9), k
+    _assert_committed(comparison, ROOT / "docs" / "coastdown_models.csv")
 
 
 def test_the_readmes_comparison_per_window_of_throw_is_the_record(comparison):
     from vibscreen.dem import compare_models
-    table = compare_models.by_throw(regime_fit.fit(RECORD), comparison, EDGES)
-    got = {(r["throw_lo"], r["throw_hi"]): r for r in table}
-    assert set(got) == set(README_TABLE)
-    for key, (errors, swings) in README_TABLE.items():
-        r = got[key]
-        assert [round(100 * r[f"err_{m}"]) for m in ("case2", "bed", "law")] == list(errors)
-        assert [round(r[f"{m}_AFy_pp_kN"], 1) for m in ("dem", "case2", "bed", "law")] == \
-            list(swings)
+    got = _assert_table(compare_models.by_throw(regime_fit.fit(RECORD), comparison, EDGES),
+                        README_TABLE)
     # what the README concludes: the law within 5 % of the DEM's 1X outside the first
     # second after the trip, the tables far off below a throw of 2, the bed below lift-off
     for (lo, hi), r in got.items():
@@ -185,22 +197,9 @@ RUNUP_TABLE = {
 def test_the_run_up_is_the_committed_comparison_and_the_readmes(family):
     """The models through the DEM run-up from the coast-down's bed, started at rest with
     that bed, and the coast-down's law judged on its windows."""
-    import csv
     from vibscreen.dem import compare_models
     times, runs = compare_models.drive(RUNUP)
     rows = compare_models.compare(RUNUP, times, runs)
-    with open(ROOT / "docs" / "runup_models.csv", newline="") as fh:
-        committed = list(csv.DictReader(fh))
-    assert len(committed) == len(rows)
-    for mine, theirs in zip(rows, committed):
-        for k, v in mine.items():
-            assert v == pytest.approx(float(theirs[k]), rel=1e-9, abs=1e-9), k
+    _assert_committed(rows, ROOT / "docs" / "runup_models.csv")
     judged = regime_fit.fit(RUNUP, judged=family.regime_law)
-    table = {(r["throw_lo"], r["throw_hi"]): r
-             for r in compare_models.by_throw(judged, rows, EDGES)}
-    assert set(table) == set(RUNUP_TABLE)
-    for key, (errors, swings) in RUNUP_TABLE.items():
-        r = table[key]
-        assert [round(100 * r[f"err_{m}"]) for m in ("case2", "bed", "law")] == list(errors)
-        assert [round(r[f"{m}_AFy_pp_kN"], 1) for m in ("dem", "case2", "bed", "law")] == \
-            list(swings)
+    _assert_table(compare_models.by_throw(judged, rows, EDGES), RUNUP_TABLE)

@@ -240,3 +240,88 @@ def test_the_throw_from_the_models_poles_is_the_steady_solution():
         normal = -math.sin(b) * Q[0] + math.cos(b) * Q[1]
         direct = [om * om / (9.81 * math.cos(b)) * abs(normal + Q[2] * s) for s in ends]
         assert throw(force, om) == pytest.approx(direct, rel=1e-12)
+
+
+def _speed_family_stepper(monkeypatch, **params):
+    """The FMU's stepper on the default family given a run at 13.125 Hz (made here from
+    the reference table: its samples stretched to the slower period, its oscillating
+    force 1.3 times, its bed 4 % heavier) and a law under which the DEM force acts whole
+    from throw 2.5 on (the run's throw is about 2.8)."""
+    import copy as _copy
+    from vibscreen import dem_catalogue
+    from vibscreen.dem_replay import DemTableFamily, DemTableReplay
+    from vibscreen.dem_table import DemForceTable
+    real = dem_catalogue.load_family
+    law = RegimeLaw((0.0, 1.0, 2.0, 2.5), (0.0, 0.0, 0.6, 1.0), (0.0, 0.0, 0.8, 1.0),
+                    (0.0, 0.4, 0.8, 1.0), "<test>", ("slow",))
+
+    def with_speed(*a, **k):
+        fam = real(*a, **k)
+        ref = fam.reference.table
+        s = ref.samples()
+        mean = s.mean(axis=0)
+        f1 = 13.125
+        meta = _copy.deepcopy(ref.metadata)
+        meta["excitation"]["frequency_hz"] = f1
+        meta["loop"]["mean_ore_mass_kg"] *= 1.04
+        h = ref.sample_interval_s * ref.frequency_hz / f1
+        t = ref._t0 * ref.frequency_hz / f1 + h * np.arange(len(s))
+        osc = mean + 1.3 * (s - mean)
+        slow = DemTableReplay(DemForceTable(t, osc[:, 0], osc[:, 1], osc[:, 2], meta, "slow"),
+                              float(fam.reference.scale))
+        out = DemTableFamily(list(fam.members), fam.source,
+                             fam.members.index(fam.reference), speed_members=[slow])
+        out.regime_law = law
+        return out
+    monkeypatch.setattr(dem_catalogue, "load_family", with_speed)
+    values = {**parameter_defaults(), "exciter": 1, **params}
+    return build_stepper(values, FEED)[0]
+
+
+def test_a_run_at_another_speed_is_the_force_at_that_speed_and_between(monkeypatch):
+    """Held at the speed run's 13.125 Hz the tables' force is that run's (at the holdup
+    on the decks, scaled through zero as a one-run family); at the family's 15.75 Hz the
+    same bits as without the speed run; between, the two placed by the throw; the log
+    names the speeds the runs cover."""
+    plain = _stepper(monkeypatch, exciter=1)       # the family alone (LAW: 1 from throw 3)
+    assert not plain.sim._dem.speed_members
+    st = _speed_family_stepper(monkeypatch)
+    sim, fam = st.sim, st.sim._dem
+    slow = fam.speed_members[0]
+    H, t, said = 1e-3, 0.0, []
+
+    def hold(hz, n):
+        nonlocal t
+        for _ in range(n):
+            row = st.step(t, H, [0.0, 0.0, 0.0, 2 * math.pi * hz], FEED)
+            t += H
+            said.extend(st.warnings)
+            st.warnings.clear()
+        return row
+    hold(13.125, 300)
+    assert fam.speed_shares == (1.0,) and sim.regime[2] == 3
+    m = sim.ore_holdup_kg
+    phase = sim.exciter.phase_at(sim.t)
+    want = np.array(slow.force_at_phase(phase)) * m / slow.holdup_kg + sim._carried_weight(m)
+    assert np.allclose(sim.applied_force_now(), want, rtol=1e-13, atol=1e-6)
+    assert not any("were run at" in w for w in said)
+    # between the runs: the throw places the force
+    hold(14.4, 50)
+    (lam,) = fam.speed_shares
+    assert 0.0 < lam < 1.0 and sim.regime[2] == 3
+    theta = 0.5 * (sim.regime[0] + sim.regime[1])
+    assert lam == pytest.approx((sim._family_throw - theta)
+                                / (sim._family_throw - sim._speed_throws[0]), rel=1e-12)
+    # below the slowest run the data end, and the log says which speeds they cover
+    hold(12.0, 20)
+    assert sum("run at 13.125 and 15.75 Hz" in w for w in said) == 1
+    # at the family's speed: the family alone, the same rows as without the speed run
+    st = _speed_family_stepper(monkeypatch)
+    t = 0.0
+    for _ in range(300):
+        a = plain.step(t, H, [0.0, 0.0, 0.0, 2 * math.pi * 15.75], FEED) + plain.flows
+        b = st.step(t, H, [0.0, 0.0, 0.0, 2 * math.pi * 15.75], FEED) + st.flows
+        t += H
+    assert st.sim._dem.speed_shares == (0.0,)
+    keep = [i for i, n in enumerate(NAMES) if n not in ("ore_regime",)]
+    assert np.array_equal(np.array(a)[keep], np.array(b)[keep])

@@ -15,18 +15,19 @@ F_HZ = 15.75
 SPP = 16
 
 
-def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3, periods=3):
+def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3, periods=3,
+           frequency_hz=F_HZ, counts_21=(5, 40, 5)):
     """A run whose slice carried mass_slice_kg at feed_slice_kg_s: its force is the weight
     plus a 1X and a 2X component of the given amplitude (DEM frame)."""
     n = SPP * periods
-    h = 1.0 / F_HZ / SPP
+    h = 1.0 / frequency_hz / SPP
     t = [(k + 0.5) * h for k in range(n)]
     ph = [2 * math.pi * (k + 0.5) / SPP for k in range(n)]
     fy = [-9.81 * mass_slice_kg + amplitude * (math.sin(p) + 0.3 * math.cos(2 * p)) for p in ph]
     fx = [0.2 * amplitude * math.cos(p) for p in ph]
     mz = [3.0 * amplitude * math.sin(p + 0.4) for p in ph]
     meta = dict(dem_scale=12.0, loop=dict(n_periods=periods, mean_ore_mass_kg=mass_slice_kg),
-                excitation=dict(frequency_hz=F_HZ, exciter_angle_at_t0_rad=angle),
+                excitation=dict(frequency_hz=frequency_hz, exciter_angle_at_t0_rad=angle),
                 run=dict(feed_kg_s=feed_slice_kg_s, size_classes_mm=[76.0, 45.0, 21.0],
                          config_values=dict(feed=dict(diameters_mm=[76.0, 45.0, 21.0, 19.0],
                                                       mass_percent=[10.0, 40.0, 10.0, 40.0]))),
@@ -34,7 +35,8 @@ def _table(tmp_path, name, mass_slice_kg, feed_slice_kg_s, amplitude, angle=0.3,
                 partition=dict(mass_balance=dict(classes=[
                     dict(diameter_mm=76.0, left_over_upper=10, left_over_lower=0, passed_lower=0),
                     dict(diameter_mm=45.0, left_over_upper=90, left_over_lower=10, passed_lower=0),
-                    dict(diameter_mm=21.0, left_over_upper=5, left_over_lower=40, passed_lower=5)])))
+                    dict(diameter_mm=21.0, left_over_upper=counts_21[0],
+                         left_over_lower=counts_21[1], passed_lower=counts_21[2])])))
     return load_table(write_table(tmp_path / name, t, fx, fy, [m for m in mz],
                                   [mass_slice_kg] * n, meta))
 
@@ -179,3 +181,97 @@ def test_unsimulated_ore_keeps_the_feeds_proportion(family_tables):
     h.advance(60.0, 0.0)                       # a trip
     assert h.unsimulated_kg == pytest.approx(c * h.mass_kg, rel=1e-15)
     assert h.rates()[3] == pytest.approx(c * h.outflow_kg_s(h.mass_kg), rel=1e-15)
+
+
+@pytest.fixture
+def speed_table(tmp_path):
+    """A run of the same set-up at 13.125 Hz, its bed heavier (it moves slower), its force
+    and its 21 mm class's split its own (more of it stays on the upper deck)."""
+    return _table(tmp_path, "slow", 500.0, 10.0, 900.0, angle=0.8, frequency_hz=13.125,
+                  counts_21=(12, 35, 3))
+
+
+def test_a_run_at_another_speed_takes_its_share_of_the_force(family_tables, speed_table):
+    """With its share 0 the family is the family (the same bits); with 1 the speed run's
+    force exactly at its holdup; between, linear in the share at the same exciter phase."""
+    replays = [DemTableReplay(t, 12.0) for t in family_tables]
+    alone = DemTableFamily(replays)
+    slow = DemTableReplay(speed_table, 12.0)
+    fam = DemTableFamily(replays, speed_members=[slow])
+    assert fam.all_members == fam.members + (slow,) and fam.speed_shares == (0.0,)
+    phases = np.linspace(0.0, 9.0, 137)
+    holdups = np.linspace(0.0, 1.3 * replays[-1].holdup_kg, 23).tolist() + [slow.holdup_kg]
+    for m in holdups:
+        assert np.array_equal(fam.force(phases, m), alone.force(phases, m))
+        assert np.array_equal(fam.mean_force(m), alone.mean_force(m))
+        assert fam.weights(m) == alone.weights(m) + [0.0]
+    fam.set_speed_shares((1.0,))
+    assert np.array_equal(fam.force(phases, slow.holdup_kg), slow.force(phases))
+    assert fam.force_at_phase(1.234, slow.holdup_kg) == slow.force_at_phase(1.234)
+    assert np.allclose(fam.mean_force(slow.holdup_kg), slow.mean_force(), rtol=1e-14)
+    # a speed run alone follows the holdup through zero, as a one-table family does
+    assert np.allclose(fam.force(phases, 0.5 * slow.holdup_kg), 0.5 * slow.force(phases),
+                       rtol=1e-13, atol=1e-9)
+    fam.set_speed_shares((0.3,))
+    for m in holdups:
+        want = 0.7 * alone.force(phases, m) + 0.3 * (m / slow.holdup_kg) * slow.force(phases)
+        assert np.allclose(fam.force(phases, m), want, rtol=1e-13, atol=1e-9)
+        # the step's kernel loop, the plan's arrays and the scalar path: one weighting
+        assert np.array_equal(fam.force(phases, m), fam.force(phases, np.full(phases.size, m)))
+        got = np.array(fam.forces_at_phases(phases.tolist(), m, (0.0, 0.0, 0.0)))
+        assert np.allclose(got, want, rtol=1e-13, atol=1e-9)
+    # the products mix as the force does: the speed run's split at its share 1
+    splits = [ProductSplit.from_table(r.table, 12.0) for r in fam.all_members]
+    h = FamilyHoldup(fam, splits, mass_kg=slow.holdup_kg)
+    fam.set_speed_shares((1.0,))
+    assert h.shares() == pytest.approx([x / h.simulated_share for x in splits[-1].shares[:3]],
+                                       rel=1e-14)
+    fam.set_speed_shares((0.0,))
+    assert h.shares() != pytest.approx([x / h.simulated_share for x in splits[-1].shares[:3]])
+
+
+def test_speed_runs_that_do_not_fit_the_family_are_refused(tmp_path, family_tables):
+    replays = [DemTableReplay(t, 12.0) for t in family_tables]
+    same = DemTableReplay(_table(tmp_path, "same", 500.0, 10.0, 9.0), 12.0)
+    with pytest.raises(TableError, match="run at 15.75 Hz, a speed the family already has"):
+        DemTableFamily(replays, speed_members=[same])
+    fam = DemTableFamily(replays, speed_members=[
+        DemTableReplay(_table(tmp_path, "slow", 500.0, 10.0, 9.0, frequency_hz=13.0), 12.0)])
+    for bad in ((1.2,), (0.5, 0.5), (-0.1,), (math.nan,)):
+        with pytest.raises(ValueError, match=r"speed shares .* expected 1 shares in \[0, 1\]"):
+            fam.set_speed_shares(bad)
+
+
+def test_the_share_of_each_speed_run_is_linear_in_the_throw():
+    from vibscreen.dem_replay import speed_shares
+    assert speed_shares(3.0, (), 4.0) == ()
+    assert speed_shares(1.5, (2.8,), 4.0) == (1.0,)            # below the slowest run: it alone
+    assert speed_shares(2.8, (2.8,), 4.0) == (1.0,)
+    assert speed_shares(3.4, (2.8,), 4.0) == pytest.approx((0.5,), rel=1e-14)
+    assert speed_shares(4.0 * (1 - 1e-12), (2.8,), 4.0) == (0.0,)   # the family's own, bitwise
+    assert speed_shares(2.5, (2.0, 3.0), 4.0) == pytest.approx((0.5, 0.5), rel=1e-14)
+    assert speed_shares(3.5, (2.0, 3.0), 4.0) == pytest.approx((0.0, 0.5), rel=1e-14)
+    with pytest.raises(ValueError, match="not increasing with the speed"):
+        speed_shares(3.0, (4.5,), 4.0)
+
+
+def test_families_toml_names_the_speed_runs_and_their_law_must_know_them(tmp_path, family_tables,
+                                                                        speed_table):
+    import json
+    from vibscreen.dem_catalogue import load_family
+    law = dict(throw_numbers=[0.0, 1.0, 3.0], coupling=[0.0, 0.0, 1.0], pulsation=[0.0, 0.0, 1.0],
+               transport=[0.0, 0.5, 1.0])
+    (tmp_path / "law.json").write_text(json.dumps(law))
+    (tmp_path / "families.toml").write_text(
+        '[fam]\ntables = ["half", "full", "more"]\nspeed_tables = ["slow"]\n'
+        'regime_law = "law.json"\n')
+    with pytest.raises(TableError, match=r"fitted against the runs at other speeds \[\], the "
+                                         r"family has \['slow'\]: fit it again"):
+        load_family("fam", 12.0, tmp_path)
+    (tmp_path / "law.json").write_text(json.dumps({**law, "speed_tables": ["slow"]}))
+    fam = load_family("fam", 12.0, tmp_path)
+    assert [r.table.frequency_hz for r in fam.speed_members] == [13.125]
+    assert "at other speeds slow" in fam.source
+    (tmp_path / "families.toml").write_text('[fam]\ntables = ["half", "full"]\nspeed_tables = "slow"\n')
+    with pytest.raises(TableError, match="speed_tables = 'slow'; expected a list of table names"):
+        load_family("fam", 12.0, tmp_path)

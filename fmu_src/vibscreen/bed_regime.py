@@ -111,6 +111,10 @@ class RegimeLaw:
     pulsation: tuple
     transport: tuple
     source: str = "<memory>"
+    # the family's runs at other speeds the law was fitted against (its shares are of the
+    # force placed between them by the throw, dem_replay.DemTableFamily): a law fitted
+    # without them would count their stronger pulsation twice
+    speed_tables: tuple = ()
 
     def __post_init__(self):
         n = len(self.throws)
@@ -165,18 +169,26 @@ class RegimeLaw:
             return 0
         if self._at_runs_throw(throw):
             return 3
-        return 1 if self.at(throw)[0] < self.RIDING_SHARE else 2
+        w, p, _ = self.at(throw)
+        if w == 1.0 and p == 1.0:
+            return 3      # the runs' force as it is (between runs at two speeds: placed by the throw)
+        return 1 if w < self.RIDING_SHARE else 2
 
     @classmethod
     def from_file(cls, path) -> "RegimeLaw":
         path = Path(path)
         try:
             raw = json.loads(path.read_text(encoding="utf-8"))
+            speeds = raw.get("speed_tables", [])
+            if not (isinstance(speeds, list) and all(isinstance(t, str) for t in speeds)):
+                raise ValueError(f"speed_tables = {speeds!r}: expected a list of table names")
             return cls(*(tuple(float(v) for v in raw[k]) for k in (
-                "throw_numbers", "coupling", "pulsation", "transport")), str(path))
+                "throw_numbers", "coupling", "pulsation", "transport")), str(path),
+                tuple(speeds))
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"regime law {path}: {e}") from None
 
     def to_dict(self) -> dict:
         return dict(throw_numbers=list(self.throws), coupling=list(self.coupling),
-                    pulsation=list(self.pulsation), transport=list(self.transport))
+                    pulsation=list(self.pulsation), transport=list(self.transport),
+                    speed_tables=list(self.speed_tables))

@@ -12,7 +12,7 @@ from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError
 
 __all__ = ["DEFAULT_TABLE_NAME", "FAMILIES_FILE", "TableNotFound", "tables_dir",
            "available_tables", "default_table_path", "is_path", "find_table", "load_table",
-           "families", "load_family", "load_replay", "regime_law"]
+           "families", "load_family", "load_replay", "regime_law", "speed_tables"]
 
 DEFAULT_TABLE_NAME = "production_19mm"     # a family (families.toml) and its reference table
 # Families: tables of one set-up at several feeds under one name (the ore force then
@@ -136,23 +136,49 @@ def load_family(name_or_path: str | Path, scale: float,
         return load_replay(name_or_path, scale, folder).family()
     members = [load_replay(m, scale, folder) for m in fams[name]]
     ref = fams[name].index(name) if name in fams[name] else 0
-    family = DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])})",
-                            reference=ref)
+    speeds = speed_tables(name, folder)
+    family = DemTableFamily(members, source=f"family {name!r} ({', '.join(fams[name])}"
+                            + (f"; at other speeds {', '.join(speeds)}" if speeds else "") + ")",
+                            reference=ref,
+                            speed_members=[load_replay(m, scale, folder) for m in speeds])
     family.regime_law = regime_law(name, folder)
+    if family.regime_law is not None and family.regime_law.speed_tables != tuple(speeds):
+        raise TableError(f"{family.source}: its regime law {family.regime_law.source} was "
+                         f"fitted against the runs at other speeds "
+                         f"{list(family.regime_law.speed_tables)}, the family has {speeds}: "
+                         "fit it again (python -m vibscreen.dem.regime_fit) with the family's "
+                         "speed_tables")
     return family
+
+
+def _family_spec(name: str, folder) -> tuple[Path, dict]:
+    import tomllib
+    root = Path(folder) if folder is not None else tables_dir()
+    path = root / FAMILIES_FILE
+    if not path.is_file():
+        return path, {}
+    spec = tomllib.loads(path.read_text()).get(name, {})
+    return path, spec if isinstance(spec, dict) else {}
+
+
+def speed_tables(name: str, folder: str | Path | None = None) -> list[str]:
+    """The tables of a family's steady runs at other drive speeds (families.toml:
+    speed_tables; dem_replay.DemTableFamily), [] where it has none."""
+    path, spec = _family_spec(name, folder)
+    tables = spec.get("speed_tables", [])
+    if not (isinstance(tables, list) and all(isinstance(t, str) for t in tables)):
+        raise TableError(f"{path}: [{name}] speed_tables = {tables!r}; expected a list of "
+                         "table names")
+    return tables
 
 
 def regime_law(name: str, folder: str | Path | None = None):
     """The regime law of a family (families.toml: regime_law, a file relative to the
     tables' folder; vibscreen.bed_regime), or None where it has none."""
-    import tomllib
     from .bed_regime import RegimeLaw
-    root = Path(folder) if folder is not None else tables_dir()
-    path = root / FAMILIES_FILE
-    if not path.is_file():
-        return None
-    spec = tomllib.loads(path.read_text()).get(name, {})
-    rel = spec.get("regime_law") if isinstance(spec, dict) else None
+    path, spec = _family_spec(name, folder)
+    root = path.parent
+    rel = spec.get("regime_law")
     if rel is None:
         return None
     if not isinstance(rel, str):

@@ -11,7 +11,7 @@ import numpy as np
 from .dem_table import TableError
 from .native import kernel
 
-__all__ = ["DemTableReplay", "DemTableFamily"]
+__all__ = ["DemTableReplay", "DemTableFamily", "speed_shares"]
 
 
 class DemTableReplay:
@@ -132,6 +132,35 @@ class DemTableReplay:
         return self.factor * np.asarray(self.table.mean_force(), dtype=float)
 
 
+# A throw within this share of the family's counts as its (the exciter's force F and
+# m_e Omega^2 are equal but in the last bits): its runs alone, bitwise.
+SAME_THROW_REL = 1e-9
+
+
+def speed_shares(throw: float, speed_throws, family_throw: float) -> tuple:
+    """Each speed run's share of the force at this throw number (DemTableFamily): linear
+    in the throw between neighbouring runs, the speed runs at ``speed_throws`` (slowest
+    first) and the family's at ``family_throw``; below the slowest run its force alone, from
+    the family's throw on the family's alone. The throws must increase with the speed."""
+    nodes = list(speed_throws) + [family_throw]
+    if any(b <= a for a, b in zip(nodes, nodes[1:])):
+        raise ValueError(f"throw numbers {nodes} of the speed runs and the family are not "
+                         "increasing with the speed: the force cannot be placed between "
+                         "them by the throw")
+    out = [0.0] * len(speed_throws)
+    if not out or throw >= family_throw * (1.0 - SAME_THROW_REL):
+        return tuple(out)
+    if throw <= nodes[0]:
+        out[0] = 1.0
+        return tuple(out)
+    k = next(i for i in range(len(nodes) - 1) if nodes[i] <= throw < nodes[i + 1])
+    u = (throw - nodes[k]) / (nodes[k + 1] - nodes[k])
+    out[k] = 1.0 - u
+    if k + 1 < len(out):
+        out[k + 1] = u
+    return tuple(out)
+
+
 def _metadata_number(table, keys) -> float:
     node = table.metadata
     try:
@@ -168,18 +197,33 @@ class DemTableFamily:
 
     A single table whose metadata lacks its run's holdup or feed is a family that cannot
     follow a holdup (``fixed_reason`` says why): its own force, whatever the holdup.
+
+    ``speed_members``: steady runs of the same set-up at other drive speeds (a variable-
+    speed drive), each at one feed. Its share lambda_k of the force at this speed is set by
+    the caller (``set_speed_shares``: vibscreen.simulation, from the throw numbers,
+    ``speed_shares``); the runs at the family's own speed take the rest:
+
+        F(phase, m) = (1 - sum lambda_k) F_family(phase, m) + sum lambda_k (m / M_k) F_k(phase)
+
+    so it is each speed run's force exactly at its holdup with its share 1, and the
+    family's as above with every share 0 (the weights are then the same numbers). A speed
+    run alone follows the holdup as a one-table family does (through zero). The weights
+    list has one entry per member of ``all_members`` (the family's, then the speed runs').
     """
 
     # A holdup within this of the heaviest run's is that run's: the mass of its own steady
     # window scatters by more (+-3 %), and a feed a few ppm above the run's is not beyond it.
     BEYOND_REL_TOL = 1e-3
 
-    def __init__(self, members, source: str = "<memory>", reference: int = 0):
+    def __init__(self, members, source: str = "<memory>", reference: int = 0,
+                 speed_members=()):
         if not members:
             raise TableError(f"{source}: a family needs at least one table")
         self.source = source
         self.reference = members[reference]
         self.fixed_reason = None
+        self.speed_members = ()
+        self._speed_shares = ()
         # how the ore acts away from the runs' throw (bed_regime.RegimeLaw), if the
         # family has one (families.toml)
         self.regime_law = None
@@ -191,7 +235,10 @@ class DemTableFamily:
             # one table without its run's holdup, feed or feed composition: its force as
             # it is, held
             self.fixed_reason = str(e)
-            self.members = tuple(members)
+            if speed_members:
+                raise TableError(f"{source}: speed runs need a family that follows the "
+                                 f"holdup ({e})")
+            self.members = self.all_members = tuple(members)
             self.holdups_kg = self.feeds_kg_s = ()
             self.simulated_share = None
             self.kernel = kernel.FamilyForce([m.kernel for m in self.members])
@@ -220,9 +267,51 @@ class DemTableFamily:
         self.simulated_share = laws[0][2]
         self._nodes_kg = (0.0,) + self.holdups_kg
         self._nodes_array = np.array(self._nodes_kg)
-        self.kernel = kernel.FamilyForce([m.kernel for m in self.members])
+        self.speed_members = self._checked_speed_members(speed_members, freqs.pop())
+        self._speed_shares = (0.0,) * len(self.speed_members)
+        self.all_members = self.members + self.speed_members
+        self.kernel = kernel.FamilyForce([m.kernel for m in self.all_members])
         self._weights_at = (math.nan, None)      # the last holdup asked for and its weights
         self._force_at = (None, None)            # the last (phase, holdup) and its force
+
+    def _checked_speed_members(self, speed_members, family_hz: float) -> tuple:
+        """The speed runs, slowest first, each checked against the family: its own
+        holdup and feed, the family's share of the feed, another speed than the family's
+        and than each other's."""
+        out = []
+        for r in speed_members:
+            try:
+                own = (r.holdup_kg, r.feed_kg_s, r.simulated_share)
+            except TableError as e:
+                raise TableError(f"{self.source}: speed run {r.table.source}: {e}") from None
+            if round(own[2], 12) != round(self.simulated_share, 12):
+                raise TableError(f"{self.source}: speed run {r.table.source} simulated "
+                                 f"{own[2]!r} of the feed, the family {self.simulated_share!r}"
+                                 ": a speed run shares the family's set-up but the speed")
+            f = float(r.table.frequency_hz)
+            if any(abs(f - g) <= 1e-9 * g for g in [family_hz] + [
+                    float(o.table.frequency_hz) for o in out]):
+                raise TableError(f"{self.source}: speed run {r.table.source} was run at "
+                                 f"{f:g} Hz, a speed the family already has")
+            out.append(r)
+        return tuple(sorted(out, key=lambda r: r.table.frequency_hz))
+
+    @property
+    def speed_shares(self) -> tuple:
+        """Each speed run's share of the force now (``set_speed_shares``)."""
+        return self._speed_shares
+
+    def set_speed_shares(self, shares) -> None:
+        """Each speed run's share lambda_k of the force (the family's runs get 1 - sum)."""
+        shares = tuple(float(x) for x in shares)
+        if len(shares) != len(self.speed_members) or not all(
+                0.0 <= x <= 1.0 for x in shares) or not sum(shares) <= 1.0 + 1e-12:
+            raise ValueError(f"speed shares {list(shares)} are invalid: expected "
+                             f"{len(self.speed_members)} shares in [0, 1] summing to at most 1")
+        if shares != self._speed_shares:
+            self._speed_shares = shares
+            self._weights_at = (math.nan, None)
+            self._force_at = (None, None)
 
     def family(self) -> "DemTableFamily":
         return self
@@ -250,6 +339,17 @@ class DemTableFamily:
         return out
 
     def _weights(self, holdup_kg: float) -> list[float]:
+        out = self._family_weights(holdup_kg)
+        if not self.speed_members:
+            return out
+        shares = self._speed_shares
+        rest = 1.0 - sum(shares)
+        if rest != 1.0:
+            out = [rest * w for w in out]
+        return out + [lam * holdup_kg / r.holdup_kg for lam, r in zip(shares, self.speed_members)]
+
+    def _family_weights(self, holdup_kg: float) -> list[float]:
+        """The weights of the runs at the family's own speed."""
         if not self.holdups_kg:
             return [1.0]
         m, nodes = holdup_kg, self._nodes_kg
@@ -268,6 +368,16 @@ class DemTableFamily:
 
     def _weights_array(self, m: np.ndarray) -> list:
         """``weights`` for an array of holdups, by the same expressions."""
+        out = self._family_weights_array(m)
+        if not self.speed_members:
+            return out
+        shares = self._speed_shares
+        rest = 1.0 - sum(shares)
+        if rest != 1.0:
+            out = [rest * w for w in out]
+        return out + [lam * m / r.holdup_kg for lam, r in zip(shares, self.speed_members)]
+
+    def _family_weights_array(self, m: np.ndarray) -> list:
         if not self.holdups_kg:
             return [np.ones(m.size)]
         nodes = self._nodes_array
@@ -289,11 +399,12 @@ class DemTableFamily:
         n = np.size(phase)
         out = np.zeros((n, 3))
         if np.ndim(holdup_kg) == 0:
-            for member, w in zip(self.members, self.weights(float(holdup_kg))):
+            for member, w in zip(self.all_members, self.weights(float(holdup_kg))):
                 if w:
                     out += w * member.force(phase)
             return out
-        for member, w in zip(self.members, self._weights_array(np.asarray(holdup_kg, dtype=float))):
+        for member, w in zip(self.all_members,
+                             self._weights_array(np.asarray(holdup_kg, dtype=float))):
             if w.any():
                 out += w[:, None] * member.force(phase)
         return out
@@ -317,12 +428,12 @@ class DemTableFamily:
         """The mean force at one holdup (3,), or at each of an array of them (N, 3)."""
         if np.ndim(holdup_kg) == 0:
             out = np.zeros(3)
-            for member, w in zip(self.members, self.weights(float(holdup_kg))):
+            for member, w in zip(self.all_members, self.weights(float(holdup_kg))):
                 if w:
                     out = out + w * member.mean_force()
             return out
         m = np.asarray(holdup_kg, dtype=float)
         out = np.zeros((m.size, 3))
-        for member, w in zip(self.members, self._weights_array(m)):
+        for member, w in zip(self.all_members, self._weights_array(m)):
             out += w[:, None] * member.mean_force()
         return out

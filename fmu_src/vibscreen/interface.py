@@ -520,7 +520,7 @@ def _ore_holdup(family, values: dict, feed_kg_s: float):
     scale = float(values["dem_scale"])
     warnings = []
     try:
-        splits = [ProductSplit.from_table(r.table, scale) for r in family.members]
+        splits = [ProductSplit.from_table(r.table, scale) for r in family.all_members]
     except (ValueError, KeyError, TypeError, AttributeError, ZeroDivisionError) as e:
         why = str(e) if isinstance(e, ValueError) else \
             f"{family.source}: malformed partition metadata ({type(e).__name__}: {e})"
@@ -539,7 +539,7 @@ def _table_mismatches(family, values: dict) -> list:
     state: the force is then replayed outside what its runs cover."""
     out, name = [], values["dem_table"]
     seen = set()
-    for member in family.members:
+    for member in family.all_members:
         table = member.table
         meta = table.metadata
         source = Path(table.source).name
@@ -641,7 +641,7 @@ def _static_tilt(sim: ScreenSimulation, cfg: SimulationConfig) -> list:
 def _outside_table_note(path: str, family) -> str:
     """What identifies tables from outside the FMU's own: where each is and its digest."""
     parts = [f"{str(Path(m.table.source).resolve())!r}, SHA-256 of forces.csv + "
-             f"metadata.json {dem_table.folder_digest(m.table.source)}" for m in family.members]
+             f"metadata.json {dem_table.folder_digest(m.table.source)}" for m in family.all_members]
     what = "a table folder" if len(parts) == 1 else f"a family of {len(parts)} table folders"
     return f"dem_table = {path!r}: {what} outside the FMU's resources, " + "; ".join(parts)
 

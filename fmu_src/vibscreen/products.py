@@ -105,8 +105,9 @@ class FamilyHoldup:
     constant dM/dQ there) toward the feed's steady holdup, or runs to the next piece;
     ``advance`` is exact for a feed held over the step, piece by piece. An empty deck
     empties with the lightest run's residence time M_1 / Q_1. Above the heaviest run the
-    last piece is extended. ``splits`` (ProductSplit per member, or None when the runs lack
-    partition data) give the products.
+    last piece is extended. ``splits`` (ProductSplit per run of the family's
+    ``all_members``, or None when the runs lack partition data) give the products, mixed
+    as the force is (at another drive speed, the speed runs' splits take their share).
     """
 
     def __init__(self, family, splits=None, mass_kg: float = 0.0):
@@ -120,8 +121,8 @@ class FamilyHoldup:
         self._b_per_s = tuple((self._q_kg_s[k + 1] - self._q_kg_s[k])
                               / (self._m_kg[k + 1] - self._m_kg[k])
                               for k in range(len(self._m_kg) - 1))
-        if splits is not None and len(splits) != len(family.members):
-            raise ValueError(f"{len(splits)} splits for {len(family.members)} runs")
+        if splits is not None and len(splits) != len(family.all_members):
+            raise ValueError(f"{len(splits)} splits for {len(family.all_members)} runs")
         self.splits = None if splits is None else tuple(splits)
         self.mass_kg = _mass("holdup mass_kg", mass_kg)
         # the share of the law's outflow the decks convey now (vibscreen.bed_regime: 1

@@ -13,6 +13,7 @@ is ``vibscreen.stroke_window``; the DEM force replay ``vibscreen.dem_replay``.
 from __future__ import annotations
 
 import contextlib
+import copy
 import enum
 import math
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
 from .bed_regime import RegimeLaw, SteadyThrow, deck_end_positions
+from .dem_replay import speed_shares
 from .integrators import G_STANDARD, Integrator, Load, Scheme, State
 from .loading import TABLE4_ORE, CarriedOre, OreProperties, loaded_screen
 from .model import ScreenModel
@@ -188,6 +190,14 @@ class ScreenSimulation:
                 self._throw = SteadyThrow(ScreenModel(self.body, carried.shape.with_mass(
                     (1.0 - share) / share * float(self._dem.reference_holdup_kg))),
                     deck_end_positions(self.body, *config.deck_ends_m))
+                if self._dem.speed_members:
+                    # this simulation sets the shares of the family's runs at other speeds:
+                    # its own copy of the family, not one another simulation may share
+                    self._dem = copy.copy(self._dem)
+                    self._family_throw, *speed_throws = (self._mean_throw(
+                        2.0 * math.pi * float(r.table.frequency_hz))
+                        for r in (self._dem.reference,) + self._dem.speed_members)
+                    self._speed_throws = tuple(speed_throws)
                 self._set_regime(self._speed_now(config.t0, 0.0))
         self._set_model(None if self._carried is None else self._per_kg() * holdup)
         self.ore_holdup_kg = holdup   # ore whose force is applied (ore_mode 2), kg
@@ -250,17 +260,30 @@ class ScreenSimulation:
 
     def _set_regime(self, speed: float) -> None:
         """The throw numbers, the DEM force's share and the conveyed share at this speed
-        (bed_regime); the same speed, the same regime."""
+        (bed_regime), and the shares of the family's runs at other speeds; the same speed,
+        the same regime."""
         if speed == self._regime_speed:
             return
         exciter = self.config.exciter
         force = self.body.F if exciter == ExciterMode.CONSTANT_SPEED else (
             self.exciter.unbalance_kg_m * speed * speed)
         self._throws = self._throw(force, speed)
-        self._coupling, self._pulsation, self._transport = self._law.at(
-            0.5 * (self._throws[0] + self._throws[1]))
-        self._regime = self._law.regime(speed, 0.5 * (self._throws[0] + self._throws[1]))
+        throw = 0.5 * (self._throws[0] + self._throws[1])
+        self._coupling, self._pulsation, self._transport = self._law.at(throw)
+        self._regime = self._law.regime(speed, throw)
+        if self._dem.speed_members:
+            self._dem.set_speed_shares(speed_shares(throw, self._speed_throws,
+                                                    self._family_throw))
         self._regime_speed = speed
+
+    def _mean_throw(self, speed: float) -> float:
+        """The throw number (the two ends' mean) the exciter gives at this speed: its
+        unbalance turning at it (exciter 0: F / Omega^2, as the runs' F (f / f_0)^2)."""
+        unbalance = (self.body.F / (self.body.omega * self.body.omega)
+                     if self.config.exciter == ExciterMode.CONSTANT_SPEED
+                     else self.exciter.unbalance_kg_m)
+        ends = self._throw(unbalance * speed * speed, speed)
+        return 0.5 * (ends[0] + ends[1])
 
     def _per_kg(self) -> float:
         """The carried ore per kg of holdup: the unsimulated classes, and the share of the
@@ -482,6 +505,7 @@ class ScreenSimulation:
         saved_regime = (self._coupling, self._pulsation, self._transport, self._throws, self._regime,
                         self._regime_speed, self.model, self.integrator, self._carried_kg,
                         self._z)
+        saved_shares = () if self._dem is None else self._dem.speed_shares
         try:
             self._held = held
             if self._law is not None:
@@ -497,6 +521,8 @@ class ScreenSimulation:
             (self._coupling, self._pulsation, self._transport, self._throws, self._regime,
              self._regime_speed,
              self.model, self.integrator, self._carried_kg, self._z) = saved_regime
+            if saved_shares:
+                self._dem.set_speed_shares(saved_shares)
             raise
 
     def _advance(self, H: float, grid, jumped: bool, exciter_rate: float):

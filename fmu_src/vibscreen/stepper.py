@@ -212,19 +212,28 @@ class Stepper:
                     self.notes.append(f"t = {t:.6g} s: the ore holdup is back within "
                                       f"{self.OFF_HOLDUP_REL:.0%} of the DEM run's")
         f_table = dem.reference.table.frequency_hz
+        # with runs at other speeds (and a regime law to place the force between them by
+        # the throw) the data cover the speeds from the slowest run's to the family's
+        f_low = (dem.speed_members[0].table.frequency_hz if dem.speed_members
+                 and sim._law is not None else f_table)
+        covered = (f"{f_table:g} Hz" if f_low == f_table else
+                   f"{', '.join(f'{r.table.frequency_hz:g}' for r in dem.speed_members)} and "
+                   f"{f_table:g} Hz (between them the force is interpolated by the throw "
+                   "number)")
         speed_hz = speed / (2.0 * math.pi)
-        off = speed_hz > 0.0 and abs(speed_hz / f_table - 1.0) > self.OFF_SPEED_REL
+        off = speed_hz > 0.0 and (speed_hz > f_table * (1.0 + self.OFF_SPEED_REL)
+                                  or speed_hz < f_low * (1.0 - self.OFF_SPEED_REL))
         if off != self._said_off_speed:
             self._said_off_speed = off
             if off:
                 self.warnings.append(
                     f"t = {t:.6g} s: the exciter runs at {speed_hz:.4g} Hz; the DEM tables were "
-                    f"run at {f_table:g} Hz: their force is replayed by exciter phase at a speed "
+                    f"run at {covered}: their force is replayed by exciter phase at a speed "
                     "no run measured (said again when it returns within "
                     f"{self.OFF_SPEED_REL:.0%})")
             else:
                 self.notes.append(f"t = {t:.6g} s: the exciter is back within "
-                                  f"{self.OFF_SPEED_REL:.0%} of the tables' {f_table:g} Hz")
+                                  f"{self.OFF_SPEED_REL:.0%} of the tables' speeds, {covered}")
 
     def _set_holdup(self, mass_kg: float, sync_sim: bool) -> None:
         """The holdup after a step just taken; ``sync_sim``: the simulation is at the

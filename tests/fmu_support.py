@@ -115,3 +115,26 @@ def simulate(start_values=None, stop_time=1.0, step=1e-3, input=None, output=Non
     return simulate_fmu(unzipdir, model_description=md, start_values=start_values or {},
                         start_time=start_time, stop_time=stop_time, output_interval=step,
                         input=input, output=output)
+
+
+def with_slower_run(family, frequency_hz: float = 13.125, oscillation: float = 1.3,
+                    holdup: float = 1.04, name: str = "slow"):
+    """``family`` (dem_replay.DemTableFamily) given a steady run at ``frequency_hz`` made
+    from its reference table: the samples stretched to the slower period, the oscillating
+    force ``oscillation`` times, the bed ``holdup`` times as heavy (no law: the caller's)."""
+    import copy
+    from vibscreen.dem_replay import DemTableFamily, DemTableReplay
+    from vibscreen.dem_table import DemForceTable
+    ref = family.reference.table
+    s = ref.samples()
+    mean = s.mean(axis=0)
+    meta = copy.deepcopy(ref.metadata)
+    meta["excitation"]["frequency_hz"] = frequency_hz
+    meta["loop"]["mean_ore_mass_kg"] *= holdup
+    h = ref.sample_interval_s * ref.frequency_hz / frequency_hz
+    t = ref._t0 * ref.frequency_hz / frequency_hz + h * np.arange(len(s))
+    osc = mean + oscillation * (s - mean)
+    slow = DemTableReplay(DemForceTable(t, osc[:, 0], osc[:, 1], osc[:, 2], meta, name),
+                          float(family.reference.scale))
+    return DemTableFamily(list(family.members), family.source,
+                          family.members.index(family.reference), speed_members=[slow])

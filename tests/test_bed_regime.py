@@ -15,6 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "fmu_src"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from vibscreen.bed_regime import RegimeLaw, deck_end_positions, steady_throw_numbers  # noqa: E402
 from vibscreen.interface import FLOW_OUTPUTS, build_stepper, parameter_defaults  # noqa: E402
@@ -247,30 +248,14 @@ def _speed_family_stepper(monkeypatch, **params):
     the reference table: its samples stretched to the slower period, its oscillating
     force 1.3 times, its bed 4 % heavier) and a law under which the DEM force acts whole
     from throw 2.5 on (the run's throw is about 2.8)."""
-    import copy as _copy
+    from fmu_support import with_slower_run
     from vibscreen import dem_catalogue
-    from vibscreen.dem_replay import DemTableFamily, DemTableReplay
-    from vibscreen.dem_table import DemForceTable
     real = dem_catalogue.load_family
     law = RegimeLaw((0.0, 1.0, 2.0, 2.5), (0.0, 0.0, 0.6, 1.0), (0.0, 0.0, 0.8, 1.0),
                     (0.0, 0.4, 0.8, 1.0), "<test>", ("slow",))
 
     def with_speed(*a, **k):
-        fam = real(*a, **k)
-        ref = fam.reference.table
-        s = ref.samples()
-        mean = s.mean(axis=0)
-        f1 = 13.125
-        meta = _copy.deepcopy(ref.metadata)
-        meta["excitation"]["frequency_hz"] = f1
-        meta["loop"]["mean_ore_mass_kg"] *= 1.04
-        h = ref.sample_interval_s * ref.frequency_hz / f1
-        t = ref._t0 * ref.frequency_hz / f1 + h * np.arange(len(s))
-        osc = mean + 1.3 * (s - mean)
-        slow = DemTableReplay(DemForceTable(t, osc[:, 0], osc[:, 1], osc[:, 2], meta, "slow"),
-                              float(fam.reference.scale))
-        out = DemTableFamily(list(fam.members), fam.source,
-                             fam.members.index(fam.reference), speed_members=[slow])
+        out = with_slower_run(real(*a, **k))
         out.regime_law = law
         return out
     monkeypatch.setattr(dem_catalogue, "load_family", with_speed)

@@ -203,3 +203,41 @@ def test_the_run_up_is_the_committed_comparison_and_the_readmes(family):
     _assert_committed(rows, ROOT / "docs" / "runup_models.csv")
     judged = regime_fit.fit(RUNUP, judged=family.regime_law)
     _assert_table(compare_models.by_throw(judged, rows, EDGES), RUNUP_TABLE)
+
+
+def test_a_law_fitted_with_a_run_at_another_speed_leaves_the_force_to_the_runs(monkeypatch):
+    """The coast-down's record fitted for a family given a steady run at 13.125 Hz
+    (fmu_support.with_slower_run): from that run's throw on w = p = 1 (the force is the
+    runs', placed by the throw), tau there the run's own (its feed over the family's
+    outflow law at its holdup), between it and the family's throw the free-flight theory
+    scaled to meet both; below, the fit against the slower run's stronger pulsation gives a
+    smaller p than the shipped law's."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from fmu_support import with_slower_run
+    from vibscreen import dem_catalogue
+    from vibscreen.products import FamilyHoldup
+    real = dem_catalogue.load_family
+    monkeypatch.setattr(dem_catalogue, "load_family",
+                        lambda *a, **k: with_slower_run(real(*a, **k), holdup=1.04))
+    fitted = regime_fit.fit(RECORD)
+    assert fitted["speed_tables"] == ["slow"]
+    fam = with_slower_run(real("production_19mm", 12.0))
+    slow = fam.speed_members[0]
+    screen, deck = fam.reference.table.screen()
+    slow_throw = float(np.mean(regime_fit.fmu_throw(fam, screen, 2 * math.pi * 13.125,
+                                                     deck.c, deck.d)))
+    throws = np.array(fitted["throw_numbers"])
+    k = int(np.flatnonzero(throws == slow_throw)[0])
+    assert fitted["coupling"][k:] == [1.0] * (throws.size - k)
+    assert fitted["pulsation"][k:] == [1.0] * (throws.size - k)
+    tau_run = slow.feed_kg_s / FamilyHoldup(fam).outflow_kg_s(slow.holdup_kg)
+    assert fitted["transport"][k] == pytest.approx(tau_run, rel=1e-12)
+    assert 0.9 < tau_run < 1.0            # its bed 4 % heavier at the same feed
+    assert fitted["transport"][-1] == 1.0 and throws[-1] == pytest.approx(fitted["dem_from"])
+    between = fitted["transport"][k + 1:-1]
+    assert len(between) == regime_fit.THEORY_POINTS and all(0.0 < v <= 1.0 for v in between)
+    shipped = json.loads((RECORD / "regime_law.json").read_text())
+    # below the slower run's throw the nodes fit against its 1.3 times stronger pulsation
+    for t, p in zip(throws[1:k], fitted["pulsation"][1:k]):
+        p0 = float(np.interp(t, shipped["throw_numbers"], shipped["pulsation"]))
+        assert p <= p0 + 1e-12

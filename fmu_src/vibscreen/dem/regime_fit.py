@@ -13,6 +13,14 @@ runs moved it: empty, carrying its unsimulated classes at the reference holdup):
 - tau = the DEM's drain rate over the family's outflow law at that holdup, where the feed
   had stopped.
 
+A family with steady runs at other speeds (families.toml speed_tables) gives the force at
+their throws itself (dem_replay.DemTableFamily: placed between them by the throw): p and
+w are then fitted against that force (below the slowest run, its own), and from the
+slowest run's throw on w = p = 1. There tau is the speed runs' own: the feed each ran at
+over the family's outflow law at the holdup it held (exact at each run), and between two
+runs the free-flight theory's transport speed (vibscreen.dem.transport, on the decks'
+steady motion at each speed) scaled to meet both (``transport_between``).
+
 The windows are binned by throw (``--bin`` wide) and each bin's medians are the law's
 nodes; at and below lift-off (throw 1) w and p are 0 (the bed cannot leave the decks: a
 window's fit there is noise), tau stays measured; w and tau are made non-decreasing with the throw (a bed that rides more at a higher
@@ -75,16 +83,31 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
     to test it on this one) where given, else of the fitted law."""
     from ..dem_catalogue import load_family
     from ..products import FamilyHoldup
+    from ..dem_replay import speed_shares
     meta = json.loads((record / "metadata.json").read_text())
     family = load_family(meta["family"], float(meta["dem_scale"]))
     screen, deck = family.reference.table.screen()
     holdup = FamilyHoldup(family)
     stop = meta.get("feed_stop_s")
+    # the family's own throw: the FMU's at the runs' speed
+    run_throws = fmu_throw(family, screen, screen.omega, deck.c, deck.d)
+    dem_from = 0.5 * (run_throws[0] + run_throws[1])
+    speeds = family.speed_members
+    speed_throws = [float(np.mean(fmu_throw(family, screen, 2 * math.pi * r.table.frequency_hz,
+                                            deck.c, deck.d))) for r in speeds]
+    speed_1x = [_table_first_harmonic(r) for r in speeds]
     windows = []
     for r in _rows(record):
         dem, fam, bed = (_complex(r, n) for n in ("dem", "table", "bed"))
         throws = fmu_throw(family, screen, 2 * math.pi * r["exciter_hz"], deck.c, deck.d)
         throw = 0.5 * (throws[0] + throws[1])
+        case2 = fam
+        if speeds and fam is not None:
+            # the force the family gives at this throw: its runs' at other speeds take
+            # their share (at the window's ore, scaled through zero as the family does)
+            lam = speed_shares(throw, speed_throws, dem_from)
+            fam = (1.0 - sum(lam)) * fam + sum(
+                x * r["ore_kg"] / m.holdup_kg * z for x, m, z in zip(lam, speeds, speed_1x))
         row = dict(t_start_s=r["t_start_s"], t_end_s=r["t_end_s"], exciter_hz=r["exciter_hz"],
                    throw=throw, throw_feed=throws[0], throw_discharge=throws[1],
                    ore_kg=r["ore_kg"], dem_Fy_mean_N=r["dem_Fy_mean_N"])
@@ -92,16 +115,15 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
             A = np.array([[fam.real, bed.real], [fam.imag, bed.imag]])
             p, rides = np.linalg.solve(A, [dem.real, dem.imag])
             row.update(pulsation=float(p), coupling=float(1.0 - rides), dem_1X=dem,
-                       table_1X=fam, bed_1X=bed)
+                       table_1X=fam, case2_1X=case2, bed_1X=bed)
         if stop is not None and r["t_start_s"] >= stop and r["ore_kg"] > 0:
             law = holdup.outflow_kg_s(r["ore_kg"])
             row["transport"] = float(-r["ore_rate_kg_s"] / law) if law > 0 else None
         windows.append(row)
     fitted = [w for w in windows if "pulsation" in w and w["t_start_s"] >= (stop or 0.0)]
-    # the family's own throw: the FMU's at the runs' speed
-    run_throws = fmu_throw(family, screen, screen.omega, deck.c, deck.d)
-    dem_from = 0.5 * (run_throws[0] + run_throws[1])
-    inner = [w for w in fitted if 0.0 < w["throw"] < dem_from]
+    # from the slowest speed run's throw on, the runs are the data
+    data_from = speed_throws[0] if speeds else dem_from
+    inner = [w for w in fitted if 0.0 < w["throw"] < data_from]
     lowest = min(w["throw"] for w in inner)
     edges = np.arange(lowest, dem_from + bin_width, bin_width)
     nodes = []
@@ -124,17 +146,22 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
     nodes = [(t, 0.0, 0.0, tau) if t <= LIFT_OFF_THROW else (t, w, p, tau)
              for t, w, p, tau in nodes]
     # at rest nothing moves the ore (the first node, throw 0); at the runs' throw the
-    # tables hold (the last)
-    throws = [0.0] + [n[0] for n in nodes] + [dem_from]
-    coupling = np.maximum.accumulate([0.0] + [n[1] for n in nodes] + [1.0])
-    pulsation = [0.0] + [n[2] for n in nodes] + [1.0]
-    tau_nodes = [0.0] + [n[3] for n in nodes] + [1.0]
+    # tables hold (the last); with speed runs, the runs' own from the slowest one's throw
+    top = [(dem_from, 1.0)] if not speeds else transport_between(family, screen, deck,
+                                                                 speed_throws, dem_from)
+    throws = [0.0] + [n[0] for n in nodes] + [t for t, _ in top]
+    coupling = np.maximum.accumulate([0.0] + [n[1] for n in nodes] + [1.0] * len(top))
+    pulsation = [0.0] + [n[2] for n in nodes] + [1.0] * len(top)
+    # below the slowest run no more than it conveys (a transient's drain is no steady flow)
+    tau_nodes = [0.0] + [None if n[3] is None else min(n[3], top[0][1]) for n in nodes] + [
+        v for _, v in top]
     known = [(t, v) for t, v in zip(throws, tau_nodes) if v is not None]
     transport = np.maximum.accumulate(np.interp(throws, *zip(*known)))
-    transport[-1] = 1.0
+    transport[-len(top):] = [v for _, v in top]
     from ..bed_regime import RegimeLaw
     law = RegimeLaw(tuple(throws), tuple(float(v) for v in coupling), tuple(pulsation),
-                    tuple(float(v) for v in transport), str(record))
+                    tuple(float(v) for v in transport), str(record),
+                    tuple(Path(r.table.source).name for r in speeds))
     # how each model's first harmonic compares with the DEM's, per window
     judged = law if judged is None else judged
     for w in windows:
@@ -143,16 +170,67 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
         c, p, _ = judged.at(w["throw"])
         new = p * w["table_1X"] + (1.0 - c) * w["bed_1X"]
         d = abs(w["dem_1X"])
-        w.update(err_case2=float(abs(w["table_1X"] - w["dem_1X"]) / d),
+        w.update(err_case2=float(abs(w["case2_1X"] - w["dem_1X"]) / d),
                  err_bed=float(abs(w["bed_1X"] - w["dem_1X"]) / d),
                  err_law=float(abs(new - w["dem_1X"]) / d),
                  dem_1X_N=float(d), dem_1X_deg=float(math.degrees(np.angle(w["dem_1X"]))))
-        for k in ("dem_1X", "table_1X", "bed_1X"):
+        for k in ("dem_1X", "table_1X", "case2_1X", "bed_1X"):
             del w[k]
     return dict(format="vibscreen-regime-law", format_version=1, family=meta["family"],
                 record=str(record), bin_width=bin_width,
                 **law.to_dict(), riding_below=law.riding_below, dem_from=law.dem_from,
                 errors_of_law=judged.source, windows=windows)
+
+
+def _table_first_harmonic(replay) -> complex:
+    """The first harmonic of a table's F_y against the exciter phase (full machine), as a
+    record's windows take it: 2 mean((F_y - mean) e^{-i phase}) over one turn."""
+    phase = np.linspace(0.0, 2.0 * math.pi, 4096, endpoint=False)
+    fy = replay.force(phase)[:, 1]
+    return complex(2.0 * np.mean((fy - fy.mean()) * np.exp(-1j * phase)))
+
+
+# speeds between two runs at which the theory places the transport (besides the runs')
+THEORY_POINTS = 3
+
+
+def transport_between(family, screen, deck, speed_throws, dem_from) -> list:
+    """[(throw, tau)] from the slowest speed run's throw to the family's: at each run the
+    share of the family's outflow law it conveyed (its feed over the law at its holdup;
+    1 at the family's own), between two runs the free-flight theory's transport speed v
+    (vibscreen.dem.transport: the decks' steady 1X motion at that speed, the screen
+    carrying the reference bed) times a factor linear in the throw that makes tau meet
+    both runs: tau = v / v_run x (tau_run at each end)."""
+    from ..loading import loaded_screen
+    from ..model import ScreenModel
+    from ..products import FamilyHoldup
+    from .motion import steady_harmonic
+    from .transport import DeckMotion, transport_speed
+    table = family.reference.table
+    body = ScreenModel(loaded_screen(screen, table.case1_ore()))
+    slope = float(screen.beta)
+    mu = float(table.metadata["run"]["config_values"]["materials"]["friction_pw"])
+    law = FamilyHoldup(family)
+
+    def speed_of(f_hz):
+        om = 2.0 * math.pi * f_hz
+        h = steady_harmonic(body, screen.unbalance_kg_m * om * om, om)
+        return transport_speed(DeckMotion(f_hz, (h,), slope), mu, "stick")
+    runs = [(t, r.table.frequency_hz, min(1.0, r.feed_kg_s / law.outflow_kg_s(r.holdup_kg)))
+            for t, r in zip(speed_throws, family.speed_members)]
+    runs.append((dem_from, float(table.frequency_hz), 1.0))
+    out = []
+    for (t_a, f_a, tau_a), (t_b, f_b, tau_b) in zip(runs, runs[1:]):
+        v_a, v_b = speed_of(f_a), speed_of(f_b)
+        out.append((t_a, tau_a))
+        for k in range(1, THEORY_POINTS + 1):
+            f = f_a + (f_b - f_a) * k / (THEORY_POINTS + 1)
+            t = float(np.mean(fmu_throw(family, screen, 2.0 * math.pi * f, deck.c, deck.d)))
+            u = (t - t_a) / (t_b - t_a)
+            v = speed_of(f)
+            out.append((t, min(1.0, (1.0 - u) * tau_a * v / v_a + u * tau_b * v / v_b)))
+    out.append((dem_from, 1.0))
+    return out
 
 
 def main(argv=None) -> int:

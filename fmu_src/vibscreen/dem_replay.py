@@ -339,14 +339,17 @@ class DemTableFamily:
         return out
 
     def _weights(self, holdup_kg: float) -> list[float]:
-        out = self._family_weights(holdup_kg)
+        return self._with_speed_runs(self._family_weights(holdup_kg), holdup_kg)
+
+    def _with_speed_runs(self, family_weights: list, m) -> list:
+        """The family's runs' weights (at one holdup or an array of them) with the speed
+        runs' shares: theirs lambda_k m / M_k, the family's times 1 - sum lambda_k."""
         if not self.speed_members:
-            return out
+            return family_weights
         shares = self._speed_shares
         rest = 1.0 - sum(shares)
-        if rest != 1.0:
-            out = [rest * w for w in out]
-        return out + [lam * holdup_kg / r.holdup_kg for lam, r in zip(shares, self.speed_members)]
+        out = family_weights if rest == 1.0 else [rest * w for w in family_weights]
+        return out + [lam * m / r.holdup_kg for lam, r in zip(shares, self.speed_members)]
 
     def _family_weights(self, holdup_kg: float) -> list[float]:
         """The weights of the runs at the family's own speed."""
@@ -368,14 +371,7 @@ class DemTableFamily:
 
     def _weights_array(self, m: np.ndarray) -> list:
         """``weights`` for an array of holdups, by the same expressions."""
-        out = self._family_weights_array(m)
-        if not self.speed_members:
-            return out
-        shares = self._speed_shares
-        rest = 1.0 - sum(shares)
-        if rest != 1.0:
-            out = [rest * w for w in out]
-        return out + [lam * m / r.holdup_kg for lam, r in zip(shares, self.speed_members)]
+        return self._with_speed_runs(self._family_weights_array(m), m)
 
     def _family_weights_array(self, m: np.ndarray) -> list:
         if not self.holdups_kg:

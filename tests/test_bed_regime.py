@@ -285,6 +285,7 @@ def test_a_run_at_another_speed_is_the_force_at_that_speed_and_between(monkeypat
         return row
     hold(13.125, 300)
     assert fam.speed_shares == (1.0,) and sim.regime[2] == 3
+    assert st.holdup.family is fam          # the products mix the runs as the force does
     m = sim.ore_holdup_kg
     phase = sim.exciter.phase_at(sim.t)
     want = np.array(slow.force_at_phase(phase)) * m / slow.holdup_kg + sim._carried_weight(m)

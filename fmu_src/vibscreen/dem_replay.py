@@ -209,6 +209,8 @@ class DemTableFamily:
     family's as above with every share 0 (the weights are then the same numbers). A speed
     run alone follows the holdup as a one-table family does (through zero). The weights
     list has one entry per member of ``all_members`` (the family's, then the speed runs').
+    The shares are state: a family with speed runs serves one simulation (and its
+    products), as vibscreen.interface loads one for each.
     """
 
     # A holdup within this of the heaviest run's is that run's: the mass of its own steady

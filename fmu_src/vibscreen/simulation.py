@@ -13,7 +13,6 @@ is ``vibscreen.stroke_window``; the DEM force replay ``vibscreen.dem_replay``.
 from __future__ import annotations
 
 import contextlib
-import copy
 import enum
 import math
 from dataclasses import dataclass, field
@@ -191,9 +190,8 @@ class ScreenSimulation:
                     (1.0 - share) / share * float(self._dem.reference_holdup_kg))),
                     deck_end_positions(self.body, *config.deck_ends_m))
                 if self._dem.speed_members:
-                    # this simulation sets the shares of the family's runs at other speeds:
-                    # its own copy of the family, not one another simulation may share
-                    self._dem = copy.copy(self._dem)
+                    # this simulation sets the shares of the family's runs at other speeds
+                    # (the family is its own: the products read the same shares)
                     self._family_throw, *speed_throws = (self._mean_throw(
                         2.0 * math.pi * float(r.table.frequency_hz))
                         for r in (self._dem.reference,) + self._dem.speed_members)

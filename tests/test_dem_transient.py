@@ -331,6 +331,13 @@ def test_a_steady_run_at_another_speed_keeps_the_clock_and_moves_as_the_library(
                  "--checkpoint", str(ck), "--simulated-time", "190"]) == 0
     cfg, cfg0 = load_config(out), load_config(base)
     assert cfg.dt_s == pytest.approx(cfg0.dt_s, rel=1e-15) and cfg.steps_per_period == 768
+    # the base's 64 force samples a period (a steady window of whole periods needs them)
+    assert cfg.force_output_every_steps == 12 and cfg0.force_output_every_steps == 10
+    # the shipped configuration is the generator's (the run's own first part had 10, the
+    # generator's error then: dem_tables/README.md, "The reduced-speed run")
+    shipped = load_config(CONFIGS / "production_19mm_13hz.toml")
+    assert (shipped.force_output_every_steps, shipped.motion_harmonics) == (
+        cfg.force_output_every_steps, cfg.motion_harmonics)
     table = load_table("production_19mm")
     screen, _ = table.screen()
     om = 2 * math.pi * 13.125
@@ -341,6 +348,9 @@ def test_a_steady_run_at_another_speed_keeps_the_clock_and_moves_as_the_library(
     assert h.theta_phase_rad == pytest.approx(want.theta_phase_rad, abs=1e-8)
     with pytest.raises(ConfigError, match="whole number"):
         speed_config_text(base, table, 13.0, ck, 190.0, tmp_path / "x.toml", "x")
+    # 15.75 x 640 / 700 Hz: 700 steps a period, not a multiple of 64 samples
+    with pytest.raises(ConfigError, match="not a whole number of the base's 64 force samples"):
+        speed_config_text(base, table, 15.75 * 640 / 700, ck, 190.0, tmp_path / "y.toml", "y")
 
 
 def test_the_run_up_starts_from_rest_and_follows_the_motor_and_the_model(tmp_path):

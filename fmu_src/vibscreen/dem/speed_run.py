@@ -36,6 +36,15 @@ def speed_config_text(base_path: Path, table, frequency_hz: float, checkpoint: P
                           f"the base run's time step {cfg.dt_s!r} s: expected a speed with a "
                           f"whole number of them (f_0 x {cfg.steps_per_period} / n, e.g. "
                           f"{cfg.frequency_hz * cfg.steps_per_period / 768:g} Hz for n = 768)")
+    # the base's force samples per period, so that a window of whole periods holds
+    # whole output intervals (the steady window and the table need it)
+    per_period = cfg.steps_per_period / cfg.force_output_every_steps
+    nout = round(spp) / per_period
+    if abs(nout - round(nout)) > 1e-9 * nout:
+        raise ConfigError(f"--frequency {frequency_hz!r} Hz gives {round(spp)} steps per period, "
+                          f"not a whole number of the base's {per_period:g} force samples per "
+                          "period: expected a speed whose steps per period are a multiple of "
+                          f"{per_period:g}")
     screen, _ = table.screen()
     body = loaded_screen(screen, table.case1_ore())
     omega = 2.0 * math.pi * frequency_hz
@@ -54,6 +63,9 @@ def speed_config_text(base_path: Path, table, frequency_hz: float, checkpoint: P
         f"name = {toml_string(name)}",
         f"steps_per_period = {int(round(spp))}",
         f"simulated_time_s = {simulated_time_s!r}",
+        f"force_output_every_steps = {int(round(nout))}    # the base's {per_period:g} samples "
+        "a period",
+        f"thermo_every_steps = {cfg.thermo_every_steps * int(round(spp)) // cfg.steps_per_period}",
         "",
         "[start]",
         f"checkpoint = {toml_string(rel(checkpoint))}",

@@ -112,11 +112,11 @@ def families(folder: str | Path | None = None) -> dict:
 
 
 def load_family(name_or_path: str | Path, scale: float,
-                folder: str | Path | None = None) -> "DemTableFamily":
+                folder: str | Path | None = None, with_law: bool = True) -> "DemTableFamily":
     """The family of that name (families.toml), or one table (by name or path) as a family
     of one: what a Case 2 screen in a plant applies at its ore holdup. A family outside the
     shipped tables is given by path: a folder whose families.toml holds one family, or
-    <folder>/<family name>."""
+    <folder>/<family name>. ``with_law`` false leaves its regime law out (to fit one)."""
     if is_path(name_or_path):
         p = Path(name_or_path)
         if not (p / DATA_FILE).is_file():
@@ -126,9 +126,9 @@ def load_family(name_or_path: str | Path, scale: float,
                     raise TableNotFound(name_or_path, f"a folder whose {FAMILIES_FILE} holds "
                                         f"one family ({p / FAMILIES_FILE} holds {names}), or "
                                         f"<folder>/<family name>")
-                return load_family(names[0], scale, p)
+                return load_family(names[0], scale, p, with_law)
             if (p.parent / FAMILIES_FILE).is_file() and p.name in families(p.parent):
-                return load_family(p.name, scale, p.parent)
+                return load_family(p.name, scale, p.parent, with_law)
         return load_replay(name_or_path, scale, folder).family()
     fams = families(folder)
     name = str(name_or_path)
@@ -141,6 +141,8 @@ def load_family(name_or_path: str | Path, scale: float,
                             + (f"; at other speeds {', '.join(speeds)}" if speeds else "") + ")",
                             reference=ref,
                             speed_members=[load_replay(m, scale, folder) for m in speeds])
+    if not with_law:
+        return family
     family.regime_law = regime_law(name, folder)
     if family.regime_law is not None and family.regime_law.speed_tables != tuple(speeds):
         raise TableError(f"{family.source}: its regime law {family.regime_law.source} was "

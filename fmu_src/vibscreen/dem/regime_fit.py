@@ -85,7 +85,8 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
     from ..products import FamilyHoldup
     from ..dem_replay import speed_shares
     meta = json.loads((record / "metadata.json").read_text())
-    family = load_family(meta["family"], float(meta["dem_scale"]))
+    # the family without its law: the law is what this fits (and may be the one to replace)
+    family = load_family(meta["family"], float(meta["dem_scale"]), with_law=False)
     screen, deck = family.reference.table.screen()
     holdup = FamilyHoldup(family)
     stop = meta.get("feed_stop_s")

@@ -7,11 +7,13 @@ VibratingScreen.fmu at its defaults (Case 2 on the default family, the ore's reg
 with ``exciter`` 1: the unbalance m_e = F / (2 pi f)^2 turns at the input exciter_speed,
 its force falling with the speed squared. The drive holds 15.75 Hz for 20 s, ramps to
 13.125 Hz over 5 s (a VFD's ramp) and holds it; the feed stays at the production run's
-938.8 t/h. At 13.125 Hz the decks' throw falls from 4.25 to about 2.9 (the mean of the
-feed and discharge ends): below the DEM runs' own throw, so the ore acts through the
-family's regime law (docs/fmu.md, "Regimes": measured on the loaded coast-down, a
-transient), and the log says that the drive runs off the tables' speed. The holdup grows
-toward the feed's steady holdup at the slower transport the law gives. The FMU starts at
+938.8 t/h. At 13.125 Hz the decks' throw falls from 4.0 to about 2.8 (the mean of the
+feed and discharge ends): the default family's steady run at that speed
+(dem_tables/production_19mm_13hz) gives the ore's force there, and between the two
+speeds the force is placed between the runs by the throw (docs/fmu.md, "Runs at other
+speeds"), so the log says nothing: the drive stays within the speeds the runs cover. The
+holdup grows toward that run's 5 498 kg at the transport it measured (94 % of the full
+speed's at the same holdup). The FMU starts at
 rest (exciter 1 takes its speed as an input), so the drive holds 15.75 Hz for 20 s, the
 start's transient through the support modes decaying in about 10 s, before the ramp.
 
@@ -41,14 +43,14 @@ RECORD = ["stroke_A", "stroke_B", "stroke_angle_A", "A.F_y", "throw_number_feed"
 HOLD_S, RAMP_S = 20.0, 5.0
 
 
-def speed_input(stop_s: float, hold_s=HOLD_S, ramp_s=RAMP_S):
+def speed_input(stop_s: float, hold_s=HOLD_S, ramp_s=RAMP_S, slow_hz=F_SLOW_HZ):
     w = lambda f: 2.0 * math.pi * f  # noqa: E731
-    pts = [(0.0, w(F_FULL_HZ)), (hold_s, w(F_FULL_HZ)), (hold_s + ramp_s, w(F_SLOW_HZ)),
-           (stop_s, w(F_SLOW_HZ))]
+    pts = [(0.0, w(F_FULL_HZ)), (hold_s, w(F_FULL_HZ)), (hold_s + ramp_s, w(slow_hz)),
+           (stop_s, w(slow_hz))]
     return np.array(pts, dtype=[("time", float), ("exciter_speed", float)])
 
 
-def run(fmu_path: Path, stop_s: float) -> tuple[dict, list]:
+def run(fmu_path: Path, stop_s: float, slow_hz: float = F_SLOW_HZ) -> tuple[dict, list]:
     from fmpy import simulate_fmu
     said = []
 
@@ -57,7 +59,8 @@ def run(fmu_path: Path, stop_s: float) -> tuple[dict, list]:
             said.append(message.decode(errors="replace"))
     res = simulate_fmu(str(fmu_path), stop_time=stop_s, output_interval=1e-3,
                        start_values={"exciter": 1, "feed_rate": FEED_KG_S},
-                       input=speed_input(stop_s), output=RECORD, debug_logging=True,
+                       input=speed_input(stop_s, slow_hz=slow_hz), output=RECORD,
+                       debug_logging=True,
                        logger=logger)
     return {n: res[n] for n in ("time", *RECORD)}, said
 

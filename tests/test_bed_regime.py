@@ -29,12 +29,16 @@ LAW = RegimeLaw((1.0, 2.0, 3.0), (0.0, 0.3, 1.0), (0.0, 1.4, 1.0), (0.0, 0.5, 1.
 
 
 def _stepper(monkeypatch, **params):
-    """The FMU's stepper on the default family with LAW as its regime law."""
+    """The FMU's stepper on the default family's runs at its own speed (not its run at
+    13.125 Hz) with LAW as their regime law."""
     from vibscreen import dem_catalogue
+    from vibscreen.dem_replay import DemTableFamily
     real = dem_catalogue.load_family
 
     def with_law(*a, **k):
-        fam = real(*a, **k)
+        full = real(*a, **k)
+        fam = DemTableFamily(list(full.members), full.source,
+                             full.members.index(full.reference))
         fam.regime_law = LAW
         return fam
     monkeypatch.setattr(dem_catalogue, "load_family", with_law)

@@ -28,7 +28,8 @@ OUTPUTS = ["x", "y", "theta", "A.x", "A.y", "B.x", "B.y", "A.F_y", "B.F_y", "F_l
 @pytest.mark.parametrize("name", SHIPPED_FAMILIES)
 def test_each_table_carries_its_ore_and_the_holdup_grows_with_the_feed(name):
     rows = []
-    for r in load_family(name, 12.0, TABLES).members:
+    family = load_family(name, 12.0, TABLES)
+    for r in family.all_members:          # the runs at other speeds too
         meta = r.table.metadata
         w = meta["checks"]["weight"]
         assert meta["loop"]["steady"], r.table.source
@@ -37,6 +38,7 @@ def test_each_table_carries_its_ore_and_the_holdup_grows_with_the_feed(name):
               f"holdup {r.holdup_kg:.0f} kg, mean F_y against the ore's weight {w['relative_error']:+.2%}")
         # the mean vertical force is the ore's weight plus the feed's momentum (about 1 %)
         assert abs(w["relative_error"]) < 0.02
+    rows = rows[:len(family.members)]
     assert all(b[0] > a[0] and b[1] > a[1] for a, b in zip(rows, rows[1:]))
 
 
@@ -47,6 +49,10 @@ def test_at_each_runs_own_holdup_the_force_is_its_tables(name):
     for r in family.members:
         assert np.array_equal(family.force(phases, r.holdup_kg), r.force(phases))
     assert not family.force(phases, 0.0).any()
+    # a run at another speed, with its share 1 (the simulation sets it from the throw)
+    for k, r in enumerate(family.speed_members):
+        family.set_speed_shares([float(j == k) for j in range(len(family.speed_members))])
+        assert np.array_equal(family.force(phases, r.holdup_kg), r.force(phases))
 
 
 def _stepper(feed_kg_s, **params):
@@ -232,16 +238,39 @@ def test_the_19mm_tables_products_per_class_are_its_measured_outflows():
     deck (middlings); the classes below 19 mm are the unsimulated stream."""
     from vibscreen.products import FamilyHoldup, ProductSplit
     family = load_family("production_19mm", 12.0, TABLES)
-    meta = family.reference.table.metadata
-    feed = meta["run"]["config_values"]["feed"]
-    rho = meta["run"]["config_values"]["materials"]["density_kg_m3"]
-    scale = meta["dem_scale"]
-    percent = dict(zip(feed["diameters_mm"], feed["mass_percent"]))
-    ledger = meta["partition"]["mass_balance"]
-    span_s = ledger["to_s"] - ledger["from_s"]
-    holdup = FamilyHoldup(family, [ProductSplit.from_table(r.table, 12.0) for r in family.members])
+    holdup = FamilyHoldup(family, [ProductSplit.from_table(r.table, 12.0)
+                                   for r in family.all_members])
+    # the run at 13.125 Hz too, at its own holdup with its share of the force 1 and the
+    # share of the outflow law it conveyed (the regime law's tau there)
+    for k, run in enumerate(family.speed_members):
+        family.set_speed_shares([float(j == k) for j in range(len(family.speed_members))])
+        holdup.mass_kg = run.holdup_kg
+        holdup.transport = run.feed_kg_s / holdup.outflow_kg_s(run.holdup_kg)
+        _assert_class_flows_are_the_ledgers(run.table.metadata, holdup.class_rates())
+    family.set_speed_shares([0.0] * len(family.speed_members))
+    holdup.transport = 1.0
     holdup.start_steady(PRODUCTION_FEED)
     per_class = holdup.class_rates()
+    meta = family.reference.table.metadata
+    _assert_class_flows_are_the_ledgers(meta, per_class)
+    feed = meta["run"]["config_values"]["feed"]
+    percent = dict(zip(feed["diameters_mm"], feed["mass_percent"]))
+    over, mid, under, unsimulated = holdup.rates()
+    total = sum(percent.values())
+    simulated = sum(percent[d] for d in per_class) / total
+    assert unsimulated == pytest.approx(PRODUCTION_FEED * (1.0 - simulated), rel=1e-12)
+    assert over + mid + under + unsimulated == pytest.approx(PRODUCTION_FEED, rel=1e-12)
+    o19, m19, u19 = per_class[19.0]
+    assert m19 / (o19 + m19 + u19) > 0.99          # 8 084 of 8 093 over the lower deck
+    assert per_class[45.0][0] == pytest.approx(sum(per_class[45.0]), rel=1e-12)
+
+
+def _assert_class_flows_are_the_ledgers(meta, per_class):
+    """Each simulated class's product flows are its outflows by the table's ledger."""
+    rho = meta["run"]["config_values"]["materials"]["density_kg_m3"]
+    scale = meta["dem_scale"]
+    ledger = meta["partition"]["mass_balance"]
+    span_s = ledger["to_s"] - ledger["from_s"]
     assert sorted(per_class) == [19.0, 21.0, 45.0, 76.0]
     for c in ledger["classes"]:
         d = c["diameter_mm"]
@@ -251,11 +280,3 @@ def test_the_19mm_tables_products_per_class_are_its_measured_outflows():
         assert sum(per_class[d]) == pytest.approx(sum(measured), abs=tol), (d, c)
         for fmu_flow, dem_flow in zip(per_class[d], measured):
             assert fmu_flow == pytest.approx(dem_flow, abs=tol), (d, c)
-    over, mid, under, unsimulated = holdup.rates()
-    total = sum(percent.values())
-    simulated = sum(percent[d] for d in per_class) / total
-    assert unsimulated == pytest.approx(PRODUCTION_FEED * (1.0 - simulated), rel=1e-12)
-    assert over + mid + under + unsimulated == pytest.approx(PRODUCTION_FEED, rel=1e-12)
-    o19, m19, u19 = per_class[19.0]
-    assert m19 / (o19 + m19 + u19) > 0.99          # 8 084 of 8 093 over the lower deck
-    assert per_class[45.0][0] == pytest.approx(sum(per_class[45.0]), rel=1e-12)

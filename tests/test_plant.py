@@ -259,22 +259,29 @@ def test_a_loaded_trip_in_case_2_rides_the_support_modes_as_the_bed_does(trip):
     # at speed the tables act (the motor's slip keeps the throw a little under the runs')
     assert swing[("at speed", "regimes")] == pytest.approx(swing[("at speed", "tables")],
                                                            rel=0.03)
-    assert out[("coast-down", "regimes")]["regimes"] == [0, 1, 2]
+    # from the runs' force (the motor's slip keeps the throw between the two runs' speeds)
+    # through the transition to the bed riding and at rest
+    assert out[("coast-down", "regimes")]["regimes"] == [0, 1, 2, 3]
     # the bed stays on decks that stop (4581 kg) where the holdup law drained it (2792 kg)
     assert res["regimes.ore_holdup"][-1] > 1.5 * res["tables.ore_holdup"][-1]
 
 
-def test_a_variable_speed_drive_takes_the_ore_into_the_transition_and_says_so():
+def test_a_variable_speed_drive_stays_in_the_runs_and_below_them_says_so():
+    """examples/speed_change.py --quick: at 13.125 Hz the default family's run at that
+    speed acts (regime 3, nothing logged); slowed to 11 Hz, below the slowest run, the ore
+    is in the regime law's transition and the log says so and names the speeds covered."""
     import speed_change
     res, said = speed_change.run(built_fmu(), 40.0)          # --quick
     out = speed_change.summarise(res, 40.0)
     full, slow = out["15.75 Hz"], out["13.125 Hz, settled"]
-    assert (full["regime"], slow["regime"]) == (3, 2)
+    assert (full["regime"], slow["regime"]) == (3, 3) and said == []
     assert (full["throw_feed"], full["throw_discharge"]) == pytest.approx((4.82, 3.17), abs=0.005)
     assert (slow["throw_feed"], slow["throw_discharge"]) == pytest.approx((3.41, 2.24), abs=0.005)
-    # above the support modes the unbalance's stroke hardly moves with the speed
-    assert slow["stroke_A_mm"] / full["stroke_A_mm"] == pytest.approx(9.78 / 9.87, rel=2e-3)
-    assert slow["A_F_y_pp_kN"] / full["A_F_y_pp_kN"] == pytest.approx(41.3 / 43.3, rel=5e-3)
+    # above the support modes the unbalance's stroke hardly moves with the speed; the
+    # slower run's stronger 2X and 3X hardly move the support's swing
+    assert slow["stroke_A_mm"] / full["stroke_A_mm"] == pytest.approx(9.90 / 9.87, rel=2e-3)
+    assert slow["A_F_y_pp_kN"] / full["A_F_y_pp_kN"] == pytest.approx(40.9 / 43.3, rel=5e-3)
+    res, said = speed_change.run(built_fmu(), 27.0, slow_hz=11.0)
     # the log reaches the host whole: a '%' of the message is not a printf conversion
-    assert any("ore regime 2 (transition)" in m and "100.0% of the ore acts" in m for m in said)
-    assert any("the DEM tables were run at 15.75 Hz" in m for m in said)
+    assert any("ore regime 2 (transition)" in m and "% of the ore acts" in m for m in said)
+    assert any("the DEM tables were run at 13.125 and 15.75 Hz" in m for m in said)

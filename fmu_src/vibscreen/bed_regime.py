@@ -34,6 +34,7 @@ over g cos(beta):
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from dataclasses import dataclass
@@ -151,11 +152,17 @@ class RegimeLaw:
         return throw >= self.throws[-1] * (1.0 - self.DEM_FROM_REL)
 
     def at(self, throw: float) -> tuple[float, float, float]:
-        """(w, p, tau) at this throw number."""
+        """(w, p, tau) at this throw number (a node's own within DEM_FROM_REL of it: a run
+        at another speed sits on one, its throw computed with other roundings)."""
         if throw <= self.throws[0]:
             return 0.0, 0.0, 0.0
         if self._at_runs_throw(throw):
             return 1.0, 1.0, 1.0
+        k = bisect.bisect_left(self.throws, throw)
+        for j in (k - 1, k):
+            if 0 <= j < len(self.throws) and abs(throw - self.throws[j]) <= (
+                    self.DEM_FROM_REL * self.throws[j]):
+                return self.coupling[j], self.pulsation[j], self.transport[j]
         return tuple(float(np.interp(throw, self.throws, col))
                      for col in (self.coupling, self.pulsation, self.transport))
 

@@ -12,7 +12,7 @@ feed and discharge ends): the default family's steady run at that speed
 (dem_tables/production_19mm_13hz) gives the ore's force there, and between the two
 speeds the force is placed between the runs by the throw (docs/fmu.md, "Runs at other
 speeds"), so the log says nothing: the drive stays within the speeds the runs cover. The
-holdup grows toward that run's 5 498 kg at the transport it measured (94 % of the full
+holdup grows toward that run's 5 499 kg at the transport it measured (94 % of the full
 speed's at the same holdup). The FMU starts at
 rest (exciter 1 takes its speed as an input), so the drive holds 15.75 Hz for 20 s, the
 start's transient through the support modes decaying in about 10 s, before the ramp.

@@ -42,6 +42,16 @@ def test_the_shipped_law_is_the_fit_of_the_committed_record(family):
     shipped = json.loads((RECORD / "regime_law.json").read_text())
     for key in ("throw_numbers", "coupling", "pulsation", "transport"):
         assert fitted[key] == pytest.approx(shipped[key], rel=1e-12, abs=1e-12)
+    # the run at 13.125 Hz (dem_tables/README.md, "The reduced-speed run"): its bed 5 498 kg
+    # where the full speed's law holds 5 058 kg, so 0.940 of that law's outflow conveyed;
+    # the free-flight theory says 0.861
+    (run,) = fitted["speed_runs"]
+    assert (run["table"], run["frequency_hz"]) == ("production_19mm_13hz", 13.125)
+    assert round(run["holdup_kg"]) == 5499 and round(run["family_steady_holdup_kg"]) == 5058
+    assert (round(run["transport"], 3), round(run["theory_transport"], 3)) == (0.940, 0.861)
+    k = fitted["throw_numbers"].index(run["throw"])
+    assert fitted["transport"][k] == run["transport"]
+    assert fitted["coupling"][k:] == fitted["pulsation"][k:] == [1.0] * (len(fitted["coupling"]) - k)
     assert list(law.throws) == pytest.approx(shipped["throw_numbers"], rel=1e-15)
     # the tables from the runs' own throw: the FMU's at 15.75 Hz
     screen, deck = family.reference.table.screen()

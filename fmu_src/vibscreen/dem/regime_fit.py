@@ -148,8 +148,8 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
              for t, w, p, tau in nodes]
     # at rest nothing moves the ore (the first node, throw 0); at the runs' throw the
     # tables hold (the last); with speed runs, the runs' own from the slowest one's throw
-    top = [(dem_from, 1.0)] if not speeds else transport_between(family, screen, deck,
-                                                                 speed_throws, dem_from)
+    top, speed_runs = ([(dem_from, 1.0)], []) if not speeds else transport_between(
+        family, screen, deck, speed_throws, dem_from)
     throws = [0.0] + [n[0] for n in nodes] + [t for t, _ in top]
     coupling = np.maximum.accumulate([0.0] + [n[1] for n in nodes] + [1.0] * len(top))
     pulsation = [0.0] + [n[2] for n in nodes] + [1.0] * len(top)
@@ -180,6 +180,7 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
     return dict(format="vibscreen-regime-law", format_version=1, family=meta["family"],
                 record=str(record), bin_width=bin_width,
                 **law.to_dict(), riding_below=law.riding_below, dem_from=law.dem_from,
+                speed_runs=speed_runs,
                 errors_of_law=judged.source, windows=windows)
 
 
@@ -195,8 +196,9 @@ def _table_first_harmonic(replay) -> complex:
 THEORY_POINTS = 3
 
 
-def transport_between(family, screen, deck, speed_throws, dem_from) -> list:
-    """[(throw, tau)] from the slowest speed run's throw to the family's: at each run the
+def transport_between(family, screen, deck, speed_throws, dem_from) -> tuple[list, list]:
+    """[(throw, tau)] from the slowest speed run's throw to the family's, and per run what
+    the theory and the run say of its transport (a dict each): at each run the
     share of the family's outflow law it conveyed (its feed over the law at its holdup;
     1 at the family's own), between two runs the free-flight theory's transport speed v
     (vibscreen.dem.transport: the decks' steady 1X motion at that speed, the screen
@@ -220,6 +222,13 @@ def transport_between(family, screen, deck, speed_throws, dem_from) -> list:
     runs = [(t, r.table.frequency_hz, min(1.0, r.feed_kg_s / law.outflow_kg_s(r.holdup_kg)))
             for t, r in zip(speed_throws, family.speed_members)]
     runs.append((dem_from, float(table.frequency_hz), 1.0))
+    v_family = speed_of(float(table.frequency_hz))
+    said = [dict(table=Path(r.table.source).name, frequency_hz=float(r.table.frequency_hz),
+                 throw=t, holdup_kg=r.holdup_kg, feed_kg_s=r.feed_kg_s, transport=tau,
+                 family_steady_holdup_kg=law.steady_mass_kg(r.feed_kg_s),
+                 theory_speed_m_s=speed_of(f), theory_family_speed_m_s=v_family,
+                 theory_transport=speed_of(f) / v_family)
+            for (t, f, tau), r in zip(runs, family.speed_members)]
     out = []
     for (t_a, f_a, tau_a), (t_b, f_b, tau_b) in zip(runs, runs[1:]):
         v_a, v_b = speed_of(f_a), speed_of(f_b)
@@ -231,7 +240,7 @@ def transport_between(family, screen, deck, speed_throws, dem_from) -> list:
             v = speed_of(f)
             out.append((t, min(1.0, (1.0 - u) * tau_a * v / v_a + u * tau_b * v / v_b)))
     out.append((dem_from, 1.0))
-    return out
+    return out, said
 
 
 def main(argv=None) -> int:

@@ -315,3 +315,11 @@ def test_a_run_at_another_speed_is_the_force_at_that_speed_and_between(monkeypat
     assert st.sim._dem.speed_shares == (0.0,)
     keep = [i for i, n in enumerate(NAMES) if n not in ("ore_regime",)]
     assert np.array_equal(np.array(a)[keep], np.array(b)[keep])
+
+
+def test_runs_at_other_speeds_that_the_throw_cannot_tell_apart_are_left_out_and_said():
+    """No exciter force (F = 0): every speed throws nothing, so the run at 13.125 Hz cannot
+    be placed by the throw; the family's own runs act and the start's warnings say why."""
+    stepper, warnings = build_stepper({**parameter_defaults(), "F": 0.0}, FEED)
+    assert stepper.sim._dem.speed_shares == (0.0,)
+    assert any("DEM runs at other speeds (13.125 Hz) are not used" in w for w in warnings)

@@ -265,13 +265,23 @@ def test_the_transient_record_reads_phase_throw_and_windows_as_stated():
         assert d == pytest.approx(2 * math.pi * rev, abs=1e-6)
 
 
-def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path):
+def test_the_regime_fit_recovers_the_shares_a_record_was_made_with(tmp_path, monkeypatch):
     """A record made from known shares (the DEM's 1X = p x the table's + (1 - w) x the
-    bed's, its drain tau x the law's outflow) gives them back at each window's throw."""
+    bed's, its drain tau x the law's outflow) gives them back at each window's throw (the
+    default family's runs at its own speed: its run at 13.125 Hz would give the force
+    there; tests/test_regime_law.py fits with it)."""
+    from vibscreen import dem_catalogue
     from vibscreen.dem import regime_fit, transient
-    from vibscreen.dem_catalogue import load_family
+    from vibscreen.dem_replay import DemTableFamily
     from vibscreen.products import FamilyHoldup
-    fam = load_family("production_19mm", 12.0)
+    real = dem_catalogue.load_family
+
+    def own_speed(*a, **k):
+        full = real(*a, **k)
+        return DemTableFamily(list(full.members), full.source,
+                              full.members.index(full.reference))
+    monkeypatch.setattr(dem_catalogue, "load_family", own_speed)
+    fam = own_speed("production_19mm", 12.0)
     holdup = FamilyHoldup(fam)
     rows, truth = [], {}
     rng = np.random.default_rng(3)

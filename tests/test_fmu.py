@@ -237,8 +237,11 @@ def test_case2_dem_table(tmp_path, table):
     weight = np.column_stack([0 * carried, -carried, -carried * r_x])
     want = replay.force(2 * math.pi * 15.75 * res["time"]) + weight
     assert np.allclose(got, want, rtol=1e-12, atol=1e-9 * np.abs(want).max())
-    # the table's own replay by time agrees (its exciter angle at t = 0 applied)
-    by_time = np.array([replay.table.force_at(t) for t in res["time"]]) * (10.0 / 12.0)
+    # the table's own replay by time agrees (its exciter angle at t = 0 applied; a table
+    # run at another speed, production_19mm_13hz, is replayed by the exciter's phase: its
+    # time runs at 15.75 Hz / its own)
+    rate = 15.75 / replay.table.frequency_hz
+    by_time = np.array([replay.table.force_at(rate * t) for t in res["time"]]) * (10.0 / 12.0)
     assert np.allclose(got - weight, by_time, rtol=1e-9, atol=1e-9 * np.abs(want).max())
 
 

@@ -612,6 +612,8 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
     _check_start(sim, cfg, values)
     if cfg.ore_mode == OreMode.DEM_TABLE:
         warnings += _static_tilt(sim, cfg)
+        if sim.speed_runs_note is not None:
+            warnings.append(sim.speed_runs_note)
     stepper = Stepper(sim, holdup, class_sizes_mm, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
     if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):

@@ -163,6 +163,9 @@ class ScreenSimulation:
         # numbers at the deck's ends, the regime and the speed they were read at
         self._coupling, self._pulsation, self._transport = 1.0, 1.0, 1.0
         self._throws, self._regime, self._regime_speed = (0.0, 0.0), 3, None
+        # the throws of the family's runs at other speeds (None: none placed by the throw)
+        self._speed_throws = None
+        self.speed_runs_note = None     # why they are not used, where they are not
         self._ore_holdup_kg = 0.0
         holdup = 0.0
         if config.ore_mode == OreMode.DEM_TABLE:
@@ -195,7 +198,19 @@ class ScreenSimulation:
                     self._family_throw, *speed_throws = (self._mean_throw(
                         2.0 * math.pi * float(r.table.frequency_hz))
                         for r in (self._dem.reference,) + self._dem.speed_members)
-                    self._speed_throws = tuple(speed_throws)
+                    nodes = speed_throws + [self._family_throw]
+                    if all(b > a for a, b in zip(nodes, nodes[1:])):
+                        self._speed_throws = tuple(speed_throws)
+                    else:
+                        # no exciter force, or a screen whose throw falls with the speed
+                        # there: the runs cannot be told apart by the throw
+                        self.speed_runs_note = (
+                            f"the DEM runs at other speeds ({', '.join(f'{r.table.frequency_hz:g}' for r in self._dem.speed_members)} Hz) "
+                            f"are not used: this screen's throw numbers at their speeds and "
+                            f"the family's ({', '.join(f'{x:.3g}' for x in nodes)}) do not "
+                            "increase with the speed, so the force cannot be placed between "
+                            "them by the throw; the family's runs at "
+                            f"{self._dem.reference.table.frequency_hz:g} Hz act at every speed")
                 self._set_regime(self._speed_now(config.t0, 0.0))
         self._set_model(None if self._carried is None else self._per_kg() * holdup)
         self.ore_holdup_kg = holdup   # ore whose force is applied (ore_mode 2), kg
@@ -269,7 +284,7 @@ class ScreenSimulation:
         throw = 0.5 * (self._throws[0] + self._throws[1])
         self._coupling, self._pulsation, self._transport = self._law.at(throw)
         self._regime = self._law.regime(speed, throw)
-        if self._dem.speed_members:
+        if self._speed_throws is not None:
             self._dem.set_speed_shares(speed_shares(throw, self._speed_throws,
                                                     self._family_throw))
         self._regime_speed = speed

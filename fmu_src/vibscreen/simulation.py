@@ -204,8 +204,10 @@ class ScreenSimulation:
                     else:
                         # no exciter force, or a screen whose throw falls with the speed
                         # there: the runs cannot be told apart by the throw
+                        speeds = ", ".join(f"{r.table.frequency_hz:g}"
+                                           for r in self._dem.speed_members)
                         self.speed_runs_note = (
-                            f"the DEM runs at other speeds ({', '.join(f'{r.table.frequency_hz:g}' for r in self._dem.speed_members)} Hz) "
+                            f"the DEM runs at other speeds ({speeds} Hz) "
                             f"are not used: this screen's throw numbers at their speeds and "
                             f"the family's ({', '.join(f'{x:.3g}' for x in nodes)}) do not "
                             "increase with the speed, so the force cannot be placed between "

@@ -243,7 +243,7 @@ def test_speed_runs_that_do_not_fit_the_family_are_refused(tmp_path, family_tabl
 
 
 def test_the_share_of_each_speed_run_is_linear_in_the_throw():
-    from vibscreen.dem_replay import speed_shares
+    from vibscreen.bed_regime import speed_shares
     assert speed_shares(3.0, (), 4.0) == ()
     assert speed_shares(1.5, (2.8,), 4.0) == (1.0,)            # below the slowest run: it alone
     assert speed_shares(2.8, (2.8,), 4.0) == (1.0,)

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["REGIME_NAMES", "RegimeLaw", "SteadyThrow", "steady_throw_numbers",
-           "deck_end_positions"]
+           "deck_end_positions", "speed_shares", "throws_increase", "SAME_THROW_REL"]
 
 G = 9.81
 # ore_regime's values: 0 the exciter at rest, 1 the bed riding the decks (w = 0),
@@ -100,6 +100,42 @@ def steady_throw_numbers(model, force_n: float, omega: float, ends) -> tuple[flo
 # the pulsation share may exceed 1 (a bed landing in step), up to this
 PULSATION_MAX = 3.0
 
+# A throw within this share of a run's own counts as that run's: the FMU's exciters give
+# a run's force as F or as m_e omega^2 (m_e = F / omega^2), equal but in the last bits.
+SAME_THROW_REL = 1e-9
+
+
+def throws_increase(speed_throws, family_throw: float) -> bool:
+    """Whether the speed runs' throws (slowest first) and the family's increase with the
+    speed, so that the throw tells the runs apart (``speed_shares``)."""
+    nodes = list(speed_throws) + [family_throw]
+    return all(b > a for a, b in zip(nodes, nodes[1:]))
+
+
+def speed_shares(throw: float, speed_throws, family_throw: float) -> tuple:
+    """Each speed run's share of the force at this throw number (dem_replay.
+    DemTableFamily): linear in the throw between neighbouring runs, the speed runs at
+    ``speed_throws`` (slowest first) and the family's at ``family_throw``; below the
+    slowest run its force alone, from the family's throw on the family's alone (within
+    SAME_THROW_REL: its runs alone, bitwise). The throws must increase with the speed."""
+    nodes = list(speed_throws) + [family_throw]
+    if not throws_increase(speed_throws, family_throw):
+        raise ValueError(f"throw numbers {nodes} of the speed runs and the family are not "
+                         "increasing with the speed: the force cannot be placed between "
+                         "them by the throw")
+    out = [0.0] * len(speed_throws)
+    if not out or throw >= family_throw * (1.0 - SAME_THROW_REL):
+        return tuple(out)
+    if throw <= nodes[0]:
+        out[0] = 1.0
+        return tuple(out)
+    k = next(i for i in range(len(nodes) - 1) if nodes[i] <= throw < nodes[i + 1])
+    u = (throw - nodes[k]) / (nodes[k + 1] - nodes[k])
+    out[k] = 1.0 - u
+    if k + 1 < len(out):
+        out[k + 1] = u
+    return tuple(out)
+
 
 @dataclass(frozen=True)
 class RegimeLaw:
@@ -144,16 +180,12 @@ class RegimeLaw:
     def dem_from(self) -> float:
         return self.throws[-1]
 
-    # A throw within this share of the runs' own counts as theirs: the FMU's exciters give
-    # the runs' force as F or as m_e omega^2 (m_e = F / omega^2), equal but in the last bits.
-    DEM_FROM_REL = 1e-9
-
     def _at_runs_throw(self, throw: float) -> bool:
-        return throw >= self.throws[-1] * (1.0 - self.DEM_FROM_REL)
+        return throw >= self.throws[-1] * (1.0 - SAME_THROW_REL)
 
     def at(self, throw: float) -> tuple[float, float, float]:
-        """(w, p, tau) at this throw number (a node's own within DEM_FROM_REL of it: a run
-        at another speed sits on one, its throw computed with other roundings)."""
+        """(w, p, tau) at this throw number (a node's own within SAME_THROW_REL of it: a
+        run at another speed sits on one, its throw computed with other roundings)."""
         if throw <= self.throws[0]:
             return 0.0, 0.0, 0.0
         if self._at_runs_throw(throw):
@@ -161,7 +193,7 @@ class RegimeLaw:
         k = bisect.bisect_left(self.throws, throw)
         for j in (k - 1, k):
             if 0 <= j < len(self.throws) and abs(throw - self.throws[j]) <= (
-                    self.DEM_FROM_REL * self.throws[j]):
+                    SAME_THROW_REL * self.throws[j]):
                 return self.coupling[j], self.pulsation[j], self.transport[j]
         return tuple(float(np.interp(throw, self.throws, col))
                      for col in (self.coupling, self.pulsation, self.transport))

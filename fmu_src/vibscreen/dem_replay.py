@@ -11,7 +11,7 @@ import numpy as np
 from .dem_table import TableError
 from .native import kernel
 
-__all__ = ["DemTableReplay", "DemTableFamily", "speed_shares"]
+__all__ = ["DemTableReplay", "DemTableFamily"]
 
 
 class DemTableReplay:
@@ -132,35 +132,6 @@ class DemTableReplay:
         return self.factor * np.asarray(self.table.mean_force(), dtype=float)
 
 
-# A throw within this share of the family's counts as its (the exciter's force F and
-# m_e Omega^2 are equal but in the last bits): its runs alone, bitwise.
-SAME_THROW_REL = 1e-9
-
-
-def speed_shares(throw: float, speed_throws, family_throw: float) -> tuple:
-    """Each speed run's share of the force at this throw number (DemTableFamily): linear
-    in the throw between neighbouring runs, the speed runs at ``speed_throws`` (slowest
-    first) and the family's at ``family_throw``; below the slowest run its force alone, from
-    the family's throw on the family's alone. The throws must increase with the speed."""
-    nodes = list(speed_throws) + [family_throw]
-    if any(b <= a for a, b in zip(nodes, nodes[1:])):
-        raise ValueError(f"throw numbers {nodes} of the speed runs and the family are not "
-                         "increasing with the speed: the force cannot be placed between "
-                         "them by the throw")
-    out = [0.0] * len(speed_throws)
-    if not out or throw >= family_throw * (1.0 - SAME_THROW_REL):
-        return tuple(out)
-    if throw <= nodes[0]:
-        out[0] = 1.0
-        return tuple(out)
-    k = next(i for i in range(len(nodes) - 1) if nodes[i] <= throw < nodes[i + 1])
-    u = (throw - nodes[k]) / (nodes[k + 1] - nodes[k])
-    out[k] = 1.0 - u
-    if k + 1 < len(out):
-        out[k + 1] = u
-    return tuple(out)
-
-
 def _metadata_number(table, keys) -> float:
     node = table.metadata
     try:
@@ -201,7 +172,7 @@ class DemTableFamily:
     ``speed_members``: steady runs of the same set-up at other drive speeds (a variable-
     speed drive), each at one feed. Its share lambda_k of the force at this speed is set by
     the caller (``set_speed_shares``: vibscreen.simulation, from the throw numbers,
-    ``speed_shares``); the runs at the family's own speed take the rest:
+    bed_regime.speed_shares); the runs at the family's own speed take the rest:
 
         F(phase, m) = (1 - sum lambda_k) F_family(phase, m) + sum lambda_k (m / M_k) F_k(phase)
 

@@ -21,8 +21,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .excitation import ConstantSpeedExciter, HeldSpeedExciter, SpeedProfile, UnbalancedMassExciter
-from .bed_regime import RegimeLaw, SteadyThrow, deck_end_positions
-from .dem_replay import speed_shares
+from .bed_regime import (RegimeLaw, SteadyThrow, deck_end_positions, speed_shares,
+                         throws_increase)
 from .integrators import G_STANDARD, Integrator, Load, Scheme, State
 from .loading import TABLE4_ORE, CarriedOre, OreProperties, loaded_screen
 from .model import ScreenModel
@@ -198,8 +198,7 @@ class ScreenSimulation:
                     self._family_throw, *speed_throws = (self._mean_throw(
                         2.0 * math.pi * float(r.table.frequency_hz))
                         for r in (self._dem.reference,) + self._dem.speed_members)
-                    nodes = speed_throws + [self._family_throw]
-                    if all(b > a for a, b in zip(nodes, nodes[1:])):
+                    if throws_increase(speed_throws, self._family_throw):
                         self._speed_throws = tuple(speed_throws)
                     else:
                         # no exciter force, or a screen whose throw falls with the speed
@@ -209,7 +208,8 @@ class ScreenSimulation:
                         self.speed_runs_note = (
                             f"the DEM runs at other speeds ({speeds} Hz) "
                             f"are not used: this screen's throw numbers at their speeds and "
-                            f"the family's ({', '.join(f'{x:.3g}' for x in nodes)}) do not "
+                            f"the family's ({', '.join(f'{x:.3g}' for x in speed_throws)}, "
+                            f"{self._family_throw:.3g}) do not "
                             "increase with the speed, so the force cannot be placed between "
                             "them by the throw; the family's runs at "
                             f"{self._dem.reference.table.frequency_hz:g} Hz act at every speed")

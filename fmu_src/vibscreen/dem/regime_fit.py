@@ -83,7 +83,7 @@ def fit(record: Path, bin_width: float = 0.25, judged=None) -> dict:
     to test it on this one) where given, else of the fitted law."""
     from ..dem_catalogue import load_family
     from ..products import FamilyHoldup
-    from ..dem_replay import speed_shares
+    from ..bed_regime import speed_shares
     meta = json.loads((record / "metadata.json").read_text())
     # the family without its law: the law is what this fits (and may be the one to replace)
     family = load_family(meta["family"], float(meta["dem_scale"]), with_law=False)

@@ -212,19 +212,19 @@ class Stepper:
                     self.notes.append(f"t = {t:.6g} s: the ore holdup is back within "
                                       f"{self.OFF_HOLDUP_REL:.0%} of the DEM run's")
         f_table = dem.reference.table.frequency_hz
-        # with runs at other speeds (and a regime law to place the force between them by
-        # the throw) the data cover the speeds from the slowest run's to the family's
-        f_low = (dem.speed_members[0].table.frequency_hz if dem.speed_members
-                 and sim._law is not None else f_table)
-        covered = (f"{f_table:g} Hz" if f_low == f_table else
-                   f"{', '.join(f'{r.table.frequency_hz:g}' for r in dem.speed_members)} and "
-                   f"{f_table:g} Hz (between them the force is interpolated by the throw "
-                   "number)")
+        # with runs at other speeds that the simulation places by the throw, the data cover
+        # the speeds from the slowest run's to the family's
+        placed = sim._speed_throws is not None
+        f_low = dem.speed_members[0].table.frequency_hz if placed else f_table
         speed_hz = speed / (2.0 * math.pi)
         off = speed_hz > 0.0 and (speed_hz > f_table * (1.0 + self.OFF_SPEED_REL)
                                   or speed_hz < f_low * (1.0 - self.OFF_SPEED_REL))
         if off != self._said_off_speed:
             self._said_off_speed = off
+            covered = (f"{f_table:g} Hz" if not placed else
+                       f"{', '.join(f'{r.table.frequency_hz:g}' for r in dem.speed_members)} "
+                       f"and {f_table:g} Hz (between them the force is interpolated by the "
+                       "throw number)")
             if off:
                 self.warnings.append(
                     f"t = {t:.6g} s: the exciter runs at {speed_hz:.4g} Hz; the DEM tables were "

@@ -222,16 +222,18 @@ def transport_between(family, screen, deck, speed_throws, dem_from) -> tuple[lis
     runs = [(t, r.table.frequency_hz, min(1.0, r.feed_kg_s / law.outflow_kg_s(r.holdup_kg)))
             for t, r in zip(speed_throws, family.speed_members)]
     runs.append((dem_from, float(table.frequency_hz), 1.0))
-    v_family = speed_of(float(table.frequency_hz))
+    # the theory at each run's speed, once (a second or so each)
+    v_run = {f: speed_of(f) for _, f, _ in runs}
+    v_family = v_run[float(table.frequency_hz)]
     said = [dict(table=Path(r.table.source).name, frequency_hz=float(r.table.frequency_hz),
                  throw=t, holdup_kg=r.holdup_kg, feed_kg_s=r.feed_kg_s, transport=tau,
                  family_steady_holdup_kg=law.steady_mass_kg(r.feed_kg_s),
-                 theory_speed_m_s=speed_of(f), theory_family_speed_m_s=v_family,
-                 theory_transport=speed_of(f) / v_family)
+                 theory_speed_m_s=v_run[f], theory_family_speed_m_s=v_family,
+                 theory_transport=v_run[f] / v_family)
             for (t, f, tau), r in zip(runs, family.speed_members)]
     out = []
     for (t_a, f_a, tau_a), (t_b, f_b, tau_b) in zip(runs, runs[1:]):
-        v_a, v_b = speed_of(f_a), speed_of(f_b)
+        v_a, v_b = v_run[f_a], v_run[f_b]
         out.append((t_a, tau_a))
         for k in range(1, THEORY_POINTS + 1):
             f = f_a + (f_b - f_a) * k / (THEORY_POINTS + 1)

@@ -281,7 +281,7 @@ def test_the_case2_force_is_the_tables_interpolation_bitwise_in_both_runs():
     phases = rng.uniform(-10.0, 1e4, 300).tolist()
     for holdup in (0.0, 1000.0, family.holdups_kg[1], 7000.0, 2 * family.holdups_kg[-1]):
         weights = family.weights(holdup)
-        want = []
+        want, want_share = [], []
         for phase in phases:
             fx = fy = m = 0.0
             for member, w in zip(family.members, weights):
@@ -289,5 +289,8 @@ def test_the_case2_force_is_the_tables_interpolation_bitwise_in_both_runs():
                     a = member.force_at_phase(phase)
                     fx, fy, m = fx + w * a[0], fy + w * a[1], m + w * a[2]
             want.append((fx + 1.0, fy - 2.0, m + 3.0))
-        assert family.kernel.forces(phases, weights, (1.0, -2.0, 3.0)) == want
-        assert py.forces(phases, weights, (1.0, -2.0, 3.0)) == want
+            # a regime's pulsation p scales the tables' sum, then the held forces are added
+            want_share.append((0.7 * fx + 1.0, 0.7 * fy - 2.0, 0.7 * m + 3.0))
+        for kernel in (family.kernel, py):
+            assert kernel.forces(phases, weights, (1.0, -2.0, 3.0), 1.0) == want
+            assert kernel.forces(phases, weights, (1.0, -2.0, 3.0), 0.7) == want_share

@@ -245,7 +245,7 @@ class DemTableFamily:
         self.all_members = self.members + self.speed_members
         self.kernel = kernel.FamilyForce([m.kernel for m in self.all_members])
         self._weights_at = (math.nan, None)      # the last holdup asked for and its weights
-        self._force_at = (None, None)            # the last (phase, holdup) and its force
+        self._force_at = (None, None)            # the last (phase, holdup, held, share), its force
 
     def _checked_speed_members(self, speed_members, family_hz: float) -> tuple:
         """The speed runs, slowest first, each checked against the family: its own
@@ -378,20 +378,22 @@ class DemTableFamily:
                 out += w[:, None] * member.force(phase)
         return out
 
-    def force_at_phase(self, phase: float, holdup_kg: float) -> tuple:
-        """(F_x, F_y, M) at one exciter phase and holdup, plain floats. (The last one is
-        kept: a step's start reads the force its previous step's end read.)"""
-        if (phase, holdup_kg) != self._force_at[0]:
-            self._force_at = ((phase, holdup_kg), self.kernel.forces(
-                [phase], self.weights(holdup_kg), (0.0, 0.0, 0.0))[0])
+    def force_at_phase(self, phase: float, holdup_kg: float, held=(0.0, 0.0, 0.0),
+                       share: float = 1.0) -> tuple:
+        """(F_x, F_y, M) at one exciter phase and holdup, times ``share``, plus the forces
+        ``held`` (3 numbers): plain floats. (The last one is kept: a step's start reads the
+        force its previous step's end read.)"""
+        key = (phase, holdup_kg, held, share)
+        if key != self._force_at[0]:
+            self._force_at = (key, self.kernel.forces([phase], self.weights(holdup_kg), held,
+                                                      share)[0])
         return self._force_at[1]
 
     def forces_at_phases(self, phases: list, holdup_kg: float, held, share: float = 1.0) -> list:
         """(F_x, F_y, M) at each of a step's exciter phases for the holdup held over it,
-        times ``share`` (vibscreen.bed_regime's coupling), plus the external forces
-        ``held`` (3 numbers): the kernel's loop."""
-        w = self.weights(holdup_kg)
-        return self.kernel.forces(phases, w if share == 1.0 else [share * x for x in w], held)
+        times ``share`` (vibscreen.bed_regime's pulsation), plus the forces ``held`` (3
+        numbers): the kernel's loop."""
+        return self.kernel.forces(phases, self.weights(holdup_kg), held, share)
 
     def mean_force(self, holdup_kg) -> np.ndarray:
         """The mean force at one holdup (3,), or at each of an array of them (N, 3)."""

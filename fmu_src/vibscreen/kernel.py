@@ -20,6 +20,8 @@ Where a new model term goes (README, "Layout"): its numbers are fields of
 ModelConstants (declared here, given in model.py), its force and tangents are
 ``ModelConstants.internal_force`` here, and its linearisation is model.py's K or C.
 """
+from __future__ import annotations   # Python leaves the annotations (Cython's types) unread
+
 try:
     import cython
 except ImportError:       # a host without Cython runs this file as plain Python
@@ -1083,12 +1085,9 @@ class TableReplay:
     uniform samples (periodic), rescaled by ``factor``. Built by dem_replay from the table's
     samples and their slopes to the next sample."""
 
-    _fx: object
-    _fy: object
-    _m: object
-    _dfx: object
-    _dfy: object
-    _dm: object
+    # per sample F_x, F_y, M and their slopes to the next sample, side by side; a typed
+    # view, opened once here and not at every call
+    _rows: cython.double[:]
     _n: cython.Py_ssize_t
     _offset: cython.double
     _inv_h: cython.double
@@ -1096,13 +1095,21 @@ class TableReplay:
     _factor: cython.double
 
     def __init__(self, fx, fy, m, dfx, dfy, dm, offset, inv_h, inv_omega, factor):
-        self._fx, self._fy, self._m = array("d", fx), array("d", fy), array("d", m)
-        self._dfx, self._dfy, self._dm = array("d", dfx), array("d", dfy), array("d", dm)
-        self._n = len(self._fx)
-        if self._n < 2 or {len(self._fy), len(self._m), len(self._dfx), len(self._dfy),
-                           len(self._dm)} != {self._n}:
+        columns = (fx, fy, m, dfx, dfy, dm)
+        n: cython.Py_ssize_t = len(fx)
+        if n < 2 or {len(c) for c in columns} != {n}:
             raise ValueError(f"TableReplay needs at least 2 samples and as many of each "
-                             f"column; got {self._n} forces")
+                             f"column; got {[len(c) for c in columns]} values")
+        rows = array("d", bytes(48 * n))
+        r: cython.double[:] = rows
+        i: cython.Py_ssize_t
+        j: cython.Py_ssize_t
+        for j in range(6):
+            column = columns[j]
+            for i in range(n):
+                r[6 * i + j] = column[i]
+        self._n = n
+        self._rows = rows
         self._offset = offset
         self._inv_h = inv_h
         self._inv_omega = inv_omega
@@ -1121,9 +1128,9 @@ class FamilyForce:
         self._members = list(members)
 
     @cython.ccall
-    def forces(self, phases: list, weights: list, held) -> list:
-        """(F_x, F_y, M) at each exciter phase, the weighted members' forces plus
-        held[0:3] (model frame, full machine)."""
+    def forces(self, phases: list, weights: list, held, share: cython.double) -> list:
+        """(F_x, F_y, M) at each exciter phase: ``share`` times the weighted members'
+        forces, plus held[0:3] (model frame, full machine)."""
         out = []
         h0: cython.double = held[0]
         h1: cython.double = held[1]
@@ -1138,9 +1145,6 @@ class FamilyForce:
         fx: cython.double
         fy: cython.double
         mz: cython.double
-        a0: cython.double
-        a1: cython.double
-        a2: cython.double
         phase: cython.double
         for k in range(len(phases)):
             phase = phases[k]
@@ -1152,21 +1156,16 @@ class FamilyForce:
                 if w == 0.0:
                     continue
                 t: TableReplay = self._members[j]
-                ffx: cython.double[:] = t._fx
-                ffy: cython.double[:] = t._fy
-                fm: cython.double[:] = t._m
-                dfx: cython.double[:] = t._dfx
-                dfy: cython.double[:] = t._dfy
-                dm: cython.double[:] = t._dm
                 u = (phase * t._inv_omega - t._offset) * t._inv_h
                 i = cython.cast(cython.Py_ssize_t, floor(u))
                 f = u - i
-                i = i % t._n
-                a0 = (ffx[i] + f * dfx[i]) * t._factor
-                a1 = (ffy[i] + f * dfy[i]) * t._factor
-                a2 = (fm[i] + f * dm[i]) * t._factor
-                fx = fx + w * a0
-                fy = fy + w * a1
-                mz = mz + w * a2
+                i = 6 * (i % t._n)
+                fx = fx + w * ((t._rows[i] + f * t._rows[i + 3]) * t._factor)
+                fy = fy + w * ((t._rows[i + 1] + f * t._rows[i + 4]) * t._factor)
+                mz = mz + w * ((t._rows[i + 2] + f * t._rows[i + 5]) * t._factor)
+            if share != 1.0:
+                fx = share * fx
+                fy = share * fy
+                mz = share * mz
             out.append((fx + h0, fy + h1, mz + h2))
         return out

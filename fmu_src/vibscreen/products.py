@@ -128,6 +128,7 @@ class FamilyHoldup:
         # the share of the law's outflow the decks convey now (vibscreen.bed_regime: 1
         # at the runs' throw, 0 where the bed rides the decks), set by the stepper
         self.transport = 1.0
+        self._fixed_point = None        # (m, H, feed, transport) whose step keeps m
 
     # ---- the measured law
     def _piece_below(self, m: float) -> int:
@@ -177,10 +178,17 @@ class FamilyHoldup:
         """The holdup now (or ``start_kg``) and after each of n steps of H with the feed
         held, as n calls of ``advance`` give them; None when the holdup does not move
         (it sits at the feed's steady holdup, or the decks are empty and unfed)."""
-        f_sim = self.simulated_share * _feed(feed_kg_s)
         m = self.mass_kg if start_kg is None else float(start_kg)
+        # a fixed point: every later step keeps it. The last one found is kept: a screen
+        # running at its feed's steady holdup asks at every step (a NaN feed never
+        # matches, and is refused below).
+        key = (m, H, feed_kg_s, self.transport)
+        if key == self._fixed_point:
+            return None
+        f_sim = self.simulated_share * _feed(feed_kg_s)
         out = [m, self._advanced(m, H, f_sim)]
-        if out[1] == m:                 # a fixed point: every later step keeps it
+        if out[1] == m:
+            self._fixed_point = key
             return None
         for _ in range(n - 1):
             out.append(self._advanced(out[-1], H, f_sim))

@@ -146,6 +146,9 @@ class ScreenSimulation:
         if config.ore_mode == OreMode.DEM_TABLE and config.dem_table is None:
             raise ParameterError("dem_table", None, "a DEM force table for ore_mode 2")
         self.body = config.body()
+        # the constant-speed exciter's speed (None: another exciter), read every step
+        self._omega = (self.body.omega if config.exciter == ExciterMode.CONSTANT_SPEED
+                       else None)
         if config.h_max * self.body.f * WINDOW_CAP < 1.05:
             raise ParameterError("h_max", config.h_max,
                                  f"a step >= {1.05 / (self.body.f * WINDOW_CAP):.3g} s: the stroke "
@@ -179,6 +182,7 @@ class ScreenSimulation:
                 self._carried_unit_weight = np.asarray(carried.shape.with_mass(1.0).weight(
                     G_STANDARD))
                 self._carried_unit_weight_floats = tuple(self._carried_unit_weight.tolist())
+                self._held_and_carried_at = (None, None)
             if config.regime_law is not None:
                 if self._carried is None:
                     raise ParameterError("regime_law", config.regime_law,
@@ -267,18 +271,18 @@ class ScreenSimulation:
     # ---------------------------------------------------------------- regime
     def _speed_now(self, t: float, held_speed: float) -> float:
         """The exciter's speed for a step from t (rad/s): its own, or the held input."""
-        if self.config.exciter == ExciterMode.CONSTANT_SPEED:
-            return self.body.omega
+        if self._omega is not None:
+            return self._omega
         if self.config.exciter == ExciterMode.UNBALANCED_INPUT:
             return float(held_speed)
         return float(self.exciter.speed(t))
 
-    def _set_regime(self, speed: float) -> None:
+    def _set_regime(self, speed: float) -> bool:
         """The throw numbers, the DEM force's share and the conveyed share at this speed
         (bed_regime), and the shares of the family's runs at other speeds; the same speed,
-        the same regime."""
+        the same regime. Returns whether they were set anew."""
         if speed == self._regime_speed:
-            return
+            return False
         exciter = self.config.exciter
         force = self.body.F if exciter == ExciterMode.CONSTANT_SPEED else (
             self.exciter.unbalance_kg_m * speed * speed)
@@ -290,6 +294,7 @@ class ScreenSimulation:
             self._dem.set_speed_shares(speed_shares(throw, self._speed_throws,
                                                     self._family_throw))
         self._regime_speed = speed
+        return True
 
     def _mean_throw(self, speed: float) -> float:
         """The throw number (the two ends' mean) the exciter gives at this speed: its
@@ -459,27 +464,30 @@ class ScreenSimulation:
     def _applied_force_at(self, t: float, held) -> tuple:
         if self._dem is None:
             return (held[0], held[1], held[2])
-        f0, f1, f2 = self._dem.force_at_phase(self.exciter.phase_at(t), self._ore_holdup_kg)
-        c0, c1, c2 = self._held_and_carried(held)
-        p = self._pulsation
-        if p != 1.0 or self._coupling != 1.0:
-            return (p * f0 + c0, p * f1 + c1, p * f2 + c2)
-        return (f0 + c0, f1 + c1, f2 + c2)
+        return self._dem.force_at_phase(self.exciter.phase_at(t), self._ore_holdup_kg,
+                                        self._held_and_carried(held), self._pulsation)
 
     def _held_and_carried(self, held) -> tuple:
         """The held external forces plus the carried ore's weight and, with a regime, the
-        share w - p of the tables' mean force that p leaves out (N, N, N m)."""
+        share w - p of the tables' mean force that p leaves out (N, N, N m), plain floats.
+        A step reads it two or three times: it is kept for the last inputs, holdup and
+        regime (the regime's speed fixes its shares w, p and the speed runs')."""
         if self._carried is None:
             return (held[0], held[1], held[2])
-        # plain floats: this runs two or three times a step
-        m = self._per_kg() * self._ore_holdup_kg
+        key = (held, self._ore_holdup_kg, self._regime_speed)
+        if key == self._held_and_carried_at[0]:
+            return self._held_and_carried_at[1]
+        m_holdup = self._ore_holdup_kg
+        m = self._per_kg() * m_holdup
         u0, u1, u2 = self._carried_unit_weight_floats
         w0, w1, w2 = m * u0, m * u1, m * u2
         d = self._coupling - self._pulsation
         if d != 0.0:
-            f0, f1, f2 = self._dem.mean_force(self._ore_holdup_kg).tolist()
+            f0, f1, f2 = self._dem.mean_force(m_holdup).tolist()
             w0, w1, w2 = w0 + d * f0, w1 + d * f1, w2 + d * f2
-        return (held[0] + w0, held[1] + w1, held[2] + w2)
+        out = (held[0] + w0, held[1] + w1, held[2] + w2)
+        self._held_and_carried_at = (key, out)
+        return out
 
     def applied_force_now(self) -> tuple:
         """Force applied at the cm now besides the exciter (model frame, N, N, N m): the DEM
@@ -524,9 +532,10 @@ class ScreenSimulation:
         try:
             self._held = held
             if self._law is not None:
-                # the regime of this step's speed, and the model that carries its ore
-                self._set_regime(self._speed_now(self._t, held[3]))
-                self.ore_holdup_kg = self._ore_holdup_kg
+                # the regime of this step's speed, and (where it moved) the model that
+                # carries its ore
+                if self._set_regime(self._speed_now(self._t, held[3])):
+                    self.ore_holdup_kg = self._ore_holdup_kg
             self._advance(H, grid, held != saved_inputs or exciter_rate != 0.0, exciter_rate)
         except Exception:
             self._held = saved_inputs

@@ -335,9 +335,6 @@ class Stepper:
             since_start = t - self._offset
             if abs(since_start - sim.t) <= snap:
                 sim.snap_time(since_start, snap)
-            if self.holdup is not None:
-                # the share of the outflow the decks convey at the speed they move now
-                self.holdup.transport = sim.transport
             n = 1
             if same:
                 # Long communication steps have many substeps each: bound the plan's memory
@@ -350,8 +347,11 @@ class Stepper:
                 # own step, in plain floats, is cheaper than a plan of one.
                 sim.step(H, held)
             else:
-                holdups = (None if self.holdup is None else
-                           self.holdup.masses_after(H, feed_kg_s, n))
+                holdups = None
+                if self.holdup is not None:
+                    # the share of the outflow the decks convey at the speed they move now
+                    self.holdup.transport = sim.transport
+                    holdups = self.holdup.masses_after(H, feed_kg_s, n)
                 if holdups is not None:
                     # a plan runs on one model: it ends before the step after which the
                     # carried ore's mass rebuilds it (ScreenSimulation.CARRIED_MASS_REL_STEP),

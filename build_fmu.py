@@ -5,7 +5,9 @@
 
 1. pythonfmu 0.7 packs fmu_src/VibratingScreen.py, the vibscreen library (Python sources
    only) and the DEM tables of dem_tables/ (each table folder, not the run configs) as
-   resources, with canGetAndSetFMUstate and canSerializeFMUstate.
+   resources, each with its columns' binary twin beside the text (dem_table.TWIN_FILE:
+   an instantiation loads them instead of parsing), with canGetAndSetFMUstate and
+   canSerializeFMUstate.
 2. modelDescription.xml is completed where pythonfmu leaves gaps (docs/fmu.md):
    UnitDefinitions with display units (mm, deg, kN, Hz, ...), unit / displayUnit / min /
    max / description on the variables from the slave's INTERFACE table (whose screen
@@ -99,6 +101,7 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
     values (vibscreen.interface.PARAMETER_STARTS_FILE)."""
     sys.path.insert(0, str(SRC))
     from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
+    from vibscreen.dem_table import write_twin
     from vibscreen.interface import CLASS_SIZES_FILE, CLASS_SIZES_MM, PARAMETER_STARTS_FILE
     lib = stage / "vibscreen"
     # the compiled one-step path is compiled for the FMU below, not copied from an install
@@ -122,7 +125,10 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
         for d in tables:
             # the data and metadata the FMU reads; not the run's inputs, records or charts
             shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns(
-                "__pycache__", "inputs", "records", "*.png"))
+                "__pycache__", "inputs", "records", "*.png", "*.npy"))
+            # the columns in binary beside their text: an instantiation loads them in a
+            # millisecond instead of parsing the text (vibscreen.dem_table.TWIN_FILE)
+            write_twin(dest / d.name)
         if (tables_folder / FAMILIES_FILE).is_file():
             shutil.copy(tables_folder / FAMILIES_FILE, dest / FAMILIES_FILE)
             # each family's regime law, at the path families.toml gives it

@@ -262,3 +262,38 @@ def test_a_family_outside_the_shipped_tables_is_given_by_path(tmp_path):
     with pytest.raises(TableNotFound, match=r"holds \['a', 'b'\]"):
         load_family(str(folder), 12.0)
     assert len(load_family(str(folder / "b"), 12.0).members) == 1
+
+
+def test_the_binary_twin_gives_the_texts_columns_bitwise_and_only_for_its_own_text(tmp_path):
+    """An FMU's tables carry their columns in binary (write_twin): loaded instead of the
+    text, the same numbers to the bit; a twin of other bytes (the text edited since) and
+    a damaged twin are not read, and a new twin replaces the old."""
+    from vibscreen.dem_table import DATA_FILE, TWIN_FILE, write_twin
+    src = load_table("production_19mm").source
+    folder = tmp_path / "production_19mm"
+    shutil.copytree(src, folder, ignore=shutil.ignore_patterns("inputs", "*.png"))
+    text = DemForceTable.from_folder(folder)
+    twin = write_twin(folder)
+    assert twin.is_file() and twin.name.startswith("forces.") and twin.suffix == ".npy"
+    binary = DemForceTable.from_folder(folder)
+    for name in ("_fx", "_fy", "_m", "_dfx", "_dfy", "_dm"):
+        assert getattr(binary, name) == getattr(text, name)
+    # the twin is what is read: numbers put in it under this text's name come back. Its
+    # name is the text's digest, so a text edited since finds no twin and is parsed.
+    import numpy as np
+    data = np.load(twin)
+    data[:, 1:] *= 2.0
+    np.save(twin, data)
+    assert DemForceTable.from_folder(folder)._fx == [2.0 * x for x in text._fx]
+    lines = (folder / DATA_FILE).read_text().splitlines()
+    first = lines[1].split(",")
+    first[-1] = repr(float(first[-1]) + 1e-3)          # the ore mass of one row
+    (folder / DATA_FILE).write_text("\n".join(lines[:1] + [",".join(first)] + lines[2:]) + "\n")
+    edited = DemForceTable.from_folder(folder)
+    assert edited._fx == text._fx
+    twin.write_bytes(b"not an npy file")
+    new = write_twin(folder)
+    assert new != twin and not twin.exists()
+    assert sorted(p.name for p in folder.glob(TWIN_FILE.format(sha256="*"))) == [new.name]
+    new.write_bytes(b"\x93NUMPY damaged")
+    assert DemForceTable.from_folder(folder)._fx == text._fx

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -49,7 +50,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["TableError", "DemForceTable", "FORMAT_NAME", "FORMAT_VERSION", "COLUMNS",
-           "DATA_FILE", "META_FILE", "write_table", "folder_digest"]
+           "DATA_FILE", "META_FILE", "TWIN_FILE", "write_table", "write_twin",
+           "folder_digest"]
 
 FORMAT_NAME = "vibscreen-dem-force-table"
 FORMAT_VERSION = 1
@@ -66,6 +68,11 @@ COLUMNS = {
 }
 DATA_FILE = "forces.csv"
 META_FILE = "metadata.json"
+# The columns of forces.csv as parsed, in binary (NumPy's .npy): an FMU instantiation
+# parses a long window's text in tens of milliseconds a table, the twin loads in one. It
+# is named by the SHA-256 of the forces.csv it was parsed from, and read only where that
+# file is beside it unchanged; build_fmu.py writes one into each table an FMU ships.
+TWIN_FILE = "forces.{sha256}.npy"
 
 
 
@@ -93,9 +100,8 @@ class DemForceTable:
         self._h = (t_s[-1] - t_s[0]) / (n - 1)
         self._t0 = float(t_s[0])
         self.period_total_s = n * self._h
-        self._fx = np.asarray(fx_n, dtype=float).tolist()
-        self._fy = np.asarray(fy_n, dtype=float).tolist()
-        self._m = np.asarray(m_nm, dtype=float).tolist()
+        columns = [np.asarray(c, dtype=float) for c in (fx_n, fy_n, m_nm)]
+        self._fx, self._fy, self._m = (c.tolist() for c in columns)
         exc = metadata["excitation"]
         self.frequency_hz = float(exc["frequency_hz"])
         self.exciter_angle_at_t0_rad = float(exc["exciter_angle_at_t0_rad"])
@@ -104,9 +110,7 @@ class DemForceTable:
         self._offset = self._t0 + self._shift_s
         self._inv_h = 1.0 / self._h
         # slopes to the next sample, the last one wrapping to the first (periodic table)
-        self._dfx = [b - a for a, b in zip(self._fx, self._fx[1:] + self._fx[:1])]
-        self._dfy = [b - a for a, b in zip(self._fy, self._fy[1:] + self._fy[:1])]
-        self._dm = [b - a for a, b in zip(self._m, self._m[1:] + self._m[:1])]
+        self._dfx, self._dfy, self._dm = ((np.roll(c, -1) - c).tolist() for c in columns)
 
     # ---- replay ----
     def replay_samples(self) -> tuple:
@@ -235,22 +239,69 @@ def _read_metadata(path: Path) -> dict:
     return meta
 
 
+def _twin_path(path: Path, raw: bytes) -> Path:
+    return path.with_name(TWIN_FILE.format(sha256=hashlib.sha256(raw).hexdigest()))
+
+
+def _parsed(path: Path, raw: bytes, use_twin: bool = True) -> tuple:
+    """(header, data) of forces.csv's bytes: data the (rows, columns) floats, from the
+    twin where one of these bytes is beside the file, else by numpy; None where numpy's
+    one call does not take the file as it stands (the row reader then says why)."""
+    header = [h.strip() for h in raw.split(b"\n", 1)[0].decode("utf-8").split(",")]
+    if not all(c in header for c in COLUMNS):
+        return header, None
+    data = None
+    twin = _twin_path(path, raw)
+    if use_twin and twin.is_file():
+        try:
+            data = np.load(twin, allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            data = None             # a damaged twin: the text says the same
+    if data is None:
+        data = np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", dtype=float,
+                          ndmin=2, skiprows=1)
+    if not (data.ndim == 2 and data.dtype == np.float64 and data.shape[0] >= 1
+            and data.shape[1] == len(header) and np.isfinite(data).all()):
+        return header, None
+    return header, data
+
+
+def write_twin(folder: str | Path) -> Path:
+    """Write the binary twin (TWIN_FILE) of a table folder's forces.csv and remove any
+    twin of other bytes; returns its path. The table must be well-formed (TableError
+    otherwise: a twin is made of what the FMU would read)."""
+    folder = Path(folder)
+    DemForceTable.from_folder(folder)          # checks the whole table first
+    path = folder / DATA_FILE
+    raw = path.read_bytes()
+    _, data = _parsed(path, raw, use_twin=False)
+    if data is None:
+        raise TableError(f"{path}: not in the form numpy reads in one call; no twin written")
+    twin = _twin_path(path, raw)
+    for old in folder.glob(TWIN_FILE.format(sha256="*")):
+        if old != twin:
+            old.unlink()
+    tmp = twin.with_name(twin.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.save(fh, np.ascontiguousarray(data), allow_pickle=False)
+    os.replace(tmp, twin)
+    return twin
+
+
 def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
     """The table's columns as float arrays. A well-formed file is parsed by numpy in one
     call (a long production window has tens of thousands of rows, and every FMU
-    instantiation reads them); any file numpy does not take as it stands goes through the
-    row-by-row reader, whose errors name the line and the column."""
+    instantiation reads them), or read from its binary twin (TWIN_FILE) where one is
+    beside it; any file numpy does not take as it stands goes through the row-by-row
+    reader, whose errors name the line and the column."""
     if not path.is_file():
         raise TableError(f"{path}: data file is missing")
+    raw = path.read_bytes()
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().split(",")]
-            if all(c in header for c in COLUMNS):
-                data = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2)
-                if (data.shape[0] >= 1 and data.shape[1] == len(header)
-                        and np.isfinite(data).all()):
-                    return {c: data[:, header.index(c)] for c in COLUMNS}
-    except ValueError:
+        header, data = _parsed(path, raw)
+        if data is not None:
+            return {c: data[:, header.index(c)] for c in COLUMNS}
+    except (ValueError, UnicodeDecodeError):
         pass
     try:
         cols = _read_columns_by_row(path)

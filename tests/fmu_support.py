@@ -25,6 +25,37 @@ def built_fmu() -> Path:
     return _BUILT["path"]
 
 
+# fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps one logger per process: the last
+# one given. simulate_fmu(logger=...) gives it that call's callback, which is freed when the
+# call returns; any FMU that logs through fmpy's default callbacks afterwards (simulate_fmu
+# without a logger) then calls freed memory, and the process may crash. simulate_logged
+# points the proxy back at a callback that lives as long as the process.
+_LASTING_LOGGER: dict = {}
+
+
+def simulate_logged(fmu, **kwargs) -> tuple:
+    """(result, [(status, message)]) of fmpy.simulate_fmu with a logger collecting the
+    FMU's messages; afterwards fmpy's proxy logs through fmpy's own printer again."""
+    import fmpy
+    from ctypes import byref
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, printLogMessage
+    from fmpy.logging import addLoggerProxy
+    messages = []
+
+    def logger(component, instance, status, category, message):
+        messages.append((int(status), message.decode("utf-8", "replace")))
+    try:
+        result = fmpy.simulate_fmu(str(fmu), logger=logger, **kwargs)
+    finally:
+        if not _LASTING_LOGGER:
+            _LASTING_LOGGER["callback"] = fmi2CallbackLoggerTYPE(printLogMessage)
+            _LASTING_LOGGER["functions"] = fmi2CallbackFunctions()
+        functions = _LASTING_LOGGER["functions"]
+        functions.logger = _LASTING_LOGGER["callback"]    # the proxy replaces it each time
+        addLoggerProxy(byref(functions))
+    return result, messages
+
+
 def unzipped_fmu() -> tuple[str, object]:
     """(unzip dir, model description) of the session's FMU, extracted once."""
     from fmpy import extract, read_model_description

@@ -35,14 +35,9 @@ def _descriptions(fmu: Path) -> dict:
 
 
 def _simulate(fmu: Path, stop_s: float, outputs, samples_per_period: int, f_hz: float):
-    import fmpy
-    messages = []
-
-    def logger(component, instance, status, category, message):
-        messages.append((int(status), message.decode("utf-8", "replace")))
-    r = fmpy.simulate_fmu(str(fmu), stop_time=stop_s, output=outputs, logger=logger,
-                          output_interval=1.0 / f_hz / samples_per_period, debug_logging=True)
-    return r, messages
+    from fmu_support import simulate_logged
+    return simulate_logged(fmu, stop_time=stop_s, output=outputs,
+                           output_interval=1.0 / f_hz / samples_per_period, debug_logging=True)
 
 
 def test_the_example_screens_fmu_runs_that_screen_empty(tmp_path):

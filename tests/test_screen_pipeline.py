@@ -50,13 +50,10 @@ def test_a_screen_file_becomes_tables_and_its_own_fmu(tmp_path):
     screen, deck = table.screen()
     assert screen.M == 11500.0 and screen.f == 16.0
     fmu = build_fmu.build(tmp_path / "dist", EXAMPLE, tables)
-    messages = []
-
-    def logger(component, instance, status, category, message):
-        messages.append((int(status), message.decode("utf-8", "replace")))
-    res = fmpy.simulate_fmu(str(fmu), stop_time=0.5, output_interval=1e-3, logger=logger,
-                            debug_logging=True, output=["y", "ore_holdup", "F_load_y",
-                                                        "oversize_90mm_rate"])
+    from fmu_support import simulate_logged
+    res, messages = simulate_logged(fmu, stop_time=0.5, output_interval=1e-3,
+                                    debug_logging=True, output=["y", "ore_holdup", "F_load_y",
+                                                                "oversize_90mm_rate"])
     assert np.all(np.isfinite(res["y"])) and float(res["ore_holdup"][0]) > 0.0
     assert float(np.mean(res["F_load_y"])) < 0.0               # the ore pushes down
     text = "\n".join(m for _, m in messages)

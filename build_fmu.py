@@ -358,6 +358,9 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                     real.compress_type = zipfile.ZIP_DEFLATED
                     zout.writestr(real, data)
                     data = loader
+                # pythonfmu stores its entries uncompressed; the tables' text and twins
+                # are most of the FMU and deflate to about half
+                item.compress_type = zipfile.ZIP_DEFLATED
                 zout.writestr(item, data)
             for path, text in ((f"resources/{entry_name}.py", entry_text),
                                ("resources/python_runtime.txt", python_runtime_text(require)),

@@ -5,9 +5,9 @@
 
 1. pythonfmu 0.7 packs fmu_src/VibratingScreen.py, the vibscreen library (Python sources
    only) and the DEM tables of dem_tables/ (each table folder, not the run configs) as
-   resources, each with its columns' binary twin beside the text (dem_table.TWIN_FILE:
-   an instantiation loads them instead of parsing), with canGetAndSetFMUstate and
-   canSerializeFMUstate.
+   resources, each table's forces.csv as its binary twin (dem_table.TWIN_FILE, named by
+   the text's SHA-256: an instantiation loads it instead of parsing the text), with
+   canGetAndSetFMUstate and canSerializeFMUstate.
 2. modelDescription.xml is completed where pythonfmu leaves gaps (docs/fmu.md):
    UnitDefinitions with display units (mm, deg, kN, Hz, ...), unit / displayUnit / min /
    max / description on the variables from the slave's INTERFACE table (whose screen
@@ -101,7 +101,7 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
     values (vibscreen.interface.PARAMETER_STARTS_FILE)."""
     sys.path.insert(0, str(SRC))
     from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
-    from vibscreen.dem_table import write_twin
+    from vibscreen.dem_table import DATA_FILE, write_twin
     from vibscreen.interface import CLASS_SIZES_FILE, CLASS_SIZES_MM, PARAMETER_STARTS_FILE
     lib = stage / "vibscreen"
     # the compiled one-step path is compiled for the FMU below, not copied from an install
@@ -123,12 +123,12 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
         dest = stage / "dem_tables"
         dest.mkdir()
         for d in tables:
-            # the data and metadata the FMU reads; not the run's inputs, records or charts
+            # the metadata, and the data as the text's binary twin, which an instantiation
+            # loads in a millisecond where the text takes tens to parse
+            # (vibscreen.dem_table.TWIN_FILE); not the run's inputs, records or charts
             shutil.copytree(d, dest / d.name, ignore=shutil.ignore_patterns(
-                "__pycache__", "inputs", "records", "*.png", "*.npy"))
-            # the columns in binary beside their text: an instantiation loads them in a
-            # millisecond instead of parsing the text (vibscreen.dem_table.TWIN_FILE)
-            write_twin(dest / d.name)
+                "__pycache__", "inputs", "records", "*.png", "*.npy", DATA_FILE))
+            write_twin(d, dest / d.name)
         if (tables_folder / FAMILIES_FILE).is_file():
             shutil.copy(tables_folder / FAMILIES_FILE, dest / FAMILIES_FILE)
             # each family's regime law, at the path families.toml gives it
@@ -358,9 +358,6 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                     real.compress_type = zipfile.ZIP_DEFLATED
                     zout.writestr(real, data)
                     data = loader
-                # pythonfmu stores its entries uncompressed; the tables' text and twins
-                # are most of the FMU and deflate to about half
-                item.compress_type = zipfile.ZIP_DEFLATED
                 zout.writestr(item, data)
             for path, text in ((f"resources/{entry_name}.py", entry_text),
                                ("resources/python_runtime.txt", python_runtime_text(require)),

@@ -273,6 +273,7 @@ def test_the_binary_twin_gives_the_texts_columns_bitwise_and_only_for_its_own_te
     folder = tmp_path / "production_19mm"
     shutil.copytree(src, folder, ignore=shutil.ignore_patterns("inputs", "*.png"))
     text = DemForceTable.from_folder(folder)
+    original = (folder / DATA_FILE).read_bytes()
     twin = write_twin(folder)
     assert twin.is_file() and twin.name.startswith("forces.") and twin.suffix == ".npy"
     binary = DemForceTable.from_folder(folder)
@@ -297,3 +298,19 @@ def test_the_binary_twin_gives_the_texts_columns_bitwise_and_only_for_its_own_te
     assert sorted(p.name for p in folder.glob(TWIN_FILE.format(sha256="*"))) == [new.name]
     new.write_bytes(b"\x93NUMPY damaged")
     assert DemForceTable.from_folder(folder)._fx == text._fx
+    # an FMU's folder: the metadata and the twin in place of the text, the same numbers
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    shutil.copy(folder / "metadata.json", shipped)
+    (folder / DATA_FILE).write_bytes(original)
+    alone = write_twin(folder, shipped)
+    assert sorted(p.name for p in shipped.iterdir()) == sorted(["metadata.json", alone.name])
+    assert alone.name == twin.name                    # named by the same text's digest
+    from vibscreen.dem_table import has_data
+    assert has_data(shipped) and available_tables(tmp_path) == ["production_19mm", "shipped"]
+    from_twin = DemForceTable.from_folder(shipped)
+    for name in ("_fx", "_fy", "_m", "_dfx", "_dfy", "_dm"):
+        assert getattr(from_twin, name) == getattr(text, name)
+    alone.write_bytes(b"\x93NUMPY damaged")
+    with pytest.raises(TableError, match="not a table's binary twin"):
+        DemForceTable.from_folder(shipped)

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from .dem_replay import DemTableFamily, DemTableReplay
-from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError
+from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError, has_data
 
 __all__ = ["DEFAULT_TABLE_NAME", "FAMILIES_FILE", "TableNotFound", "tables_dir",
            "available_tables", "default_table_path", "is_path", "find_table", "load_table",
@@ -35,13 +35,13 @@ def available_tables(folder: str | Path | None = None) -> list[str]:
     if not root.is_dir():
         return []
     return sorted(p.name for p in root.iterdir() if not p.name.startswith(".")
-                  and (p / DATA_FILE).is_file() and (p / META_FILE).is_file())
+                  and has_data(p) and (p / META_FILE).is_file())
 
 
 def default_table_path() -> Path | None:
     """Folder of the default table (DEFAULT_TABLE_NAME), or None if it is not there."""
     p = tables_dir() / DEFAULT_TABLE_NAME
-    return p if (p / DATA_FILE).is_file() and (p / META_FILE).is_file() else None
+    return p if has_data(p) and (p / META_FILE).is_file() else None
 
 
 class TableNotFound(TableError):
@@ -119,7 +119,7 @@ def load_family(name_or_path: str | Path, scale: float,
     <folder>/<family name>. ``with_law`` false leaves its regime law out (to fit one)."""
     if is_path(name_or_path):
         p = Path(name_or_path)
-        if not (p / DATA_FILE).is_file():
+        if not has_data(p):
             if (p / FAMILIES_FILE).is_file():
                 names = sorted(families(p))
                 if len(names) != 1:

@@ -51,7 +51,7 @@ import numpy as np
 
 __all__ = ["TableError", "DemForceTable", "FORMAT_NAME", "FORMAT_VERSION", "COLUMNS",
            "DATA_FILE", "META_FILE", "TWIN_FILE", "write_table", "write_twin",
-           "folder_digest"]
+           "has_data", "folder_digest"]
 
 FORMAT_NAME = "vibscreen-dem-force-table"
 FORMAT_VERSION = 1
@@ -68,10 +68,11 @@ COLUMNS = {
 }
 DATA_FILE = "forces.csv"
 META_FILE = "metadata.json"
-# The columns of forces.csv as parsed, in binary (NumPy's .npy): an FMU instantiation
-# parses a long window's text in tens of milliseconds a table, the twin loads in one. It
-# is named by the SHA-256 of the forces.csv it was parsed from, and read only where that
-# file is beside it unchanged; build_fmu.py writes one into each table an FMU ships.
+# The columns of forces.csv as parsed (in the order of COLUMNS), in NumPy's binary .npy:
+# an FMU instantiation parses a long window's text in tens of milliseconds a table, the
+# twin loads in one. It is named by the SHA-256 of the forces.csv it was parsed from.
+# Beside that text it is read only while the text is unchanged; a folder without the text
+# (an FMU's: build_fmu.py ships each table's twin in place of its text) holds one twin.
 TWIN_FILE = "forces.{sha256}.npy"
 
 
@@ -177,18 +178,33 @@ class DemForceTable:
     def from_folder(cls, folder: str | Path) -> "DemForceTable":
         folder = Path(folder)
         meta = _read_metadata(folder / META_FILE)
-        cols = _read_columns(folder / DATA_FILE, meta)
+        cols = _read_columns(folder, meta)
         _check_table(folder, cols, meta)
         return cls(cols["t_s"], cols["Fx_model_N"], cols["Fy_model_N"], cols["M_model_Nm"],
                    meta, source=str(folder))
 
 
+def _twins(folder: Path) -> list:
+    return sorted(folder.glob(TWIN_FILE.format(sha256="*")))
+
+
+def has_data(folder: str | Path) -> bool:
+    """Whether a folder holds a table's data: forces.csv, or (an FMU's) one binary twin."""
+    folder = Path(folder)
+    return (folder / DATA_FILE).is_file() or len(_twins(folder)) == 1
+
+
 def folder_digest(folder: str | Path) -> str:
-    """SHA-256 of a table folder's two files (forces.csv, then metadata.json), hex: what
-    identifies a table that comes from outside the shipped ones."""
+    """SHA-256 of a table folder's two files (its data, then metadata.json), hex: what
+    identifies a table that comes from outside the shipped ones. The data is forces.csv,
+    or where the folder has only the binary twin, the twin."""
+    folder = Path(folder)
+    data = folder / DATA_FILE
+    if not data.is_file() and len(_twins(folder)) == 1:
+        data = _twins(folder)[0]
     h = hashlib.sha256()
-    for name in (DATA_FILE, META_FILE):
-        with open(Path(folder) / name, "rb") as f:
+    for path in (data, folder / META_FILE):
+        with open(path, "rb") as f:
             for chunk in iter(lambda: f.read(1 << 20), b""):
                 h.update(chunk)
     return h.hexdigest()
@@ -250,52 +266,76 @@ def _parsed(path: Path, raw: bytes, use_twin: bool = True) -> tuple:
     header = [h.strip() for h in raw.split(b"\n", 1)[0].decode("utf-8").split(",")]
     if not all(c in header for c in COLUMNS):
         return header, None
-    data = None
     twin = _twin_path(path, raw)
     if use_twin and twin.is_file():
-        try:
-            data = np.load(twin, allow_pickle=False)
-        except (OSError, ValueError, EOFError):
-            data = None             # a damaged twin: the text says the same
-    if data is None:
-        data = np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", dtype=float,
-                          ndmin=2, skiprows=1)
-    if not (data.ndim == 2 and data.dtype == np.float64 and data.shape[0] >= 1
-            and data.shape[1] == len(header) and np.isfinite(data).all()):
+        data = _load_twin(twin)
+        if data is not None:
+            return list(COLUMNS), data
+        # a damaged twin: the text says the same
+    data = np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", dtype=float,
+                      ndmin=2, skiprows=1)
+    if not (data.ndim == 2 and data.shape[0] >= 1 and data.shape[1] == len(header)
+            and np.isfinite(data).all()):
         return header, None
     return header, data
 
 
-def write_twin(folder: str | Path) -> Path:
-    """Write the binary twin (TWIN_FILE) of a table folder's forces.csv and remove any
-    twin of other bytes; returns its path. The table must be well-formed (TableError
-    otherwise: a twin is made of what the FMU would read)."""
+def _load_twin(twin: Path):
+    """A twin's (rows, COLUMNS) floats; None where the file is not one."""
+    try:
+        data = np.load(twin, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if not (data.ndim == 2 and data.dtype == np.float64 and data.shape[0] >= 1
+            and data.shape[1] == len(COLUMNS) and np.isfinite(data).all()):
+        return None
+    return data
+
+
+def write_twin(folder: str | Path, dest: str | Path | None = None) -> Path:
+    """Write the binary twin (TWIN_FILE) of a table folder's forces.csv into ``dest``
+    (default: the folder itself), removing any twin of other bytes there; returns its
+    path. The table must be well-formed (TableError otherwise: a twin is made of what the
+    loader reads)."""
     folder = Path(folder)
+    dest = folder if dest is None else Path(dest)
     DemForceTable.from_folder(folder)          # checks the whole table first
     path = folder / DATA_FILE
     raw = path.read_bytes()
-    _, data = _parsed(path, raw, use_twin=False)
+    header, data = _parsed(path, raw, use_twin=False)
     if data is None:
         raise TableError(f"{path}: not in the form numpy reads in one call; no twin written")
-    twin = _twin_path(path, raw)
-    for old in folder.glob(TWIN_FILE.format(sha256="*")):
+    twin = dest / _twin_path(path, raw).name
+    for old in _twins(dest):
         if old != twin:
             old.unlink()
+    columns = np.ascontiguousarray(np.column_stack([data[:, header.index(c)] for c in COLUMNS]))
     tmp = twin.with_name(twin.name + ".tmp")
     with open(tmp, "wb") as fh:
-        np.save(fh, np.ascontiguousarray(data), allow_pickle=False)
+        np.save(fh, columns, allow_pickle=False)
     os.replace(tmp, twin)
     return twin
 
 
-def _read_columns(path: Path, meta: dict) -> dict[str, np.ndarray]:
+def _read_columns(folder: Path, meta: dict) -> dict[str, np.ndarray]:
     """The table's columns as float arrays. A well-formed file is parsed by numpy in one
     call (a long production window has tens of thousands of rows, and every FMU
-    instantiation reads them), or read from its binary twin (TWIN_FILE) where one is
-    beside it; any file numpy does not take as it stands goes through the row-by-row
-    reader, whose errors name the line and the column."""
+    instantiation reads them), or read from its binary twin (TWIN_FILE) where one of its
+    bytes is beside it, or is there in its place; any file numpy does not take as it
+    stands goes through the row-by-row reader, whose errors name the line and the
+    column."""
+    path = folder / DATA_FILE
     if not path.is_file():
-        raise TableError(f"{path}: data file is missing")
+        twins = _twins(folder)
+        if len(twins) == 1:
+            data = _load_twin(twins[0])
+            if data is None:
+                raise TableError(f"{twins[0]}: not a table's binary twin (a (rows, "
+                                 f"{len(COLUMNS)}) array of finite float64, NumPy's .npy)")
+            return {c: data[:, k] for k, c in enumerate(COLUMNS)}
+        raise TableError(f"{path}: data file is missing" + (
+            f" (and {len(twins)} binary twins beside it, where one may stand in its place)"
+            if twins else ""))
     raw = path.read_bytes()
     try:
         header, data = _parsed(path, raw)

@@ -414,3 +414,16 @@ def test_the_feed_inlet_speed_is_a_key(tmp_path):
         f'base = "{(CONFIGS / "smoke.toml").as_posix()}"\n[feed]\ninlet_speed_m_s = 0.0\n')
     with pytest.raises(ConfigError, match="inlet_speed_m_s = 0.0; expected a positive number"):
         load_config(tmp_path / "c.toml")
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_configuration_loads_and_renders(path):
+    """Each configuration in dem_tables/configs (the cluster's too, which no test here runs)
+    loads, names a checkpoint that the repository holds where it starts from one, and
+    renders a segment's input."""
+    cfg = load_config(path)
+    assert cfg.name == path.stem
+    if cfg.start_checkpoint is not None:
+        assert (Path(cfg.start_checkpoint) / "checkpoint.json").is_file()
+    text = render_input(cfg, "seg00", None, cfg.mass_flow_kg_s * cfg.simulated_time_s)
+    assert "run" in text and "fix" in text

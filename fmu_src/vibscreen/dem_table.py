@@ -178,7 +178,10 @@ class DemForceTable:
     def from_folder(cls, folder: str | Path) -> "DemForceTable":
         folder = Path(folder)
         meta = _read_metadata(folder / META_FILE)
-        cols = _read_columns(folder, meta)
+        return cls._from_columns(folder, meta, _read_columns(folder, meta))
+
+    @classmethod
+    def _from_columns(cls, folder: Path, meta: dict, cols: dict) -> "DemForceTable":
         _check_table(folder, cols, meta)
         return cls(cols["t_s"], cols["Fx_model_N"], cols["Fy_model_N"], cols["M_model_Nm"],
                    meta, source=str(folder))
@@ -200,8 +203,10 @@ def folder_digest(folder: str | Path) -> str:
     or where the folder has only the binary twin, the twin."""
     folder = Path(folder)
     data = folder / DATA_FILE
-    if not data.is_file() and len(_twins(folder)) == 1:
-        data = _twins(folder)[0]
+    if not data.is_file():
+        twins = _twins(folder)
+        if len(twins) == 1:
+            data = twins[0]
     h = hashlib.sha256()
     for path in (data, folder / META_FILE):
         with open(path, "rb") as f:
@@ -266,8 +271,8 @@ def _parsed(path: Path, raw: bytes, use_twin: bool = True) -> tuple:
     header = [h.strip() for h in raw.split(b"\n", 1)[0].decode("utf-8").split(",")]
     if not all(c in header for c in COLUMNS):
         return header, None
-    twin = _twin_path(path, raw)
-    if use_twin and twin.is_file():
+    twin = _twin_path(path, raw) if use_twin else None
+    if twin is not None and twin.is_file():
         data = _load_twin(twin)
         if data is not None:
             return list(COLUMNS), data
@@ -299,12 +304,17 @@ def write_twin(folder: str | Path, dest: str | Path | None = None) -> Path:
     loader reads)."""
     folder = Path(folder)
     dest = folder if dest is None else Path(dest)
-    DemForceTable.from_folder(folder)          # checks the whole table first
+    meta = _read_metadata(folder / META_FILE)
     path = folder / DATA_FILE
+    if not path.is_file():
+        raise TableError(f"{path}: data file is missing; a twin is made from it")
     raw = path.read_bytes()
     header, data = _parsed(path, raw, use_twin=False)
     if data is None:
+        DemForceTable.from_folder(folder)      # the row reader names what is wrong, if anything
         raise TableError(f"{path}: not in the form numpy reads in one call; no twin written")
+    # the whole table checked on the columns parsed once
+    DemForceTable._from_columns(folder, meta, {c: data[:, header.index(c)] for c in COLUMNS})
     twin = dest / _twin_path(path, raw).name
     for old in _twins(dest):
         if old != twin:

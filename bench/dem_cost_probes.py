@@ -151,10 +151,8 @@ def _outlets_by_class(run_dir: Path, classes_m, t0: float, t1: float) -> dict:
             p = seg / f"out_{name}.txt"
             if not p.exists():
                 continue
-            ids, d, t = read_outlet(p)
-            # the x of the crossing (the under plane lies just below the lower deck)
-            x = np.array([float(line.split()[3]) for line in p.read_text().splitlines()[1:]
-                          if line.strip() and not line.startswith("#")])
+            # x: the crossing's (the under plane lies just below the lower deck)
+            _, d, t, x = read_outlet(p)
             sel = (t >= t0) & (t <= t1)
             ds.append(d[sel])
             xs.append(x[sel])

@@ -29,7 +29,7 @@ def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = Non
     end and through the lower deck, over the whole run; and the partition numbers
     (share of the class's feed that reports over each deck's end)."""
     outlets = {name: _cut_at(run_dir, name, d, t, cut_at_s)
-               for name, (_, d, t) in outlet_records(run_dir, cfg.dt_s).items()}
+               for name, (_, d, t, _) in outlet_records(run_dir, cfg.dt_s).items()}
     classes = []
     for c in cfg.size_classes:
         counts = {}
@@ -90,7 +90,7 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
     da, db = read_dump(dumps[step_a]), read_dump(dumps[step_b])
     ids_a, ids_b = da["id"].astype(np.int64), db["id"].astype(np.int64)
     records = outlet_records(run_dir, cfg.dt_s)
-    rec_ids = np.concatenate([r[0] for r in records.values()])
+    rec_ids = np.concatenate([r.ids for r in records.values()])
     if np.unique(rec_ids).size != rec_ids.size:
         raise ValueError(f"mass balance: a particle of {run_dir} is logged by two outlets")
     totals = inserted_totals(run_dir)
@@ -99,28 +99,28 @@ def mass_balance(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dic
     expected_ids = np.concatenate([ids_a, fed_ids])
     # left in the window: present at a or fed since, and no longer in the box at b
     left = {name: np.isin(ids, expected_ids) & ~np.isin(ids, ids_b)
-            for name, (ids, _, _) in records.items()}
-    left_ids = np.concatenate([records[n][0][left[n]] for n in OUTLETS])
+            for name, (ids, _, _, _) in records.items()}
+    left_ids = np.concatenate([records[n].ids[left[n]] for n in OUTLETS])
     lost_ids = expected_ids[~np.isin(expected_ids, ids_b) & ~np.isin(expected_ids, left_ids)]
     # a record from well before dump b of a particle that is in dump b: counted twice
     twice = 0
-    for ids, _, t in records.values():
+    for ids, _, t, _ in records.values():
         if t is not None:
             early = t < tb - _printed_time_resolution_s(tb)
             twice += int(np.isin(ids[early], ids_b).sum())
     n_inserted_log = _inserted_between(totals, step_a, step_b)
     fed_in_b = np.isin(ids_b, fed_ids)
-    fed_left = {name: left[name] & np.isin(records[name][0], fed_ids) for name in OUTLETS}
+    fed_left = {name: left[name] & np.isin(records[name].ids, fed_ids) for name in OUTLETS}
     span = tb - ta
     total_rate = cfg.particle_rate_per_s
     classes = []
     for c in cfg.size_classes:
         n_a = _count_class(2.0 * da["radius"], c.diameter_m)
         n_b = _count_class(2.0 * db["radius"], c.diameter_m)
-        out = {name: _count_class(records[name][1][left[name]], c.diameter_m)
+        out = {name: _count_class(records[name].diameters_m[left[name]], c.diameter_m)
                for name in OUTLETS}
         fed = _count_class(2.0 * db["radius"][fed_in_b], c.diameter_m) + sum(
-            _count_class(records[name][1][fed_left[name]], c.diameter_m) for name in OUTLETS)
+            _count_class(records[name].diameters_m[fed_left[name]], c.diameter_m) for name in OUTLETS)
         rate = cfg.class_particle_rate_per_s(c)
         share = rate / total_rate
         expected_of_fed = share * fed_ids.size

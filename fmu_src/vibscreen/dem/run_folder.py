@@ -22,12 +22,13 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["DONE_FILE", "RunError", "RunData", "read_run", "read_dump", "dump_files",
            "segments", "segment_starts", "last_step_of_segment", "restart_step_from_logs",
-           "OUTLETS", "read_outlet", "outlet_records", "inserted_totals"]
+           "OUTLETS", "OutletLog", "read_outlet", "outlet_records", "inserted_totals"]
 
 
 DONE_FILE = "DONE.json"
@@ -166,9 +167,17 @@ def dump_files(run_dir: Path) -> dict[int, Path]:
     return out
 
 
-def read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(atom IDs, diameters m, times s or None) of the particles logged by one fix
-    massflow/mesh file.
+class OutletLog(NamedTuple):
+    """The particles one fix massflow/mesh logged: atom IDs, diameters (m), crossing times
+    (s; None when the log has no time column) and the x_dem of each crossing (m)."""
+    ids: np.ndarray
+    diameters_m: np.ndarray
+    times_s: np.ndarray | None
+    x_m: np.ndarray
+
+
+def read_outlet(path: Path) -> OutletLog:
+    """The particles logged by one fix massflow/mesh file.
 
     The header names the columns ('# ID diameter x ...', with 'time' after ID when the
     writeTime keyword is set), so the columns are found by name.
@@ -176,16 +185,17 @@ def read_outlet(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     with open(path) as fh:
         header = fh.readline()
         names = header.lstrip("#").split("(")[0].split()
-        for need in ("ID", "diameter"):
+        for need in ("ID", "diameter", "x"):
             if need not in names:
                 raise ValueError(f"{path}: header {header.strip()!r} has no {need!r} column")
-        ki, kd = names.index("ID"), names.index("diameter")
+        ki, kd, kx = names.index("ID"), names.index("diameter"), names.index("x")
         kt = names.index("time") if "time" in names else None
         rows = [line.split() for line in fh if line.strip() and not line.startswith("#")]
     ids = np.array([int(r[ki]) for r in rows], dtype=np.int64)
     d = np.array([float(r[kd]) for r in rows])
+    x = np.array([float(r[kx]) for r in rows])
     t = np.array([float(r[kt]) for r in rows]) if kt is not None else None
-    return ids, d, t
+    return OutletLog(ids, d, t, x)
 
 
 def _printed_time_resolution_s(t_s: float) -> float:
@@ -207,8 +217,8 @@ def segment_starts(run_dir: Path) -> list[tuple[Path, int]]:
 
 
 def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
-    """Per outlet, (atom IDs, diameters m, crossing times s or None) of the particles that
-    left through it over all segments, each particle once.
+    """Per outlet, the ``OutletLog`` (atom IDs, diameters, crossing times or None, x) of the
+    particles that left through it over all segments, each particle once.
 
     A resumed segment simulates again what the previous one ran after its restart step, so
     a particle that left then is logged twice. The logs print times to 4 significant
@@ -232,34 +242,39 @@ def outlet_records(run_dir: Path, dt_s: float) -> dict[str, tuple]:
                                         f"out_{name}.txt.<rank>): the partition cannot be "
                                         "counted")
             parts = [read_outlet(p) for p in paths]
-            untimed = [str(p) for p, q in zip(paths, parts) if q[2] is None]
-            recs[name] = (np.concatenate([q[0] for q in parts]),
-                          np.concatenate([q[1] for q in parts]),
-                          None if untimed else np.concatenate([q[2] for q in parts]), untimed)
+            untimed = [str(p) for p, q in zip(paths, parts) if q.times_s is None]
+            recs[name] = (OutletLog(np.concatenate([q.ids for q in parts]),
+                                    np.concatenate([q.diameters_m for q in parts]),
+                                    None if untimed else np.concatenate([q.times_s for q in parts]),
+                                    np.concatenate([q.x_m for q in parts])), untimed)
         per_seg.append(recs)
     later_ids = np.zeros(0, dtype=np.int64)
     kept = [None] * len(segs)
     for k in range(len(segs) - 1, -1, -1):
         recs = per_seg[k]
         out = {}
-        for name, (ids, d, t, untimed) in recs.items():
+        for name, (log, untimed) in recs.items():
+            ids, t = log.ids, log.times_s
             keep = ~np.isin(ids, later_ids)
             if k + 1 < len(segs):
                 if t is None:
                     raise ValueError(f"{', '.join(untimed)}: no time column, so the particles "
                                      "it shares with the resumed segment cannot be told apart")
                 keep &= t <= starts[k + 1] + 0.5 * _printed_time_resolution_s(starts[k + 1])
-            out[name] = (ids[keep], d[keep], None if t is None else t[keep])
+            out[name] = OutletLog(ids[keep], log.diameters_m[keep],
+                                  None if t is None else t[keep], log.x_m[keep])
         kept[k] = out
-        later_ids = np.concatenate([later_ids] + [ids for ids, _, _, _ in recs.values()])
+        later_ids = np.concatenate([later_ids] + [log.ids for log, _ in recs.values()])
     if not segs:
-        return {name: (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)) for name in OUTLETS}
+        return {name: OutletLog(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0),
+                                np.zeros(0)) for name in OUTLETS}
     joined = {}
     for name in OUTLETS:
-        ts = [kp[name][2] for kp in kept]
-        joined[name] = (np.concatenate([kp[name][0] for kp in kept]),
-                        np.concatenate([kp[name][1] for kp in kept]),
-                        None if any(t is None for t in ts) else np.concatenate(ts))
+        ts = [kp[name].times_s for kp in kept]
+        joined[name] = OutletLog(np.concatenate([kp[name].ids for kp in kept]),
+                                 np.concatenate([kp[name].diameters_m for kp in kept]),
+                                 None if any(t is None for t in ts) else np.concatenate(ts),
+                                 np.concatenate([kp[name].x_m for kp in kept]))
     return joined
 
 

@@ -1,0 +1,222 @@
+"""Where each size class lies along the decks, how fast it moves and where it passes:
+the profiles a screening-rate law is measured on (vibscreen.dem.screening_rate).
+
+From a run's particle dumps over a window, per deck and per size class, in bins of x_dem
+(the DEM frame: horizontal from the feed end), slice values:
+
+- ``mass_kg_per_m``: the class's mass on the deck per metre of x (time mean over the dumps);
+- ``at_deck_kg_per_m``: the part of it at the deck's surface, centres less than
+  ``AT_DECK_DIAMETERS`` of its own diameter above the top surface (a sphere resting on the
+  plate sits half a diameter above it, one in a slot lower): the layer that can reach a
+  slot, where the rest must first sift down through the bed;
+- ``speed_m_s``: its mass-weighted mean speed along the deck (down the slope), relative to
+  the deck (the run's frame moves with it);
+- ``passed_kg_s_per_m``: its mass passing through the deck per second and metre of x.
+  Through the upper deck: particle by particle between consecutive dumps (on the upper
+  deck in one, below its plate in the next; the x is the first dump's). Through the lower
+  deck: the under outlet's records, at the x where they cross the under plane, which lies
+  under the lower deck (a sphere falls 0.1-0.8 m from the slot to it, drifting by its speed
+  along the flow times the fall's 0.1-0.4 s: a few centimetres, well inside a bin).
+
+A particle is on a deck when its centre lies above the deck plate's underside and, for
+the upper deck, within the configuration's band above it; for the lower deck, below the
+upper deck's underside and within ``LOWER_BAND_M`` of the lower deck (spheres falling
+through the gap between the decks from higher up are in flight, not on it).
+
+The bed's speed swings with the exciter's phase (on the 1 1 2 slice's full-feed bed from
+0.04 to 0.64 m/s on the upper deck over one period), so a mean over dumps is a period's
+mean only when their phases are spread evenly: the dumps come every 0.25 s = 3.9375
+periods, whose phases repeat every 16 dumps (4 s), and a window is cut to a whole number
+of such cycles.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from .config import DemConfig
+from .run_folder import dump_files, outlet_records, read_dump
+
+__all__ = ["DeckProfiles", "deck_masks", "phase_cycles", "DECKS", "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
+
+DECKS = ("upper", "lower")
+# the lower deck's bed, measured from its top surface: the 19 mm beds stand 0.05-0.08 m
+# (95th percentile of the centres), the drop from the upper deck is 0.85 m
+LOWER_BAND_M = 0.40
+# "at the deck": a resting sphere's centre (half a diameter) plus half a diameter for the
+# deck's vibration (0.3-0.4 mm amplitude normal to it) and the bed's jostling
+AT_DECK_DIAMETERS = 1.0
+
+
+def deck_masks(x_m, y_m, cfg: DemConfig) -> dict:
+    """{deck: particles on it} by their centres (x_dem, y_dem), ``below_upper``: under the
+    upper deck's plate, and ``height_m``: {deck: each centre's height above that deck's
+    top surface, along its normal}."""
+    x, y = np.asarray(x_m), np.asarray(y_m)
+    tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    on_x = (x >= 0.0) & (x <= cfg.upper.discharge_x_m)
+    above_upper = (y - (cfg.upper.y_feed_m - x * tb)) * cb       # along the deck's normal
+    above_lower = (y - (cfg.lower.y_feed_m - x * tb)) * cb
+    below_upper = above_upper < -cfg.deck_thickness_m
+    return dict(
+        upper=on_x & ~below_upper & (above_upper < cfg.band_above_upper_m),
+        lower=on_x & below_upper & (above_lower > -cfg.deck_thickness_m)
+        & (above_lower < LOWER_BAND_M),
+        below_upper=below_upper,
+        height_m=dict(upper=above_upper, lower=above_lower))
+
+
+def _class_index(diameters_m: np.ndarray, classes_m: tuple) -> np.ndarray:
+    """Each particle's size class (index into classes_m); -1 for none of them."""
+    out = np.full(diameters_m.shape, -1, dtype=int)
+    for k, d in enumerate(classes_m):
+        out[np.isclose(diameters_m, d, rtol=1e-3)] = k
+    return out
+
+
+@dataclass(frozen=True)
+class DeckProfiles:
+    """Per deck, arrays (size class, bin) of the slice: see the module's docstring."""
+    edges_m: np.ndarray                  # bin edges along x_dem
+    classes_mm: tuple                    # the size classes, in the configuration's order
+    mass_kg_per_m: dict
+    at_deck_kg_per_m: dict
+    speed_m_s: dict                      # nan where a bin holds none of the class
+    passed_kg_s_per_m: dict
+    window_s: tuple                      # (first dump's time, last dump's time)
+    n_dumps: int
+
+    @property
+    def centres_m(self) -> np.ndarray:
+        return 0.5 * (self.edges_m[1:] + self.edges_m[:-1])
+
+    def holdup_kg(self, deck: str) -> np.ndarray:
+        """Each class's mass on the deck (slice)."""
+        return self.mass_kg_per_m[deck] @ np.diff(self.edges_m)
+
+    def passed_kg_s(self, deck: str) -> np.ndarray:
+        """Each class's mass passing through the deck per second (slice)."""
+        return self.passed_kg_s_per_m[deck] @ np.diff(self.edges_m)
+
+    def load_kg_per_m(self, deck: str) -> np.ndarray:
+        """All classes' mass on the deck per metre, per bin: the bed a class lies in."""
+        return self.mass_kg_per_m[deck].sum(axis=0)
+
+    @classmethod
+    def from_run(cls, run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
+                 bin_m: float = 0.5) -> "DeckProfiles":
+        """The profiles of the dumps in [t0_s, t1_s] (at least two) and the passage over
+        the same span."""
+        if not bin_m > 0.0:
+            raise ValueError(f"bin_m = {bin_m!r}: expected a bin length > 0 m")
+        run_dir = Path(run_dir)
+        paths = dump_files(run_dir)
+        steps = phase_cycles([s for s in sorted(paths) if t0_s <= s * cfg.dt_s <= t1_s],
+                             cfg, f"{run_dir} between {t0_s} and {t1_s} s")
+        length = cfg.upper.discharge_x_m
+        n_bins = max(1, int(math.ceil(length / bin_m - 1e-9)))
+        edges = np.linspace(0.0, n_bins * bin_m, n_bins + 1)
+        classes_m = tuple(c.diameter_m for c in cfg.size_classes)
+        nc = len(classes_m)
+        mass = {d: np.zeros((nc, n_bins)) for d in DECKS}
+        at_deck = {d: np.zeros((nc, n_bins)) for d in DECKS}
+        momentum = {d: np.zeros((nc, n_bins)) for d in DECKS}
+        passed_upper = np.zeros((nc, n_bins))
+        tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+        previous = None
+        for step in steps:
+            d = read_dump(paths[step])
+            x, y = d["x"], d["y"]
+            k = _class_index(2.0 * d["radius"], classes_m)
+            if (k < 0).any():
+                raise ValueError(f"{paths[step]}: particles of diameter "
+                                 f"{sorted(set((2e3 * d['radius'][k < 0]).round(3)))} mm "
+                                 f"belong to no configured class {[1e3 * c for c in classes_m]}")
+            masks = deck_masks(x, y, cfg)
+            # down the slope: x_dem forward, y_dem down
+            along = (d["vx"] - d["vy"] * tb) * cb
+            for deck in DECKS:
+                on = masks[deck]
+                low = masks["height_m"][deck] < AT_DECK_DIAMETERS * 2.0 * d["radius"]
+                for c in range(nc):
+                    s = on & (k == c)
+                    mass[deck][c] += np.histogram(x[s], edges, weights=d["mass"][s])[0]
+                    at_deck[deck][c] += np.histogram(x[s & low], edges,
+                                                     weights=d["mass"][s & low])[0]
+                    momentum[deck][c] += np.histogram(x[s], edges,
+                                                      weights=(d["mass"] * along)[s])[0]
+            ids = d["id"].astype(np.int64)
+            if previous is not None:
+                p_ids, p_on, p_x, p_k, p_m = previous
+                below = _lookup(ids, masks["below_upper"], p_ids)
+                went = p_on & below
+                for c in range(nc):
+                    s = went & (p_k == c)
+                    passed_upper[c] += np.histogram(p_x[s], edges, weights=p_m[s])[0]
+            previous = (ids, masks["upper"], x, k, d["mass"])
+        ta, tb_s = steps[0] * cfg.dt_s, steps[-1] * cfg.dt_s
+        span = tb_s - ta
+        width = np.diff(edges)
+        n = len(steps)
+        mass_per_m = {deck: mass[deck] / n / width for deck in DECKS}
+        speed = {deck: np.where(mass[deck] > 0.0, momentum[deck] / np.where(
+            mass[deck] > 0.0, mass[deck], 1.0), np.nan) for deck in DECKS}
+        under = outlet_records(run_dir, cfg.dt_s)["under"]
+        if under.times_s is None:
+            raise ValueError(f"{run_dir}: the under outlet's log has no time column to cut "
+                             f"at the window")
+        in_window = (under.times_s >= ta) & (under.times_s <= tb_s)
+        kc = _class_index(under.diameters_m[in_window], classes_m)
+        x_under = under.x_m[in_window]
+        outside = (x_under < edges[0]) | (x_under > edges[-1])
+        if outside.any():
+            raise ValueError(f"{run_dir}: {int(outside.sum())} particles crossed the under "
+                             f"outlet at x outside the decks' bins {edges[0]}..{edges[-1]} m "
+                             f"(first {x_under[outside][0]!r} m)")
+        passed_lower = np.zeros((nc, n_bins))
+        for c in range(nc):
+            passed_lower[c] = np.histogram(x_under[kc == c], edges)[0] * cfg.particle_mass_kg(
+                classes_m[c])
+        return cls(edges_m=edges, classes_mm=tuple(round(1e3 * c, 3) for c in classes_m),
+                   mass_kg_per_m=mass_per_m,
+                   at_deck_kg_per_m={deck: at_deck[deck] / n / width for deck in DECKS},
+                   speed_m_s=speed,
+                   passed_kg_s_per_m=dict(upper=passed_upper / span / width,
+                                          lower=passed_lower / span / width),
+                   window_s=(ta, tb_s), n_dumps=n)
+
+
+def phase_cycles(steps: list, cfg: DemConfig, where: str) -> list:
+    """The first whole number of phase cycles of these evenly spaced dump steps: n dumps
+    whose exciter phases (t f mod 1) are spread evenly over the period."""
+    if len(steps) < 2:
+        raise ValueError(f"{where}: {len(steps)} particle dump(s); the profiles need at "
+                         "least one cycle of the exciter's phase")
+    gaps = set(np.diff(steps).tolist())
+    if len(gaps) != 1:
+        raise ValueError(f"{where}: the dumps are not evenly spaced (steps apart: "
+                         f"{sorted(gaps)}), so their phases cannot be balanced")
+    periods = Fraction(gaps.pop(), cfg.steps_per_period)   # dump interval in periods
+    cycle = periods.denominator
+    n = len(steps) // cycle * cycle
+    if n == 0:
+        raise ValueError(f"{where}: {len(steps)} dumps, {float(periods):g} periods apart: "
+                         f"their phases repeat every {cycle} dumps, so a mean over the period "
+                         f"needs at least {cycle}")
+    return steps[:n]
+
+
+def _lookup(ids: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """values at the particles ``wanted`` (False where a particle is gone)."""
+    order = np.argsort(ids)
+    sorted_ids = ids[order]
+    pos = np.clip(np.searchsorted(sorted_ids, wanted), 0, max(len(ids) - 1, 0))
+    out = np.zeros(wanted.shape, dtype=bool)
+    if len(ids):
+        found = sorted_ids[pos] == wanted
+        out[found] = values[order][pos[found]]
+    return out

@@ -346,3 +346,34 @@ def test_a_checkpoint_at_a_coarser_step_continues_at_a_finer_one(tmp_path):
     assert 0 <= added <= 25
     assert fine.n_particles[-1] > fine.n_particles[0]
     assert fine.ore_mass_kg[0] == pytest.approx(coarse.ore_mass_kg[-1], rel=0.05, abs=0.5)
+
+
+@needs_liggghts
+def test_a_checkpoints_bed_written_as_a_dump(tmp_path):
+    """python -m vibscreen.dem.snapshot: a checkpoint's particles as one dump (the beds the
+    fines' rule is applied to), every particle of it, the ore on the decks the run's own
+    mass count; a configuration whose text is not the checkpoint's is refused."""
+    from vibscreen.dem.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+    from vibscreen.dem.config import load_config
+    from vibscreen.dem.postprocess import ore_on_decks_mask
+    from vibscreen.dem.run_folder import read_dump
+    from vibscreen.dem.snapshot import snapshot_checkpoint
+    smoke = REPO / "dem_tables" / "configs" / "smoke.toml"
+    cfg_path = tmp_path / "short.toml"
+    cfg_path.write_text(f'base = "{smoke}"\n[run]\nname = "smoke_short"\n'
+                        'simulated_time_s = 0.6\n')
+    run(cfg_path, tmp_path / "run", echo=lambda s: None)
+    write_checkpoint(tmp_path / "run", tmp_path / "ck")
+    ck = read_checkpoint(tmp_path / "ck")
+    out = snapshot_checkpoint(tmp_path / "ck", tmp_path / "bed.txt", config_path=cfg_path)
+    d = read_dump(out)
+    assert d["x"].size == ck["particles"] > 0
+    cfg = load_config(cfg_path)
+    on = ore_on_decks_mask(d["x"], d["y"], cfg)
+    # the run samples its ore mass with the same region, on the same step
+    assert d["mass"][on].sum() == pytest.approx(ck["ore_on_decks_kg"], rel=1e-3, abs=1e-3)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".snapshot_")] == []
+    cfg_path.write_text(cfg_path.read_text() + "# edited\n")
+    with pytest.raises(CheckpointError, match="not the text"):
+        snapshot_checkpoint(tmp_path / "ck", tmp_path / "again.txt", config_path=cfg_path)
+    assert not (tmp_path / "again.txt").exists()

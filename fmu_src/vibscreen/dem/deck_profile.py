@@ -41,7 +41,7 @@ import numpy as np
 from .config import DemConfig
 from .run_folder import dump_files, outlet_records, read_dump
 
-__all__ = ["DeckProfiles", "deck_masks", "phase_cycles", "DECKS", "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
+__all__ = ["DeckProfiles", "snapshot_profile", "deck_masks", "phase_cycles", "DECKS", "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
 
 DECKS = ("upper", "lower")
 # the lower deck's bed, measured from its top surface: the 19 mm beds stand 0.05-0.08 m
@@ -111,44 +111,25 @@ class DeckProfiles:
                  bin_m: float = 0.5) -> "DeckProfiles":
         """The profiles of the dumps in [t0_s, t1_s] (at least two) and the passage over
         the same span."""
-        if not bin_m > 0.0:
-            raise ValueError(f"bin_m = {bin_m!r}: expected a bin length > 0 m")
+        edges = _edges(cfg, bin_m)
         run_dir = Path(run_dir)
         paths = dump_files(run_dir)
         steps = phase_cycles([s for s in sorted(paths) if t0_s <= s * cfg.dt_s <= t1_s],
                              cfg, f"{run_dir} between {t0_s} and {t1_s} s")
-        length = cfg.upper.discharge_x_m
-        n_bins = max(1, int(math.ceil(length / bin_m - 1e-9)))
-        edges = np.linspace(0.0, n_bins * bin_m, n_bins + 1)
         classes_m = tuple(c.diameter_m for c in cfg.size_classes)
-        nc = len(classes_m)
+        nc, n_bins = len(classes_m), len(edges) - 1
         mass = {d: np.zeros((nc, n_bins)) for d in DECKS}
         at_deck = {d: np.zeros((nc, n_bins)) for d in DECKS}
         momentum = {d: np.zeros((nc, n_bins)) for d in DECKS}
         passed_upper = np.zeros((nc, n_bins))
-        tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
         previous = None
         for step in steps:
             d = read_dump(paths[step])
-            x, y = d["x"], d["y"]
-            k = _class_index(2.0 * d["radius"], classes_m)
-            if (k < 0).any():
-                raise ValueError(f"{paths[step]}: particles of diameter "
-                                 f"{sorted(set((2e3 * d['radius'][k < 0]).round(3)))} mm "
-                                 f"belong to no configured class {[1e3 * c for c in classes_m]}")
-            masks = deck_masks(x, y, cfg)
-            # down the slope: x_dem forward, y_dem down
-            along = (d["vx"] - d["vy"] * tb) * cb
+            k, masks, sums = _dump_sums(d, cfg, edges, classes_m, paths[step])
             for deck in DECKS:
-                on = masks[deck]
-                low = masks["height_m"][deck] < AT_DECK_DIAMETERS * 2.0 * d["radius"]
-                for c in range(nc):
-                    s = on & (k == c)
-                    mass[deck][c] += np.histogram(x[s], edges, weights=d["mass"][s])[0]
-                    at_deck[deck][c] += np.histogram(x[s & low], edges,
-                                                     weights=d["mass"][s & low])[0]
-                    momentum[deck][c] += np.histogram(x[s], edges,
-                                                      weights=(d["mass"] * along)[s])[0]
+                mass[deck] += sums[deck][0]
+                at_deck[deck] += sums[deck][1]
+                momentum[deck] += sums[deck][2]
             ids = d["id"].astype(np.int64)
             if previous is not None:
                 p_ids, p_on, p_x, p_k, p_m = previous
@@ -157,7 +138,7 @@ class DeckProfiles:
                 for c in range(nc):
                     s = went & (p_k == c)
                     passed_upper[c] += np.histogram(p_x[s], edges, weights=p_m[s])[0]
-            previous = (ids, masks["upper"], x, k, d["mass"])
+            previous = (ids, masks["upper"], d["x"], k, d["mass"])
         ta, tb_s = steps[0] * cfg.dt_s, steps[-1] * cfg.dt_s
         span = tb_s - ta
         width = np.diff(edges)
@@ -188,6 +169,60 @@ class DeckProfiles:
                    passed_kg_s_per_m=dict(upper=passed_upper / span / width,
                                           lower=passed_lower / span / width),
                    window_s=(ta, tb_s), n_dumps=n)
+
+
+def snapshot_profile(dump_path: Path, cfg: DemConfig, bin_m: float = 0.5) -> dict:
+    """The mass per metre of each class on each deck, and its layer at the deck, in one dump
+    (a checkpoint's bed: vibscreen.dem.snapshot): {edges_m, classes_mm, time_s,
+    mass_kg_per_m, at_deck_kg_per_m}. No speed: one instant is one phase of the bed's
+    swing (module docstring)."""
+    edges = _edges(cfg, bin_m)
+    d = read_dump(dump_path)
+    classes_m = tuple(c.diameter_m for c in cfg.size_classes)
+    _, _, sums = _dump_sums(d, cfg, edges, classes_m, dump_path)
+    width = np.diff(edges)
+    with open(dump_path) as fh:
+        fh.readline()
+        step = int(fh.readline())
+    return dict(edges_m=edges, classes_mm=tuple(round(1e3 * c, 3) for c in classes_m),
+                time_s=step * cfg.dt_s,
+                mass_kg_per_m={deck: sums[deck][0] / width for deck in DECKS},
+                at_deck_kg_per_m={deck: sums[deck][1] / width for deck in DECKS})
+
+
+def _edges(cfg: DemConfig, bin_m: float) -> np.ndarray:
+    """Bins of bin_m along x_dem from the feed end, covering the decks."""
+    if not bin_m > 0.0:
+        raise ValueError(f"bin_m = {bin_m!r}: expected a bin length > 0 m")
+    n_bins = max(1, int(math.ceil(cfg.upper.discharge_x_m / bin_m - 1e-9)))
+    return np.linspace(0.0, n_bins * bin_m, n_bins + 1)
+
+
+def _dump_sums(d: dict, cfg: DemConfig, edges: np.ndarray, classes_m: tuple, where) -> tuple:
+    """(class index, deck masks, {deck: (mass, mass at the deck, mass x speed along the
+    deck)}) of one dump, per class and bin."""
+    x, y = d["x"], d["y"]
+    k = _class_index(2.0 * d["radius"], classes_m)
+    if (k < 0).any():
+        raise ValueError(f"{where}: particles of diameter "
+                         f"{sorted(set((2e3 * d['radius'][k < 0]).round(3)))} mm "
+                         f"belong to no configured class {[1e3 * c for c in classes_m]}")
+    masks = deck_masks(x, y, cfg)
+    tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    # down the slope: x_dem forward, y_dem down
+    along = (d["vx"] - d["vy"] * tb) * cb
+    sums = {}
+    for deck in DECKS:
+        on = masks[deck]
+        low = masks["height_m"][deck] < AT_DECK_DIAMETERS * 2.0 * d["radius"]
+        out = np.zeros((3, len(classes_m), len(edges) - 1))
+        for c in range(len(classes_m)):
+            s = on & (k == c)
+            out[0, c] = np.histogram(x[s], edges, weights=d["mass"][s])[0]
+            out[1, c] = np.histogram(x[s & low], edges, weights=d["mass"][s & low])[0]
+            out[2, c] = np.histogram(x[s], edges, weights=(d["mass"] * along)[s])[0]
+        sums[deck] = out
+    return k, masks, sums
 
 
 def phase_cycles(steps: list, cfg: DemConfig, where: str) -> list:

@@ -138,7 +138,7 @@ variable nall equal atoms
 fix forces all ave/time 1 $nout $nout f_upper[1] f_upper[2] f_upper[6] $lower_columns f_walls[1] f_walls[2] f_walls[6] f_upper[7] f_upper[8] file $seg_dir/forces.txt
 fix masses all ave/time $nout 1 $nout c_mdeck v_nall file $seg_dir/mass.txt
 
-dump parts all custom $dump_every $seg_dir/dump.*.txt id type x y z vx vy vz radius mass
+dump parts all custom $dump_every $seg_dir/dump.*.txt $dump_columns
 dump_modify parts pad 10
 
 restart         $restart_every restart/a.restart restart/b.restart
@@ -484,7 +484,8 @@ def render_input(cfg: DemConfig, seg_dir: str, restart_file: str | None,
         yu0=f"{cfg.upper.y_feed_m:.9g}", tan_b=f"{math.tan(cfg.slope_rad):.12g}",
         below=f"{cfg.deck_thickness_m / math.cos(cfg.slope_rad) + 0.005:.9g}",
         band=f"{cfg.band_above_upper_m:.9g}", nout=cfg.force_output_every_steps,
-        dump_every=dump_every, restart_every=restart_every, thermo=cfg.thermo_every_steps)
+        dump_every=dump_every, dump_columns=DUMP_COLUMNS, restart_every=restart_every,
+        thermo=cfg.thermo_every_steps)
     return header + start + body
 
 
@@ -494,6 +495,8 @@ _PRIMES = [15485867, 32452843, 49979687, 67867967, 86028121, 104395301, 12294982
 
 
 CONVERT_DIR = "convert"
+# the particles' columns of every dump (vibscreen.dem.run_folder.read_dump reads them by name)
+DUMP_COLUMNS = "id type x y z vx vy vz radius mass"
 
 
 def render_step_conversion(cfg: DemConfig, run_dir: Path, restart_file: str, step: int,
@@ -503,17 +506,36 @@ def render_step_conversion(cfg: DemConfig, run_dir: Path, restart_file: str, ste
     states go into the new restart. LIGGGHTS 3.8 takes reset_timestep after a restart only
     right before a run, and fix ave/time set its next output step when defined: the
     outputs are dropped for the one 0-step run that writes the restart."""
+    return _zero_step_input(cfg, run_dir, restart_file, step,
+                            f"reset_timestep  {int(step)}\nrun             0\n"
+                            f"write_restart   {converted}\n")
+
+
+def render_snapshot(cfg: DemConfig, run_dir: Path, restart_file: str, step: int,
+                    dump_file: str) -> Path:
+    """The input that writes the particles of a restart (written at ``step``) as one dump,
+    with the columns of the run's own dumps, by a 0-step run with every fix the run
+    defines."""
+    return _zero_step_input(cfg, run_dir, restart_file, step,
+                            f"dump            snap all custom 1 {dump_file} {DUMP_COLUMNS}\n"
+                            "run             0\n")
+
+
+def _zero_step_input(cfg: DemConfig, run_dir: Path, restart_file: str, step: int,
+                     tail: str) -> Path:
+    """convert/in.convert: the run's input from a restart up to its run command, its
+    outputs dropped, then ``tail``."""
     write_meshes(cfg, run_dir / "meshes")
     (run_dir / CONVERT_DIR).mkdir(parents=True, exist_ok=True)
     files = {}
-    text = render_input(cfg, CONVERT_DIR, restart_file, 1.0, step, files)
+    text = render_input(cfg, CONVERT_DIR, restart_file, 1.0, int(step), files)
     for rel, content in files.items():
         (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
         write_text_atomically(run_dir / rel, content)
-    head = text[:text.index("\nrun ") + 1]
-    head += ("unfix           forces\nunfix           masses\nundump          parts\n"
-             f"reset_timestep  {int(step)}\nrun             0\n"
-             f"write_restart   {converted}\n")
+    # a restart at the configuration's end has no run command left to cut at
+    cut = text.find("\nrun ")
+    head = text if cut < 0 else text[:cut + 1]
+    head += "unfix           forces\nunfix           masses\nundump          parts\n" + tail
     path = run_dir / CONVERT_DIR / "in.convert"
     write_text_atomically(path, head)
     return path

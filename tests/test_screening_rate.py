@@ -1,0 +1,71 @@
+"""The fines' rate law (vibscreen.dem.screening_rate) against closed forms."""
+import math
+
+import numpy as np
+import pytest
+
+from vibscreen.dem.screening_rate import RateLaw, class_flow, fit_rate_law
+
+
+def test_class_flow_is_the_closed_form_of_a_fed_strip():
+    """A source S over [0, a], then none, at constant k and v: G = S/lam (1 - e^(-lam x))
+    on the strip, then G(a) e^(-lam (x - a)); the mass is the integral of G / v."""
+    S, a, k, v, length = 2.0, 0.6, 0.5, 0.3, 8.4
+    lam = k / v
+    edges = np.linspace(0.0, length, 15)           # 0.6 m bins: the strip is the first
+    src = np.where(edges[:-1] < a, S, 0.0)
+    f = class_flow(edges, src, k, v)
+    g_a = S / lam * (1.0 - math.exp(-lam * a))
+    assert f.over_end_kg_s == pytest.approx(g_a * math.exp(-lam * (length - a)), rel=1e-12)
+    # mass on the strip: int_0^a G/v dx; beyond: G(a)/(lam v) (1 - e^(-lam (L - a)))
+    held_strip = S / (lam * v) * (a - (1.0 - math.exp(-lam * a)) / lam)
+    held_rest = g_a / (lam * v) * (1.0 - math.exp(-lam * (length - a)))
+    dx = np.diff(edges)
+    assert f.mass_kg_per_m[0] * dx[0] == pytest.approx(held_strip, rel=1e-12)
+    assert f.holdup_kg(edges) == pytest.approx(held_strip + held_rest, rel=1e-12)
+    # what comes in goes out, through the deck or over its end
+    assert f.passed_kg_s(edges) + f.over_end_kg_s == pytest.approx(S * a, rel=1e-12)
+    # and the passage is k times the mass, bin by bin
+    np.testing.assert_allclose(f.passed_kg_s_per_m, k * f.mass_kg_per_m, rtol=1e-10)
+
+
+def test_class_flow_without_passage_carries_everything_to_the_end():
+    edges = np.linspace(0.0, 2.0, 5)
+    f = class_flow(edges, [1.0, 0.0, 0.0, 0.0], 0.0, [0.2, 0.4, 0.4, 0.5], inflow_kg_s=0.3)
+    assert f.over_end_kg_s == pytest.approx(0.8, rel=1e-12)
+    assert f.passed_kg_s(edges) == pytest.approx(0.0, abs=1e-15)
+    # first bin: inflow 0.3 plus a source rising to 0.5 over it, at 0.2 m/s
+    assert f.mass_kg_per_m[0] == pytest.approx((0.3 + 0.25) / 0.2, rel=1e-12)
+    assert f.mass_kg_per_m[3] == pytest.approx(0.8 / 0.5, rel=1e-12)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(speed_m_s=[0.3, 0.0]), "speed 0.0 in the bin 0.5..1 m"),
+    (dict(rate_per_s=[-0.1, 0.2]), "rate -0.1 in the bin 0..0.5 m"),
+    (dict(source_kg_s_per_m=[math.nan, 0.0]), "source nan"),
+    (dict(inflow_kg_s=-1.0), "inflow -1.0 kg/s"),
+])
+def test_class_flow_refuses_bad_input(bad, match):
+    args = dict(edges_m=[0.0, 0.5, 1.0], source_kg_s_per_m=[1.0, 0.0], rate_per_s=[0.1, 0.2],
+                speed_m_s=[0.3, 0.3])
+    args.update(bad)
+    with pytest.raises(ValueError, match=match):
+        class_flow(**args)
+
+
+def test_rate_law_fit_recovers_a_power_law():
+    L = np.array([8.0, 12.0, 20.0, 28.0, 35.0, 3.0])
+    k_true = 0.5 * (L / 20.0) ** -1.2
+    m = np.array([3.0, 5.0, 6.0, 4.0, 2.0, 0.01])   # the last bin holds too little
+    law, rec = fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=0.1)
+    assert rec["bins"] == [0, 1, 2, 3, 4]
+    assert law.alpha == pytest.approx(1.2, rel=1e-10)
+    np.testing.assert_allclose(law.rate_per_s(L), k_true, rtol=1e-10)
+    assert rec["rms_log_residual"] == pytest.approx(0.0, abs=1e-10)
+    flat, _ = fit_rate_law(L, m, k_true * m, 0.1, depth_dependent=False)
+    assert flat.alpha == 0.0
+    assert flat.k_ref_per_s == pytest.approx((k_true * m)[:5].sum() / m[:5].sum(), rel=1e-12)
+    with pytest.raises(ValueError, match="too few"):
+        fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=5.5)
+    with pytest.raises(ValueError, match="bed load"):
+        RateLaw(0.5, 20.0, 1.0).rate_per_s([-1.0])

@@ -100,7 +100,7 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
     the library, the tables of ``tables_folder`` and, for a screen's own FMU, its start
     values (vibscreen.interface.PARAMETER_STARTS_FILE)."""
     sys.path.insert(0, str(SRC))
-    from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables
+    from vibscreen.dem_catalogue import FAMILIES_FILE, available_tables, fines_record_path
     from vibscreen.dem_table import DATA_FILE, write_twin
     from vibscreen.interface import CLASS_SIZES_FILE, CLASS_SIZES_MM, PARAMETER_STARTS_FILE
     lib = stage / "vibscreen"
@@ -134,8 +134,14 @@ def _stage(stage: Path, tables_folder: Path | None = TABLES, starts: dict | None
             # each family's regime law, at the path families.toml gives it
             import tomllib
             for spec in tomllib.loads((tables_folder / FAMILIES_FILE).read_text()).values():
-                rel = spec.get("regime_law") if isinstance(spec, dict) else None
-                if rel:
+                if not isinstance(spec, dict):
+                    continue
+                # and the fines records completing its members (vibscreen.dem_fines)
+                records = [fines_record_path(m, tables_folder) for m in
+                           spec.get("tables", []) + spec.get("speed_tables", [])]
+                rels = [spec.get("regime_law")] + [str(r.relative_to(tables_folder))
+                                                   for r in records if r is not None]
+                for rel in filter(None, rels):
                     (dest / rel).parent.mkdir(parents=True, exist_ok=True)
                     shutil.copy(tables_folder / rel, dest / rel)
         files.append(dest)

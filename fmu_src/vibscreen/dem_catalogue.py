@@ -12,7 +12,8 @@ from .dem_table import DATA_FILE, META_FILE, DemForceTable, TableError, has_data
 
 __all__ = ["DEFAULT_TABLE_NAME", "FAMILIES_FILE", "TableNotFound", "tables_dir",
            "available_tables", "default_table_path", "is_path", "find_table", "load_table",
-           "families", "load_family", "load_replay", "regime_law", "speed_tables"]
+           "families", "load_family", "load_replay", "regime_law", "speed_tables",
+           "COMPLETED_BY", "fines_record_path"]
 
 DEFAULT_TABLE_NAME = "production_19mm"     # a family (families.toml) and its reference table
 # Families: tables of one set-up at several feeds under one name (the ore force then
@@ -192,15 +193,35 @@ def regime_law(name: str, folder: str | Path | None = None):
         raise TableError(f"{path}: [{name}] regime_law: {e}") from None
 
 
+# A family member completed by a fines record: "<table> + <record path relative to the
+# tables' folder>" (vibscreen.dem_fines)
+COMPLETED_BY = " + "
+
+
+def fines_record_path(member: str, folder: str | Path | None = None) -> Path | None:
+    """The fines record a families.toml member names after COMPLETED_BY, or None."""
+    if not isinstance(member, str) or COMPLETED_BY not in member:
+        return None
+    root = Path(folder) if folder is not None else tables_dir()
+    return root / member.split(COMPLETED_BY, 1)[1].strip()
+
+
 def load_replay(name_or_path: str | Path, scale: float,
                 folder: str | Path | None = None) -> "DemTableReplay":
     """The replay of a table (by name or path, as ``load_table``) at the machine's dem_scale
-    ``scale``: what a Case 2 screen applies. Raises TableError (TableNotFound) naming the
-    table and what is wrong."""
+    ``scale``: what a Case 2 screen applies; a member "<table> + <fines record>" is the
+    table completed by the record (vibscreen.dem_fines). Raises TableError (TableNotFound)
+    naming the table and what is wrong."""
+    record = fines_record_path(name_or_path, folder)
+    base = (str(name_or_path).split(COMPLETED_BY, 1)[0].strip() if record is not None
+            else name_or_path)
     try:
-        table = load_table(name_or_path, folder)
+        table = load_table(base, folder)
     except OSError as e:
         raise TableError(f"{name_or_path}: {e}") from None
+    if record is not None:
+        from .dem_fines import complete_table, read_fines_record
+        table = complete_table(table, read_fines_record(record))
     return DemTableReplay(table, scale)
 
 

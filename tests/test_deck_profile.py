@@ -98,6 +98,10 @@ def test_profiles_of_a_known_run(tmp_path, full):
     assert p.speed_m_s["upper"][k[10.0], 2] == pytest.approx(0.3, rel=1e-12)
     assert p.speed_m_s["upper"][k[19.0], 4] == pytest.approx(0.3, rel=1e-12)  # phase mean
     assert math.isnan(p.speed_m_s["upper"][k[45.0], 0])
+    # particle 1 at 5 mm all window, particle 3 at 5 mm half of it: the mean is 5 mm
+    assert p.height_m["upper"][k[10.0]] == pytest.approx(0.005, rel=1e-9)
+    assert p.height_m["upper"][k[19.0]] == pytest.approx(0.05, rel=1e-9)
+    assert math.isnan(p.height_m["lower"][k[10.0]])
     span = 15 * EVERY * full.dt_s
     passed_up = p.passed_kg_s_per_m["upper"]
     assert passed_up[k[10.0], 1] == pytest.approx(m10 / span / bin_m, rel=1e-12)

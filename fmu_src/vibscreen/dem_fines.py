@@ -35,7 +35,8 @@ import numpy as np
 
 from .dem_table import DemForceTable, TableError
 
-__all__ = ["FINES_FORMAT", "read_fines_record", "complete_table", "carried_force_dem"]
+__all__ = ["FINES_FORMAT", "read_fines_record", "complete_table", "carried_force_dem",
+           "class_feed_kg_s"]
 
 FINES_FORMAT = "vibscreen-fines-record"
 DECKS = ("upper", "lower")
@@ -86,6 +87,16 @@ def _number(d: dict, key: str, where: str, positive: bool = False) -> float:
         raise TableError(f"{where}: {key} = {v!r}; expected a finite number "
                          f"{'> 0' if positive else '>= 0'}")
     return float(v)
+
+
+def class_feed_kg_s(meta: dict, diameter_mm: float) -> float:
+    """A size class's feed into a table's slice (kg/s): the run's whole feed (all of Table 1's
+    classes, the simulated ones and those it left out) in the classes' mass shares."""
+    feed = meta["run"]["config_values"]["feed"]
+    shares = dict(zip((float(d) for d in feed["diameters_mm"]),
+                      (float(p) for p in feed["mass_percent"])))
+    return float(feed["mass_flow_t_per_h"]) / 3.6 * shares[float(diameter_mm)] / sum(
+        shares.values())
 
 
 def carried_force_dem(meta: dict, t_run_s: np.ndarray, mass_kg: float, x_m: float,
@@ -142,10 +153,8 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
         raise TableError(f"{src}: classes {missing} mm are not in {base.source}'s feed "
                          f"{sorted(shares)}")
     # the record's feed of each class is the run's feed in Table 1's shares
-    slice_feed_kg_s = float(feed["mass_flow_t_per_h"]) / 3.6
-    total_percent = sum(float(p) for p in shares.values())
     for c in record["classes"]:
-        want = slice_feed_kg_s * float(shares[float(c["diameter_mm"])]) / total_percent
+        want = class_feed_kg_s(meta, float(c["diameter_mm"]))
         if not math.isclose(c["feed_kg_s"], want, rel_tol=1e-6):
             raise TableError(f"{src}: class {c['diameter_mm']} mm fed at {c['feed_kg_s']!r} "
                              f"kg/s; {base.source}'s feed gives it {want!r} kg/s")

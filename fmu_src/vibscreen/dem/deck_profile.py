@@ -87,6 +87,8 @@ class DeckProfiles:
     at_deck_kg_per_m: dict
     speed_m_s: dict                      # nan where a bin holds none of the class
     passed_kg_s_per_m: dict
+    height_m: dict                       # {deck: per class, its mass-weighted mean height
+                                         #  above the deck's top (nan: none on it)}
     window_s: tuple                      # (first dump's time, last dump's time)
     n_dumps: int
 
@@ -121,6 +123,7 @@ class DeckProfiles:
         mass = {d: np.zeros((nc, n_bins)) for d in DECKS}
         at_deck = {d: np.zeros((nc, n_bins)) for d in DECKS}
         momentum = {d: np.zeros((nc, n_bins)) for d in DECKS}
+        lifted = {d: np.zeros((nc, n_bins)) for d in DECKS}
         passed_upper = np.zeros((nc, n_bins))
         previous = None
         for step in steps:
@@ -130,6 +133,7 @@ class DeckProfiles:
                 mass[deck] += sums[deck][0]
                 at_deck[deck] += sums[deck][1]
                 momentum[deck] += sums[deck][2]
+                lifted[deck] += sums[deck][3]
             ids = d["id"].astype(np.int64)
             if previous is not None:
                 p_ids, p_on, p_x, p_k, p_m = previous
@@ -144,8 +148,7 @@ class DeckProfiles:
         width = np.diff(edges)
         n = len(steps)
         mass_per_m = {deck: mass[deck] / n / width for deck in DECKS}
-        speed = {deck: np.where(mass[deck] > 0.0, momentum[deck] / np.where(
-            mass[deck] > 0.0, mass[deck], 1.0), np.nan) for deck in DECKS}
+        speed = {deck: _ratio(momentum[deck], mass[deck]) for deck in DECKS}
         under = outlet_records(run_dir, cfg.dt_s)["under"]
         if under.times_s is None:
             raise ValueError(f"{run_dir}: the under outlet's log has no time column to cut "
@@ -166,6 +169,8 @@ class DeckProfiles:
                    mass_kg_per_m=mass_per_m,
                    at_deck_kg_per_m={deck: at_deck[deck] / n / width for deck in DECKS},
                    speed_m_s=speed,
+                   height_m={deck: _ratio(lifted[deck].sum(axis=1), mass[deck].sum(axis=1))
+                             for deck in DECKS},
                    passed_kg_s_per_m=dict(upper=passed_upper / span / width,
                                           lower=passed_lower / span / width),
                    window_s=(ta, tb_s), n_dumps=n)
@@ -200,7 +205,7 @@ def _edges(cfg: DemConfig, bin_m: float) -> np.ndarray:
 
 def _dump_sums(d: dict, cfg: DemConfig, edges: np.ndarray, classes_m: tuple, where) -> tuple:
     """(class index, deck masks, {deck: (mass, mass at the deck, mass x speed along the
-    deck)}) of one dump, per class and bin."""
+    deck, mass x height above the deck)}) of one dump, per class and bin."""
     x, y = d["x"], d["y"]
     k = _class_index(2.0 * d["radius"], classes_m)
     if (k < 0).any():
@@ -215,12 +220,14 @@ def _dump_sums(d: dict, cfg: DemConfig, edges: np.ndarray, classes_m: tuple, whe
     for deck in DECKS:
         on = masks[deck]
         low = masks["height_m"][deck] < AT_DECK_DIAMETERS * 2.0 * d["radius"]
-        out = np.zeros((3, len(classes_m), len(edges) - 1))
+        out = np.zeros((4, len(classes_m), len(edges) - 1))
         for c in range(len(classes_m)):
             s = on & (k == c)
             out[0, c] = np.histogram(x[s], edges, weights=d["mass"][s])[0]
             out[1, c] = np.histogram(x[s & low], edges, weights=d["mass"][s & low])[0]
             out[2, c] = np.histogram(x[s], edges, weights=(d["mass"] * along)[s])[0]
+            out[3, c] = np.histogram(x[s], edges,
+                                     weights=(d["mass"] * masks["height_m"][deck])[s])[0]
         sums[deck] = out
     return k, masks, sums
 
@@ -243,6 +250,11 @@ def phase_cycles(steps: list, cfg: DemConfig, where: str) -> list:
                          f"their phases repeat every {cycle} dumps, so a mean over the period "
                          f"needs at least {cycle}")
     return steps[:n]
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """num / den, nan where den is 0."""
+    return np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), np.nan)
 
 
 def _lookup(ids: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarray:

@@ -80,7 +80,9 @@ def class_flow(edges_m, source_kg_s_per_m, rate_per_s, speed_m_s,
             g1 = g_inf + (g - g_inf) * decay
             held = (g_inf * dx[j] + (g - g_inf) * (1.0 - decay) / lam) / v[j]
         mass[j] = held / dx[j]
-        passed[j] = (S[j] * dx[j] - (g1 - g)) / dx[j]
+        # the law itself (equal to the bin's balance S dx - (G1 - G0), without its
+        # round-off where nothing passes)
+        passed[j] = k[j] * mass[j]
         g = g1
     return ClassFlow(mass_kg_per_m=mass, passed_kg_s_per_m=passed, over_end_kg_s=g)
 

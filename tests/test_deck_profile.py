@@ -70,8 +70,9 @@ def _write_run(tmp_path, cfg, n_dumps=17, every=EVERY):
         header + f"3   {t_under:.4g}  0.01 0.9 0.097 0.1 0 -3 0\n"
         # before the window: not counted
         + f"9   {START * cfg.dt_s - 5:.4g}  0.01 0.9 0.097 0.1 0 -3 0\n")
-    for name in ("upper", "lower"):
-        (seg / f"out_{name}.txt.0").write_text(header)
+    (seg / "out_upper.txt.0").write_text(
+        header + f"11   {t_under:.4g}  0.045 8.244 1.2 0.1 0.5 0 0\n")
+    (seg / "out_lower.txt.0").write_text(header)
     return run
 
 
@@ -112,6 +113,10 @@ def test_profiles_of_a_known_run(tmp_path, full):
     assert p.holdup_kg("upper")[k[10.0]] == pytest.approx(1.5 * m10, rel=1e-12)
     assert p.passed_kg_s("lower")[k[10.0]] == pytest.approx(m10 / span, rel=1e-12)
     assert p.load_kg_per_m("upper")[2] == pytest.approx(m10 / bin_m, rel=1e-12)
+    assert p.over_end_kg_s["upper"][k[45.0]] == pytest.approx(
+        full.particle_mass_kg(0.045) / span, rel=1e-12)
+    assert p.over_end_kg_s["upper"].sum() == p.over_end_kg_s["upper"][k[45.0]]
+    assert p.over_end_kg_s["lower"].sum() == 0.0
 
 
 def test_a_window_shorter_than_a_phase_cycle_is_refused(tmp_path, full):

@@ -11,6 +11,7 @@ From a run's particle dumps over a window, per deck and per size class, in bins 
   slot, where the rest must first sift down through the bed;
 - ``speed_m_s``: its mass-weighted mean speed along the deck (down the slope), relative to
   the deck (the run's frame moves with it);
+- ``over_end_kg_s``: its mass leaving over each deck's end per second (the outlets' logs);
 - ``passed_kg_s_per_m``: its mass passing through the deck per second and metre of x.
   Through the upper deck: particle by particle between consecutive dumps (on the upper
   deck in one, below its plate in the next; the x is the first dump's). Through the lower
@@ -89,6 +90,7 @@ class DeckProfiles:
     passed_kg_s_per_m: dict
     height_m: dict                       # {deck: per class, its mass-weighted mean height
                                          #  above the deck's top (nan: none on it)}
+    over_end_kg_s: dict                  # {deck: per class, leaving over the deck's end}
     window_s: tuple                      # (first dump's time, last dump's time)
     n_dumps: int
 
@@ -149,10 +151,18 @@ class DeckProfiles:
         n = len(steps)
         mass_per_m = {deck: mass[deck] / n / width for deck in DECKS}
         speed = {deck: _ratio(momentum[deck], mass[deck]) for deck in DECKS}
-        under = outlet_records(run_dir, cfg.dt_s)["under"]
-        if under.times_s is None:
-            raise ValueError(f"{run_dir}: the under outlet's log has no time column to cut "
-                             f"at the window")
+        records = outlet_records(run_dir, cfg.dt_s)
+        if any(r.times_s is None for r in records.values()):
+            raise ValueError(f"{run_dir}: an outlet's log has no time column to cut at the "
+                             "window")
+        over_end = {}
+        for deck, name in (("upper", "upper"), ("lower", "lower")):
+            r = records[name]
+            k_out = _class_index(r.diameters_m[(r.times_s >= ta) & (r.times_s <= tb_s)],
+                                 classes_m)
+            over_end[deck] = np.array([np.sum(k_out == c) * cfg.particle_mass_kg(classes_m[c])
+                                       for c in range(nc)]) / span
+        under = records["under"]
         in_window = (under.times_s >= ta) & (under.times_s <= tb_s)
         kc = _class_index(under.diameters_m[in_window], classes_m)
         x_under = under.x_m[in_window]
@@ -173,7 +183,7 @@ class DeckProfiles:
                              for deck in DECKS},
                    passed_kg_s_per_m=dict(upper=passed_upper / span / width,
                                           lower=passed_lower / span / width),
-                   window_s=(ta, tb_s), n_dumps=n)
+                   over_end_kg_s=over_end, window_s=(ta, tb_s), n_dumps=n)
 
 
 def snapshot_profile(dump_path: Path, cfg: DemConfig, bin_m: float = 0.5) -> dict:

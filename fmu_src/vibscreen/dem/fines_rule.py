@@ -1,0 +1,270 @@
+"""The rule for the fine classes at the feeds the whole feed's own runs do not cover yet
+(issue 27, item 2): measured on the full-feed run, applied to the coarser set-up's beds.
+
+Measured, per deck and fine class, on the full run's steady window
+(vibscreen.dem.deck_profile): the passage rate as a power law of the coarse classes' load
+per metre (vibscreen.dem.screening_rate.RateLaw), the class's speed along the deck as a
+share of the coarse bed's (mass-weighted over the bins holding it), and its mean height
+above the deck. Applied to a bed of the coarser set-up at another feed (a checkpoint's
+snapshot, vibscreen.dem.snapshot): the class is fed over the feed inlet's x span onto the
+upper deck, passes it by the law in that bed's coarse load, moving at its share of the
+coarse bed's speed; what passes lands on the lower deck below where it passed, and the same
+again there. The coarse bed's speed at that feed is the full run's profile times the
+ratio of the two runs' residence times (ore on the decks over feed): the snapshot is one
+instant of a bed whose speed swings with the phase (deck_profile), so it gives the load,
+not the speed.
+
+``python -m vibscreen.dem.fines_rule`` writes a fines record (vibscreen.dem_fines) per
+coarse table, and a check: the rule applied to the full run's own bed, and to the coarser
+set-up's bed at the full run's feed, against what the full run measured.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import DemConfig
+from .deck_profile import DECKS, DeckProfiles
+from .screening_rate import RateLaw, class_flow, fit_rate_law
+
+__all__ = ["DeckRule", "calibrate", "coarse_bed", "apply_rule", "MIN_MASS_KG_PER_M"]
+
+# bins holding less of a class than this (slice) carry too few spheres for a rate: 0.2 kg
+# per metre is 70 spheres of 10 mm in a 0.5 m bin
+MIN_MASS_KG_PER_M = 0.2
+
+
+@dataclass(frozen=True)
+class DeckRule:
+    """One fine class on one deck."""
+    law: RateLaw
+    speed_ratio: float       # the class's speed over the coarse bed's
+    height_m: float          # its mean height above the deck's top
+    fit: dict                # the law's fit (fit_rate_law's record), or why there is none
+
+
+def coarse_bed(mass_kg_per_m: dict, classes_mm: tuple, fine_mm, speed_m_s: dict | None = None):
+    """{deck: the coarse classes' load per metre}, and {deck: their mass-weighted speed}
+    (None without speeds)."""
+    coarse = [k for k, d in enumerate(classes_mm) if d not in fine_mm]
+    load = {deck: mass_kg_per_m[deck][coarse].sum(axis=0) for deck in DECKS}
+    if speed_m_s is None:
+        return load, None
+    speed = {}
+    for deck in DECKS:
+        m = mass_kg_per_m[deck][coarse]
+        mv = np.nansum(m * np.nan_to_num(speed_m_s[deck][coarse]), axis=0)
+        speed[deck] = np.where(m.sum(axis=0) > 0.0, mv / np.maximum(m.sum(axis=0), 1e-300),
+                               np.nan)
+    return load, speed
+
+
+def calibrate(p: DeckProfiles, fine_mm, min_mass_kg_per_m: float = MIN_MASS_KG_PER_M,
+              depth_dependent: bool = True) -> dict:
+    """{(deck, diameter mm): DeckRule} from a full-feed run's profiles."""
+    load, speed = coarse_bed(p.mass_kg_per_m, p.classes_mm, fine_mm, p.speed_m_s)
+    rules = {}
+    for deck in DECKS:
+        for d in fine_mm:
+            c = p.classes_mm.index(d)
+            m, P, v = (a[deck][c] for a in (p.mass_kg_per_m, p.passed_kg_s_per_m, p.speed_m_s))
+            held = (m >= min_mass_kg_per_m) & np.isfinite(v) & np.isfinite(speed[deck])
+            if not held.any():
+                raise ValueError(f"no bin of the {deck} deck holds {min_mass_kg_per_m} kg/m of "
+                                 f"the {d:g} mm class: its speed cannot be measured")
+            ratio = float((m[held] * v[held]).sum() / (m[held] * speed[deck][held]).sum())
+            if P.sum() <= 0.0:
+                law = RateLaw(0.0, float(np.mean(load[deck][held])), 0.0)
+                fit = dict(note=f"none of the class passed the {deck} deck in the window")
+            else:
+                law, fit = fit_rate_law(load[deck], m, P, min_mass_kg_per_m, depth_dependent)
+            rules[(deck, d)] = DeckRule(law=law, speed_ratio=ratio,
+                                        height_m=float(p.height_m[deck][c]), fit=fit)
+    return rules
+
+
+def _filled(speed: np.ndarray, where: str) -> np.ndarray:
+    """A speed profile with its empty bins (no coarse bed there) taken from the nearest bin
+    that has one."""
+    ok = np.isfinite(speed) & (speed > 0.0)
+    if not ok.any():
+        raise ValueError(f"the coarse bed has no speed anywhere on the {where} deck")
+    idx = np.flatnonzero(ok)
+    nearest = idx[np.abs(np.arange(speed.size)[:, None] - idx[None, :]).argmin(axis=1)]
+    return speed[nearest]
+
+
+def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict,
+               coarse_load: dict, coarse_speed: dict) -> dict:
+    """{diameter mm: record class (vibscreen.dem_fines) with its profiles}: each fine class
+    fed at feed_kg_s[d] (slice) into the bed whose coarse load and speed per bin are given."""
+    edges = np.asarray(edges_m, dtype=float)
+    dx = np.diff(edges)
+    x0, x1 = cfg.feed_x_m
+    # the feed inlet's share of each bin, per metre
+    overlap = np.clip(np.minimum(edges[1:], x1) - np.maximum(edges[:-1], x0), 0.0, None)
+    inlet = overlap / (x1 - x0) / dx
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    out = {}
+    for d, q in feed_kg_s.items():
+        flows = {}
+        source = q * inlet
+        for deck in DECKS:
+            r = rules[(deck, d)]
+            v = r.speed_ratio * _filled(np.asarray(coarse_speed[deck], dtype=float), deck)
+            k = r.law.rate_per_s(coarse_load[deck])
+            flows[deck] = class_flow(edges, source, k, v)
+            source = flows[deck].passed_kg_s_per_m      # falls onto the lower deck below
+        decks = {}
+        for deck in DECKS:
+            f = flows[deck]
+            held = f.holdup_kg(edges)
+            x = float((f.mass_kg_per_m * dx) @ centres / held) if held > 0.0 else float(centres[0])
+            spec = getattr(cfg, deck)
+            y = spec.y_feed_m - x * tb + rules[(deck, d)].height_m / cb
+            decks[deck] = dict(holdup_kg=held, centre_dem_m=[x, y],
+                               mass_kg_per_m=f.mass_kg_per_m.tolist(),
+                               passed_kg_s_per_m=f.passed_kg_s_per_m.tolist())
+        out[d] = dict(diameter_mm=float(d), feed_kg_s=float(q),
+                      left_over_upper_kg_s=flows["upper"].over_end_kg_s,
+                      left_over_lower_kg_s=flows["lower"].over_end_kg_s,
+                      passed_lower_kg_s=flows["lower"].passed_kg_s(edges), decks=decks)
+    return out
+
+
+def measured(p: DeckProfiles, fine_mm) -> dict:
+    """{diameter mm: what the run's window measured of the class}: its ore on each deck and
+    its three outflows (slice)."""
+    out = {}
+    for d in fine_mm:
+        c = p.classes_mm.index(d)
+        out[d] = dict(upper_kg=float(p.holdup_kg("upper")[c]),
+                      lower_kg=float(p.holdup_kg("lower")[c]),
+                      left_over_upper_kg_s=float(p.over_end_kg_s["upper"][c]),
+                      left_over_lower_kg_s=float(p.over_end_kg_s["lower"][c]),
+                      passed_lower_kg_s=float(p.passed_kg_s("lower")[c]))
+    return out
+
+
+def compared(predicted: dict, measured_: dict) -> dict:
+    """Per class, each quantity predicted against measured (relative difference where the
+    measured value is not zero)."""
+    out = {}
+    for d, m in measured_.items():
+        pr = predicted[d]
+        got = dict(upper_kg=pr["decks"]["upper"]["holdup_kg"],
+                   lower_kg=pr["decks"]["lower"]["holdup_kg"],
+                   left_over_upper_kg_s=pr["left_over_upper_kg_s"],
+                   left_over_lower_kg_s=pr["left_over_lower_kg_s"],
+                   passed_lower_kg_s=pr["passed_lower_kg_s"])
+        out[f"{d:g}"] = {k: dict(predicted=got[k], measured=m[k],
+                                 relative=(got[k] / m[k] - 1.0) if m[k] else None)
+                         for k in m}
+    return out
+
+
+def residence_time_s(meta: dict) -> float:
+    """A table's ore on the decks over its feed (its simulated classes)."""
+    return float(meta["loop"]["mean_ore_mass_kg"]) / float(meta["run"]["feed_kg_s"])
+
+
+def _bed(spec: str, tables_folder=None):
+    """'TABLE=CHECKPOINT' -> (table name, its table, the checkpoint's coarse bed profile)."""
+    import tempfile
+    from pathlib import Path
+
+    from ..dem_catalogue import load_table
+    from .checkpoint import read_checkpoint
+    from .deck_profile import snapshot_profile
+    from .snapshot import checkpoint_config, snapshot_checkpoint
+    if "=" not in spec:
+        raise ValueError(f"bed {spec!r}: expected TABLE=CHECKPOINT")
+    name, ck = spec.split("=", 1)
+    table = load_table(name, tables_folder)
+    cfg = checkpoint_config(read_checkpoint(ck))
+    with tempfile.TemporaryDirectory() as tmp:
+        dump = snapshot_checkpoint(ck, Path(tmp) / "bed.txt")
+        snap = snapshot_profile(dump, cfg)
+    return name, table, snap
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    from pathlib import Path
+
+    from ..dem_fines import FINES_FORMAT, class_feed_kg_s
+    from ..files import write_text_atomically
+    from .config import load_config
+    ap = argparse.ArgumentParser(prog="python -m vibscreen.dem.fines_rule",
+                                 description="the fines' rule: measured on a full-feed run, "
+                                 "applied to coarser tables' beds (fines records)")
+    ap.add_argument("run_dir")
+    ap.add_argument("--config", required=True, help="the full-feed run's configuration")
+    ap.add_argument("--window", nargs=2, type=float, required=True, metavar=("T0", "T1"),
+                    help="the run's steady window (s)")
+    ap.add_argument("--reference", required=True, metavar="TABLE=CHECKPOINT",
+                    help="the coarser set-up's table at the full run's feed and its bed")
+    ap.add_argument("--bed", action="append", default=[], metavar="TABLE=CHECKPOINT",
+                    help="a coarser table to complete, and the checkpoint of its bed")
+    ap.add_argument("--out", required=True, help="folder of the records")
+    ap.add_argument("--flat", action="store_true", help="a rate without depth dependence")
+    a = ap.parse_args(argv)
+    cfg = load_config(a.config)
+    p = DeckProfiles.from_run(Path(a.run_dir), cfg, *a.window)
+    ref_name, ref_table, ref_snap = _bed(a.reference)
+    sim = {float(d) for d in ref_table.metadata["run"]["size_classes_mm"]}
+    fine = tuple(d for d in p.classes_mm if d not in sim)
+    rules = calibrate(p, fine, depth_dependent=not a.flat)
+    load, speed = coarse_bed(p.mass_kg_per_m, p.classes_mm, fine, p.speed_m_s)
+    feed = {round(c.diameter_m * 1e3, 3): cfg.mass_flow_full_kg_s * c.mass_fraction
+            for c in cfg.size_classes if round(c.diameter_m * 1e3, 3) in fine}
+    ref_load, _ = coarse_bed(ref_snap["mass_kg_per_m"], ref_snap["classes_mm"], fine)
+    got = measured(p, fine)
+    checks = dict(
+        own_bed=compared(apply_rule(rules, cfg, p.edges_m, feed, load, speed), got),
+        reference_bed=compared(apply_rule(rules, cfg, p.edges_m, feed, ref_load, speed), got))
+    rule = dict(
+        measured_on=dict(run=str(Path(a.run_dir).resolve()), config=cfg.name,
+                         window_s=list(p.window_s), dumps=p.n_dumps,
+                         bin_m=float(p.edges_m[1] - p.edges_m[0]),
+                         min_mass_kg_per_m=MIN_MASS_KG_PER_M),
+        laws={f"{deck} {d:g}": dict(k_ref_per_s=r.law.k_ref_per_s,
+                                    load_ref_kg_per_m=r.law.load_ref_kg_per_m,
+                                    alpha=r.law.alpha, speed_ratio=r.speed_ratio,
+                                    height_m=r.height_m, fit=r.fit)
+              for (deck, d), r in rules.items()},
+        checks=checks, reference_table=ref_name,
+        speed="the full run's coarse-bed speed times the residence-time ratio of the "
+              "reference table to the completed one")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomically(out / "rule.json", json.dumps(rule, indent=1) + "\n")
+    for spec in a.bed:
+        name, table, snap = _bed(spec)
+        factor = residence_time_s(ref_table.metadata) / residence_time_s(table.metadata)
+        bed_load, _ = coarse_bed(snap["mass_kg_per_m"], snap["classes_mm"], fine)
+        classes = apply_rule(rules, cfg, p.edges_m,
+                             {d: class_feed_kg_s(table.metadata, d) for d in fine}, bed_load,
+                             {deck: factor * speed[deck] for deck in DECKS})
+        record = dict(format=FINES_FORMAT, table=name,
+                      rule=dict(file="rule.json", speed_factor=factor,
+                                bed=dict(checkpoint=spec.split("=", 1)[1],
+                                         time_s=snap["time_s"])),
+                      classes=list(classes.values()))
+        write_text_atomically(out / f"{name}.json", json.dumps(record, indent=1) + "\n")
+        print(f"{name}: fines {sum(c['decks'][k]['holdup_kg'] for c in classes.values() for k in DECKS):.1f} kg "
+              f"on the slice's decks (speed x {factor:.3f}) -> {out / (name + '.json')}")
+    for which, cmp in checks.items():
+        for d, row in cmp.items():
+            print(f"check {which} {d} mm: " + ", ".join(
+                f"{k} {v['predicted']:.3g}/{v['measured']:.3g}" for k, v in row.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

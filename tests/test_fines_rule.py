@@ -1,0 +1,115 @@
+"""The fines' rule (vibscreen.dem.fines_rule) on profiles made by known laws: calibration
+finds the laws again, the rule applied to the same bed gives the same bed, a thinner bed
+passes the fines sooner, and every class is conserved."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibscreen.dem.config import load_config
+from vibscreen.dem.deck_profile import DeckProfiles
+from vibscreen.dem.fines_rule import apply_rule, calibrate, coarse_bed, compared, measured
+from vibscreen.dem.screening_rate import RateLaw
+
+CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
+CLASSES = (76.0, 45.0, 21.0, 19.0, 12.0, 10.0)
+FINE = (12.0, 10.0)
+LAWS = {("upper", 12.0): (RateLaw(0.5, 30.0, 0.0), 0.9), ("upper", 10.0): (RateLaw(0.6, 30.0, 0.8), 0.85),
+        ("lower", 12.0): (RateLaw(0.0, 20.0, 0.0), 0.5), ("lower", 10.0): (RateLaw(0.2, 20.0, 1.5), 0.95)}
+FEED = {12.0: 0.95, 10.0: 3.9}
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(CONFIGS / "production_full.toml")
+
+
+def _bed(n):
+    x = (np.arange(n) + 0.5) * 0.5
+    load = dict(upper=38.0 - 1.5 * x, lower=np.clip(4.0 + 6.0 * x, 0.0, 28.0))
+    speed = dict(upper=0.30 + 0.01 * x, lower=0.28 + 0.005 * x)
+    return load, speed
+
+
+def _profiles(cfg, rules):
+    """A run's profiles whose fines follow ``rules`` exactly in the bed of _bed."""
+    from vibscreen.dem.deck_profile import _edges
+    edges = _edges(cfg, 0.5)
+    n = edges.size - 1
+    load, speed = _bed(n)
+    pred = apply_rule(rules, cfg, edges, FEED, load, speed)
+    mass, spd, passed, over = {}, {}, {}, {}
+    for deck in ("upper", "lower"):
+        m = np.zeros((6, n))
+        m[1], m[3] = 0.6 * load[deck], 0.4 * load[deck]
+        v = np.full((6, n), np.nan)
+        v[1] = v[3] = speed[deck]
+        P = np.zeros((6, n))
+        o = np.zeros(6)
+        for d in FINE:
+            c = CLASSES.index(d)
+            m[c] = pred[d]["decks"][deck]["mass_kg_per_m"]
+            v[c] = rules[(deck, d)].speed_ratio * speed[deck]
+            P[c] = pred[d]["decks"][deck]["passed_kg_s_per_m"]
+            o[c] = pred[d][f"left_over_{deck}_kg_s"]
+        mass[deck], spd[deck], passed[deck], over[deck] = m, v, P, o
+    heights = {deck: np.array([0.05, 0.04, 0.0, 0.03, 0.004, 0.02]) for deck in ("upper", "lower")}
+    return DeckProfiles(edges_m=edges, classes_mm=CLASSES, mass_kg_per_m=mass,
+                        at_deck_kg_per_m=mass, speed_m_s=spd, passed_kg_s_per_m=passed,
+                        height_m=heights, over_end_kg_s=over, window_s=(0.0, 1.0), n_dumps=16), pred
+
+
+def _rules():
+    from vibscreen.dem.fines_rule import DeckRule
+    return {k: DeckRule(law=law, speed_ratio=r, height_m=0.01, fit={}) for k, (law, r) in LAWS.items()}
+
+
+def test_calibration_finds_the_laws_that_made_the_profiles(cfg):
+    p, pred = _profiles(cfg, _rules())
+    rules = calibrate(p, FINE, min_mass_kg_per_m=1e-6)
+    loads = np.array([5.0, 15.0, 25.0, 35.0])
+    for key, (law, ratio) in LAWS.items():
+        got = rules[key]
+        assert got.speed_ratio == pytest.approx(ratio, rel=1e-12)
+        np.testing.assert_allclose(got.law.rate_per_s(loads), law.rate_per_s(loads), rtol=1e-9)
+    assert rules[("lower", 12.0)].fit["note"].startswith("none of the class passed")
+    assert rules[("lower", 10.0)].height_m == 0.02
+    # the same bed again: the same holdups and outflows
+    load, speed = coarse_bed(p.mass_kg_per_m, p.classes_mm, FINE, p.speed_m_s)
+    again = apply_rule(rules, cfg, p.edges_m, FEED, load, speed)
+    for row in compared(again, measured(p, FINE)).values():
+        for k, v in row.items():
+            if v["measured"] > 1e-9:
+                assert v["relative"] == pytest.approx(0.0, abs=1e-9), k
+
+
+def test_every_class_is_conserved_and_a_thinner_bed_passes_the_fines_sooner(cfg):
+    rules = _rules()
+    from vibscreen.dem.deck_profile import _edges
+    edges = _edges(cfg, 0.5)
+    load, speed = _bed(edges.size - 1)
+    deep = apply_rule(rules, cfg, edges, FEED, load, speed)
+    thin = apply_rule(rules, cfg, edges, FEED, {k: 0.5 * v for k, v in load.items()}, speed)
+    for out in (deep, thin):
+        for d, c in out.items():
+            total = c["left_over_upper_kg_s"] + c["left_over_lower_kg_s"] + c["passed_lower_kg_s"]
+            assert total == pytest.approx(FEED[d], rel=1e-12)
+    # 12 mm cannot pass the lower deck: all of it is middlings
+    assert deep[12.0]["left_over_lower_kg_s"] == pytest.approx(
+        FEED[12.0] - deep[12.0]["left_over_upper_kg_s"], rel=1e-12)
+    assert deep[12.0]["passed_lower_kg_s"] == 0.0
+    # alpha > 0: the thinner bed passes the 10 mm class faster, so less of it is held
+    assert thin[10.0]["decks"]["lower"]["holdup_kg"] < deep[10.0]["decks"]["lower"]["holdup_kg"]
+    assert thin[10.0]["passed_lower_kg_s"] >= deep[10.0]["passed_lower_kg_s"]
+    # the centre sits above the deck by the class's height, within the decks' x
+    x, y = deep[10.0]["decks"]["lower"]["centre_dem_m"]
+    assert 0.0 < x < cfg.lower.discharge_x_m
+    import math
+    top = cfg.lower.y_feed_m - x * math.tan(cfg.slope_rad)
+    assert y == pytest.approx(top + 0.01 / math.cos(cfg.slope_rad), rel=1e-12)
+
+
+def test_a_deck_without_the_class_cannot_be_calibrated(cfg):
+    p, _ = _profiles(cfg, _rules())
+    with pytest.raises(ValueError, match="holds 1000.0 kg/m"):
+        calibrate(p, FINE, min_mass_kg_per_m=1000.0)

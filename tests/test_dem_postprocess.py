@@ -354,3 +354,31 @@ def test_postprocess_refuses_without_a_traceback(tmp_path):
         assert run.returncode == 2 and words in run.stderr, run.stderr
         assert "Traceback" not in run.stderr
     assert not (tmp_path / "new_table").exists()
+
+
+def test_a_class_filling_under_a_steady_total_is_caught(tmp_path):
+    """class_accumulation: per class, the fitted rate of change of its ore on the decks over
+    the window's dumps against 5 % of its feed, within two standard errors. A 10 mm class
+    gaining 200 spheres a dump (1.1 kg/s, 29 % of its feed) is not steady; the 45 mm class, constant, is."""
+    from vibscreen.dem.postprocess import class_accumulation
+    cfg = load_config(CONFIGS / "production_full.toml")
+    run = tmp_path / "run"
+    seg = run / "seg00"
+    seg.mkdir(parents=True)
+    every = 5040
+    m10, m45 = cfg.particle_mass_kg(0.010), cfg.particle_mass_kg(0.045)
+    y = cfg.lower.y_feed_m - 4.0 * math.tan(cfg.slope_rad) + 0.02   # on the lower deck at x 4 m
+    for j in range(12):
+        rows = [(4.0, y, 0.0225, m45)] * 40 + [(4.0, y, 0.005, m10)] * (100 + 200 * j)
+        _write_dump(seg / f"dump.{3_000_000 + j * every:010d}.txt", 3_000_000 + j * every, rows)
+    t0, t1 = 3_000_000 * cfg.dt_s, (3_000_000 + 11 * every) * cfg.dt_s
+    by_d = {c["diameter_mm"]: c for c in class_accumulation(run, cfg, t0, t1, 0.05)}
+    assert by_d[10.0]["accumulation_kg_s"] == pytest.approx(200 * m10 / (every * cfg.dt_s), rel=1e-9)
+    assert by_d[10.0]["standard_error_kg_s"] == pytest.approx(0.0, abs=1e-12)
+    limit = 0.05 * cfg.mass_flow_full_kg_s * 0.1799
+    assert by_d[10.0]["max_accumulation_kg_s"] == pytest.approx(limit, rel=1e-3)
+    assert not by_d[10.0]["steady"] and by_d[10.0]["share_of_limit"] > 1.0
+    assert by_d[45.0]["steady"] and by_d[45.0]["accumulation_kg_s"] == pytest.approx(0.0, abs=1e-12)
+    assert by_d[45.0]["mean_kg"] == pytest.approx(40 * m45, rel=1e-12)
+    with pytest.raises(ValueError, match="at least 3"):
+        class_accumulation(run, cfg, t0, t0 + 0.3, 0.05)

@@ -169,6 +169,44 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
     )
 
 
+def class_accumulation(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
+                       max_accumulation: float) -> list[dict]:
+    """Per size class, whether the window is steady for it too: the least-squares rate of
+    change of its ore on the decks over the window's dumps (the run's own region,
+    ``ore_on_decks_mask``), against max_accumulation of the class's feed. The total
+    mass's criterion cannot see one class filling while another drains, nor a small class
+    filling at less than max_accumulation of the whole feed (the 12 mm class of the whole
+    feed is 4.4 % of it). A class of few large spheres scatters in count by more than its
+    limit in a steady flow (79 spheres of 76 mm on the decks move by +-9), so a class is
+    steady when its rate lies within its limit plus two standard errors of the fit."""
+    steps = [s for s in sorted(dump_files(run_dir)) if t0_s <= s * cfg.dt_s <= t1_s]
+    if len(steps) < 3:
+        raise ValueError(f"{run_dir}: {len(steps)} particle dumps between {t0_s} and {t1_s} s; "
+                         "a class's rate of change needs at least 3")
+    paths = dump_files(run_dir)
+    classes = cfg.size_classes
+    t = np.array([s * cfg.dt_s for s in steps])
+    mass = np.zeros((len(classes), t.size))
+    for j, step in enumerate(steps):
+        d = read_dump(paths[step])
+        on = ore_on_decks_mask(d["x"], d["y"], cfg)
+        for k, c in enumerate(classes):
+            mass[k, j] = d["mass"][on & np.isclose(2.0 * d["radius"], c.diameter_m,
+                                                   rtol=1e-3)].sum()
+    tc = t - t.mean()
+    out = []
+    for k, c in enumerate(classes):
+        slope = float(tc @ (mass[k] - mass[k].mean()) / (tc @ tc))
+        resid = mass[k] - mass[k].mean() - slope * tc
+        se = float(math.sqrt((resid @ resid) / max(t.size - 2, 1) / (tc @ tc)))
+        limit = max_accumulation * cfg.mass_flow_full_kg_s * c.mass_fraction
+        out.append(dict(diameter_mm=round(c.diameter_m * 1e3, 3), mean_kg=float(mass[k].mean()),
+                        accumulation_kg_s=slope, standard_error_kg_s=se,
+                        max_accumulation_kg_s=limit, share_of_limit=abs(slope) / limit,
+                        steady=bool(abs(slope) <= limit + 2.0 * se), dumps=int(t.size)))
+    return out
+
+
 def _table2_form(cfg: DemConfig) -> dict:
     """The 1X motion as Table 2 gives it (peak-to-peak and phase), for 1X-only motions."""
     hs = cfg.motion_harmonics
@@ -266,6 +304,20 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     wc["wedged_pull_up_bound_N"] = case1["in_slots_mass_slice_kg_max"] * max(
         a_peak - cfg.gravity_m_s2, 0.0)
     wc["peak_deck_acceleration_m_s2"] = a_peak
+    try:
+        classes_steady = class_accumulation(run_dir, cfg, win.start_s, t_end, max_accumulation)
+    except ValueError as e:
+        if require_steady:
+            raise
+        classes_steady = str(e)          # a pipeline test's run: too short for the check
+    filling = [] if isinstance(classes_steady, str) else [
+        c for c in classes_steady if not c["steady"]]
+    if filling and require_steady:
+        raise NotSteadyError(f"the window {win.start_s:.2f}-{t_end:.2f} s is not steady "
+                             "for every size class: " + "; ".join(
+                                 f"{c['diameter_mm']:g} mm changes by {c['accumulation_kg_s']:+.3f} "
+                                 f"kg/s (limit {c['max_accumulation_kg_s']:.3f}, standard error "
+                                 f"{c['standard_error_kg_s']:.3f})" for c in filling))
     parts = partition_curves(run_dir, cfg, cut_at_s)
     parts["mass_balance"] = mass_balance(run_dir, cfg, win.start_s, t_end)
     done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(np_procs=None)
@@ -311,6 +363,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
                   accumulation_kg_s=win.accumulation_kg_s,
                   max_accumulation_kg_s=win.max_accumulation_kg_s,
                   steadiness=win.steadiness,
+                  class_steadiness=classes_steady,
                   mean_ore_mass_kg=win.mean_mass_kg,
                   per_period_ore_mass_kg=win.per_period_mass_kg),
         sampling=dict(interval_s=h, samples_per_period=spp,

@@ -277,3 +277,58 @@ def _lookup(ids: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarr
         found = sorted_ids[pos] == wanted
         out[found] = values[order][pos[found]]
     return out
+
+
+def summary(p: DeckProfiles) -> dict:
+    """Per deck and class: ore on it (kg), mass-weighted mean speed (m/s), mean height
+    above the deck (m), passage through it and outflow over its end (kg/s); slice."""
+    out = {}
+    for deck in DECKS:
+        rows = {}
+        for c, d in enumerate(p.classes_mm):
+            m, v = p.mass_kg_per_m[deck][c], p.speed_m_s[deck][c]
+            ok = np.isfinite(v) & (m > 0.0)
+            held = float(p.holdup_kg(deck)[c])
+            rows[f"{d:g}"] = dict(
+                holdup_kg=held,
+                speed_m_s=(float((m[ok] * v[ok]).sum() / m[ok].sum()) if ok.any() else None),
+                height_m=(None if not math.isfinite(p.height_m[deck][c])
+                          else float(p.height_m[deck][c])),
+                passed_kg_s=float(p.passed_kg_s(deck)[c]),
+                over_end_kg_s=float(p.over_end_kg_s[deck][c]))
+        out[deck] = rows
+    return dict(window_s=list(p.window_s), dumps=p.n_dumps, decks=out)
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+
+    from ..files import write_text_atomically
+    from .config import load_config
+    from .postprocess import class_accumulation
+    ap = argparse.ArgumentParser(prog="python -m vibscreen.dem.deck_profile",
+                                 description="per deck and size class: holdup, speed, height, "
+                                 "passage, outflow, and each class's rate of change, over a "
+                                 "window of a run")
+    ap.add_argument("run_dir")
+    ap.add_argument("config")
+    ap.add_argument("t0", type=float)
+    ap.add_argument("t1", type=float)
+    ap.add_argument("--out", help="write the summary here (JSON)")
+    a = ap.parse_args(argv)
+    cfg = load_config(a.config)
+    p = DeckProfiles.from_run(Path(a.run_dir), cfg, a.t0, a.t1)
+    s = summary(p)
+    s.update(config=cfg.name, run=str(Path(a.run_dir).resolve()),
+             class_steadiness=class_accumulation(Path(a.run_dir), cfg, *p.window_s, 0.05))
+    text = json.dumps(s, indent=1) + "\n"
+    if a.out:
+        write_text_atomically(a.out, text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

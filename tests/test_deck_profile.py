@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vibscreen.dem.config import load_config
-from vibscreen.dem.deck_profile import DeckProfiles, phase_cycles
+from vibscreen.dem.deck_profile import DeckProfiles, phase_cycles, summary
 
 CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
 START = 3_000_000          # the first dump's step
@@ -117,6 +117,11 @@ def test_profiles_of_a_known_run(tmp_path, full):
         full.particle_mass_kg(0.045) / span, rel=1e-12)
     assert p.over_end_kg_s["upper"].sum() == p.over_end_kg_s["upper"][k[45.0]]
     assert p.over_end_kg_s["lower"].sum() == 0.0
+    row = summary(p)["decks"]["upper"]["10"]
+    assert row["holdup_kg"] == pytest.approx(1.5 * m10, rel=1e-12)
+    assert row["speed_m_s"] == pytest.approx(0.3 * 16 / 24, rel=1e-12)   # particle 3 rests
+    assert row["passed_kg_s"] == pytest.approx(m10 / span, rel=1e-12)
+    assert summary(p)["decks"]["lower"]["45"]["speed_m_s"] is None
 
 
 def test_a_window_shorter_than_a_phase_cycle_is_refused(tmp_path, full):

@@ -281,7 +281,8 @@ def _lookup(ids: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarr
 
 def summary(p: DeckProfiles) -> dict:
     """Per deck and class: ore on it (kg), mass-weighted mean speed (m/s), mean height
-    above the deck (m), passage through it and outflow over its end (kg/s); slice."""
+    above the deck (m), passage through it and outflow over its end (kg/s), and its mass
+    and passage per metre bin by bin; slice."""
     out = {}
     for deck in DECKS:
         rows = {}
@@ -295,9 +296,12 @@ def summary(p: DeckProfiles) -> dict:
                 height_m=(None if not math.isfinite(p.height_m[deck][c])
                           else float(p.height_m[deck][c])),
                 passed_kg_s=float(p.passed_kg_s(deck)[c]),
-                over_end_kg_s=float(p.over_end_kg_s[deck][c]))
+                over_end_kg_s=float(p.over_end_kg_s[deck][c]),
+                mass_kg_per_m=[float(f"{v:.5g}") for v in m],
+                passed_kg_s_per_m=[float(f"{v:.5g}") for v in p.passed_kg_s_per_m[deck][c]])
         out[deck] = rows
-    return dict(window_s=list(p.window_s), dumps=p.n_dumps, decks=out)
+    return dict(window_s=list(p.window_s), dumps=p.n_dumps,
+                bin_edges_m=[float(v) for v in p.edges_m], decks=out)
 
 
 def main(argv=None) -> int:

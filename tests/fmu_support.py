@@ -1,4 +1,5 @@
-"""Shared by the FMU tests: one build per test session, and small fmpy helpers."""
+"""Shared by the FMU tests: one build per test session, small fmpy helpers, and the loader
+of the repository's scripts (examples/, bench/) as modules."""
 from __future__ import annotations
 
 import atexit
@@ -11,6 +12,16 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 _BUILT: dict = {}
+
+
+def load_script(relative: str, name: str | None = None):
+    """A script of the repository (e.g. "examples/feed_scenes.py") imported as a module."""
+    import importlib.util
+    path = ROOT / relative
+    spec = importlib.util.spec_from_file_location(name or f"script_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def built_fmu() -> Path:

@@ -127,12 +127,8 @@ def test_a_bad_feed_is_discarded_and_named(bad):
 
 
 def _load_feed_scenes():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("example_feed_scenes",
-                                                  ROOT / "examples" / "feed_scenes.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from fmu_support import load_script
+    return load_script("examples/feed_scenes.py", "example_feed_scenes")
 
 
 @pytest.fixture(scope="module")

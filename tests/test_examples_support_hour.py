@@ -7,7 +7,6 @@ position is zero) are skipped with a reason in other cases.
 """
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 from pathlib import Path
@@ -16,17 +15,13 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fmu_support import built_fmu  # noqa: E402
+from fmu_support import built_fmu, load_script  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 H_COMM = 1e-3      # the examples' communication step: the samples fmpy returns
 
 
 def load_example(name: str):
-    spec = importlib.util.spec_from_file_location(f"example_{name}", ROOT / "examples" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"examples/{name}.py", f"example_{name}")
 
 
 def parabola_peak_error(delta: float) -> float:

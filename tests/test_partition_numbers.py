@@ -1,19 +1,12 @@
 """The decks' partition numbers and efficiencies (bench/partition_curves.py, the paper's
 eq. 11 and the undersize recovery) on a ledger whose numbers are known."""
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from fmu_support import load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("partition_curves",
-                                                  ROOT / "bench" / "partition_curves.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench/partition_curves.py")
 
 
 def _meta(classes):

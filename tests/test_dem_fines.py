@@ -83,6 +83,19 @@ def test_a_completed_table_carries_the_fines_weight_holdup_feed_and_products(bas
     rec = _record(base)
     done = complete_table(base, rec)
     fines_kg = 1.2 + 10.0 + 4.0 + 30.0
+    # the samples sit at their intervals' centres, as forces.csv stamps them
+    first = float((TABLES / BASE / "forces.csv").read_text().splitlines()[1].split(",")[0])
+    assert base.sample_times()[0] == pytest.approx(first, rel=1e-12)
+    assert base.sample_times()[0] == pytest.approx(0.5 * base.sample_interval_s, rel=1e-12)
+    # sample by sample, the added force is the carried one at the run's time of the sample
+    meta = base.metadata
+    t_run = meta["loop"]["start_in_run_s"] + base.sample_times()[:5]
+    want = sum(carried_force_dem(meta, t_run, mass, x, y, base.sample_interval_s)
+               for mass, (x, y) in ((1.2 + 4.0, (1.0, 1.9)), (10.0 + 30.0, (2.5, 0.78))))
+    scale_ = meta["dem_scale"]
+    added = done.samples()[:5] - base.samples()[:5]
+    np.testing.assert_allclose(added[:, 1], scale_ * want[:, 1], rtol=1e-9)
+    np.testing.assert_allclose(added[:, 0], -scale_ * want[:, 0], rtol=1e-9, atol=1e-9)
     scale = base.metadata["dem_scale"]
     # whole periods: the carried force's mean is the fines' weight (cos theta = 1 to 1e-9)
     d_mean = np.subtract(done.mean_force(), base.mean_force())

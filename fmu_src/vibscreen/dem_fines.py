@@ -159,7 +159,7 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
             raise TableError(f"{src}: class {c['diameter_mm']} mm fed at {c['feed_kg_s']!r} "
                              f"kg/s; {base.source}'s feed gives it {want!r} kg/s")
     scale = float(meta["dem_scale"])
-    t_s = np.arange(base._n) * base._h + base._t0
+    t_s = base.sample_times()
     t_run = float(meta["loop"]["start_in_run_s"]) + t_s
     dem = np.zeros((t_s.size, 3))
     fines_kg = 0.0
@@ -168,7 +168,8 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
             d = c["decks"][deck]
             if d["holdup_kg"] > 0.0:
                 x, y = d["centre_dem_m"]
-                dem += carried_force_dem(meta, t_run, d["holdup_kg"], x, y, base._h)
+                dem += carried_force_dem(meta, t_run, d["holdup_kg"], x, y,
+                                         base.sample_interval_s)
                 fines_kg += d["holdup_kg"]
     samples = base.samples()
     fx = samples[:, 0] - scale * dem[:, 0]

@@ -120,6 +120,10 @@ class DemForceTable:
         return (self._fx, self._fy, self._m, self._dfx, self._dfy, self._dm, self._offset,
                 self._inv_h)
 
+    def sample_times(self) -> np.ndarray:
+        """The samples' times from the window's start (s): the centres of their intervals."""
+        return self._t0 + self._h * np.arange(self._n)
+
     def samples(self) -> np.ndarray:
         """(n, 3) array of the samples (F_x N, F_y N, M N m), model frame, full machine."""
         return np.column_stack((self._fx, self._fy, self._m))

@@ -113,3 +113,40 @@ def test_a_deck_without_the_class_cannot_be_calibrated(cfg):
     p, _ = _profiles(cfg, _rules())
     with pytest.raises(ValueError, match="holds 1000.0 kg/m"):
         calibrate(p, FINE, min_mass_kg_per_m=1000.0)
+
+
+def test_the_lower_decks_speed_by_continuity_past_the_landing():
+    from vibscreen.dem.fines_rule import lower_deck_speed
+    edges = np.linspace(0.0, 4.0, 9)                 # 0.5 m bins
+    load = np.array([2.0, 4.0, 8.0, 10.0, 20.0, 25.0, 20.0, 10.0])
+    measured = np.array([0.2, 0.3, 0.3, 0.4, 0.4, 0.4, 0.4, 0.4])
+    v = lower_deck_speed(edges, load, 5.0, 1.5, measured)
+    np.testing.assert_allclose(v[3:], 5.0 / load[3:], rtol=1e-12)     # G / L past 1.5 m
+    # before it, the measured shape, meeting the continuity speed at the 1.5-2 m bin
+    np.testing.assert_allclose(v[:3], measured[:3] * (5.0 / 10.0) / 0.4, rtol=1e-12)
+    with pytest.raises(ValueError, match="no coarse bed past 9"):
+        lower_deck_speed(edges, load, 5.0, 9.0, measured)
+    with pytest.raises(ValueError, match="expected > 0"):
+        lower_deck_speed(edges, load, 0.0, 1.5, measured)
+
+
+def test_where_the_coarse_classes_have_landed(cfg):
+    from vibscreen.dem.fines_rule import landed_by_m
+    p, _ = _profiles(cfg, _rules())
+    c19 = CLASSES.index(19.0)
+    p.passed_kg_s_per_m["upper"][c19, :] = 0.0
+    p.passed_kg_s_per_m["upper"][c19, [0, 1, 2, 3]] = [1.0, 1.0, 1.0, 0.1]   # 0-2 m
+    # 95 % of 3.1 (2.945) is reached in the third bin (1.0-1.5 m): past 1.5 m only the
+    # last 0.1 lands
+    assert landed_by_m(p, FINE) == pytest.approx(1.5)
+    assert landed_by_m(p, FINE, share=0.5) == pytest.approx(1.0)
+
+
+def test_middlings_from_a_tables_ledger():
+    from vibscreen.dem.fines_rule import middlings_kg_s
+    from vibscreen.dem_catalogue import load_table
+    meta = load_table("production_19mm").metadata
+    q = middlings_kg_s(meta)
+    # every 19 and 21 mm sphere that passed the upper deck leaves over the lower's end:
+    # close to those classes' feed (5.57 + 1.27 kg/s) over a steady window
+    assert q == pytest.approx(5.57 + 1.27, rel=0.06)

@@ -10,9 +10,12 @@ snapshot, vibscreen.dem.snapshot): the class is fed over the feed inlet's x span
 upper deck, passes it by the law in that bed's coarse load, moving at its share of the
 coarse bed's speed; what passes lands on the lower deck below where it passed, and the same
 again there. The coarse bed's speed at that feed is the full run's profile times the
-ratio of the two runs' residence times (ore on the decks over feed): the snapshot is one
-instant of a bed whose speed swings with the phase (deck_profile), so it gives the load,
-not the speed.
+ratio of the two runs' residence times (ore on the decks over feed) on the upper deck: the
+snapshot is one instant of a bed whose speed swings with the phase (deck_profile), so it
+gives the load, not the speed. On the lower deck, past where the coarse classes land, the
+speed follows by continuity from the load and the table's flow over the deck's end
+(``lower_deck_speed``): at half the feed the 19 mm bed there is thin and fast over its first
+half and thick and slow at its end (0.13-0.41 m/s), a shape no single factor gives.
 
 ``python -m vibscreen.dem.fines_rule`` writes a fines record (vibscreen.dem_fines) per
 coarse table, and a check: the rule applied to the full run's own bed, and to the coarser
@@ -166,6 +169,49 @@ def compared(predicted: dict, measured_: dict) -> dict:
     return out
 
 
+def landed_by_m(p: DeckProfiles, fine_mm, share: float = 0.95) -> float:
+    """Where the coarse classes' passage through the upper deck has reached ``share`` of
+    its total (the upper edge of that bin): past it, next to nothing lands on the lower
+    deck, and there the coarse classes' flux along it is their flow over its end."""
+    coarse = [k for k, d in enumerate(p.classes_mm) if d not in fine_mm]
+    per_bin = p.passed_kg_s_per_m["upper"][coarse].sum(axis=0) * np.diff(p.edges_m)
+    if per_bin.sum() <= 0.0:
+        return float(p.edges_m[0])
+    k = int(np.searchsorted(np.cumsum(per_bin) / per_bin.sum(), share))
+    return float(p.edges_m[min(k + 1, per_bin.size)])
+
+
+def lower_deck_speed(edges_m, load_kg_per_m, middlings_kg_s: float, from_x_m: float,
+                     measured_speed_m_s) -> np.ndarray:
+    """The coarse bed's speed along the lower deck of a bed known by one snapshot: by
+    continuity, its flow over the deck's end over its load, past from_x_m (where nothing
+    lands any more); before it, the measured profile scaled to meet that speed at
+    from_x_m's bin."""
+    edges = np.asarray(edges_m, dtype=float)
+    load = np.asarray(load_kg_per_m, dtype=float)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    past = (centres >= from_x_m) & (load > 0.0)
+    if not past.any():
+        raise ValueError(f"the lower deck holds no coarse bed past {from_x_m} m")
+    if not middlings_kg_s > 0.0:
+        raise ValueError(f"flow over the lower deck's end {middlings_kg_s!r} kg/s: expected > 0")
+    v = np.full(load.shape, np.nan)
+    v[past] = middlings_kg_s / load[past]
+    j = int(np.flatnonzero(past)[0])
+    measured = _filled(np.asarray(measured_speed_m_s, dtype=float), "lower")
+    before = centres < from_x_m
+    v[before] = measured[before] * v[j] / measured[j]
+    return v
+
+
+def middlings_kg_s(meta: dict) -> float:
+    """A table's flow over the lower deck's end in its window (its ledger, slice)."""
+    span = float(meta["loop"]["end_in_run_s"]) - float(meta["loop"]["start_in_run_s"])
+    density = float(meta["run"]["config_values"]["materials"]["density_kg_m3"])
+    return sum(c["left_over_lower"] * density * math.pi / 6.0 * (c["diameter_mm"] / 1e3) ** 3
+               for c in meta["partition"]["mass_balance"]["classes"]) / span
+
+
 def residence_time_s(meta: dict) -> float:
     """A table's ore on the decks over its feed (its simulated classes)."""
     return float(meta["loop"]["mean_ore_mass_kg"]) / float(meta["run"]["feed_kg_s"])
@@ -227,6 +273,7 @@ def main(argv=None) -> int:
     checks = dict(
         own_bed=compared(apply_rule(rules, cfg, p.edges_m, feed, load, speed), got),
         reference_bed=compared(apply_rule(rules, cfg, p.edges_m, feed, ref_load, speed), got))
+    from_x = landed_by_m(p, fine)
     rule = dict(
         measured_on=dict(run=str(Path(a.run_dir).resolve()), config=cfg.name,
                          window_s=list(p.window_s), dumps=p.n_dumps,
@@ -238,8 +285,11 @@ def main(argv=None) -> int:
                                     height_m=r.height_m, fit=r.fit)
               for (deck, d), r in rules.items()},
         checks=checks, reference_table=ref_name,
-        speed="the full run's coarse-bed speed times the residence-time ratio of the "
-              "reference table to the completed one")
+        speed=("upper deck: the full run's coarse-bed speed times the residence-time ratio of "
+               "the reference table to the completed one; lower deck: by continuity, the "
+               "completed table's flow over its end over the snapshot's coarse load, past "
+               "where 95 % of the coarse passage through the upper deck has landed "
+               f"({from_x:g} m), the full run's profile scaled to it before"))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomically(out / "rule.json", json.dumps(rule, indent=1) + "\n")
@@ -247,17 +297,20 @@ def main(argv=None) -> int:
         name, table, snap = _bed(spec)
         factor = residence_time_s(ref_table.metadata) / residence_time_s(table.metadata)
         bed_load, _ = coarse_bed(snap["mass_kg_per_m"], snap["classes_mm"], fine)
+        bed_speed = dict(upper=factor * speed["upper"], lower=lower_deck_speed(
+            p.edges_m, bed_load["lower"], middlings_kg_s(table.metadata), from_x, speed["lower"]))
         classes = apply_rule(rules, cfg, p.edges_m,
                              {d: class_feed_kg_s(table.metadata, d) for d in fine}, bed_load,
-                             {deck: factor * speed[deck] for deck in DECKS})
+                             bed_speed)
         record = dict(format=FINES_FORMAT, table=name,
-                      rule=dict(file="rule.json", speed_factor=factor,
+                      rule=dict(file="rule.json", speed_factor_upper=factor,
+                                lower_speed_by_continuity_from_m=from_x,
                                 bed=dict(checkpoint=spec.split("=", 1)[1],
                                          time_s=snap["time_s"])),
                       classes=list(classes.values()))
         write_text_atomically(out / f"{name}.json", json.dumps(record, indent=1) + "\n")
         print(f"{name}: fines {sum(c['decks'][k]['holdup_kg'] for c in classes.values() for k in DECKS):.1f} kg "
-              f"on the slice's decks (speed x {factor:.3f}) -> {out / (name + '.json')}")
+              f"on the slice's decks (upper deck's speed x {factor:.3f}, lower deck's by continuity past {from_x:g} m) -> {out / (name + '.json')}")
     for which, cmp in checks.items():
         for d, row in cmp.items():
             print(f"check {which} {d} mm: " + ", ".join(

@@ -309,8 +309,10 @@ def main(argv=None) -> int:
                                          time_s=snap["time_s"])),
                       classes=list(classes.values()))
         write_text_atomically(out / f"{name}.json", json.dumps(record, indent=1) + "\n")
-        print(f"{name}: fines {sum(c['decks'][k]['holdup_kg'] for c in classes.values() for k in DECKS):.1f} kg "
-              f"on the slice's decks (upper deck's speed x {factor:.3f}, lower deck's by continuity past {from_x:g} m) -> {out / (name + '.json')}")
+        held = sum(c["decks"][k]["holdup_kg"] for c in classes.values() for k in DECKS)
+        print(f"{name}: fines {held:.1f} kg on the slice's decks (upper deck's speed x "
+              f"{factor:.3f}, lower deck's by continuity past {from_x:g} m) -> "
+              f"{out / (name + '.json')}")
     for which, cmp in checks.items():
         for d, row in cmp.items():
             print(f"check {which} {d} mm: " + ", ".join(

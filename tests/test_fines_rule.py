@@ -14,8 +14,10 @@ from vibscreen.dem.screening_rate import RateLaw
 CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
 CLASSES = (76.0, 45.0, 21.0, 19.0, 12.0, 10.0)
 FINE = (12.0, 10.0)
-LAWS = {("upper", 12.0): (RateLaw(0.5, 30.0, 0.0), 0.9), ("upper", 10.0): (RateLaw(0.6, 30.0, 0.8), 0.85),
-        ("lower", 12.0): (RateLaw(0.0, 20.0, 0.0), 0.5), ("lower", 10.0): (RateLaw(0.2, 20.0, 1.5), 0.95)}
+LAWS = {("upper", 12.0): (RateLaw(0.5, 30.0, 0.0), 0.9),
+        ("upper", 10.0): (RateLaw(0.6, 30.0, 0.8), 0.85),
+        ("lower", 12.0): (RateLaw(0.0, 20.0, 0.0), 0.5),
+        ("lower", 10.0): (RateLaw(0.2, 20.0, 1.5), 0.95)}
 FEED = {12.0: 0.95, 10.0: 3.9}
 
 
@@ -53,7 +55,8 @@ def _profiles(cfg, rules):
             P[c] = pred[d]["decks"][deck]["passed_kg_s_per_m"]
             o[c] = pred[d][f"left_over_{deck}_kg_s"]
         mass[deck], spd[deck], passed[deck], over[deck] = m, v, P, o
-    heights = {deck: np.array([0.05, 0.04, 0.0, 0.03, 0.004, 0.02]) for deck in ("upper", "lower")}
+    heights = {deck: np.array([0.05, 0.04, 0.0, 0.03, 0.004, 0.02])
+               for deck in ("upper", "lower")}
     return DeckProfiles(edges_m=edges, classes_mm=CLASSES, mass_kg_per_m=mass,
                         at_deck_kg_per_m=mass, speed_m_s=spd, passed_kg_s_per_m=passed,
                         height_m=heights, over_end_kg_s=over, window_s=(0.0, 1.0), n_dumps=16), pred

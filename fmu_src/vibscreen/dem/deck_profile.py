@@ -42,7 +42,8 @@ import numpy as np
 from .config import DemConfig
 from .run_folder import dump_files, outlet_records, read_dump
 
-__all__ = ["DeckProfiles", "snapshot_profile", "deck_masks", "phase_cycles", "DECKS", "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
+__all__ = ["DeckProfiles", "snapshot_profile", "summary", "deck_masks", "phase_cycles", "DECKS",
+           "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
 
 DECKS = ("upper", "lower")
 # the lower deck's bed, measured from its top surface: the 19 mm beds stand 0.05-0.08 m

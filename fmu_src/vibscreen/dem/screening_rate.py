@@ -60,8 +60,9 @@ def class_flow(edges_m, source_kg_s_per_m, rate_per_s, speed_m_s,
         bad = ~(ok & np.isfinite(a))
         if bad.any():
             j = int(np.argmax(bad))
-            raise ValueError(f"{name} {float(a[j])!r} in the bin {edges[j]:g}..{edges[j + 1]:g} m is "
-                             f"invalid: expected a finite {'speed > 0 m/s' if name == 'speed' else name + ' >= 0'}")
+            want = "speed > 0 m/s" if name == "speed" else name + " >= 0"
+            raise ValueError(f"{name} {float(a[j])!r} in the bin {edges[j]:g}..{edges[j + 1]:g} "
+                             f"m is invalid: expected a finite {want}")
     if not (math.isfinite(inflow_kg_s) and inflow_kg_s >= 0.0):
         raise ValueError(f"inflow {inflow_kg_s!r} kg/s is invalid: expected a finite flow >= 0")
     mass = np.zeros(n)

@@ -38,8 +38,9 @@ def _record(table, holdups=((1.2, 10.0), (4.0, 30.0)), split=((0.0, 0.8, 0.2), (
             diameter_mm=d, feed_kg_s=f,
             left_over_upper_kg_s=parts[0] * f, left_over_lower_kg_s=parts[1] * f,
             passed_lower_kg_s=parts[2] * f,
-            decks=dict(upper=dict(holdup_kg=up, centre_dem_m=[1.0, 1.9]),
-                       lower=dict(holdup_kg=low, centre_dem_m=[2.5, 0.78]))))
+            decks=dict(upper=dict(holdup_kg=up, centre_dem_m=[1.0, 1.9], inertia_kg_m2=0.0),
+                       lower=dict(holdup_kg=low, centre_dem_m=[2.5, 0.78],
+                                  inertia_kg_m2=0.0))))
     return dict(format="vibscreen-fines-record", rule="a test's", classes=classes)
 
 
@@ -77,6 +78,11 @@ def test_carried_force_is_the_rigid_body_force_on_the_decks_motion(base):
     np.testing.assert_allclose(g[:, 0] - f[:, 0], m * alpha * dy, atol=1e-7 * scale)
     np.testing.assert_allclose(g[:, 1] - f[:, 1], -m * alpha * dx, atol=1e-7 * scale)
     np.testing.assert_allclose(g[:, 2], dx * g[:, 1] - dy * g[:, 0], rtol=1e-12)
+    # spread about its centre (inertia I): the same force, the moment less alpha I
+    inertia = 12.5
+    spread = carried_force_dem(meta, t, m, xc + dx, yc + dy, dt, inertia)
+    np.testing.assert_array_equal(spread[:, :2], g[:, :2])
+    np.testing.assert_allclose(spread[:, 2] - g[:, 2], -alpha * inertia, atol=1e-9 * scale)
 
 
 def test_a_completed_table_carries_the_fines_weight_holdup_feed_and_products(base):
@@ -173,6 +179,7 @@ def test_a_families_member_names_its_table_and_record(tmp_path, base):
     (lambda r: r["classes"][0].pop("feed_kg_s"), "feed_kg_s = None"),
     (lambda r: r["classes"][1]["decks"]["lower"].update(holdup_kg=-1.0), "holdup_kg = -1.0"),
     (lambda r: r["classes"][1]["decks"]["upper"].update(centre_dem_m=[1.0]), "centre_dem_m"),
+    (lambda r: r["classes"][0]["decks"]["upper"].pop("inertia_kg_m2"), "inertia_kg_m2 = None"),
     (lambda r: r["classes"][0].update(passed_lower_kg_s=5.0), "outflows sum to"),
 ])
 def test_bad_records_are_refused_naming_what_is_wrong(tmp_path, base, edit, match):

@@ -198,12 +198,21 @@ def regime_law(name: str, folder: str | Path | None = None):
 COMPLETED_BY = " + "
 
 
+def _member_parts(member) -> tuple:
+    """(the table, the fines record's path relative to the tables' folder or None) of a
+    families.toml member."""
+    if not isinstance(member, str) or COMPLETED_BY not in member:
+        return member, None
+    table, record = member.split(COMPLETED_BY, 1)
+    return table.strip(), record.strip()
+
+
 def fines_record_path(member: str, folder: str | Path | None = None) -> Path | None:
     """The fines record a families.toml member names after COMPLETED_BY, or None."""
-    if not isinstance(member, str) or COMPLETED_BY not in member:
+    record = _member_parts(member)[1]
+    if record is None:
         return None
-    root = Path(folder) if folder is not None else tables_dir()
-    return root / member.split(COMPLETED_BY, 1)[1].strip()
+    return (Path(folder) if folder is not None else tables_dir()) / record
 
 
 def load_replay(name_or_path: str | Path, scale: float,
@@ -212,9 +221,8 @@ def load_replay(name_or_path: str | Path, scale: float,
     ``scale``: what a Case 2 screen applies; a member "<table> + <fines record>" is the
     table completed by the record (vibscreen.dem_fines). Raises TableError (TableNotFound)
     naming the table and what is wrong."""
+    base = _member_parts(name_or_path)[0]
     record = fines_record_path(name_or_path, folder)
-    base = (str(name_or_path).split(COMPLETED_BY, 1)[0].strip() if record is not None
-            else name_or_path)
     try:
         table = load_table(base, folder)
     except OSError as e:

@@ -5,7 +5,8 @@ have not covered yet).
 A fines record (JSON, ``format`` "vibscreen-fines-record") states, for the table it
 completes, each fine class's feed into the slice and where it is at that feed: its ore on
 each deck (kg, slice) with the centre of that ore (x_dem, y_dem), and its outflows over
-the upper deck's end, over the lower deck's end and through the lower deck (kg/s). It is
+the upper deck's end, over the lower deck's end and through the lower deck (kg/s), and that
+ore's inertia about its centre (kg m^2). It is
 written by the rule measured on the full-feed run (vibscreen.dem.fines_rule), which
 records how.
 
@@ -15,11 +16,12 @@ records how.
   deck motion each deck's fines m push on the screen with what the run's deck frame
   applies to a sphere at rest on it (vibscreen.dem.input_deck.deck_frame_commands):
       F_dem = m (g_x + alpha (y - y_c), g_y - alpha (x - x_c)),
-      M_dem = (x - x_c) F_y,dem - (y - y_c) F_x,dem,
+      M_dem = (x - x_c) F_y,dem - (y - y_c) F_x,dem - alpha I,
   g_x = -g sin(theta) - a_x, g_y = -g cos(theta) - a_y, about the moment reference (x_c, y_c),
   each sample the mean over its interval (three-point Gauss rule), converted to the model
   frame as the table's own columns. A rigid body's force depends on its mass distribution
-  only through its centre, so the centre is all the record needs;
+  only through its centre; its moment also through its inertia about that centre, I (the
+  Euler term -alpha I), which the record gives per deck;
 - the holdup, the feed and the size classes: the table's plus the fines';
 - the partition: the table's classes, and the fines' outflows (mass rates, which give the
   shares per class as counts do).
@@ -68,6 +70,7 @@ def read_fines_record(path: str | Path) -> dict:
             if not isinstance(d, dict):
                 raise TableError(f"{where}: no decks.{deck} (its ore and centre there)")
             _number(d, "holdup_kg", f"{where} decks.{deck}")
+            _number(d, "inertia_kg_m2", f"{where} decks.{deck}")
             centre = d.get("centre_dem_m")
             if not (isinstance(centre, list) and len(centre) == 2
                     and all(isinstance(v, (int, float)) and math.isfinite(v) for v in centre)):
@@ -100,10 +103,12 @@ def class_feed_kg_s(meta: dict, diameter_mm: float) -> float:
 
 
 def carried_force_dem(meta: dict, t_run_s: np.ndarray, mass_kg: float, x_m: float,
-                      y_m: float, interval_s: float, g: float = 9.81) -> np.ndarray:
-    """(n, 3) force of a mass riding the decks at (x_m, y_m) on the table's deck motion,
-    DEM frame, slice: the mean over each interval of length interval_s centred at t_run_s
-    (the run's clock)."""
+                      y_m: float, interval_s: float, inertia_kg_m2: float = 0.0,
+                      g: float = 9.81) -> np.ndarray:
+    """(n, 3) force of a mass riding the decks with its centre at (x_m, y_m) and its
+    inertia about that centre inertia_kg_m2 on the table's deck motion, DEM frame, slice:
+    the mean over each interval of length interval_s centred at t_run_s (the run's
+    clock)."""
     motion = meta["deck_motion"]
     omega = 2.0 * math.pi * float(meta["excitation"]["frequency_hz"])
     ref = meta["frames"]["moment_reference"]
@@ -133,7 +138,7 @@ def carried_force_dem(meta: dict, t_run_s: np.ndarray, mass_kg: float, x_m: floa
         fy = mass_kg * (gy - alpha * (x_m - xc))
         out[:, 0] += w * fx
         out[:, 1] += w * fy
-        out[:, 2] += w * ((x_m - xc) * fy - (y_m - yc) * fx)
+        out[:, 2] += w * ((x_m - xc) * fy - (y_m - yc) * fx - alpha * inertia_kg_m2)
     return out
 
 
@@ -169,7 +174,7 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
             if d["holdup_kg"] > 0.0:
                 x, y = d["centre_dem_m"]
                 dem += carried_force_dem(meta, t_run, d["holdup_kg"], x, y,
-                                         base.sample_interval_s)
+                                         base.sample_interval_s, d["inertia_kg_m2"])
                 fines_kg += d["holdup_kg"]
     samples = base.samples()
     fx = samples[:, 0] - scale * dem[:, 0]

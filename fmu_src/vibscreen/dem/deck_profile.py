@@ -40,10 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from .config import DemConfig
+from .ledger import class_index
 from .run_folder import dump_files, outlet_records, read_dump
 
-__all__ = ["DeckProfiles", "snapshot_profile", "summary", "deck_masks", "phase_cycles", "DECKS",
-           "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
+__all__ = ["DeckProfiles", "snapshot_profile", "summary", "deck_masks", "phase_cycles", "nan_ratio",
+           "DECKS", "LOWER_BAND_M", "AT_DECK_DIAMETERS"]
 
 DECKS = ("upper", "lower")
 # the lower deck's bed, measured from its top surface: the 19 mm beds stand 0.05-0.08 m
@@ -70,14 +71,6 @@ def deck_masks(x_m, y_m, cfg: DemConfig) -> dict:
         & (above_lower < LOWER_BAND_M),
         below_upper=below_upper,
         height_m=dict(upper=above_upper, lower=above_lower))
-
-
-def _class_index(diameters_m: np.ndarray, classes_m: tuple) -> np.ndarray:
-    """Each particle's size class (index into classes_m); -1 for none of them."""
-    out = np.full(diameters_m.shape, -1, dtype=int)
-    for k, d in enumerate(classes_m):
-        out[np.isclose(diameters_m, d, rtol=1e-3)] = k
-    return out
 
 
 @dataclass(frozen=True)
@@ -151,21 +144,21 @@ class DeckProfiles:
         width = np.diff(edges)
         n = len(steps)
         mass_per_m = {deck: mass[deck] / n / width for deck in DECKS}
-        speed = {deck: _ratio(momentum[deck], mass[deck]) for deck in DECKS}
+        speed = {deck: nan_ratio(momentum[deck], mass[deck]) for deck in DECKS}
         records = outlet_records(run_dir, cfg.dt_s)
         if any(r.times_s is None for r in records.values()):
             raise ValueError(f"{run_dir}: an outlet's log has no time column to cut at the "
                              "window")
         over_end = {}
-        for deck, name in (("upper", "upper"), ("lower", "lower")):
-            r = records[name]
-            k_out = _class_index(r.diameters_m[(r.times_s >= ta) & (r.times_s <= tb_s)],
+        for deck in DECKS:                  # each deck's outlet has the deck's name
+            r = records[deck]
+            k_out = class_index(r.diameters_m[(r.times_s >= ta) & (r.times_s <= tb_s)],
                                  classes_m)
             over_end[deck] = np.array([np.sum(k_out == c) * cfg.particle_mass_kg(classes_m[c])
                                        for c in range(nc)]) / span
         under = records["under"]
         in_window = (under.times_s >= ta) & (under.times_s <= tb_s)
-        kc = _class_index(under.diameters_m[in_window], classes_m)
+        kc = class_index(under.diameters_m[in_window], classes_m)
         x_under = under.x_m[in_window]
         outside = (x_under < edges[0]) | (x_under > edges[-1])
         if outside.any():
@@ -180,7 +173,7 @@ class DeckProfiles:
                    mass_kg_per_m=mass_per_m,
                    at_deck_kg_per_m={deck: at_deck[deck] / n / width for deck in DECKS},
                    speed_m_s=speed,
-                   height_m={deck: _ratio(lifted[deck].sum(axis=1), mass[deck].sum(axis=1))
+                   height_m={deck: nan_ratio(lifted[deck].sum(axis=1), mass[deck].sum(axis=1))
                              for deck in DECKS},
                    passed_kg_s_per_m=dict(upper=passed_upper / span / width,
                                           lower=passed_lower / span / width),
@@ -218,7 +211,7 @@ def _dump_sums(d: dict, cfg: DemConfig, edges: np.ndarray, classes_m: tuple, whe
     """(class index, deck masks, {deck: (mass, mass at the deck, mass x speed along the
     deck, mass x height above the deck)}) of one dump, per class and bin."""
     x, y = d["x"], d["y"]
-    k = _class_index(2.0 * d["radius"], classes_m)
+    k = class_index(2.0 * d["radius"], classes_m)
     if (k < 0).any():
         raise ValueError(f"{where}: particles of diameter "
                          f"{sorted(set((2e3 * d['radius'][k < 0]).round(3)))} mm "
@@ -263,7 +256,7 @@ def phase_cycles(steps: list, cfg: DemConfig, where: str) -> list:
     return steps[:n]
 
 
-def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+def nan_ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     """num / den, nan where den is 0."""
     return np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), np.nan)
 

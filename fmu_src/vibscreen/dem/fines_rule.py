@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DemConfig
-from .deck_profile import DECKS, DeckProfiles
+from .deck_profile import DECKS, DeckProfiles, nan_ratio
 from .screening_rate import RateLaw, class_flow, fit_rate_law
 
 __all__ = ["DeckRule", "calibrate", "coarse_bed", "apply_rule", "MIN_MASS_KG_PER_M"]
@@ -58,9 +58,8 @@ def coarse_bed(mass_kg_per_m: dict, classes_mm: tuple, fine_mm, speed_m_s: dict 
     speed = {}
     for deck in DECKS:
         m = mass_kg_per_m[deck][coarse]
-        mv = np.nansum(m * np.nan_to_num(speed_m_s[deck][coarse]), axis=0)
-        speed[deck] = np.where(m.sum(axis=0) > 0.0, mv / np.maximum(m.sum(axis=0), 1e-300),
-                               np.nan)
+        speed[deck] = nan_ratio((m * np.nan_to_num(speed_m_s[deck][coarse])).sum(axis=0),
+                             m.sum(axis=0))
     return load, speed
 
 
@@ -111,24 +110,29 @@ def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict
     inlet = overlap / (x1 - x0) / dx
     centres = 0.5 * (edges[1:] + edges[:-1])
     tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
+    speed = {deck: _filled(np.asarray(coarse_speed[deck], dtype=float), deck) for deck in DECKS}
     out = {}
     for d, q in feed_kg_s.items():
         flows = {}
         source = q * inlet
         for deck in DECKS:
             r = rules[(deck, d)]
-            v = r.speed_ratio * _filled(np.asarray(coarse_speed[deck], dtype=float), deck)
+            v = r.speed_ratio * speed[deck]
             k = r.law.rate_per_s(coarse_load[deck])
             flows[deck] = class_flow(edges, source, k, v)
             source = flows[deck].passed_kg_s_per_m      # falls onto the lower deck below
         decks = {}
         for deck in DECKS:
             f = flows[deck]
+            in_bin = f.mass_kg_per_m * dx
             held = f.holdup_kg(edges)
-            x = float((f.mass_kg_per_m * dx) @ centres / held) if held > 0.0 else float(centres[0])
+            x = float(in_bin @ centres / held) if held > 0.0 else float(centres[0])
             spec = getattr(cfg, deck)
             y = spec.y_feed_m - x * tb + rules[(deck, d)].height_m / cb
-            decks[deck] = dict(holdup_kg=held, centre_dem_m=[x, y],
+            # about the centre, along the deck: the bins' spread and each bin's own (dx^2 / 12,
+            # uniform within it); the bed's depth (centimetres) adds below 1e-4 of it
+            inertia = float(in_bin @ ((centres - x) ** 2 + dx ** 2 / 12.0)) / cb ** 2
+            decks[deck] = dict(holdup_kg=held, centre_dem_m=[x, y], inertia_kg_m2=inertia,
                                mass_kg_per_m=f.mass_kg_per_m.tolist(),
                                passed_kg_s_per_m=f.passed_kg_s_per_m.tolist())
         out[d] = dict(diameter_mm=float(d), feed_kg_s=float(q),

@@ -13,15 +13,27 @@ from .run_folder import (OUTLETS, _cut_at, _inserted_between, _inserted_by,
                          _printed_time_resolution_s, dump_files, inserted_totals,
                          outlet_records, read_dump)
 
-__all__ = ["partition_curves", "mass_balance"]
+__all__ = ["partition_curves", "mass_balance", "class_index", "CLASS_RTOL"]
 
 
+
+
+# A particle belongs to a size class within this relative difference of diameters: the
+# logs print 4 significant digits, and the classes differ by far more than that.
+CLASS_RTOL = 1e-3
 
 
 def _count_class(diameters_m: np.ndarray, diameter_m: float) -> int:
-    """How many of these particles belong to the size class of ``diameter_m``: the logs
-    print 4 significant digits, and the classes differ by far more than that."""
-    return int(np.sum(np.isclose(diameters_m, diameter_m, rtol=1e-3)))
+    """How many of these particles belong to the size class of ``diameter_m``."""
+    return int(np.sum(np.isclose(diameters_m, diameter_m, rtol=CLASS_RTOL)))
+
+
+def class_index(diameters_m: np.ndarray, classes_m) -> np.ndarray:
+    """Each particle's size class (index into classes_m); -1 for none of them."""
+    out = np.full(np.shape(diameters_m), -1, dtype=int)
+    for k, d in enumerate(classes_m):
+        out[np.isclose(diameters_m, d, rtol=CLASS_RTOL)] = k
+    return out
 
 
 def partition_curves(run_dir: Path, cfg: DemConfig, cut_at_s: float | None = None) -> dict:

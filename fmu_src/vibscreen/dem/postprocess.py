@@ -25,7 +25,7 @@ from ..loading import ore_from_particles
 from ..parameters import (deck_geometry_from, paper_names_of_screen, reference_deck_geometry,
                           reference_empty_screen, screen_from_paper_names)
 from .config import DemConfig, load_config
-from .ledger import mass_balance, partition_curves
+from .ledger import class_index, mass_balance, partition_curves
 from .run_folder import DONE_FILE, dump_files, read_dump, read_run
 from .spectra import plot_history, spectrum_multiples, weight_check
 from .steady import NotSteadyError, find_steady_window
@@ -190,9 +190,9 @@ def class_accumulation(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
     for j, step in enumerate(steps):
         d = read_dump(paths[step])
         on = ore_on_decks_mask(d["x"], d["y"], cfg)
-        for k, c in enumerate(classes):
-            mass[k, j] = d["mass"][on & np.isclose(2.0 * d["radius"], c.diameter_m,
-                                                   rtol=1e-3)].sum()
+        k_of = class_index(2.0 * d["radius"], [c.diameter_m for c in classes])
+        for k in range(len(classes)):
+            mass[k, j] = d["mass"][on & (k_of == k)].sum()
     tc = t - t.mean()
     out = []
     for k, c in enumerate(classes):

@@ -324,6 +324,10 @@ def test_a_checkpoint_at_a_coarser_step_continues_at_a_finer_one(tmp_path):
     run(tmp_path / "coarse.toml", tmp_path / "coarse", echo=lambda s: None)
     write_checkpoint(tmp_path / "coarse", tmp_path / "ck")
     ck = read_checkpoint(tmp_path / "ck")
+    # the run's rate stays recomputable from the checkpoint: its segment's span and time
+    (span,) = ck["run"]["segment_spans"]
+    assert span["start_step"] == 0 and span["end_step"] >= ck["step"]
+    assert span["wall_time_s"] == ck["run"]["wall_time_s"] > 0 and not span["wall_time_estimated"]
     (tmp_path / "fine.toml").write_text(
         f'base = "{smoke}"\n[run]\nname = "smoke_fine"\nsteps_per_period = 2560\n'
         f'simulated_time_s = 0.8\n[start]\ncheckpoint = "ck"\n')

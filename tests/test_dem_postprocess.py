@@ -382,3 +382,29 @@ def test_a_class_filling_under_a_steady_total_is_caught(tmp_path):
     assert by_d[45.0]["mean_kg"] == pytest.approx(40 * m45, rel=1e-12)
     with pytest.raises(ValueError, match="at least 3"):
         class_accumulation(run, cfg, t0, t0 + 0.3, 0.05)
+
+
+def test_segment_records_give_a_runs_rate_also_for_interrupted_segments(tmp_path):
+    """A finished segment's wall time is its own; an interrupted one (killed at a session's
+    end) runs from its start to the last write of its forces file."""
+    import calendar
+    import json
+    import os
+
+    from vibscreen.dem.run_folder import segment_records
+
+    run = tmp_path / "run"
+    started = "2026-12-24T10:00:00Z"
+    for k, extra in ((0, dict(wall_time_s=1800.0)), (1, {})):
+        seg = run / f"seg{k:02d}"
+        seg.mkdir(parents=True)
+        (seg / "segment.json").write_text(json.dumps(dict(
+            segment=k, start_step=1000 * k, started_utc=started,
+            command=["mpirun", "-np", "2", "liggghts"], **extra)))
+        (seg / "forces.txt").write_text("# step fx\n" + f"{1000 * k + 500} 0.0\n{1000 * k + 900} 0.0\n")
+    t0 = calendar.timegm((2026, 12, 24, 10, 0, 0, 0, 0, 0))
+    os.utime(run / "seg01" / "forces.txt", (t0 + 3600.0, t0 + 3600.0))
+    recs = segment_records(run)
+    assert [(r["start_step"], r["end_step"], r["np_procs"]) for r in recs] == [(0, 900, 2), (1000, 1900, 2)]
+    assert recs[0]["wall_time_s"] == 1800.0 and not recs[0]["wall_time_estimated"]
+    assert recs[1]["wall_time_s"] == pytest.approx(3600.0, abs=1e-3) and recs[1]["wall_time_estimated"]

@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 from .config import load_config
-from .run_folder import DONE_FILE, read_run, restart_step_from_logs
+from .run_folder import DONE_FILE, read_run, restart_step_from_logs, segment_records
 
 __all__ = ["CheckpointError", "write_checkpoint", "read_checkpoint", "unpack_restart",
            "CHECKPOINT_VERSION"]
@@ -67,6 +67,7 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
     data = read_run(run_dir)
     k = min(range(len(data.step)), key=lambda i: abs(int(data.step[i]) - step))
     segments = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
+    spans = segment_records(run_dir)
     meta = dict(
         format="vibscreen-dem-checkpoint", format_version=CHECKPOINT_VERSION,
         config=cfg.name, config_file=os.path.basename(cfg.source_path),
@@ -77,7 +78,9 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
         restart_file=RESTART_NAME, restart_sha256=_sha256(restart),
         restart_bytes=restart.stat().st_size, origin=origin,
         run=dict(segments=len(segments),
-                 wall_time_s=sum(sg.get("wall_time_s", 0.0) for sg in segments),
+                 wall_time_s=sum(r["wall_time_s"] for r in spans),
+                 wall_time_estimated=any(r["wall_time_estimated"] for r in spans),
+                 segment_spans=spans,
                  liggghts_version=segments[0]["liggghts_version"] if segments else None,
                  commands=[sg["command"] for sg in segments]),
     )

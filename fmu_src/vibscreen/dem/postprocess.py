@@ -15,7 +15,6 @@ import json
 import math
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ from ..parameters import (deck_geometry_from, paper_names_of_screen, reference_d
                           reference_empty_screen, screen_from_paper_names)
 from .config import DemConfig, load_config
 from .ledger import class_index, mass_balance, partition_curves
-from .run_folder import DONE_FILE, dump_files, read_dump, read_run
+from .run_folder import DONE_FILE, dump_files, read_dump, read_run, segment_records
 from .spectra import plot_history, spectrum_multiples, weight_check
 from .steady import NotSteadyError, find_steady_window
 
@@ -219,23 +218,13 @@ def _table2_form(cfg: DemConfig) -> dict:
                 phase_theta_deg=math.degrees(h.theta_phase_rad))
 
 
-def _wall_time(run_dir: Path, segs: list[dict]) -> tuple[float, str]:
-    """Sum of the segments' wall times. A segment that was interrupted never recorded its
-    own; its time is taken from its start to the last write of its forces file."""
-    total = 0.0
-    estimated = []
-    for sg in segs:
-        if "wall_time_s" in sg:
-            total += sg["wall_time_s"]
-            continue
-        start = time.mktime(time.strptime(sg["started_utc"], "%Y-%m-%dT%H:%M:%SZ")) - time.timezone
-        last = (run_dir / f"seg{sg['segment']:02d}" / "forces.txt").stat().st_mtime
-        total += max(last - start, 0.0)
-        estimated.append(sg["segment"])
+def _wall_time(run_dir: Path) -> tuple[float, str]:
+    recs = segment_records(run_dir)
+    estimated = [r["segment"] for r in recs if r["wall_time_estimated"]]
     note = ("recorded by each segment" if not estimated else
             f"segments {estimated} were interrupted: their time runs from their start to the "
             "last write of their forces file")
-    return total, note
+    return sum(r["wall_time_s"] for r in recs), note
 
 
 def _started_from(info: dict) -> dict | None:
@@ -322,7 +311,7 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     parts["mass_balance"] = mass_balance(run_dir, cfg, win.start_s, t_end)
     done = json.loads((run_dir / DONE_FILE).read_text()) if finished else dict(np_procs=None)
     segs = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
-    wall_s, wall_note = _wall_time(run_dir, segs)
+    wall_s, wall_note = _wall_time(run_dir)
     omega = 2.0 * math.pi * cfg.frequency_hz
     meta = dict(
         name=Path(out_dir).name,

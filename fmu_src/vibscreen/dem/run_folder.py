@@ -17,9 +17,11 @@ step a restart file was written at, the force and mass records joined over segme
 """
 from __future__ import annotations
 
+import calendar
 import json
 import math
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -55,6 +57,32 @@ def last_step_of_segment(run_dir: Path, segment: int) -> int:
                     continue
                 last = int(line.split()[0])
     return last
+
+
+def segment_records(run_dir: Path) -> list[dict]:
+    """Each segment's span and wall time, so a run's rate can be recomputed from its
+    records. A segment that was interrupted (every session boundary interrupts one) never
+    wrote its own wall time; its time runs from its start to the last write of its forces
+    file, and the record says it is estimated."""
+    out = []
+    for k in segments(run_dir):
+        sg = json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
+        forces = run_dir / f"seg{k:02d}" / "forces.txt"
+        if "wall_time_s" in sg:
+            wall_s, estimated = float(sg["wall_time_s"]), False
+        else:
+            start = calendar.timegm(time.strptime(sg["started_utc"], "%Y-%m-%dT%H:%M:%SZ"))
+            wall_s = max(forces.stat().st_mtime - start, 0.0) if forces.exists() else 0.0
+            estimated = True
+        out.append(dict(segment=k, start_step=int(sg["start_step"]),
+                        end_step=last_step_of_segment(run_dir, k),
+                        np_procs=_np_of(sg["command"]), wall_time_s=wall_s,
+                        wall_time_estimated=estimated))
+    return out
+
+
+def _np_of(command: list[str]) -> int:
+    return int(command[command.index("-np") + 1]) if "-np" in command else 1
 
 
 def restart_step_from_logs(run_dir: Path, name: str) -> int:

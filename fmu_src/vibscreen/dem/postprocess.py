@@ -16,6 +16,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -129,28 +130,45 @@ def screen_record(cfg: DemConfig) -> dict:
                 "[screen]: docs/parameter_card.md)", **paper_names_of_screen(*screen_of(cfg)))
 
 
-def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> dict:
-    """Equations (1a)-(1f) (vibscreen.loading) on each dump in [t0, t1], full machine,
-    then averaged over the dumps (the paper uses the steady-state averages), relative to
-    the screen the run is for (``screen_of``)."""
+class _WindowDump(NamedTuple):
+    """What the table needs of one particle dump of its window, read once."""
+    t_s: float
+    case1: tuple | None          # (particles, M, I, a, h, wedged kg, wedged count); None: no ore
+    class_mass_kg: np.ndarray     # ore on the decks per size class
+
+
+def _read_window(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> list[_WindowDump]:
     empty, deck = screen_of(cfg)
-    rows = []
+    diameters = [c.diameter_m for c in cfg.size_classes]
+    out = []
     for step, path in sorted(dump_files(run_dir).items()):
         t = step * cfg.dt_s
         if not t0_s <= t <= t1_s:
             continue
         d = read_dump(path)
-        if d["x"].size == 0:
-            continue
         on = ore_on_decks_mask(d["x"], d["y"], cfg)
-        if not on.any():
-            continue
-        ore = ore_from_particles(d["mass"][on], d["radius"][on], d["x"][on], d["y"][on],
-                                 empty, deck, scale=cfg.dem_scale,
-                                 particle_inertia="solid_sphere")
-        pegged = in_slots_mask(d["x"], d["y"], d["radius"], cfg)
-        rows.append((t, int(on.sum()), ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore,
-                     float(d["mass"][pegged].sum()), int(pegged.sum())))
+        k_of = class_index(2.0 * d["radius"], diameters)
+        by_class = np.array([d["mass"][on & (k_of == k)].sum() for k in range(len(diameters))])
+        row = None
+        if on.any():
+            ore = ore_from_particles(d["mass"][on], d["radius"][on], d["x"][on], d["y"][on],
+                                     empty, deck, scale=cfg.dem_scale,
+                                     particle_inertia="solid_sphere")
+            pegged = in_slots_mask(d["x"], d["y"], d["radius"], cfg)
+            row = (int(on.sum()), ore.M_ore, ore.I_ore, ore.a_ore, ore.h_ore,
+                   float(d["mass"][pegged].sum()), int(pegged.sum()))
+        out.append(_WindowDump(t, row, by_class))
+    return out
+
+
+def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
+                     window: list[_WindowDump] | None = None) -> dict:
+    """Equations (1a)-(1f) (vibscreen.loading) on each dump in [t0, t1], full machine,
+    then averaged over the dumps (the paper uses the steady-state averages), relative to
+    the screen the run is for (``screen_of``)."""
+    if window is None:
+        window = _read_window(run_dir, cfg, t0_s, t1_s)
+    rows = [(w.t_s,) + w.case1 for w in window if w.case1 is not None]
     if not rows:
         raise ValueError(f"no particle dumps with ore on the decks between {t0_s} and {t1_s} s")
     a = np.array(rows)
@@ -169,7 +187,8 @@ def case1_from_dumps(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) ->
 
 
 def class_accumulation(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
-                       max_accumulation: float) -> list[dict]:
+                       max_accumulation: float,
+                       window: list[_WindowDump] | None = None) -> list[dict]:
     """Per size class, whether the window is steady for it too: the least-squares rate of
     change of its ore on the decks over the window's dumps (the run's own region,
     ``ore_on_decks_mask``), against max_accumulation of the class's feed. The total
@@ -178,20 +197,14 @@ def class_accumulation(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
     feed is 4.4 % of it). A class of few large spheres scatters in count by more than its
     limit in a steady flow (79 spheres of 76 mm on the decks move by +-9), so a class is
     steady when its rate lies within its limit plus two standard errors of the fit."""
-    steps = [s for s in sorted(dump_files(run_dir)) if t0_s <= s * cfg.dt_s <= t1_s]
-    if len(steps) < 3:
-        raise ValueError(f"{run_dir}: {len(steps)} particle dumps between {t0_s} and {t1_s} s; "
+    if window is None:
+        window = _read_window(run_dir, cfg, t0_s, t1_s)
+    if len(window) < 3:
+        raise ValueError(f"{run_dir}: {len(window)} particle dumps between {t0_s} and {t1_s} s; "
                          "a class's rate of change needs at least 3")
-    paths = dump_files(run_dir)
     classes = cfg.size_classes
-    t = np.array([s * cfg.dt_s for s in steps])
-    mass = np.zeros((len(classes), t.size))
-    for j, step in enumerate(steps):
-        d = read_dump(paths[step])
-        on = ore_on_decks_mask(d["x"], d["y"], cfg)
-        k_of = class_index(2.0 * d["radius"], [c.diameter_m for c in classes])
-        for k in range(len(classes)):
-            mass[k, j] = d["mass"][on & (k_of == k)].sum()
+    t = np.array([w.t_s for w in window])
+    mass = np.array([w.class_mass_kg for w in window]).T
     tc = t - t.mean()
     out = []
     for k, c in enumerate(classes):
@@ -285,7 +298,8 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
     s = cfg.dem_scale
     spec = spectrum_multiples(s * fy, spp)
     t_end = win.start_s + win.n_samples * h
-    case1 = case1_from_dumps(run_dir, cfg, win.start_s, t_end)
+    window_dumps = _read_window(run_dir, cfg, win.start_s, t_end)
+    case1 = case1_from_dumps(run_dir, cfg, win.start_s, t_end, window_dumps)
     # Spheres wedged in slots move with the deck: when the deck accelerates downwards
     # faster than g they pull it up, by at most m_wedged (a_peak - g). That is the stated
     # bound on the upward force (the rest of the ore can only push or rub).
@@ -294,7 +308,8 @@ def make_table(run_dir: str | Path, out_dir: str | Path, *, band: float = 0.03,
         a_peak - cfg.gravity_m_s2, 0.0)
     wc["peak_deck_acceleration_m_s2"] = a_peak
     try:
-        classes_steady = class_accumulation(run_dir, cfg, win.start_s, t_end, max_accumulation)
+        classes_steady = class_accumulation(run_dir, cfg, win.start_s, t_end, max_accumulation,
+                                            window_dumps)
     except ValueError as e:
         if require_steady:
             raise

@@ -17,7 +17,9 @@ FINE = (12.0, 10.0)
 LAWS = {("upper", 12.0): (RateLaw(0.5, 30.0, 0.0), 0.9),
         ("upper", 10.0): (RateLaw(0.6, 30.0, 0.8), 0.85),
         ("lower", 12.0): (RateLaw(0.0, 20.0, 0.0), 0.5),
-        ("lower", 10.0): (RateLaw(0.2, 20.0, 1.5), 0.95)}
+        ("lower", 10.0): (RateLaw(0.2, 20.0, 1.5, 0.5, 3.0), 0.95)}
+# the lower deck's 11 mm slots: the 12 mm class is of near size there and blinds them
+BLINDING = {("lower", 10.0): (12.0,)}
 FEED = {12.0: 0.95, 10.0: 3.9}
 
 
@@ -28,7 +30,8 @@ def cfg():
 
 def _bed(n):
     x = (np.arange(n) + 0.5) * 0.5
-    load = dict(upper=38.0 - 1.5 * x, lower=np.clip(4.0 + 6.0 * x, 0.0, 28.0))
+    # the loads vary over the bins holding fines (the fit needs a span: screening_rate)
+    load = dict(upper=np.clip(38.0 - 9.0 * x, 5.0, None), lower=np.clip(4.0 + 6.0 * x, 0.0, 28.0))
     speed = dict(upper=0.30 + 0.01 * x, lower=0.28 + 0.005 * x)
     return load, speed
 
@@ -64,17 +67,21 @@ def _profiles(cfg, rules):
 
 def _rules():
     from vibscreen.dem.fines_rule import DeckRule
-    return {k: DeckRule(law=law, speed_ratio=r, height_m=0.01, fit={}) for k, (law, r) in LAWS.items()}
+    return {k: DeckRule(law=law, speed_ratio=r, height_m=0.01, fit={},
+                        blinding_mm=BLINDING.get(k, ())) for k, (law, r) in LAWS.items()}
 
 
 def test_calibration_finds_the_laws_that_made_the_profiles(cfg):
     p, pred = _profiles(cfg, _rules())
-    rules = calibrate(p, FINE, min_mass_kg_per_m=1e-6)
+    rules = calibrate(p, FINE, cfg, min_mass_kg_per_m=1e-6)
     loads = np.array([5.0, 15.0, 25.0, 35.0])
+    blinding = np.array([0.0, 2.0, 4.0, 8.0])
     for key, (law, ratio) in LAWS.items():
         got = rules[key]
         assert got.speed_ratio == pytest.approx(ratio, rel=1e-12)
-        np.testing.assert_allclose(got.law.rate_per_s(loads), law.rate_per_s(loads), rtol=1e-9)
+        assert got.blinding_mm == BLINDING.get(key, ())
+        np.testing.assert_allclose(got.law.rate_per_s(loads, blinding),
+                                   law.rate_per_s(loads, blinding), rtol=1e-9)
     assert rules[("lower", 12.0)].fit["note"].startswith("none of the class passed")
     assert rules[("lower", 10.0)].height_m == 0.02
     # the same bed again: the same holdups and outflows
@@ -84,6 +91,14 @@ def test_calibration_finds_the_laws_that_made_the_profiles(cfg):
         for k, v in row.items():
             if v["measured"] > 1e-9:
                 assert v["relative"] == pytest.approx(0.0, abs=1e-9), k
+    # on its own bed the rule stays within the loads it was fitted over; on a bed three
+    # times as deep the lower deck's 10 mm class is held where its law is extrapolated
+    for c in again.values():
+        for deck in ("upper", "lower"):
+            assert c["decks"][deck]["outside_calibration_share"] < 0.01
+    deep = apply_rule(rules, cfg, p.edges_m, FEED, {k: 3.0 * v for k, v in load.items()}, speed)
+    assert deep[10.0]["decks"]["lower"]["outside_calibration_share"] > 0.5
+    assert deep[12.0]["decks"]["lower"]["outside_calibration_share"] == 0.0   # passes nowhere
 
 
 def test_every_class_is_conserved_and_a_thinner_bed_passes_the_fines_sooner(cfg):
@@ -122,7 +137,7 @@ def test_every_class_is_conserved_and_a_thinner_bed_passes_the_fines_sooner(cfg)
 def test_a_deck_without_the_class_cannot_be_calibrated(cfg):
     p, _ = _profiles(cfg, _rules())
     with pytest.raises(ValueError, match="holds 1000.0 kg/m"):
-        calibrate(p, FINE, min_mass_kg_per_m=1000.0)
+        calibrate(p, FINE, cfg, min_mass_kg_per_m=1000.0)
 
 
 def test_the_lower_decks_speed_by_continuity_past_the_landing():
@@ -160,3 +175,27 @@ def test_middlings_from_a_tables_ledger():
     # every 19 and 21 mm sphere that passed the upper deck leaves over the lower's end:
     # close to those classes' feed (5.57 + 1.27 kg/s) over a steady window
     assert q == pytest.approx(5.57 + 1.27, rel=0.06)
+
+
+def test_near_size_fines_blind_the_lower_deck_for_the_finer_class(cfg):
+    """The lower deck's 11 mm slots: the 12 mm class (1.09 slot widths) blinds them for the
+    10 mm class; nothing fine is of near size for the upper deck's 20 mm slots. More 12 mm
+    on the lower deck passes less of the 10 mm class, and the feed's order does not matter."""
+    from vibscreen.dem.deck_profile import _edges
+    from vibscreen.dem.fines_rule import blinding_classes
+    assert blinding_classes(cfg, "lower", FINE, 10.0) == (12.0,)
+    assert blinding_classes(cfg, "lower", FINE, 12.0) == ()
+    assert blinding_classes(cfg, "upper", FINE, 10.0) == ()
+    rules = _rules()
+    edges = _edges(cfg, 0.5)
+    load, speed = _bed(edges.size - 1)
+    base = apply_rule(rules, cfg, edges, FEED, load, speed)
+    reordered = apply_rule(rules, cfg, edges, {10.0: FEED[10.0], 12.0: FEED[12.0]}, load, speed)
+    assert list(reordered) == [10.0, 12.0]
+    assert reordered[10.0]["passed_lower_kg_s"] == base[10.0]["passed_lower_kg_s"]
+    more = apply_rule(rules, cfg, edges, {12.0: 3.0 * FEED[12.0], 10.0: FEED[10.0]}, load, speed)
+    assert more[10.0]["passed_lower_kg_s"] < base[10.0]["passed_lower_kg_s"]
+    assert more[10.0]["left_over_upper_kg_s"] == pytest.approx(base[10.0]["left_over_upper_kg_s"],
+                                                               rel=1e-12)
+    with pytest.raises(ValueError, match=r"needs the load of the \[12.0\] mm"):
+        apply_rule(rules, cfg, edges, {10.0: FEED[10.0]}, load, speed)

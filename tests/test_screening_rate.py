@@ -69,3 +69,36 @@ def test_rate_law_fit_recovers_a_power_law():
         fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=5.5)
     with pytest.raises(ValueError, match="bed load"):
         RateLaw(0.5, 20.0, 1.0).rate_per_s([-1.0])
+
+
+def test_rate_law_fit_separates_the_bed_from_the_blinding_spheres():
+    """k = k_ref (L/L_ref)^-alpha exp(-beta (B - B_ref)): both terms come back from bins
+    whose bed and blinding loads vary independently; a law that falls with blinding
+    needs the blinding load, and loads that vary together cannot be separated."""
+    L = np.array([8.0, 12.0, 20.0, 28.0, 35.0, 16.0])
+    B = np.array([4.0, 5.5, 3.0, 1.0, 0.2, 0.0])
+    law_true = RateLaw(0.3, 20.0, -0.4, 0.55, 2.0)
+    m = np.array([3.0, 5.0, 6.0, 4.0, 2.0, 1.0])
+    P = law_true.rate_per_s(L, B) * m
+    law, rec = fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=B)
+    assert law.alpha == pytest.approx(-0.4, rel=1e-9)
+    assert law.blinding_per_kg_m == pytest.approx(0.55, rel=1e-9)
+    np.testing.assert_allclose(law.rate_per_s(L, B), law_true.rate_per_s(L, B), rtol=1e-9)
+    assert rec["rms_log_residual"] == pytest.approx(0.0, abs=1e-9)
+    assert rec["blinding_kg_per_m"] == B.tolist()
+    # the blinding load alone, alpha = 0
+    only_b = RateLaw(0.3, 20.0, 0.0, 0.55, 2.0)
+    flat, _ = fit_rate_law(L, m, only_b.rate_per_s(L, B) * m, 0.1, depth_dependent=False,
+                           blinding_kg_per_m=B)
+    assert flat.alpha == 0.0 and flat.blinding_per_kg_m == pytest.approx(0.55, rel=1e-9)
+    with pytest.raises(ValueError, match="blinding spheres"):
+        law.rate_per_s(L)
+    with pytest.raises(ValueError, match="blinding load"):
+        law.rate_per_s(L, -B - 1.0)
+    with pytest.raises(ValueError, match="do not vary independently"):
+        fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=2.0 * np.log(L) - 3.0)
+    # loads that barely vary leave their term out, and the record says so
+    narrow, rec = fit_rate_law(33.0 + 0.5 * (L > 20.0), m, P, 0.1, blinding_kg_per_m=4.0 + 0.1 * B)
+    assert narrow.alpha == 0.0 and narrow.blinding_per_kg_m == 0.0
+    assert set(rec["terms_fixed"]) == {"alpha", "beta"}
+    assert rec["load_range_kg_per_m"] == [33.0, 33.5]

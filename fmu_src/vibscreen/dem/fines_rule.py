@@ -3,7 +3,8 @@
 
 Measured, per deck and fine class, on the full run's steady window
 (vibscreen.dem.deck_profile): the passage rate as a power law of the coarse classes' load
-per metre (vibscreen.dem.screening_rate.RateLaw), the class's speed along the deck as a
+per metre and, where fine classes of near size peg the deck's slots, an exponential in
+their load (vibscreen.dem.screening_rate.RateLaw; ``blinding_classes``), the class's speed along the deck as a
 share of the coarse bed's (mass-weighted over the bins holding it), and its mean height
 above the deck. Applied to a bed of the coarser set-up at another feed (a checkpoint's
 snapshot, vibscreen.dem.snapshot): the class is fed over the feed inlet's x span onto the
@@ -32,11 +33,26 @@ from .config import DemConfig
 from .deck_profile import DECKS, DeckProfiles, nan_ratio
 from .screening_rate import RateLaw, class_flow, fit_rate_law
 
-__all__ = ["DeckRule", "calibrate", "coarse_bed", "apply_rule", "MIN_MASS_KG_PER_M"]
+__all__ = ["DeckRule", "calibrate", "coarse_bed", "apply_rule", "blinding_classes",
+           "MIN_MASS_KG_PER_M"]
 
 # bins holding less of a class than this (slice) carry too few spheres for a rate: 0.2 kg
 # per metre is 70 spheres of 10 mm in a 0.5 m bin
 MIN_MASS_KG_PER_M = 0.2
+# near size: spheres from one to this many slot widths peg the slots they reach (the 12 mm
+# class in the lower deck's 11 mm slots, 1.09 of them)
+NEAR_SIZE_RATIO = 1.5
+
+
+def blinding_classes(cfg: DemConfig, deck: str, fine_mm, of_mm: float) -> tuple:
+    """The fine classes whose load blinds the deck's slots for the class of_mm: those of
+    near size (one to NEAR_SIZE_RATIO slot widths), other than of_mm itself. The coarse
+    classes' own pegging (the 21 mm class in the upper deck's 20 mm slots) is part of the
+    coarse bed, which each table's run carries at its own feed; on the full run's upper deck
+    it adds nothing the coarse load does not (its fitted blinding came out negative, over
+    bins whose 21 mm load spans 4.0-4.8 kg/m)."""
+    w_mm = 1e3 * getattr(cfg, deck).pattern.slot_width_m
+    return tuple(d for d in fine_mm if d != of_mm and w_mm <= d < NEAR_SIZE_RATIO * w_mm)
 
 
 @dataclass(frozen=True)
@@ -46,6 +62,7 @@ class DeckRule:
     speed_ratio: float       # the class's speed over the coarse bed's
     height_m: float          # its mean height above the deck's top
     fit: dict                # the law's fit (fit_rate_law's record), or why there is none
+    blinding_mm: tuple = ()  # the classes whose load per metre is the law's blinding load
 
 
 def coarse_bed(mass_kg_per_m: dict, classes_mm: tuple, fine_mm, speed_m_s: dict | None = None):
@@ -63,8 +80,8 @@ def coarse_bed(mass_kg_per_m: dict, classes_mm: tuple, fine_mm, speed_m_s: dict 
     return load, speed
 
 
-def calibrate(p: DeckProfiles, fine_mm, min_mass_kg_per_m: float = MIN_MASS_KG_PER_M,
-              depth_dependent: bool = True) -> dict:
+def calibrate(p: DeckProfiles, fine_mm, cfg: DemConfig,
+              min_mass_kg_per_m: float = MIN_MASS_KG_PER_M, depth_dependent: bool = True) -> dict:
     """{(deck, diameter mm): DeckRule} from a full-feed run's profiles."""
     load, speed = coarse_bed(p.mass_kg_per_m, p.classes_mm, fine_mm, p.speed_m_s)
     rules = {}
@@ -77,14 +94,45 @@ def calibrate(p: DeckProfiles, fine_mm, min_mass_kg_per_m: float = MIN_MASS_KG_P
                 raise ValueError(f"no bin of the {deck} deck holds {min_mass_kg_per_m} kg/m of "
                                  f"the {d:g} mm class: its speed cannot be measured")
             ratio = float((m[held] * v[held]).sum() / (m[held] * speed[deck][held]).sum())
+            blind = blinding_classes(cfg, deck, fine_mm, d)
             if P.sum() <= 0.0:
                 law = RateLaw(0.0, float(np.mean(load[deck][held])), 0.0)
                 fit = dict(note=f"none of the class passed the {deck} deck in the window")
             else:
-                law, fit = fit_rate_law(load[deck], m, P, min_mass_kg_per_m, depth_dependent)
+                law, fit = fit_rate_law(load[deck], m, P, min_mass_kg_per_m, depth_dependent,
+                                        _blinding_load(p.mass_kg_per_m[deck], p.classes_mm,
+                                                       blind))
             rules[(deck, d)] = DeckRule(law=law, speed_ratio=ratio,
-                                        height_m=float(p.height_m[deck][c]), fit=fit)
+                                        height_m=float(p.height_m[deck][c]), fit=fit,
+                                        blinding_mm=blind)
     return rules
+
+
+def _blinding_load(mass_kg_per_m, classes_mm, blinding_mm):
+    """The blinding classes' load per metre (None without blinding classes)."""
+    if not blinding_mm:
+        return None
+    return sum(np.asarray(mass_kg_per_m[classes_mm.index(b)], dtype=float) for b in blinding_mm)
+
+
+def _outside_share(fit: dict, mass_kg_per_m, load_kg_per_m, blinding_kg_per_m) -> float:
+    """The share of a class's mass on a deck held in bins whose bed or blinding load lies
+    outside the range its law was fitted over: there the rate is extrapolated. 0 for a
+    law without a fit (a class that does not pass the deck has no rate to extrapolate)."""
+    m = np.asarray(mass_kg_per_m, dtype=float)
+    if "load_range_kg_per_m" not in fit or m.sum() <= 0.0:
+        return 0.0
+    def beyond(values, lo_hi):
+        # the fit's own extremes, recomputed, differ from it by round-off
+        lo, hi = lo_hi
+        tol = 1e-9 * max(abs(hi), 1e-12)
+        v = np.asarray(values, dtype=float)
+        return (v < lo - tol) | (v > hi + tol)
+
+    out = beyond(load_kg_per_m, fit["load_range_kg_per_m"])
+    if fit.get("blinding_range_kg_per_m") is not None and blinding_kg_per_m is not None:
+        out |= beyond(blinding_kg_per_m, fit["blinding_range_kg_per_m"])
+    return float(m[out].sum() / m.sum())
 
 
 def _filled(speed: np.ndarray, where: str) -> np.ndarray:
@@ -112,14 +160,26 @@ def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict
     tb, cb = math.tan(cfg.slope_rad), math.cos(cfg.slope_rad)
     speed = {deck: _filled(np.asarray(coarse_speed[deck], dtype=float), deck) for deck in DECKS}
     out = {}
-    for d, q in feed_kg_s.items():
-        flows = {}
+    done = {deck: {} for deck in DECKS}        # {deck: {diameter: mass per metre}} so far
+    # the coarsest first: a class's blinding load is the profiles of near-size classes
+    # coarser than it, made before it
+    for d in sorted(feed_kg_s, reverse=True):
+        q = feed_kg_s[d]
+        flows, outside = {}, {}
         source = q * inlet
         for deck in DECKS:
             r = rules[(deck, d)]
+            missing = [b for b in r.blinding_mm if b not in done[deck]]
+            if missing:
+                raise ValueError(f"the {d:g} mm class's rate on the {deck} deck needs the load "
+                                 f"of the {missing} mm class(es), which are not fed")
             v = r.speed_ratio * speed[deck]
-            k = r.law.rate_per_s(coarse_load[deck])
+            blinding = (sum(done[deck][b] for b in r.blinding_mm) if r.blinding_mm else None)
+            k = r.law.rate_per_s(coarse_load[deck], blinding)
             flows[deck] = class_flow(edges, source, k, v)
+            done[deck][d] = flows[deck].mass_kg_per_m
+            outside[deck] = _outside_share(r.fit, flows[deck].mass_kg_per_m,
+                                           coarse_load[deck], blinding)
             source = flows[deck].passed_kg_s_per_m      # falls onto the lower deck below
         decks = {}
         for deck in DECKS:
@@ -133,13 +193,14 @@ def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict
             # uniform within it); the bed's depth (centimetres) adds below 1e-4 of it
             inertia = float(in_bin @ ((centres - x) ** 2 + dx ** 2 / 12.0)) / cb ** 2
             decks[deck] = dict(holdup_kg=held, centre_dem_m=[x, y], inertia_kg_m2=inertia,
+                               outside_calibration_share=outside[deck],
                                mass_kg_per_m=f.mass_kg_per_m.tolist(),
                                passed_kg_s_per_m=f.passed_kg_s_per_m.tolist())
         out[d] = dict(diameter_mm=float(d), feed_kg_s=float(q),
                       left_over_upper_kg_s=flows["upper"].over_end_kg_s,
                       left_over_lower_kg_s=flows["lower"].over_end_kg_s,
                       passed_lower_kg_s=flows["lower"].passed_kg_s(edges), decks=decks)
-    return out
+    return {d: out[d] for d in feed_kg_s}
 
 
 def measured(p: DeckProfiles, fine_mm) -> dict:
@@ -268,7 +329,7 @@ def main(argv=None) -> int:
     ref_name, ref_table, ref_snap = _bed(a.reference)
     sim = {float(d) for d in ref_table.metadata["run"]["size_classes_mm"]}
     fine = tuple(d for d in p.classes_mm if d not in sim)
-    rules = calibrate(p, fine, depth_dependent=not a.flat)
+    rules = calibrate(p, fine, cfg, depth_dependent=not a.flat)
     load, speed = coarse_bed(p.mass_kg_per_m, p.classes_mm, fine, p.speed_m_s)
     feed = {round(c.diameter_m * 1e3, 3): cfg.mass_flow_full_kg_s * c.mass_fraction
             for c in cfg.size_classes if round(c.diameter_m * 1e3, 3) in fine}
@@ -285,7 +346,10 @@ def main(argv=None) -> int:
                          min_mass_kg_per_m=MIN_MASS_KG_PER_M),
         laws={f"{deck} {d:g}": dict(k_ref_per_s=r.law.k_ref_per_s,
                                     load_ref_kg_per_m=r.law.load_ref_kg_per_m,
-                                    alpha=r.law.alpha, speed_ratio=r.speed_ratio,
+                                    alpha=r.law.alpha,
+                                    blinding_per_kg_m=r.law.blinding_per_kg_m,
+                                    blinding_ref_kg_per_m=r.law.blinding_ref_kg_per_m,
+                                    blinding_mm=list(r.blinding_mm), speed_ratio=r.speed_ratio,
                                     height_m=r.height_m, fit=r.fit)
               for (deck, d), r in rules.items()},
         checks=checks, reference_table=ref_name,
@@ -317,6 +381,13 @@ def main(argv=None) -> int:
         print(f"{name}: fines {held:.1f} kg on the slice's decks (upper deck's speed x "
               f"{factor:.3f}, lower deck's by continuity past {from_x:g} m) -> "
               f"{out / (name + '.json')}")
+        for c in classes.values():
+            for k in DECKS:
+                share = c["decks"][k]["outside_calibration_share"]
+                if share > 0.0:
+                    print(f"  {c['diameter_mm']:g} mm on the {k} deck: {100 * share:.0f} % of "
+                          "it held where its law is extrapolated beyond the loads it was "
+                          "fitted over")
     for which, cmp in checks.items():
         for d, row in cmp.items():
             print(f"check {which} {d} mm: " + ", ".join(

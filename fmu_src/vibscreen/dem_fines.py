@@ -142,6 +142,30 @@ def carried_force_dem(meta: dict, t_run_s: np.ndarray, mass_kg: float, x_m: floa
     return out
 
 
+def outside_calibration(record: dict) -> dict:
+    """{"<d> mm <deck>": share} of each class held where the rule's law was extrapolated
+    beyond the loads it was fitted over (vibscreen.dem.fines_rule), those above 0 only."""
+    return {f"{c['diameter_mm']:g} mm {deck}": float(c["decks"][deck]["outside_calibration_share"])
+            for c in record["classes"] for deck in DECKS
+            if c["decks"][deck].get("outside_calibration_share", 0.0) > 0.0}
+
+
+def fines_rule_note(table: DemForceTable) -> str | None:
+    """What a completed table's log says of its fines: that they are the rule's, and where
+    its law is extrapolated. None for a table that is not completed."""
+    done = table.metadata.get("completed_by_fines")
+    if done is None:
+        return None
+    text = (f"the DEM table {table.source}: its "
+            f"{', '.join(f'{d:g}' for d in done['fine_classes_mm'])} mm classes ({done['fines_on_decks_kg']:.3g} kg on the slice's decks) are not "
+            f"simulated but given by the fines' rule measured on the whole feed's run")
+    outside = done.get("outside_calibration_share") or {}
+    if outside:
+        text += ("; held where the rule's law is extrapolated beyond the loads it was fitted "
+                 "over: " + ", ".join(f"{k} deck {100 * v:.0f} %" for k, v in outside.items()))
+    return text
+
+
 def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
     """The base table with the record's fine classes added (the module's docstring)."""
     meta = copy.deepcopy(base.metadata)
@@ -194,7 +218,8 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
                             basis="the fines record's mass rates (kg/s), not counts"))
     meta["completed_by_fines"] = dict(
         record=src, base_table=str(base.source), rule=record.get("rule"),
-        fines_on_decks_kg=fines_kg,
+        fine_classes_mm=fine, fines_on_decks_kg=fines_kg,
+        outside_calibration_share=outside_calibration(record),
         force=("the fines ride the decks at their centres on the table's deck motion "
                "(vibscreen.dem_fines)"))
     meta["name"] = f"{meta.get('name', base.source)} + fines"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dem_catalogue, dem_table
+from . import dem_catalogue, dem_fines, dem_table
 from .fmi_variables import check_parameters, problem, variable
 from .integrators import Scheme
 from .loading import TABLE4_ORE, BedMass, CarriedOre, OreProperties
@@ -618,6 +618,9 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
                       start_time=float(values.get("start_time", 0.0)))
     if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
         stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))
+    if cfg.ore_mode == OreMode.DEM_TABLE:
+        stepper.notes.extend(n for n in (dem_fines.fines_rule_note(m.table)
+                                         for m in cfg.dem_table.all_members) if n)
     return stepper, warnings
 
 

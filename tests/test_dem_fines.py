@@ -203,18 +203,22 @@ def test_a_record_that_does_not_fit_its_table_is_refused(base):
 
 def test_a_completed_table_says_its_fines_are_the_rules_and_where_it_extrapolates(base):
     """The FMU's log (at info, from the setup) names a completed member's fine classes and
-    the shares held where the rule's law is extrapolated (vibscreen.dem.fines_rule)."""
+    the shares held and passing where the rule's law is extrapolated
+    (vibscreen.dem.fines_rule)."""
     from vibscreen.dem_fines import fines_rule_note
     assert fines_rule_note(base) is None
     rec = _record(base)
     for c in rec["classes"]:
         for deck in ("upper", "lower"):
-            c["decks"][deck]["outside_calibration_share"] = 0.0
-    rec["classes"][1]["decks"]["lower"]["outside_calibration_share"] = 0.41
+            c["decks"][deck].update(outside_calibration_share=0.0,
+                                    outside_calibration_passage_share=0.0)
+    rec["classes"][1]["decks"]["lower"].update(outside_calibration_share=0.41,
+                                               outside_calibration_passage_share=0.004)
     done = complete_table(base, rec)
-    assert done.metadata["completed_by_fines"]["outside_calibration_share"] == {"10 mm lower": 0.41}
+    assert done.metadata["completed_by_fines"]["outside_calibration"] == {
+        "10 mm lower": (0.41, 0.004)}
     note = fines_rule_note(done)
     assert "12, 10 mm classes (45.2 kg on the slice's decks)" in note
-    assert note.endswith("10 mm lower deck 41 %")
+    assert note.endswith("10 mm lower deck 41 % held, <1 % of its passage")
     plain = complete_table(base, _record(base))      # a record from before the shares
     assert "extrapolated" not in fines_rule_note(plain)

@@ -31,7 +31,7 @@ def cfg():
 def _bed(n):
     x = (np.arange(n) + 0.5) * 0.5
     # the loads vary over the bins holding fines (the fit needs a span: screening_rate)
-    load = dict(upper=np.clip(38.0 - 9.0 * x, 5.0, None), lower=np.clip(4.0 + 6.0 * x, 0.0, 28.0))
+    load = dict(upper=np.clip(38.0 - 20.0 * x, 3.0, None), lower=np.clip(4.0 + 6.0 * x, 0.0, 28.0))
     speed = dict(upper=0.30 + 0.01 * x, lower=0.28 + 0.005 * x)
     return load, speed
 
@@ -74,12 +74,14 @@ def _rules():
 def test_calibration_finds_the_laws_that_made_the_profiles(cfg):
     p, pred = _profiles(cfg, _rules())
     rules = calibrate(p, FINE, cfg, min_mass_kg_per_m=1e-6)
-    loads = np.array([5.0, 15.0, 25.0, 35.0])
     blinding = np.array([0.0, 2.0, 4.0, 8.0])
     for key, (law, ratio) in LAWS.items():
         got = rules[key]
         assert got.speed_ratio == pytest.approx(ratio, rel=1e-12)
         assert got.blinding_mm == BLINDING.get(key, ())
+        assert got.fit.get("terms_fixed", {}) == {}
+        # within the loads it was fitted over (below them it keeps the thinnest's rate)
+        loads = np.linspace(*got.fit.get("load_range_kg_per_m", (5.0, 35.0)), 4)
         np.testing.assert_allclose(got.law.rate_per_s(loads, blinding),
                                    law.rate_per_s(loads, blinding), rtol=1e-9)
     assert rules[("lower", 12.0)].fit["note"].startswith("none of the class passed")
@@ -95,10 +97,15 @@ def test_calibration_finds_the_laws_that_made_the_profiles(cfg):
     # times as deep the lower deck's 10 mm class is held where its law is extrapolated
     for c in again.values():
         for deck in ("upper", "lower"):
-            assert c["decks"][deck]["outside_calibration_share"] < 0.01
+            assert c["decks"][deck]["outside_calibration_share"] == 0.0
     deep = apply_rule(rules, cfg, p.edges_m, FEED, {k: 3.0 * v for k, v in load.items()}, speed)
     assert deep[10.0]["decks"]["lower"]["outside_calibration_share"] > 0.5
     assert deep[12.0]["decks"]["lower"]["outside_calibration_share"] == 0.0   # passes nowhere
+    # an extrapolated rate that is high holds little but passes much: both shares say it
+    bare = {k: v.copy() for k, v in load.items()}
+    bare["lower"][:4] = 0.0
+    fast = apply_rule(rules, cfg, p.edges_m, FEED, bare, speed)[10.0]["decks"]["lower"]
+    assert fast["outside_calibration_passage_share"] > fast["outside_calibration_share"]
 
 
 def test_every_class_is_conserved_and_a_thinner_bed_passes_the_fines_sooner(cfg):
@@ -197,5 +204,5 @@ def test_near_size_fines_blind_the_lower_deck_for_the_finer_class(cfg):
     assert more[10.0]["passed_lower_kg_s"] < base[10.0]["passed_lower_kg_s"]
     assert more[10.0]["left_over_upper_kg_s"] == pytest.approx(base[10.0]["left_over_upper_kg_s"],
                                                                rel=1e-12)
-    with pytest.raises(ValueError, match=r"needs the load of the \[12.0\] mm"):
+    with pytest.raises(ValueError, match=r"falls with the load of the \[12.0\] mm"):
         apply_rule(rules, cfg, edges, {10.0: FEED[10.0]}, load, speed)

@@ -60,13 +60,20 @@ def test_rate_law_fit_recovers_a_power_law():
     law, rec = fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=0.1)
     assert rec["bins"] == [0, 1, 2, 3, 4]
     assert law.alpha == pytest.approx(1.2, rel=1e-10)
-    np.testing.assert_allclose(law.rate_per_s(L), k_true, rtol=1e-10)
+    np.testing.assert_allclose(law.rate_per_s(L[:5]), k_true[:5], rtol=1e-10)
+    # a bed thinner than any it was fitted over takes the thinnest one's rate
+    assert law.thinnest_load_kg_per_m == 8.0
+    assert law.rate_per_s([3.0, 0.0]) == pytest.approx([k_true[0], k_true[0]], rel=1e-10)
     assert rec["rms_log_residual"] == pytest.approx(0.0, abs=1e-10)
     flat, _ = fit_rate_law(L, m, k_true * m, 0.1, depth_dependent=False)
     assert flat.alpha == 0.0
     assert flat.k_ref_per_s == pytest.approx((k_true * m)[:5].sum() / m[:5].sum(), rel=1e-12)
-    with pytest.raises(ValueError, match="too few"):
-        fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=5.5)
+    # one bin: no span, so no power of the bed; its own rate
+    one, rec = fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=5.5)
+    assert one.alpha == 0.0 and one.k_ref_per_s == pytest.approx(k_true[2], rel=1e-12)
+    assert "alpha" in rec["terms_fixed"]
+    with pytest.raises(ValueError, match="no bin holds at least 7.0 kg/m"):
+        fit_rate_law(L, m, k_true * m, min_mass_kg_per_m=7.0)
     with pytest.raises(ValueError, match="bed load"):
         RateLaw(0.5, 20.0, 1.0).rate_per_s([-1.0])
 
@@ -83,6 +90,7 @@ def test_rate_law_fit_separates_the_bed_from_the_blinding_spheres():
     law, rec = fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=B)
     assert law.alpha == pytest.approx(-0.4, rel=1e-9)
     assert law.blinding_per_kg_m == pytest.approx(0.55, rel=1e-9)
+    assert rec["standard_errors"]["beta"] == pytest.approx(0.0, abs=1e-9)    # exact data
     np.testing.assert_allclose(law.rate_per_s(L, B), law_true.rate_per_s(L, B), rtol=1e-9)
     assert rec["rms_log_residual"] == pytest.approx(0.0, abs=1e-9)
     assert rec["blinding_kg_per_m"] == B.tolist()
@@ -96,7 +104,24 @@ def test_rate_law_fit_separates_the_bed_from_the_blinding_spheres():
     with pytest.raises(ValueError, match="blinding load"):
         law.rate_per_s(L, -B - 1.0)
     with pytest.raises(ValueError, match="do not vary independently"):
-        fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=2.0 * np.log(L) - 3.0)
+        fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=6.0 * np.log(L / 8.0))
+    # nor do they nearly so (a correlation of 1 - 1e-9 would trade alpha -280 for beta 93)
+    noise = 1e-4 * np.array([1.0, -1.0, 0.5, -0.5, 1.0, 0.0])
+    with pytest.raises(ValueError, match="weighted correlation"):
+        fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=6.0 * np.log(L / 8.0) + noise)
+    # blinding cannot speed the passage: a negative fit leaves beta at 0
+    P_up = RateLaw(0.3, 20.0, -0.4, -0.55, 2.0).rate_per_s(L, B) * m
+    up, rec_up = fit_rate_law(L, m, P_up, 0.1, blinding_kg_per_m=B)
+    assert up.blinding_per_kg_m == 0.0 and "below 0" in rec_up["terms_fixed"]["beta"]
+    # no blinding load where the class passes: beta = 0, said
+    none, rec_none = fit_rate_law(L, m, P, 0.1, blinding_kg_per_m=np.zeros_like(L))
+    assert none.blinding_per_kg_m == 0.0 and "no blinding load" in rec_none["terms_fixed"]["beta"]
+    # one bin of little passage does not make a span: bed loads of 33-36 kg/m and one at 60
+    L_one = np.array([33.0, 34.0, 35.0, 36.0, 60.0])
+    m_one = np.array([5.0, 5.0, 5.0, 5.0, 0.5])
+    P_one = 0.3 * m_one * np.array([1.0, 1.02, 0.98, 1.0, 0.5])
+    one, rec_one = fit_rate_law(L_one, m_one, P_one, 0.1)
+    assert one.alpha == 0.0 and "alpha" in rec_one["terms_fixed"]
     # loads that barely vary leave their term out, and the record says so
     narrow, rec = fit_rate_law(33.0 + 0.5 * (L > 20.0), m, P, 0.1, blinding_kg_per_m=4.0 + 0.1 * B)
     assert narrow.alpha == 0.0 and narrow.blinding_per_kg_m == 0.0

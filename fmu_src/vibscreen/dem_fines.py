@@ -143,11 +143,26 @@ def carried_force_dem(meta: dict, t_run_s: np.ndarray, mass_kg: float, x_m: floa
 
 
 def outside_calibration(record: dict) -> dict:
-    """{"<d> mm <deck>": share} of each class held where the rule's law was extrapolated
-    beyond the loads it was fitted over (vibscreen.dem.fines_rule), those above 0 only."""
-    return {f"{c['diameter_mm']:g} mm {deck}": float(c["decks"][deck]["outside_calibration_share"])
-            for c in record["classes"] for deck in DECKS
-            if c["decks"][deck].get("outside_calibration_share", 0.0) > 0.0}
+    """{"<d> mm <deck>": (share held, share passing)} of each class where the rule's law was
+    extrapolated beyond the loads it was fitted over (vibscreen.dem.fines_rule), for the
+    classes and decks where either share is above 0."""
+    out = {}
+    for c in record["classes"]:
+        for deck in DECKS:
+            d = c["decks"][deck]
+            shares = (float(d.get("outside_calibration_share", 0.0)),
+                      float(d.get("outside_calibration_passage_share", 0.0)))
+            if max(shares) > 0.0:
+                out[f"{c['diameter_mm']:g} mm {deck}"] = shares
+    return out
+
+
+def describe_outside(shares: dict) -> str:
+    """outside_calibration's shares as the log says them ('' for none)."""
+    def pct(v):
+        return "0 %" if v == 0.0 else "<1 %" if v < 0.01 else f"{100 * v:.0f} %"
+    return ", ".join(f"{k} deck {pct(held)} held, {pct(passing)} of its passage"
+                     for k, (held, passing) in shares.items())
 
 
 def fines_rule_note(table: DemForceTable) -> str | None:
@@ -157,12 +172,13 @@ def fines_rule_note(table: DemForceTable) -> str | None:
     if done is None:
         return None
     text = (f"the DEM table {table.source}: its "
-            f"{', '.join(f'{d:g}' for d in done['fine_classes_mm'])} mm classes ({done['fines_on_decks_kg']:.3g} kg on the slice's decks) are not "
-            f"simulated but given by the fines' rule measured on the whole feed's run")
-    outside = done.get("outside_calibration_share") or {}
-    if outside:
-        text += ("; held where the rule's law is extrapolated beyond the loads it was fitted "
-                 "over: " + ", ".join(f"{k} deck {100 * v:.0f} %" for k, v in outside.items()))
+            f"{', '.join(f'{d:g}' for d in done.get('fine_classes_mm', []))} mm classes "
+            f"({done['fines_on_decks_kg']:.3g} kg on the slice's decks) are not simulated but "
+            "given by the fines' rule measured on the whole feed's run")
+    said = describe_outside(done.get("outside_calibration") or {})
+    if said:
+        text += ("; where the rule's law is extrapolated beyond the loads it was fitted "
+                 "over: " + said)
     return text
 
 
@@ -219,7 +235,7 @@ def complete_table(base: DemForceTable, record: dict) -> DemForceTable:
     meta["completed_by_fines"] = dict(
         record=src, base_table=str(base.source), rule=record.get("rule"),
         fine_classes_mm=fine, fines_on_decks_kg=fines_kg,
-        outside_calibration_share=outside_calibration(record),
+        outside_calibration=outside_calibration(record),
         force=("the fines ride the decks at their centres on the table's deck motion "
                "(vibscreen.dem_fines)"))
     meta["name"] = f"{meta.get('name', base.source)} + fines"

@@ -46,13 +46,14 @@ NEAR_SIZE_RATIO = 1.5
 
 def blinding_classes(cfg: DemConfig, deck: str, fine_mm, of_mm: float) -> tuple:
     """The fine classes whose load blinds the deck's slots for the class of_mm: those of
-    near size (one to NEAR_SIZE_RATIO slot widths), other than of_mm itself. The coarse
+    near size (one to NEAR_SIZE_RATIO slot widths) and coarser than of_mm (the rule makes
+    the classes coarsest first, so their profiles are known when a finer one is made). The coarse
     classes' own pegging (the 21 mm class in the upper deck's 20 mm slots) is part of the
     coarse bed, which each table's run carries at its own feed; on the full run's upper deck
     it adds nothing the coarse load does not (its fitted blinding came out negative, over
     bins whose 21 mm load spans 4.0-4.8 kg/m)."""
     w_mm = 1e3 * getattr(cfg, deck).pattern.slot_width_m
-    return tuple(d for d in fine_mm if d != of_mm and w_mm <= d < NEAR_SIZE_RATIO * w_mm)
+    return tuple(d for d in fine_mm if d > of_mm and w_mm <= d < NEAR_SIZE_RATIO * w_mm)
 
 
 @dataclass(frozen=True)
@@ -99,9 +100,13 @@ def calibrate(p: DeckProfiles, fine_mm, cfg: DemConfig,
                 law = RateLaw(0.0, float(np.mean(load[deck][held])), 0.0)
                 fit = dict(note=f"none of the class passed the {deck} deck in the window")
             else:
-                law, fit = fit_rate_law(load[deck], m, P, min_mass_kg_per_m, depth_dependent,
-                                        _blinding_load(p.mass_kg_per_m[deck], p.classes_mm,
-                                                       blind))
+                try:
+                    law, fit = fit_rate_law(load[deck], m, P, min_mass_kg_per_m,
+                                            depth_dependent,
+                                            _blinding_load(p.mass_kg_per_m[deck], p.classes_mm,
+                                                           blind))
+                except ValueError as e:
+                    raise ValueError(f"the {d:g} mm class on the {deck} deck: {e}") from None
             rules[(deck, d)] = DeckRule(law=law, speed_ratio=ratio,
                                         height_m=float(p.height_m[deck][c]), fit=fit,
                                         blinding_mm=blind)
@@ -115,13 +120,16 @@ def _blinding_load(mass_kg_per_m, classes_mm, blinding_mm):
     return sum(np.asarray(mass_kg_per_m[classes_mm.index(b)], dtype=float) for b in blinding_mm)
 
 
-def _outside_share(fit: dict, mass_kg_per_m, load_kg_per_m, blinding_kg_per_m) -> float:
-    """The share of a class's mass on a deck held in bins whose bed or blinding load lies
-    outside the range its law was fitted over: there the rate is extrapolated. 0 for a
-    law without a fit (a class that does not pass the deck has no rate to extrapolate)."""
-    m = np.asarray(mass_kg_per_m, dtype=float)
+def _outside_share(fit: dict, flow, load_kg_per_m, blinding_kg_per_m) -> tuple[float, float]:
+    """The shares of a class's mass on a deck, and of its passage through it, in bins whose
+    bed or blinding load lies outside the range its law was fitted over: there the rate is
+    extrapolated. Both count: where an extrapolated rate is high, little is held but much
+    passes. (0, 0) for a law without a fit (a class that does not pass the deck has no rate
+    to extrapolate)."""
+    m = np.asarray(flow.mass_kg_per_m, dtype=float)
     if "load_range_kg_per_m" not in fit or m.sum() <= 0.0:
-        return 0.0
+        return 0.0, 0.0
+
     def beyond(values, lo_hi):
         # the fit's own extremes, recomputed, differ from it by round-off
         lo, hi = lo_hi
@@ -132,7 +140,9 @@ def _outside_share(fit: dict, mass_kg_per_m, load_kg_per_m, blinding_kg_per_m) -
     out = beyond(load_kg_per_m, fit["load_range_kg_per_m"])
     if fit.get("blinding_range_kg_per_m") is not None and blinding_kg_per_m is not None:
         out |= beyond(blinding_kg_per_m, fit["blinding_range_kg_per_m"])
-    return float(m[out].sum() / m.sum())
+    passed = np.asarray(flow.passed_kg_s_per_m, dtype=float)
+    return (float(m[out].sum() / m.sum()),
+            float(passed[out].sum() / passed.sum()) if passed.sum() > 0.0 else 0.0)
 
 
 def _filled(speed: np.ndarray, where: str) -> np.ndarray:
@@ -170,16 +180,16 @@ def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict
         for deck in DECKS:
             r = rules[(deck, d)]
             missing = [b for b in r.blinding_mm if b not in done[deck]]
-            if missing:
-                raise ValueError(f"the {d:g} mm class's rate on the {deck} deck needs the load "
-                                 f"of the {missing} mm class(es), which are not fed")
+            if missing and r.law.blinding_per_kg_m != 0.0:
+                raise ValueError(f"the {d:g} mm class's rate on the {deck} deck falls with the "
+                                 f"load of the {missing} mm class(es), which are not fed")
             v = r.speed_ratio * speed[deck]
-            blinding = (sum(done[deck][b] for b in r.blinding_mm) if r.blinding_mm else None)
+            blinding = (sum(done[deck][b] for b in r.blinding_mm)
+                        if r.blinding_mm and not missing else None)
             k = r.law.rate_per_s(coarse_load[deck], blinding)
             flows[deck] = class_flow(edges, source, k, v)
             done[deck][d] = flows[deck].mass_kg_per_m
-            outside[deck] = _outside_share(r.fit, flows[deck].mass_kg_per_m,
-                                           coarse_load[deck], blinding)
+            outside[deck] = _outside_share(r.fit, flows[deck], coarse_load[deck], blinding)
             source = flows[deck].passed_kg_s_per_m      # falls onto the lower deck below
         decks = {}
         for deck in DECKS:
@@ -193,7 +203,8 @@ def apply_rule(rules: dict, cfg: DemConfig, edges_m: np.ndarray, feed_kg_s: dict
             # uniform within it); the bed's depth (centimetres) adds below 1e-4 of it
             inertia = float(in_bin @ ((centres - x) ** 2 + dx ** 2 / 12.0)) / cb ** 2
             decks[deck] = dict(holdup_kg=held, centre_dem_m=[x, y], inertia_kg_m2=inertia,
-                               outside_calibration_share=outside[deck],
+                               outside_calibration_share=outside[deck][0],
+                               outside_calibration_passage_share=outside[deck][1],
                                mass_kg_per_m=f.mass_kg_per_m.tolist(),
                                passed_kg_s_per_m=f.passed_kg_s_per_m.tolist())
         out[d] = dict(diameter_mm=float(d), feed_kg_s=float(q),
@@ -307,7 +318,7 @@ def main(argv=None) -> int:
     import json
     from pathlib import Path
 
-    from ..dem_fines import FINES_FORMAT, class_feed_kg_s
+    from ..dem_fines import FINES_FORMAT, class_feed_kg_s, describe_outside, outside_calibration
     from ..files import write_text_atomically
     from .config import load_config
     ap = argparse.ArgumentParser(prog="python -m vibscreen.dem.fines_rule",
@@ -381,13 +392,10 @@ def main(argv=None) -> int:
         print(f"{name}: fines {held:.1f} kg on the slice's decks (upper deck's speed x "
               f"{factor:.3f}, lower deck's by continuity past {from_x:g} m) -> "
               f"{out / (name + '.json')}")
-        for c in classes.values():
-            for k in DECKS:
-                share = c["decks"][k]["outside_calibration_share"]
-                if share > 0.0:
-                    print(f"  {c['diameter_mm']:g} mm on the {k} deck: {100 * share:.0f} % of "
-                          "it held where its law is extrapolated beyond the loads it was "
-                          "fitted over")
+        said = describe_outside(outside_calibration(record))
+        if said:
+            print(f"  held or passing where the rule's law is extrapolated beyond the loads it "
+                  f"was fitted over: {said}")
     for which, cmp in checks.items():
         for d, row in cmp.items():
             print(f"check {which} {d} mm: " + ", ".join(

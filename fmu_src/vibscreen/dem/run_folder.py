@@ -29,7 +29,8 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["DONE_FILE", "RunError", "RunData", "read_run", "read_dump", "dump_files",
-           "segments", "segment_starts", "last_step_of_segment", "restart_step_from_logs",
+           "segments", "segment_starts", "segment_records", "last_step_of_segment",
+           "restart_step_from_logs",
            "OUTLETS", "OutletLog", "read_outlet", "outlet_records", "inserted_totals"]
 
 
@@ -66,7 +67,10 @@ def segment_records(run_dir: Path) -> list[dict]:
     file, and the record says it is estimated."""
     out = []
     for k in segments(run_dir):
-        sg = json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
+        path = run_dir / f"seg{k:02d}" / "segment.json"
+        if not path.is_file():
+            continue            # a launch that failed before it wrote its record
+        sg = json.loads(path.read_text())
         forces = run_dir / f"seg{k:02d}" / "forces.txt"
         if "wall_time_s" in sg:
             wall_s, estimated = float(sg["wall_time_s"]), False
@@ -76,13 +80,19 @@ def segment_records(run_dir: Path) -> list[dict]:
             estimated = True
         out.append(dict(segment=k, start_step=int(sg["start_step"]),
                         end_step=last_step_of_segment(run_dir, k),
-                        np_procs=_np_of(sg["command"]), wall_time_s=wall_s,
+                        np_procs=sg["np_procs"] if "np_procs" in sg else _np_of(sg["command"]),
+                        wall_time_s=wall_s,
                         wall_time_estimated=estimated))
     return out
 
 
-def _np_of(command: list[str]) -> int:
-    return int(command[command.index("-np") + 1]) if "-np" in command else 1
+def _np_of(command: list[str]) -> int | None:
+    """The ranks of a segment written before segment.json kept them: mpirun's -np or -n,
+    one without a launcher, None for another launcher."""
+    for flag in ("-np", "-n"):
+        if flag in command:
+            return int(command[command.index(flag) + 1])
+    return 1 if Path(command[0]).name in ("liggghts", "lmp_auto", "stdbuf") else None
 
 
 def restart_step_from_logs(run_dir: Path, name: str) -> int:

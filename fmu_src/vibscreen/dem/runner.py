@@ -21,7 +21,8 @@ from ..files import write_json_atomically
 from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run, render_step_conversion
-from .run_folder import DONE_FILE, RunError, last_step_of_segment, restart_step_from_logs, segments
+from .run_folder import (DONE_FILE, RunError, last_step_of_segment, restart_step_from_logs,
+                         segment_records, segments)
 
 __all__ = ["loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
            "launch_command"]
@@ -176,6 +177,9 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     meta = dict(segment=segment, command=cmd, input=in_path.name, input_sha256=digest,
                 processors=list(cfg.processors) if cfg.processors else None,
                 restart_file=restart_file, start_step=start_step,
+                # a launcher's own arguments or environment say how many ranks it starts
+                np_procs=None if launcher else np_procs,
+                slurm_ntasks=os.environ.get("SLURM_NTASKS") if launcher else None,
                 liggghts_version=liggghts_version(), started_utc=_utc_now())
     write_json_atomically(run_dir / f"seg{segment:02d}" / "segment.json", meta)
     echo(f"segment {segment}: {' '.join(cmd)} (from step {start_step})")
@@ -211,8 +215,8 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     if last < cfg.total_steps:
         raise RunError(f"segment {segment} ended at step {last}, before the configured "
                        f"{cfg.total_steps}; see {log_path}")
-    total_wall = sum(json.loads((run_dir / f"seg{k:02d}" / "segment.json").read_text())
-                     .get("wall_time_s", 0.0) for k in segments(run_dir))
+    # interrupted segments (session boundaries) count from their start to their last output
+    total_wall = sum(r["wall_time_s"] for r in segment_records(run_dir))
     write_json_atomically(run_dir / DONE_FILE, dict(config=cfg.name, total_steps=cfg.total_steps,
                                           segments=segments(run_dir), wall_time_s=total_wall,
                                           np_procs=np_procs, launcher=prefix,

@@ -24,11 +24,12 @@ Poisson coverage: spheres pegged at random over the slots leave a share exp(-bet
 them open. It is the whole feed's lower deck: its 11 mm slots hold the 12 mm class wedged
 in them (dem_tables/README.md, "The whole feed"), and the 10 mm class's rate there falls
 with the 12 mm load, not with the coarse bed's (an rms log residual of 0.72 in L alone,
-0.16 in L and B, over the bins of two windows at 170 and 178 s). ``fit_rate_law`` fits
+0.15 in L and B, over the bins of two windows at 170 and 178 s). ``fit_rate_law`` fits
 the law on a run's profiles (vibscreen.dem.deck_profile).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -101,12 +102,15 @@ def class_flow(edges_m, source_kg_s_per_m, rate_per_s, speed_m_s,
 class RateLaw:
     """k(L, B) = k_ref (L / L_ref)^(-alpha) exp(-beta (B - B_ref)): the passage rate of a
     class (1/s) in a bed of L kg per metre of the coarser classes, with B kg per metre of
-    blinding spheres (module docstring); beta = 0 without blinding."""
+    blinding spheres (module docstring); beta = 0 without blinding. A bed thinner than
+    ``thinnest_load_kg_per_m`` (the thinnest the law was fitted over) takes that bed's rate:
+    a power law carried to an empty bed would give a rate of 0 or without bound."""
     k_ref_per_s: float
     load_ref_kg_per_m: float
     alpha: float
     blinding_per_kg_m: float = 0.0       # beta, per kg/m of blinding spheres
     blinding_ref_kg_per_m: float = 0.0   # B_ref
+    thinnest_load_kg_per_m: float = 0.0  # 0: 1e-6 L_ref
 
     def rate_per_s(self, load_kg_per_m, blinding_kg_per_m=None) -> np.ndarray:
         load = np.asarray(load_kg_per_m, dtype=float)
@@ -115,26 +119,41 @@ class RateLaw:
         if self.alpha == 0.0:
             k = np.full(load.shape, self.k_ref_per_s)
         else:
-            # a bin without a coarse bed takes the rate of the thinnest bed the law knows
-            thin = np.maximum(load, 1e-6 * self.load_ref_kg_per_m)
+            thin = np.maximum(load, self.thinnest_load_kg_per_m or 1e-6 * self.load_ref_kg_per_m)
             k = self.k_ref_per_s * (thin / self.load_ref_kg_per_m) ** (-self.alpha)
         if self.blinding_per_kg_m == 0.0:
             return k
         if blinding_kg_per_m is None:
             raise ValueError(f"the law's rate falls with blinding spheres (beta "
                              f"{self.blinding_per_kg_m:g} per kg/m): their load is needed")
-        b = np.asarray(blinding_kg_per_m, dtype=float)
-        if b.shape != load.shape or np.any(~np.isfinite(b) | (b < 0.0)):
-            raise ValueError(f"blinding load {b!r} kg/m is invalid: expected finite loads >= 0, "
-                             f"one per bed load ({load.shape})")
+        b = _loads(blinding_kg_per_m, "blinding load", load.shape)
         return k * np.exp(-self.blinding_per_kg_m * (b - self.blinding_ref_kg_per_m))
 
 
-# a term is fitted only over bins whose loads span this much: the whole feed's upper deck
-# holds its fines over four bins whose bed loads lie within 33-36 kg/m, and a power of the
-# bed fitted there (alpha -3.8) would multiply the rate by 0.07 on a bed half as deep
-MIN_LOAD_SPAN_RATIO = 1.5          # max / min of the bed loads
-MIN_BLINDING_SPAN = 0.5            # (max - min) / max of the blinding loads
+def _loads(values, what: str, shape) -> np.ndarray:
+    b = np.asarray(values, dtype=float)
+    if b.shape != shape or np.any(~np.isfinite(b) | (b < 0.0)):
+        raise ValueError(f"{what} {b!r} kg/m is invalid: expected finite loads >= 0, one per "
+                         f"bed load ({shape})")
+    return b
+
+
+# A term is fitted only over bins whose loads span this much, between the 10th and 90th
+# percentiles of the bins' passage (one bin of little passage must not set a term): the
+# whole feed's upper deck holds its fines over four bins whose bed loads lie within 33-36
+# kg/m, and a power of the bed fitted there (alpha -3.8) would pass them 14 times more
+# slowly on a bed half as deep.
+MIN_LOAD_SPAN_RATIO = 1.5          # 90th / 10th percentile of the bed loads
+MIN_BLINDING_SPAN = 0.5            # (90th - 10th) / 90th percentile of the blinding loads
+# bed and blinding loads that move together beyond this (weighted correlation of log L and
+# B) cannot be told apart by a fit: it would trade a large alpha against a large beta
+MAX_TERM_CORRELATION = 0.95
+
+
+def _weighted_percentile(x: np.ndarray, w: np.ndarray, q: float) -> float:
+    order = np.argsort(x)
+    cum = np.cumsum(w[order]) - 0.5 * w[order]
+    return float(np.interp(q * w.sum(), cum, x[order]))
 
 
 def fit_rate_law(load_kg_per_m, mass_kg_per_m, passed_kg_s_per_m, min_mass_kg_per_m: float,
@@ -143,62 +162,95 @@ def fit_rate_law(load_kg_per_m, mass_kg_per_m, passed_kg_s_per_m, min_mass_kg_pe
     """The law through the bins holding at least ``min_mass_kg_per_m`` of the class and a
     coarse bed: log k = log k_ref - alpha log(L / L_ref) - beta (B - B_ref), least squares
     weighted by the bins' passage, L_ref and B_ref their passage-weighted means (so k_ref is
-    the rate there). With ``depth_dependent`` False, or bed loads spanning less than
-    MIN_LOAD_SPAN_RATIO, alpha = 0; without a blinding load, or one spanning less than
-    MIN_BLINDING_SPAN, beta = 0 (the record says which and why); with neither term,
-    k_ref = total passage / total mass of those bins. Returns the law and the fit's record
-    (bins used, their rates and loads, the loads' ranges the law was fitted over, the rms
-    of the log residual)."""
+    the rate there). alpha = 0 with ``depth_dependent`` False or bed loads spanning less
+    than MIN_LOAD_SPAN_RATIO; beta = 0 without a blinding load, with one spanning less than
+    MIN_BLINDING_SPAN, or where its fit comes out negative (blinding cannot speed the
+    passage); the record's ``terms_fixed`` says which and why. With neither term, k_ref =
+    total passage / total mass of those bins. Returns the law and the fit's record (bins
+    used, their rates and loads, the loads' ranges the law was fitted over, the terms'
+    standard errors, the rms of the log residual)."""
     L, m, P = (np.asarray(a, dtype=float) for a in (load_kg_per_m, mass_kg_per_m,
                                                      passed_kg_s_per_m))
-    B = B_given = None if blinding_kg_per_m is None else np.asarray(blinding_kg_per_m, dtype=float)
+    B_given = (None if blinding_kg_per_m is None
+               else _loads(blinding_kg_per_m, "blinding load", L.shape))
     use = (m >= min_mass_kg_per_m) & (L > 0.0) & (P > 0.0)
-    n_terms = 1 + int(depth_dependent) + int(B is not None)
-    if use.sum() < n_terms:
-        raise ValueError(f"{int(use.sum())} bins hold at least {min_mass_kg_per_m} kg/m of the "
-                         f"class with passage through the deck: too few to fit its rate "
-                         f"({n_terms} terms)")
+    if not use.any():
+        raise ValueError(f"no bin holds at least {min_mass_kg_per_m} kg/m of the class with "
+                         "passage through the deck: its rate cannot be fitted")
     k = P[use] / m[use]
     w = P[use] / P[use].sum()
-    L_ref = float(np.exp(w @ np.log(L[use])))
-    load_range = [float(L[use].min()), float(L[use].max())]
-    blinding_range = None if B is None else [float(B[use].min()), float(B[use].max())]
+    Lu = L[use]
+    L_ref = float(np.exp(w @ np.log(Lu)))
+    load_range = [float(Lu.min()), float(Lu.max())]
     fixed = {}
-    if depth_dependent and load_range[1] < MIN_LOAD_SPAN_RATIO * load_range[0]:
+    lo, hi = (_weighted_percentile(Lu, w, q) for q in (0.1, 0.9))
+    if depth_dependent and hi < MIN_LOAD_SPAN_RATIO * lo:
         depth_dependent = False
-        fixed["alpha"] = (f"bed loads {load_range[0]:.3g}-{load_range[1]:.3g} kg/m span less "
-                          f"than {MIN_LOAD_SPAN_RATIO:g} times: alpha = 0")
-    if B is not None and blinding_range[1] - blinding_range[0] < MIN_BLINDING_SPAN * blinding_range[1]:
-        fixed["beta"] = (f"blinding loads {blinding_range[0]:.3g}-{blinding_range[1]:.3g} kg/m "
-                         f"span less than {MIN_BLINDING_SPAN:g} of their largest: beta = 0")
-        B = None
-    n_terms = 1 + int(depth_dependent) + int(B is not None)
-    B_ref = 0.0 if B is None else float(w @ B[use])
-    if n_terms == 1:
+        fixed["alpha"] = (f"bed loads {lo:.3g}-{hi:.3g} kg/m (10-90 % of the passage) span "
+                          f"less than {MIN_LOAD_SPAN_RATIO:g} times: alpha = 0")
+    Bu, blinding_range = None, None
+    if B_given is not None:
+        b = B_given[use]
+        blinding_range = [float(b.min()), float(b.max())]
+        blo, bhi = (_weighted_percentile(b, w, q) for q in (0.1, 0.9))
+        if bhi <= 0.0:
+            fixed["beta"] = "no blinding load in the bins the class passes: beta = 0"
+        elif bhi - blo < MIN_BLINDING_SPAN * bhi:
+            fixed["beta"] = (f"blinding loads {blo:.3g}-{bhi:.3g} kg/m (10-90 % of the passage) "
+                             f"span less than {MIN_BLINDING_SPAN:g} of the larger: beta = 0")
+        else:
+            Bu = b
+    if depth_dependent and Bu is not None:
+        x, y = np.log(Lu) - np.log(L_ref), Bu - w @ Bu
+        r = float((w @ (x * y)) / math.sqrt((w @ x ** 2) * (w @ y ** 2)))
+        if abs(r) > MAX_TERM_CORRELATION:
+            raise ValueError(f"the bins' bed loads ({load_range[0]:.3g}-{load_range[1]:.3g} kg/m) "
+                             f"and blinding loads ({blinding_range[0]:.3g}-"
+                             f"{blinding_range[1]:.3g} kg/m) do not vary independently "
+                             f"(weighted correlation {r:+.3f}, beyond +-{MAX_TERM_CORRELATION:g}): "
+                             "the law's terms cannot be told apart")
+    law, se = _solve(Lu, Bu, k, w, L_ref, depth_dependent)
+    if law.blinding_per_kg_m < 0.0:
+        fixed["beta"] = (f"beta fitted {law.blinding_per_kg_m:.3g} per kg/m, below 0: blinding "
+                         "cannot speed the passage; beta = 0")
+        Bu = None
+        law, se = _solve(Lu, Bu, k, w, L_ref, depth_dependent)
+    if not (depth_dependent or Bu is not None):
         law = RateLaw(k_ref_per_s=float(P[use].sum() / m[use].sum()), load_ref_kg_per_m=L_ref,
                       alpha=0.0)
-    else:
-        cols, names = [np.ones(int(use.sum()))], []
-        if depth_dependent:
-            cols.append(np.log(L[use] / L_ref))
-            names.append("bed loads")
-        if B is not None:
-            cols.append(B[use] - B_ref)
-            names.append("blinding loads")
-        X = np.column_stack(cols) * np.sqrt(w)[:, None]
-        coef, _, rank, _ = np.linalg.lstsq(X, np.log(k) * np.sqrt(w), rcond=1e-10)
-        if rank < n_terms:
-            raise ValueError(f"the bins' {' and '.join(names)} do not vary independently: "
-                             "the law's terms cannot be fitted")
-        coef = list(coef)
-        log_k_ref = coef.pop(0)
-        alpha = -float(coef.pop(0)) if depth_dependent else 0.0
-        beta = -float(coef.pop(0)) if B is not None else 0.0
-        law = RateLaw(k_ref_per_s=float(math.exp(log_k_ref)), load_ref_kg_per_m=L_ref,
-                      alpha=alpha, blinding_per_kg_m=beta, blinding_ref_kg_per_m=B_ref)
-    resid = np.log(k) - np.log(law.rate_per_s(L[use], None if B is None else B[use]))
+    law = dataclasses.replace(law, thinnest_load_kg_per_m=load_range[0])
+    resid = np.log(k) - np.log(law.rate_per_s(Lu, Bu))
     return law, dict(bins=np.flatnonzero(use).tolist(), rates_per_s=k.tolist(),
-                     loads_kg_per_m=L[use].tolist(), load_range_kg_per_m=load_range,
+                     loads_kg_per_m=Lu.tolist(), load_range_kg_per_m=load_range,
                      blinding_kg_per_m=None if B_given is None else B_given[use].tolist(),
-                     blinding_range_kg_per_m=blinding_range,
-                     terms_fixed=fixed, rms_log_residual=float(math.sqrt(w @ resid ** 2)))
+                     blinding_range_kg_per_m=blinding_range, terms_fixed=fixed,
+                     standard_errors=se, rms_log_residual=float(math.sqrt(w @ resid ** 2)))
+
+
+def _solve(L, B, k, w, L_ref, depth_dependent) -> tuple[RateLaw, dict]:
+    """Weighted least squares of log k on the terms in use; their standard errors (None
+    where the bins leave no degree of freedom)."""
+    cols, names = [np.ones(L.size)], ["log_k_ref"]
+    if depth_dependent:
+        cols.append(np.log(L / L_ref))
+        names.append("alpha")
+    B_ref = 0.0 if B is None else float(w @ B)
+    if B is not None:
+        cols.append(B - B_ref)
+        names.append("beta")
+    if L.size < len(cols):
+        raise ValueError(f"{L.size} bins hold the class with passage through the deck: too few "
+                         f"to fit its rate's {len(cols)} terms ({', '.join(names)})")
+    X = np.column_stack(cols)
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(X * sw[:, None], np.log(k) * sw, rcond=None)
+    resid = np.log(k) - X @ coef
+    dof = L.size - len(cols)
+    se = {n: None for n in names}
+    if dof > 0:
+        cov = (w @ resid ** 2) / dof * np.linalg.inv((X * w[:, None]).T @ X)
+        se = {n: float(math.sqrt(cov[j, j])) for j, n in enumerate(names)}
+    alpha = -float(coef[names.index("alpha")]) if depth_dependent else 0.0
+    beta = -float(coef[names.index("beta")]) if B is not None else 0.0
+    return RateLaw(k_ref_per_s=float(math.exp(coef[0])), load_ref_kg_per_m=L_ref, alpha=alpha,
+                   blinding_per_kg_m=beta, blinding_ref_kg_per_m=B_ref), se

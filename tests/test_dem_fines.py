@@ -172,6 +172,11 @@ def test_a_families_member_names_its_table_and_record(tmp_path, base):
     assert fam.simulated_share == pytest.approx(1.0)
     assert fam.holdups_kg[1] == pytest.approx(
         12.0 * (base.metadata["loop"]["mean_ore_mass_kg"] + 40.0), rel=1e-12)
+    # the FMU's setup says, at info, that each member's fines are the rule's
+    from vibscreen.interface import build_stepper, parameter_defaults
+    stepper, _ = build_stepper({**parameter_defaults(), "dem_table": "whole"}, 60.0, folder)
+    said = [n for n in stepper.notes if "given by the fines' rule" in n]
+    assert len(said) == 3 and all("12, 10 mm classes" in n for n in said)
 
 
 @pytest.mark.parametrize("edit, match", [

@@ -94,6 +94,7 @@ def test_rate_law_fit_separates_the_bed_from_the_blinding_spheres():
     np.testing.assert_allclose(law.rate_per_s(L, B), law_true.rate_per_s(L, B), rtol=1e-9)
     assert rec["rms_log_residual"] == pytest.approx(0.0, abs=1e-9)
     assert rec["blinding_kg_per_m"] == B.tolist()
+    assert -0.95 < rec["terms_correlation"] < 0.0        # thicker beds, fewer blinders here
     # the blinding load alone, alpha = 0
     only_b = RateLaw(0.3, 20.0, 0.0, 0.55, 2.0)
     flat, _ = fit_rate_law(L, m, only_b.rate_per_s(L, B) * m, 0.1, depth_dependent=False,

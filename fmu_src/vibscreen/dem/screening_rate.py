@@ -167,8 +167,9 @@ def fit_rate_law(load_kg_per_m, mass_kg_per_m, passed_kg_s_per_m, min_mass_kg_pe
     MIN_BLINDING_SPAN, or where its fit comes out negative (blinding cannot speed the
     passage); the record's ``terms_fixed`` says which and why. With neither term, k_ref =
     total passage / total mass of those bins. Returns the law and the fit's record (bins
-    used, their rates and loads, the loads' ranges the law was fitted over, the terms'
-    standard errors, the rms of the log residual)."""
+    used, their rates and loads, the loads' ranges the law was fitted over, the weighted
+    correlation of log L and B where both are fitted, the terms' standard errors, the rms of
+    the log residual)."""
     L, m, P = (np.asarray(a, dtype=float) for a in (load_kg_per_m, mass_kg_per_m,
                                                      passed_kg_s_per_m))
     B_given = (None if blinding_kg_per_m is None
@@ -200,6 +201,7 @@ def fit_rate_law(load_kg_per_m, mass_kg_per_m, passed_kg_s_per_m, min_mass_kg_pe
                              f"span less than {MIN_BLINDING_SPAN:g} of the larger: beta = 0")
         else:
             Bu = b
+    r = None
     if depth_dependent and Bu is not None:
         x, y = np.log(Lu) - np.log(L_ref), Bu - w @ Bu
         r = float((w @ (x * y)) / math.sqrt((w @ x ** 2) * (w @ y ** 2)))
@@ -224,6 +226,7 @@ def fit_rate_law(load_kg_per_m, mass_kg_per_m, passed_kg_s_per_m, min_mass_kg_pe
                      loads_kg_per_m=Lu.tolist(), load_range_kg_per_m=load_range,
                      blinding_kg_per_m=None if B_given is None else B_given[use].tolist(),
                      blinding_range_kg_per_m=blinding_range, terms_fixed=fixed,
+                     terms_correlation=r,
                      standard_errors=se, rms_log_residual=float(math.sqrt(w @ resid ** 2)))
 
 

@@ -384,6 +384,10 @@ def main(argv=None) -> int:
         record = dict(format=FINES_FORMAT, table=name,
                       rule=dict(file="rule.json", speed_factor_upper=factor,
                                 lower_speed_by_continuity_from_m=from_x,
+                                coarse_speed_m_s={k: [float(f"{v:.4g}") for v in bed_speed[k]]
+                                                  for k in DECKS},
+                                coarse_load_kg_per_m={k: [float(f"{v:.4g}") for v in bed_load[k]]
+                                                      for k in DECKS},
                                 bed=dict(checkpoint=spec.split("=", 1)[1],
                                          time_s=snap["time_s"])),
                       classes=list(classes.values()))

@@ -293,6 +293,11 @@ def residence_time_s(meta: dict) -> float:
     return float(meta["loop"]["mean_ore_mass_kg"]) / float(meta["run"]["feed_kg_s"])
 
 
+def _per_bin(values) -> list:
+    """A profile for a record: 4 digits, None where a bin has none (no coarse bed there)."""
+    return [float(f"{v:.4g}") if math.isfinite(v) else None for v in np.asarray(values, float)]
+
+
 def _bed(spec: str, tables_folder=None):
     """'TABLE=CHECKPOINT' -> (table name, its table, the checkpoint's coarse bed profile)."""
     import tempfile
@@ -384,10 +389,8 @@ def main(argv=None) -> int:
         record = dict(format=FINES_FORMAT, table=name,
                       rule=dict(file="rule.json", speed_factor_upper=factor,
                                 lower_speed_by_continuity_from_m=from_x,
-                                coarse_speed_m_s={k: [float(f"{v:.4g}") for v in bed_speed[k]]
-                                                  for k in DECKS},
-                                coarse_load_kg_per_m={k: [float(f"{v:.4g}") for v in bed_load[k]]
-                                                      for k in DECKS},
+                                coarse_speed_m_s={k: _per_bin(bed_speed[k]) for k in DECKS},
+                                coarse_load_kg_per_m={k: _per_bin(bed_load[k]) for k in DECKS},
                                 bed=dict(checkpoint=spec.split("=", 1)[1],
                                          time_s=snap["time_s"])),
                       classes=list(classes.values()))

@@ -134,9 +134,11 @@ def test_every_class_is_conserved_and_a_thinner_bed_passes_the_fines_sooner(cfg)
     assert y == pytest.approx(top + 0.01 / math.cos(cfg.slope_rad), rel=1e-12)
     # its inertia about that centre, along the deck: the bins' spread and each bin's own
     low = deep[10.0]["decks"]["lower"]
-    m = np.array(low["mass_kg_per_m"]) * 0.5
+    dx = np.diff(edges)                  # 0.5 m, the last bin ending at the decks' end
+    assert dx[-1] < 0.5 and edges[-1] == cfg.upper.discharge_x_m
+    m = np.array(low["mass_kg_per_m"]) * dx
     c = 0.5 * (edges[1:] + edges[:-1])
-    want = (m @ ((c - x) ** 2) + m.sum() * 0.5 ** 2 / 12.0) / math.cos(cfg.slope_rad) ** 2
+    want = (m @ ((c - x) ** 2 + dx ** 2 / 12.0)) / math.cos(cfg.slope_rad) ** 2
     assert low["inertia_kg_m2"] == pytest.approx(want, rel=1e-12)
     assert low["inertia_kg_m2"] > 0.1 * low["holdup_kg"]          # spread over metres
 

@@ -160,7 +160,10 @@ class DeckProfiles:
         in_window = (under.times_s >= ta) & (under.times_s <= tb_s)
         kc = class_index(under.diameters_m[in_window], classes_m)
         x_under = under.x_m[in_window]
-        outside = (x_under < edges[0]) | (x_under > edges[-1])
+        # the under outlet reaches past the decks' end (the layout's x_outlet_m, 0.04 m on
+        # the reference screen), where spheres from the last slots cross it: the last bin's
+        outside = (x_under < edges[0]) | (x_under > edges[-1] + (edges[1] - edges[0]))
+        x_under = np.minimum(x_under, edges[-1])
         if outside.any():
             raise ValueError(f"{run_dir}: {int(outside.sum())} particles crossed the under "
                              f"outlet at x outside the decks' bins {edges[0]}..{edges[-1]} m "
@@ -200,11 +203,16 @@ def snapshot_profile(dump_path: Path, cfg: DemConfig, bin_m: float = 0.5) -> dic
 
 
 def _edges(cfg: DemConfig, bin_m: float) -> np.ndarray:
-    """Bins of bin_m along x_dem from the feed end, covering the decks."""
+    """Bins of bin_m along x_dem from the feed end to the decks' discharge end; the last one
+    ends there, shorter where the decks are not a whole number of bins long (so that its
+    mass per metre is the deck's, not spread over a bin past the end)."""
     if not bin_m > 0.0:
         raise ValueError(f"bin_m = {bin_m!r}: expected a bin length > 0 m")
-    n_bins = max(1, int(math.ceil(cfg.upper.discharge_x_m / bin_m - 1e-9)))
-    return np.linspace(0.0, n_bins * bin_m, n_bins + 1)
+    end = cfg.upper.discharge_x_m
+    n_bins = max(1, int(math.ceil(end / bin_m - 1e-9)))
+    edges = np.linspace(0.0, n_bins * bin_m, n_bins + 1)
+    edges[-1] = end
+    return edges
 
 
 def _dump_sums(d: dict, cfg: DemConfig, edges: np.ndarray, classes_m: tuple, where) -> tuple:

@@ -15,8 +15,8 @@ ratio of the two runs' residence times (ore on the decks over feed) on the upper
 snapshot is one instant of a bed whose speed swings with the phase (deck_profile), so it
 gives the load, not the speed. On the lower deck, past where the coarse classes land, the
 speed follows by continuity from the load and the table's flow over the deck's end
-(``lower_deck_speed``): at half the feed the 19 mm bed there is thin and fast over its first
-half and thick and slow at its end (0.13-0.41 m/s), a shape no single factor gives.
+(``lower_deck_speed``): both the table's own, where a factor would carry the full run's
+profile's shape to another bed.
 
 ``python -m vibscreen.dem.fines_rule`` writes a fines record (vibscreen.dem_fines) per
 coarse table, and a check: the rule applied to the full run's own bed, and to the coarser

@@ -47,11 +47,11 @@ NEAR_SIZE_RATIO = 1.5
 def blinding_classes(cfg: DemConfig, deck: str, fine_mm, of_mm: float) -> tuple:
     """The fine classes whose load blinds the deck's slots for the class of_mm: those of
     near size (one to NEAR_SIZE_RATIO slot widths) and coarser than of_mm (the rule makes
-    the classes coarsest first, so their profiles are known when a finer one is made). The coarse
-    classes' own pegging (the 21 mm class in the upper deck's 20 mm slots) is part of the
+    the classes coarsest first, so their profiles are known when a finer one is made). The
+    coarse classes' own pegging (the 21 mm class in the upper deck's 20 mm slots) is part of the
     coarse bed, which each table's run carries at its own feed; on the full run's upper deck
-    it adds nothing the coarse load does not (its fitted blinding came out negative, over
-    bins whose 21 mm load spans 4.0-4.8 kg/m)."""
+    its load varies too little to fit a term (4.0-4.8 kg/m over the fines' bins,
+    probes/production_full_progress_t182.json)."""
     w_mm = 1e3 * getattr(cfg, deck).pattern.slot_width_m
     return tuple(d for d in fine_mm if d > of_mm and w_mm <= d < NEAR_SIZE_RATIO * w_mm)
 

@@ -408,3 +408,18 @@ def test_segment_records_give_a_runs_rate_also_for_interrupted_segments(tmp_path
     assert [(r["start_step"], r["end_step"], r["np_procs"]) for r in recs] == [(0, 900, 2), (1000, 1900, 2)]
     assert recs[0]["wall_time_s"] == 1800.0 and not recs[0]["wall_time_estimated"]
     assert recs[1]["wall_time_s"] == pytest.approx(3600.0, abs=1e-3) and recs[1]["wall_time_estimated"]
+
+
+@pytest.mark.parametrize("command, ranks", [
+    (["/usr/bin/mpirun", "--allow-run-as-root", "-np", "2", "/usr/bin/stdbuf", "-oL",
+      "/usr/bin/liggghts", "-in", "in.run.00", "-log", "seg00/log.liggghts"], 2),
+    (["/usr/bin/stdbuf", "-oL", "/usr/bin/liggghts", "-in", "in.run.00"], 1),
+    (["/usr/bin/liggghts", "-in", "in.run.00"], 1),
+    (["mpirun", "--hostfile", "hosts", "-n", "32", "liggghts", "-in", "in.run.00"], 32),
+    (["srun", "/usr/bin/liggghts", "-in", "in.run.00"], None),
+])
+def test_a_segment_without_its_ranks_gets_them_from_its_command(command, ranks):
+    """Segments written before segment.json kept np_procs: the launcher before the
+    executable says, as the runner builds the command; an unknown launcher says nothing."""
+    from vibscreen.dem.run_folder import _np_of
+    assert _np_of(command) == ranks

@@ -616,9 +616,9 @@ def build_stepper(values: dict, feed_kg_s: float = _PRODUCTION_FEED_KG_S, tables
             warnings.append(sim.speed_runs_note)
     stepper = Stepper(sim, holdup, class_sizes_mm, [_SPEC[n] for n in INPUTS],
                       start_time=float(values.get("start_time", 0.0)))
-    if cfg.ore_mode == OreMode.DEM_TABLE and dem_catalogue.is_path(values["dem_table"]):
-        stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))
     if cfg.ore_mode == OreMode.DEM_TABLE:
+        if dem_catalogue.is_path(values["dem_table"]):
+            stepper.notes.append(_outside_table_note(values["dem_table"], cfg.dem_table))
         stepper.notes.extend(n for n in (dem_fines.fines_rule_note(m.table)
                                          for m in cfg.dem_table.all_members) if n)
     return stepper, warnings

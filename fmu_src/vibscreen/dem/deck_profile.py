@@ -162,12 +162,13 @@ class DeckProfiles:
         x_under = under.x_m[in_window]
         # the under outlet reaches past the decks' end (the layout's x_outlet_m, 0.04 m on
         # the reference screen), where spheres from the last slots cross it: the last bin's
-        outside = (x_under < edges[0]) | (x_under > edges[-1] + (edges[1] - edges[0]))
-        x_under = np.minimum(x_under, edges[-1])
+        reach_m = edges[-1] + (edges[1] - edges[0])
+        outside = (x_under < edges[0]) | (x_under > reach_m)
         if outside.any():
             raise ValueError(f"{run_dir}: {int(outside.sum())} particles crossed the under "
-                             f"outlet at x outside the decks' bins {edges[0]}..{edges[-1]} m "
-                             f"(first {x_under[outside][0]!r} m)")
+                             f"outlet at x outside {edges[0]:g}..{reach_m:g} m (the decks' bins "
+                             f"and one bin past their end; first {float(x_under[outside][0])!r} m)")
+        x_under = np.minimum(x_under, edges[-1])
         passed_lower = np.zeros((nc, n_bins))
         for c in range(nc):
             passed_lower[c] = np.histogram(x_under[kc == c], edges)[0] * cfg.particle_mass_kg(

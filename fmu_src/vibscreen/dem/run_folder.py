@@ -87,12 +87,18 @@ def segment_records(run_dir: Path) -> list[dict]:
 
 
 def _np_of(command: list[str]) -> int | None:
-    """The ranks of a segment written before segment.json kept them: mpirun's -np or -n,
-    one without a launcher, None for another launcher."""
+    """The ranks of a segment written before segment.json kept them, from its command as the
+    runner builds it (launcher + [stdbuf -oL] + liggghts -in ...): one without a launcher,
+    mpirun's -np or -n, None for another launcher."""
+    launcher = command[:command.index("-in") - 1] if "-in" in command else command
+    if len(launcher) >= 2 and Path(launcher[-2]).name == "stdbuf":
+        launcher = launcher[:-2]
+    if not launcher:
+        return 1
     for flag in ("-np", "-n"):
-        if flag in command:
-            return int(command[command.index(flag) + 1])
-    return 1 if Path(command[0]).name in ("liggghts", "lmp_auto", "stdbuf") else None
+        if flag in launcher:
+            return int(launcher[launcher.index(flag) + 1])
+    return None
 
 
 def restart_step_from_logs(run_dir: Path, name: str) -> int:

@@ -332,7 +332,6 @@ class VibratingScreen(Fmi2Slave):
         try:
             return fmu_state.from_bytes(data, _INTERFACE)
         except fmu_state.StateRejected as e:
-            # A static method: there is no instance to log with. pythonfmu logs the
-            # exception's text (fmi2Fatal).
-            raise fmu_state.StateRejected(f"fmi2DeSerializeFMUstate refused the bytes: {e}") \
-                from None
+            # Not raised: pythonfmu would release the instance (fmi2Fatal). A static method
+            # has no instance to log with; the loader logs the reason (fmi2Error).
+            return fmu_state.RefusedBytes(f"fmi2DeSerializeFMUstate refused the bytes: {e}")

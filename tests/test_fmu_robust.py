@@ -229,17 +229,28 @@ class _Evil:
 
 def test_a_crafted_state_is_refused_and_runs_nothing(tmp_path):
     """fmi2DeSerializeFMUstate unpickled its bytes: a crafted pickle ran its code and
-    returned fmi2OK. The bytes are JSON now, read as data and checked."""
+    returned fmi2OK. The bytes are JSON now, read as data and checked. Their refusal was
+    fmi2Fatal (pythonfmu released the instance); it is fmi2Error now, and the instance goes
+    on: it steps, and deserialises and sets a state of its own."""
     import pickle
     from fmpy.fmi1 import FMICallException
     marker = tmp_path / "ran"
     a = Instance("crafted", {"ore_mode": 0})
+    assert a.step(1e-3) == 0
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
     with pytest.raises(FMICallException) as info:
         a.fmu.deSerializeFMUstate(pickle.dumps(_Evil(str(marker))))
     assert not marker.exists()
-    assert info.value.status == 4            # pythonfmu 0.7: a refusal is fmi2Fatal
+    assert info.value.status == 3            # fmi2Error
     assert any("fmi2DeSerializeFMUstate refused" in m and "not a vibscreen-fmu-state" in m
                for _, m in a.messages), a.messages
+    assert a.step(1e-3) == 0
+    after_two = a.get(list(OUTPUT_NAMES))
+    a.fmu.setFMUstate(a.fmu.deSerializeFMUstate(blob))         # back to the first step
+    a.t = 1e-3
+    assert a.step(1e-3) == 0
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), after_two)
+    a.free()
 
 
 def test_serialised_state_is_versioned_json_data():
@@ -303,16 +314,16 @@ def _mutations():
 @pytest.mark.parametrize("what,change,words", _mutations(), ids=[m[0] for m in _mutations()])
 def test_a_malformed_state_is_refused_naming_its_field(what, change, words):
     import VibratingScreen
-    from vibscreen.fmu_state import StateRejected
+    from vibscreen.fmu_state import RefusedBytes
     s = slave({"ore_mode": 2})
     for k in range(50):
         assert s.do_step(k * 1e-3, 1e-3)
     data = json.loads(VibratingScreen.VibratingScreen._fmu_state_to_bytes(s._get_fmu_state()))
     change(data)
     blob = json.dumps(data).encode()
-    with pytest.raises(StateRejected) as info:
-        VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
-    text = str(info.value)
+    refused = VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+    assert isinstance(refused, RefusedBytes)     # not raised: pythonfmu would drop the instance
+    text = refused.fmi2_refusal
     assert text.startswith("fmi2DeSerializeFMUstate refused the bytes: ")
     assert all(w in text for w in words), text
     # the same object handed to fmi2SetFMUstate is refused before anything changes
@@ -327,9 +338,15 @@ def test_a_malformed_state_is_refused_naming_its_field(what, change, words):
                                   b"[" * 100000 + b"]" * 100000, b"\x80\x04K\x01."])
 def test_bytes_that_are_not_json_are_refused(blob):
     import VibratingScreen
-    from vibscreen.fmu_state import StateRejected
-    with pytest.raises(StateRejected, match="fmi2DeSerializeFMUstate refused"):
-        VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+    from vibscreen.fmu_state import RefusedBytes
+    refused = VibratingScreen.VibratingScreen._fmu_state_from_bytes(blob)
+    assert isinstance(refused, RefusedBytes)
+    assert refused.fmi2_refusal.startswith("fmi2DeSerializeFMUstate refused the bytes: ")
+    # handed on to fmi2SetFMUstate (no loader in front: pythonfmu's win64 binary), refused
+    s = slave({"ore_mode": 0})
+    text = refusal(s, lambda s: s._set_fmu_state(refused))
+    assert text.startswith("fmi2SetFMUstate refused, the FMU is as it was: StateRejected: "
+                           "fmi2DeSerializeFMUstate refused the bytes: ")
 
 
 # ---------------------------------------------------------------------- 8: call sequence

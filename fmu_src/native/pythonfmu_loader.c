@@ -63,6 +63,8 @@ static struct {
     void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
     void (*DecRef)(PyObject *);
+    int (*GILStateEnsure)(void);              /* PyGILState_STATE is an enum */
+    void (*GILStateRelease)(int);
 } py;
 
 /* ------------------------------------------------------------------ pythonfmu's binary */
@@ -302,6 +304,8 @@ static int resolve_python(void *lib, char *missing, size_t n) {
     RESOLVE(lib, ErrFetch, "PyErr_Fetch", 1);
     RESOLVE(lib, ErrClear, "PyErr_Clear", 1);
     RESOLVE(lib, DecRef, "Py_DecRef", 1);
+    RESOLVE(lib, GILStateEnsure, "PyGILState_Ensure", 1);
+    RESOLVE(lib, GILStateRelease, "PyGILState_Release", 1);
     return 1;
 }
 
@@ -526,7 +530,9 @@ __attribute__((destructor)) static void loader_unload(void) {
  *   call without raising, by logging its message with the status the call should return,
  *   and the loader returns the most severe status the slave logged during the call
  *   (fmi2Warning or fmi2Error), so a call in the wrong state gets fmi2Error with its
- *   message and the instance stays usable (FMI 2.0 section 2.1.3);
+ *   message and the instance stays usable (FMI 2.0 section 2.1.3); bytes that are not a
+ *   state, which the slave's static deserialiser cannot log, come back as a refusal object
+ *   (refused_state below);
  * - fmi2Terminated: pythonfmu sets it on every fmi2Discard, so that fmpy's loop stops after
  *   the first discarded step even when a retry would succeed. Here the FMU asks to
  *   terminate only when a discarded step is retried unchanged (same time, same step size,
@@ -1091,6 +1097,21 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
 
 /* Bytes beyond the largest state of the FMU's layout are refused before pythonfmu copies
  * and the slave parses them (a 60 MB JSON text took the host to 929 MB). */
+/* Whether a state pythonfmu deserialised is the slave's refusal of the bytes, and why.
+ * pythonfmu 0.7 releases its instance when the (static) _fmu_state_from_bytes raises and
+ * returns fmi2Fatal, so the slave returns an object carrying the reason in `fmi2_refusal`
+ * instead (vibscreen.fmu_state.RefusedBytes); the loader turns it into fmi2Error. */
+static int refused_state(PyObject *state, char *out, size_t n) {
+    int gil = py.GILStateEnsure();
+    PyObject *why = py.GetAttrString(state, "fmi2_refusal");
+    const char *s = why ? py.UnicodeAsUTF8(why) : NULL;
+    if (s) snprintf(out, n, "%s", s);
+    if (why) py.DecRef(why);
+    py.ErrClear();                    /* no such attribute: a state */
+    py.GILStateRelease(gil);
+    return s != NULL;
+}
+
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
                                    fmi2FMUstate *s) {
     INSTANCE(c);
@@ -1101,7 +1122,15 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
     if (!b || !s)
         return refuse(in, "fmi2DeSerializeFMUstate: the %s is NULL", b ? "state pointer" :
                       "byte array");
-    return merged(in, real.DeSerializeFMUstate(in->inner, b, size, s));
+    fmi2FMUstate given = *s;
+    fmi2Status status = real.DeSerializeFMUstate(in->inner, b, size, s);
+    static char why[MSG_MAX];
+    if (status == fmi2OK && *s && refused_state((PyObject *)*s, why, sizeof why)) {
+        real.FreeFMUstate(in->inner, s);
+        *s = given;                   /* the host's state, if it gave one to reuse, untouched */
+        return refuse(in, "%s", why);
+    }
+    return merged(in, status);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {

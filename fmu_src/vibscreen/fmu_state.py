@@ -32,7 +32,7 @@ from .simulation import ScreenSimulation
 from .stepper import Stepper
 from .stroke_window import SNAPSHOT_VERSION as _WINDOW_VERSION, WINDOW_CAP
 
-__all__ = ["FORMAT", "VERSION", "FMI_STATES", "StateRejected", "to_bytes", "from_bytes", "check"]
+__all__ = ["FORMAT", "VERSION", "FMI_STATES", "StateRejected", "RefusedBytes", "to_bytes", "from_bytes", "check"]
 
 FORMAT = "vibscreen-fmu-state"
 VERSION = 1
@@ -51,6 +51,23 @@ _N_STATE = 9                     # z = (q, v, a)
 
 class StateRejected(ValueError):
     """The bytes or the object are not a state of this FMU; the message says which field."""
+
+
+class RefusedBytes:
+    """What the slave's deserialiser gives for bytes that are not a state of this FMU.
+
+    pythonfmu 0.7 releases an instance whose static ``_fmu_state_from_bytes`` raised and
+    returns fmi2Fatal, so the refusal is returned as this object: the FMU's loader reads
+    ``fmi2_refusal``, frees the object and returns fmi2Error with it; without the loader
+    (pythonfmu's own win64 binary) fmi2SetFMUstate refuses the object with the same reason.
+    """
+    __slots__ = ("fmi2_refusal",)
+
+    def __init__(self, reason: str):
+        self.fmi2_refusal = reason
+
+    def __repr__(self):
+        return f"RefusedBytes({self.fmi2_refusal!r})"
 
 
 def to_bytes(state: dict) -> bytes:
@@ -139,6 +156,8 @@ def check(state, interface) -> dict:
     Checks the layout, the types and the ranges that keep the FMU's invariants (finite
     times and states, indices within their lists); the parameters are checked again by
     the slave when it builds a screen from them."""
+    if isinstance(state, RefusedBytes):
+        raise StateRejected(state.fmi2_refusal)
     if not isinstance(state, dict):
         _fail("(top)", state, f"an object of format {FORMAT!r}")
     if state.get("format") != FORMAT:

@@ -305,19 +305,21 @@ def build(dest: Path = ROOT / "dist", screen_file: Path | None = None,
     folder = TABLES if screen_file is None else tables_folder
 
     return build_slave(SLAVE, interface, dest, stage=lambda d: _stage(d, folder, starts, sizes),
-                       max_state_bytes=MAX_BYTES,
+                       max_state_bytes=MAX_BYTES, answers_time_vr=True,
                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
 
 def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy",),
-                max_state_bytes=None, **capabilities) -> Path:
+                max_state_bytes=None, answers_time_vr=False, **capabilities) -> Path:
     """Build any pythonfmu slave whose variables an INTERFACE table describes (the screen's
     or the plant examples'), complete its modelDescription, make it fit for hosts (the
     loader and the entry module, module docstring), validate it and install it at
     dest/<slave name>.fmu. ``stage(folder)`` copies extra run-time files and returns them;
     ``require`` are the modules the loader checks in an interpreter it starts itself;
     ``max_state_bytes``: the largest serialised FMU state, which the loader refuses to
-    pass on beyond (None: no bound)."""
+    pass on beyond (None: no bound); ``answers_time_vr``: the slave's get_real answers the
+    valueReference after its last variable with its time, which the loader then gives for
+    fmi2LastSuccessfulTime (else pythonfmu's)."""
     import pythonfmu
     from pythonfmu.builder import FmuBuilder
     if pythonfmu.__version__ != PYTHONFMU_VERSION:
@@ -355,7 +357,7 @@ def build_slave(slave: Path, interface, dest: Path, stage=None, require=("numpy"
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, interface)
-                    variables = variables_text(data, max_state_bytes)
+                    variables = variables_text(data, max_state_bytes, answers_time_vr)
                 elif item.filename == "resources/slavemodule.txt":
                     data = (entry_name + "\n").encode()
                 elif item.filename == binaries[0]:
@@ -473,13 +475,14 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
     return module, text
 
 
-def variables_text(model_description: bytes, max_state_bytes=None) -> str:
+def variables_text(model_description: bytes, max_state_bytes=None,
+                   answers_time_vr=False) -> str:
     """resources/variables.txt: valueReference, type, causality and name of every variable
     of the modelDescription, for the loader, which refuses a call naming a variable that is
     not the FMU's or not of the call's type before pythonfmu sees it, and holds the
     parameters' and inputs' values for reads (fmu_src/native/pythonfmu_loader.c reads it;
-    valueReferences from 0 in order), and the largest serialised state, which it refuses
-    to pass on beyond."""
+    valueReferences from 0 in order), the largest serialised state, which it refuses
+    to pass on beyond, and the valueReference at which the slave gives its time."""
     rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("causality", "local"),
                    sv.get("name"))
                   for sv in ET.fromstring(model_description).iter("ScalarVariable"))
@@ -489,10 +492,12 @@ def variables_text(model_description: bytes, max_state_bytes=None) -> str:
     bad = [row[3] for row in rows if any(c.isspace() for c in row[3])]
     if bad:
         raise SystemExit(f"build_fmu: variable names with white space: {bad}")
-    lines = ["# the FMU's loader reads this: max_state_bytes N, then valueReference type "
-             "causality name"]
+    lines = ["# the FMU's loader reads this: max_state_bytes N, time_vr N, then "
+             "valueReference type causality name"]
     if max_state_bytes is not None:
         lines.append(f"max_state_bytes {int(max_state_bytes)}")
+    if answers_time_vr:
+        lines.append(f"time_vr {len(rows)}")
     lines += [" ".join(map(str, row)) for row in rows]
     return "\n".join(lines) + "\n"
 

@@ -118,6 +118,9 @@ class VibratingScreen(Fmi2Slave):
         self._flow0, self._flow1 = layout.flows.start, layout.flows.stop
         self._every0, self._every1 = layout.every_output.start, layout.every_output.stop
         self._out_vrs = list(range(self._every0, self._every1))
+        # The loader reads the FMU's time here for fmi2GetRealStatus(fmi2LastSuccessfulTime)
+        # (build_fmu.py: variables.txt's time_vr); it refuses this valueReference from hosts.
+        self._time_vr = n
         self._stepper = None
         self._built_from = None
         self.log("step path: " + native.step_path(), Fmi2Status.ok)
@@ -164,10 +167,18 @@ class VibratingScreen(Fmi2Slave):
         # order; that request is one list comparison and one slice.
         if vrs == self._out_vrs:
             return self._values[self._every0:self._every1]
-        if not self._real_vrs.issuperset(vrs) and self._not_real("fmi2GetReal", vrs):
-            return [0.0] * len(vrs)
+        if not self._real_vrs.issuperset(vrs):
+            if vrs == [self._time_vr]:
+                return [self._last_successful_time()]
+            if self._not_real("fmi2GetReal", vrs):
+                return [0.0] * len(vrs)
         v = self._values
         return [v[i] for i in vrs]
+
+    def _last_successful_time(self):
+        """The end of the last step taken (a discarded step leaves the FMU there), the state's
+        time after fmi2SetFMUstate, the start time before the first step."""
+        return self._start_time if self._stepper is None else self._stepper.t
 
     def set_real(self, vrs, values):
         if self._state == _TERMINATED:     # the one state where no Real may be set

@@ -213,6 +213,66 @@ def test_no_single_step_in_range_poisons_the_run():
     a.free()
 
 
+# ---------------------------------------------------------------------- status inquiries
+def test_the_last_successful_time_is_the_fmus_own():
+    """pythonfmu's fmi2LastSuccessfulTime was computed from doStep's arguments: NaN before a
+    step, left at the last step's end by fmi2SetFMUstate, and the asked-for communication
+    point of a step discarded for not starting at the FMU's time. The loader now reads the
+    FMU's own time."""
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+    a = Instance("lst", {"ore_mode": 0}, start_time=2.5)
+
+    def last():
+        return a.fmu.getRealStatus(fmi2LastSuccessfulTime)
+
+    assert last() == 2.5                                    # initialised, no step yet
+    state = a.fmu.getFMUstate()
+    for _ in range(4):
+        assert a.step(1e-3) == OK
+    assert last() == pytest.approx(2.504, abs=1e-12)
+    a.t = 3.0                                               # not where the FMU is
+    assert a.step(1e-3) == DISCARD
+    assert last() == pytest.approx(2.504, abs=1e-12)
+    a.fmu.setFMUstate(state)
+    assert last() == 2.5
+    a.t = 2.5
+    assert a.step(1e-3) == OK and last() == pytest.approx(2.501, abs=1e-12)
+    a.free()
+
+
+def test_a_status_the_fmu_cannot_give_is_discard_and_a_null_value_is_error():
+    """FMI 2.0 (2.1.3): fmi2Discard is returned if the slave cannot give the status asked
+    for; fmi2GetStatus was fmi2Error (pythonfmu), fmi2GetBooleanStatus of another kind
+    fmi2Error (the loader)."""
+    from fmpy.fmi2 import (fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus,
+                           fmi2Status, fmi2Terminated)
+    a = Instance("inquiry", {"ore_mode": 0})
+    assert a.step(1e-3) == OK
+    lib = a.fmu.dll
+    value = {"fmi2GetStatus": fmi2Status(), "fmi2GetRealStatus": ctypes.c_double(),
+             "fmi2GetIntegerStatus": ctypes.c_int(), "fmi2GetBooleanStatus": ctypes.c_int(),
+             "fmi2GetStringStatus": ctypes.c_char_p()}
+    answered = {"fmi2GetRealStatus": fmi2LastSuccessfulTime,
+                "fmi2GetBooleanStatus": fmi2Terminated}
+    for call, v in value.items():
+        f = getattr(lib, call)
+        f.restype = ctypes.c_int
+        for kind in (fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime,
+                     fmi2Terminated):
+            n0 = len(a.messages)
+            status = f(a.fmu.component, kind, ctypes.byref(v))
+            if kind == answered.get(call):
+                assert status == OK, (call, kind)
+            else:
+                assert status == DISCARD, (call, kind, status)
+                assert f"{call}: status kind {kind} (" in _messages(a, DISCARD, n0)[-1]
+        n0 = len(a.messages)
+        assert f(a.fmu.component, answered.get(call, fmi2DoStepStatus), None) == ERROR
+        assert f"{call}: the value pointer is NULL" in _messages(a, ERROR, n0)[-1]
+    assert a.step(1e-3) == OK                               # the instance goes on
+    a.free()
+
+
 # ---------------------------------------------------------------------- the FMU state
 def test_a_refused_state_leaves_the_instance_exactly_as_it_was():
     """A state whose z[0] is 1e300 passed the check; its restore raised a DivergenceError

@@ -151,7 +151,8 @@ static void report(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Stat
     escaped[j] = '\0';
     if (f && f->logger) {
         f->logger(f->componentEnvironment, instance ? instance : "", status,
-                  status == fmi2Fatal ? "logStatusFatal" : "logStatusError", escaped);
+                  status == fmi2Fatal ? "logStatusFatal"
+                  : status == fmi2Discard ? "logStatusDiscard" : "logStatusError", escaped);
     }
     if (!(f && f->logger) || tracing()) fprintf(stderr, "%s\n", msg);
 }
@@ -586,6 +587,8 @@ typedef struct {
     Variable *vars;
     size_t n_vars;
     size_t max_state_bytes;              /* 0: no bound */
+    int has_time_vr;                     /* the slave answers time_vr with its time */
+    fmi2ValueReference time_vr;          /* past the modelDescription's: hosts are refused */
     Held held;
     fmi2Real *real_set;                  /* the last value set of each Real variable */
     unsigned char *real_seen;
@@ -651,6 +654,11 @@ static void read_variables(Instance *in, const char *resources) {
         char type[16], causality[24], name[128];
         if (sscanf(line, "max_state_bytes %lu", &vr) == 1) {
             in->max_state_bytes = (size_t)vr;
+            continue;
+        }
+        if (sscanf(line, "time_vr %lu", &vr) == 1) {
+            in->has_time_vr = 1;
+            in->time_vr = (fmi2ValueReference)vr;
             continue;
         }
         if (line[0] == '#' || sscanf(line, "%lu %15s %23s %127s", &vr, type, causality, name) != 4)
@@ -902,13 +910,6 @@ FORWARD(GetRealOutputDerivatives,
          fmi2Real v[]),
         (in->inner, vr, n, order, v))
 FORWARD(CancelStep, (fmi2Component c), (in->inner))
-FORWARD(GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *v), (in->inner, s, v))
-FORWARD(GetRealStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Real *v),
-        (in->inner, s, v))
-FORWARD(GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *v),
-        (in->inner, s, v))
-FORWARD(GetStringStatus, (fmi2Component c, const fmi2StatusKind s, fmi2String *v),
-        (in->inner, s, v))
 
 /* Reset and SetFMUstate put the instance somewhere else: no discarded step to retry. */
 static void forget_discard(Instance *in) {
@@ -1095,8 +1096,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     return status;
 }
 
-/* Bytes beyond the largest state of the FMU's layout are refused before pythonfmu copies
- * and the slave parses them (a 60 MB JSON text took the host to 929 MB). */
 /* Whether a state pythonfmu deserialised is the slave's refusal of the bytes, and why.
  * pythonfmu 0.7 releases its instance when the (static) _fmu_state_from_bytes raises and
  * returns fmi2Fatal, so the slave returns an object carrying the reason in `fmi2_refusal`
@@ -1112,6 +1111,8 @@ static int refused_state(PyObject *state, char *out, size_t n) {
     return s != NULL;
 }
 
+/* Bytes beyond the largest state of the FMU's layout are refused before pythonfmu copies
+ * and the slave parses them (a 60 MB JSON text took the host to 929 MB). */
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
                                    fmi2FMUstate *s) {
     INSTANCE(c);
@@ -1133,12 +1134,63 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
     return merged(in, status);
 }
 
+/* ---- the status inquiries. FMI 2.0 (2.1.3, 4.2.3): a status the slave cannot give is
+ * fmi2Discard; a NULL value is an illegal argument, fmi2Error. pythonfmu answered
+ * fmi2GetStatus with fmi2Error, and its fmi2LastSuccessfulTime is the time it computes from
+ * the doStep arguments: NaN before the first step, unchanged by fmi2SetFMUstate, and the
+ * asked-for communication point of a step discarded for not starting at the FMU's time.
+ * A slave that answers time_vr (variables.txt) gives its own time instead. */
+static const char *status_kind_name(fmi2StatusKind s) {
+    switch (s) {
+    case fmi2DoStepStatus: return "fmi2DoStepStatus";
+    case fmi2PendingStatus: return "fmi2PendingStatus";
+    case fmi2LastSuccessfulTime: return "fmi2LastSuccessfulTime";
+    case fmi2Terminated: return "fmi2Terminated";
+    }
+    return "not a status kind";
+}
+
+static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, const void *v,
+                          fmi2StatusKind answered) {
+    if (!v) return refuse(in, "%s: the value pointer is NULL", call);
+    if (s == answered) return fmi2OK;
+    report(&in->host, in->name, fmi2Discard, "%s: status kind %d (%s) is not available: "
+           "fmi2DoStep runs synchronously (canRunAsynchronuously is false), and this FMU "
+           "answers fmi2GetRealStatus(fmi2LastSuccessfulTime) and "
+           "fmi2GetBooleanStatus(fmi2Terminated)", call, (int)s, status_kind_name(s));
+    return fmi2Discard;
+}
+
+#define NO_STATUS ((fmi2StatusKind)-1)
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v) {
+    INSTANCE(c);
+    return inquiry(in, "fmi2GetStatus", s, v, NO_STATUS);
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v) {
+    INSTANCE(c);
+    return inquiry(in, "fmi2GetIntegerStatus", s, v, NO_STATUS);
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
+    INSTANCE(c);
+    return inquiry(in, "fmi2GetStringStatus", s, v, NO_STATUS);
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *v) {
+    INSTANCE(c);
+    fmi2Status status = inquiry(in, "fmi2GetRealStatus", s, v, fmi2LastSuccessfulTime);
+    if (status != fmi2OK) return status;
+    if (!in->has_time_vr) return merged(in, real.GetRealStatus(in->inner, s, v));
+    fmi2ValueReference vr = in->time_vr;
+    return merged(in, real.GetReal(in->inner, &vr, 1, v));
+}
+
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
     INSTANCE(c);
-    if (s != fmi2Terminated || !v)
-        return refuse(in, "fmi2GetBooleanStatus: status kind %d is not available (this FMU "
-                      "answers fmi2Terminated, %d, with a non-NULL value)", (int)s,
-                      (int)fmi2Terminated);
+    fmi2Status status = inquiry(in, "fmi2GetBooleanStatus", s, v, fmi2Terminated);
+    if (status != fmi2OK) return status;
     *v = in->wants_to_terminate ? fmi2True : fmi2False;
     return fmi2OK;
 }

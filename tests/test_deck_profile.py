@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vibscreen.dem.config import load_config
-from vibscreen.dem.deck_profile import DeckProfiles, phase_cycles, summary
+from vibscreen.dem.deck_profile import DeckProfiles, front_m, main, phase_cycles, summary
 
 CONFIGS = Path(__file__).resolve().parents[1] / "dem_tables" / "configs"
 START = 3_000_000          # the first dump's step
@@ -139,3 +139,36 @@ def test_phase_cycles_cut_and_refuse_uneven_dumps(full):
         phase_cycles(steps[:5] + steps[6:20], full, "here")
     with pytest.raises(ValueError, match="bin length"):
         DeckProfiles.from_run(Path("nowhere"), full, 0.0, 1.0, bin_m=0.0)
+
+
+def test_a_beds_front_is_where_its_load_falls_to_half_its_densest_bins():
+    edges = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.2])       # centres 0.25 ... 1.75, 2.1
+    # densest bin 1 (6 kg/m); half is 3, crossed between centres 1.25 (4) and 1.75 (2)
+    assert front_m([2.0, 6.0, 4.0, 2.0, 0.0], edges) == pytest.approx(1.5, abs=1e-12)
+    assert front_m([2.0, 6.0, 3.0, 1.0, 0.0], edges) == pytest.approx(1.25, abs=1e-12)
+    assert front_m([1.0, 2.0, 2.0, 1.8, 1.5], edges) == 2.2    # it reaches the decks' end
+    assert front_m([0.0] * 5, edges) is None
+    assert front_m([2.0, 6.0, 4.0, 2.0, 0.0], edges, share=0.9) == pytest.approx(
+        0.25 + (6.0 - 5.4) / (6.0 - 4.0) * 0.5 + 0.5, abs=1e-12)
+
+
+def test_a_series_summarises_successive_windows(tmp_path, full, capsys):
+    run = _write_run(tmp_path, full, n_dumps=33)
+    t0, dt = START * full.dt_s, 16 * EVERY * full.dt_s
+    out = tmp_path / "series.json"
+    main([str(run), str(CONFIGS / "production_full.toml"), repr(t0), repr(t0 + 2 * dt),
+          "--series", repr(dt), "--out", str(out)])
+    s = json.loads(out.read_text())
+    assert s["series_s"] == dt and len(s["windows"]) == 2
+    first, second = s["windows"]
+    assert first["window_s"] == pytest.approx([t0, t0 + 15 * EVERY * full.dt_s])
+    assert second["window_s"][0] == pytest.approx(t0 + dt)
+    direct = summary(DeckProfiles.from_run(run, full, t0, t0 + dt))
+    assert first["decks"] == json.loads(json.dumps(direct["decks"]))
+    assert first["decks"]["lower"]["12"]["front_m"] == pytest.approx(5.25 + 0.25)
+    assert [c["diameter_mm"] for c in first["class_steadiness"]] == list(
+        DeckProfiles.from_run(run, full, t0, t0 + dt).classes_mm)
+    with pytest.raises(SystemExit):
+        main([str(run), str(CONFIGS / "production_full.toml"), repr(t0), repr(t0 + dt),
+              "--series", repr(2 * dt)])
+    assert "expected a window length in (0, t1 - t0" in capsys.readouterr().err

@@ -282,10 +282,33 @@ def _lookup(ids: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarr
     return out
 
 
+FRONT_SHARE = 0.5       # a bed's front: where its load falls to half its densest bin's
+
+
+def front_m(mass_kg_per_m, edges_m, share: float = FRONT_SHARE):
+    """Where a class's bed ends along a deck while it spreads: the first x downstream of
+    its densest bin at which its load per metre falls to ``share`` of that bin's,
+    interpolated between bin centres; the decks' end where it does not fall so far (the
+    bed reaches the end); None for a class not on the deck. Tracked over successive
+    windows it gives the speed at which a filling bed advances."""
+    m = np.asarray(mass_kg_per_m, float)
+    edges = np.asarray(edges_m, float)
+    if not np.any(m > 0.0):
+        return None
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    top = int(np.argmax(m))
+    level = share * m[top]
+    for i in range(top + 1, len(m)):
+        if m[i] <= level:
+            a, b = m[i - 1], m[i]
+            return float(centres[i - 1] + (a - level) / (a - b) * (centres[i] - centres[i - 1]))
+    return float(edges[-1])
+
+
 def summary(p: DeckProfiles) -> dict:
     """Per deck and class: ore on it (kg), mass-weighted mean speed (m/s), mean height
-    above the deck (m), passage through it and outflow over its end (kg/s), and its mass
-    and passage per metre bin by bin; slice."""
+    above the deck (m), passage through it and outflow over its end (kg/s), its bed's
+    front (m, ``front_m``), and its mass and passage per metre bin by bin; slice."""
     out = {}
     for deck in DECKS:
         rows = {}
@@ -300,6 +323,7 @@ def summary(p: DeckProfiles) -> dict:
                           else float(p.height_m[deck][c])),
                 passed_kg_s=float(p.passed_kg_s(deck)[c]),
                 over_end_kg_s=float(p.over_end_kg_s[deck][c]),
+                front_m=front_m(m, p.edges_m),
                 mass_kg_per_m=[float(f"{v:.5g}") for v in m],
                 passed_kg_s_per_m=[float(f"{v:.5g}") for v in p.passed_kg_s_per_m[deck][c]])
         out[deck] = rows
@@ -322,13 +346,31 @@ def main(argv=None) -> int:
     ap.add_argument("config")
     ap.add_argument("t0", type=float)
     ap.add_argument("t1", type=float)
+    ap.add_argument("--series", type=float, metavar="SECONDS",
+                    help="successive windows of this length from t0 to t1, each summarised "
+                    "(how a filling bed moves), instead of one window")
     ap.add_argument("--out", help="write the summary here (JSON)")
     a = ap.parse_args(argv)
     cfg = load_config(a.config)
-    p = DeckProfiles.from_run(Path(a.run_dir), cfg, a.t0, a.t1)
-    s = summary(p)
-    s.update(config=cfg.name, run=str(Path(a.run_dir).resolve()),
-             class_steadiness=class_accumulation(Path(a.run_dir), cfg, *p.window_s, 0.05))
+    run = Path(a.run_dir)
+
+    def window(t0, t1):
+        p = DeckProfiles.from_run(run, cfg, t0, t1)
+        s = summary(p)
+        s.update(class_steadiness=class_accumulation(run, cfg, *p.window_s, 0.05))
+        return s
+
+    if a.series is None:
+        s = window(a.t0, a.t1)
+    else:
+        if not a.series > 0.0 or a.series > a.t1 - a.t0:
+            ap.error(f"--series {a.series!r} s: expected a window length in (0, t1 - t0 = "
+                     f"{a.t1 - a.t0:g}] s")
+        n = int((a.t1 - a.t0) / a.series + 1e-9)
+        s = dict(series_s=a.series, windows=[window(a.t0 + k * a.series,
+                                                     a.t0 + (k + 1) * a.series)
+                                              for k in range(n)])
+    s.update(config=cfg.name, run=str(run.resolve()))
     text = json.dumps(s, indent=1) + "\n"
     if a.out:
         write_text_atomically(a.out, text)

@@ -19,8 +19,9 @@ pythonfmu 0.7 facts this file is written around (docs/fmu.md, "Errors, and what 
   outside its range, Newton failure, divergence, wrong time or step size); the state stays
   the last good one and the FMU does not ask to terminate (the loader answers
   fmi2Terminated);
-- the FMU state's (de)serialisation are static methods (no instance to log with): a
-  malformed state raises, and pythonfmu logs the exception's text with fmi2Fatal;
+- the FMU state's (de)serialisation are static methods (no instance to log with, and an
+  exception would make pythonfmu release the instance with fmi2Fatal): bytes that are not
+  a state come back as a ``fmu_state.RefusedBytes``, which the loader turns into fmi2Error;
 - resources are found through ``self.resources``, never ``__file__``.
 
 FMI's call sequence is checked before anything runs, as the Reference FMUs'
@@ -342,7 +343,9 @@ class VibratingScreen(Fmi2Slave):
     def _fmu_state_from_bytes(data):
         try:
             return fmu_state.from_bytes(data, _INTERFACE)
-        except fmu_state.StateRejected as e:
+        except Exception as e:   # noqa: BLE001 - whatever the cause, refused, not raised
             # Not raised: pythonfmu would release the instance (fmi2Fatal). A static method
             # has no instance to log with; the loader logs the reason (fmi2Error).
-            return fmu_state.RefusedBytes(f"fmi2DeSerializeFMUstate refused the bytes: {e}")
+            reason = str(e) if isinstance(e, fmu_state.StateRejected) else \
+                f"{type(e).__name__}: {e}"
+            return fmu_state.RefusedBytes(f"fmi2DeSerializeFMUstate refused the bytes: {reason}")

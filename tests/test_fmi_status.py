@@ -269,8 +269,47 @@ def test_a_status_the_fmu_cannot_give_is_discard_and_a_null_value_is_error():
         n0 = len(a.messages)
         assert f(a.fmu.component, answered.get(call, fmi2DoStepStatus), None) == ERROR
         assert f"{call}: the value pointer is NULL" in _messages(a, ERROR, n0)[-1]
+        for kind in (-1, 4, 42):                            # not a status kind: illegal
+            n0 = len(a.messages)
+            assert f(a.fmu.component, kind, ctypes.byref(v)) == ERROR
+            assert f"{call}: status kind {kind} is not an fmi2StatusKind" in \
+                _messages(a, ERROR, n0)[-1]
     assert a.step(1e-3) == OK                               # the instance goes on
     a.free()
+
+
+def test_a_state_given_for_reuse_is_overwritten_or_left_whole():
+    """FMI lets a host pass a state to be overwritten (non-NULL *FMUstate). pythonfmu made
+    a new one and dropped the given one (the loader now frees it); bytes that are refused
+    leave the given state as it was, still a state of the FMU."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import fmi2FMUstate
+    a, twin = Instance("reuse", {"ore_mode": 1}), Instance("twin", {"ore_mode": 1})
+    lib = a.fmu.dll
+    for f in (lib.fmi2GetFMUstate, lib.fmi2DeSerializeFMUstate):
+        f.restype = ctypes.c_int
+    state = fmi2FMUstate()
+    assert lib.fmi2GetFMUstate(a.fmu.component, ctypes.byref(state)) == OK   # at 0 s
+    for _ in range(10):
+        assert a.step(1e-3) == OK and twin.step(1e-3) == OK
+    first = state.value
+    assert lib.fmi2GetFMUstate(a.fmu.component, ctypes.byref(state)) == OK   # reused: 10 ms
+    blob = b"not a state"
+    given = state.value
+    assert lib.fmi2DeSerializeFMUstate(a.fmu.component, blob, len(blob),
+                                       ctypes.byref(state)) == ERROR
+    assert state.value == given                             # the host's state, untouched
+    for _ in range(5):
+        assert a.step(1e-3) == OK
+    a.fmu.setFMUstate(state)                                # back to 10 ms
+    a.t = 10e-3
+    for _ in range(5):
+        assert a.step(1e-3) == OK and twin.step(1e-3) == OK
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), twin.get(list(OUTPUT_NAMES)))
+    assert first is not None
+    a.fmu.freeFMUstate(state)
+    a.free()
+    twin.free()
 
 
 # ---------------------------------------------------------------------- the FMU state
@@ -475,8 +514,9 @@ def test_unknown_or_mistyped_value_references_are_refused_naming_them():
               "fmi2GetReal takes Real variables"),
              (lambda: a.fmu.setReal([a.vr["nonlinear"]], [1.0]),
               f"fmi2SetReal: valueReference {a.vr['nonlinear']} is nonlinear, a Boolean"),
-             (lambda: a.fmu.getBooleanStatus(0),
-              "fmi2GetBooleanStatus: status kind 0 is not available")]
+             # the valueReference past the last, where the loader reads the FMU's time
+             (lambda: a.fmu.getReal([n]),
+              f"fmi2GetReal: valueReference {n} is not a variable of this FMU")]
     for call, words in cases:
         with pytest.raises(FMICallException) as info:
             call()

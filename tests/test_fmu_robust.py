@@ -308,6 +308,10 @@ def _mutations():
         ("unknown field", setter(["stepper", "sim", "code"], "__import__('os')"),
          ["stepper.sim", "unknown code"]),
         ("holdup", setter(["stepper", "holdup_kg"], -1.0), ["holdup_kg", "[0.0, inf]"]),
+        # a JSON integer beyond a double's range: float() raised OverflowError, which
+        # escaped the check and made pythonfmu release the instance
+        ("huge integer", setter(["values", 0], 10 ** 400),
+         ["values[0] (F)", "401 digits", "a double's range"]),
     ]
 
 
@@ -347,6 +351,12 @@ def test_bytes_that_are_not_json_are_refused(blob):
     text = refusal(s, lambda s: s._set_fmu_state(refused))
     assert text.startswith("fmi2SetFMUstate refused, the FMU is as it was: StateRejected: "
                            "fmi2DeSerializeFMUstate refused the bytes: ")
+    # ... and serialised, its bytes are refused again with its reason
+    again = VibratingScreen.VibratingScreen._fmu_state_from_bytes(
+        VibratingScreen.VibratingScreen._fmu_state_to_bytes(refused))
+    assert isinstance(again, RefusedBytes)
+    assert "these bytes serialise a refused state: fmi2DeSerializeFMUstate refused the " \
+        "bytes: " in again.fmi2_refusal
 
 
 # ---------------------------------------------------------------------- 8: call sequence

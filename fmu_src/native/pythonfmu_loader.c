@@ -138,7 +138,7 @@ static void trace(const char *fmt, ...) {
  * or on stderr if it gave none. */
 static void report(const fmi2CallbackFunctions *f, fmi2String instance, fmi2Status status,
                    const char *fmt, ...) {
-    static char msg[MSG_MAX], escaped[2 * MSG_MAX];
+    static __thread char msg[MSG_MAX], escaped[2 * MSG_MAX];   /* instances on many threads */
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
@@ -703,7 +703,7 @@ static const char *type_name(char t) {
 }
 
 static fmi2Status refuse(Instance *in, const char *fmt, ...) {
-    static char msg[MSG_MAX];
+    static __thread char msg[MSG_MAX];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
@@ -891,7 +891,6 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return status;
 }
 FORWARD(Terminate, (fmi2Component c), (in->inner))
-FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
 FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
 FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
         (in->inner, s, size))
@@ -1096,6 +1095,23 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     return status;
 }
 
+/* A state given for reuse (non-NULL *s): pythonfmu makes a new one and drops the pointer
+ * to the given one, which FMI has it overwrite; freed here instead of leaking (a state is
+ * up to the layout's 9.4 MB). */
+static void free_replaced(Instance *in, fmi2Status status, fmi2FMUstate given,
+                          fmi2FMUstate *s) {
+    if (status <= fmi2Warning && given && *s != given) real.FreeFMUstate(in->inner, &given);
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    INSTANCE(c);
+    if (!s) return refuse(in, "fmi2GetFMUstate: the state pointer is NULL");
+    fmi2FMUstate given = *s;
+    fmi2Status status = merged(in, real.GetFMUstate(in->inner, s));
+    free_replaced(in, status, given, s);
+    return status;
+}
+
 /* Whether a state pythonfmu deserialised is the slave's refusal of the bytes, and why.
  * pythonfmu 0.7 releases its instance when the (static) _fmu_state_from_bytes raises and
  * returns fmi2Fatal, so the slave returns an object carrying the reason in `fmi2_refusal`
@@ -1104,11 +1120,12 @@ static int refused_state(PyObject *state, char *out, size_t n) {
     int gil = py.GILStateEnsure();
     PyObject *why = py.GetAttrString(state, "fmi2_refusal");
     const char *s = why ? py.UnicodeAsUTF8(why) : NULL;
-    if (s) snprintf(out, n, "%s", s);
+    if (why) snprintf(out, n, "%s", s ? s : "fmi2DeSerializeFMUstate refused the bytes "
+                      "(the slave's reason is not text)");
     if (why) py.DecRef(why);
     py.ErrClear();                    /* no such attribute: a state */
     py.GILStateRelease(gil);
-    return s != NULL;
+    return why != NULL;
 }
 
 /* Bytes beyond the largest state of the FMU's layout are refused before pythonfmu copies
@@ -1125,13 +1142,15 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
                       "byte array");
     fmi2FMUstate given = *s;
     fmi2Status status = real.DeSerializeFMUstate(in->inner, b, size, s);
-    static char why[MSG_MAX];
+    char why[MSG_MAX];
     if (status == fmi2OK && *s && refused_state((PyObject *)*s, why, sizeof why)) {
         real.FreeFMUstate(in->inner, s);
         *s = given;                   /* the host's state, if it gave one to reuse, untouched */
         return refuse(in, "%s", why);
     }
-    return merged(in, status);
+    status = merged(in, status);
+    free_replaced(in, status, given, s);
+    return status;
 }
 
 /* ---- the status inquiries. FMI 2.0 (2.1.3, 4.2.3): a status the slave cannot give is
@@ -1151,9 +1170,12 @@ static const char *status_kind_name(fmi2StatusKind s) {
 }
 
 static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, const void *v,
-                          fmi2StatusKind answered) {
+                          int answers, fmi2StatusKind answered) {
     if (!v) return refuse(in, "%s: the value pointer is NULL", call);
-    if (s == answered) return fmi2OK;
+    if ((int)s < (int)fmi2DoStepStatus || (int)s > (int)fmi2Terminated)
+        return refuse(in, "%s: status kind %d is not an fmi2StatusKind (expected %d to %d)",
+                      call, (int)s, (int)fmi2DoStepStatus, (int)fmi2Terminated);
+    if (answers && s == answered) return fmi2OK;
     report(&in->host, in->name, fmi2Discard, "%s: status kind %d (%s) is not available: "
            "fmi2DoStep runs synchronously (canRunAsynchronuously is false), and this FMU "
            "answers fmi2GetRealStatus(fmi2LastSuccessfulTime) and "
@@ -1161,26 +1183,24 @@ static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, cons
     return fmi2Discard;
 }
 
-#define NO_STATUS ((fmi2StatusKind)-1)
-
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetStatus", s, v, NO_STATUS);
+    return inquiry(in, "fmi2GetStatus", s, v, 0, fmi2DoStepStatus);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetIntegerStatus", s, v, NO_STATUS);
+    return inquiry(in, "fmi2GetIntegerStatus", s, v, 0, fmi2DoStepStatus);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetStringStatus", s, v, NO_STATUS);
+    return inquiry(in, "fmi2GetStringStatus", s, v, 0, fmi2DoStepStatus);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *v) {
     INSTANCE(c);
-    fmi2Status status = inquiry(in, "fmi2GetRealStatus", s, v, fmi2LastSuccessfulTime);
+    fmi2Status status = inquiry(in, "fmi2GetRealStatus", s, v, 1, fmi2LastSuccessfulTime);
     if (status != fmi2OK) return status;
     if (!in->has_time_vr) return merged(in, real.GetRealStatus(in->inner, s, v));
     fmi2ValueReference vr = in->time_vr;
@@ -1189,7 +1209,7 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
     INSTANCE(c);
-    fmi2Status status = inquiry(in, "fmi2GetBooleanStatus", s, v, fmi2Terminated);
+    fmi2Status status = inquiry(in, "fmi2GetBooleanStatus", s, v, 1, fmi2Terminated);
     if (status != fmi2OK) return status;
     *v = in->wants_to_terminate ? fmi2True : fmi2False;
     return fmi2OK;

@@ -58,8 +58,10 @@ class RefusedBytes:
 
     pythonfmu 0.7 releases an instance whose static ``_fmu_state_from_bytes`` raised and
     returns fmi2Fatal, so the refusal is returned as this object: the FMU's loader reads
-    ``fmi2_refusal``, frees the object and returns fmi2Error with it; without the loader
-    (pythonfmu's own win64 binary) fmi2SetFMUstate refuses the object with the same reason.
+    ``fmi2_refusal``, frees the object and returns fmi2Error with it. Without the loader
+    (pythonfmu's own win64 binary) the host holds it as a state: fmi2SetFMUstate refuses it
+    with the same reason, and it serialises to bytes that are refused with it again
+    (``REFUSED_FORMAT``).
     """
     __slots__ = ("fmi2_refusal",)
 
@@ -70,9 +72,14 @@ class RefusedBytes:
         return f"RefusedBytes({self.fmi2_refusal!r})"
 
 
+REFUSED_FORMAT = "vibscreen-fmu-state-refused"
+
+
 def to_bytes(state: dict) -> bytes:
     """The state as the bytes of its JSON text (deterministic: pythonfmu asks twice, for the
     size and for the bytes)."""
+    if isinstance(state, RefusedBytes):
+        state = {"format": REFUSED_FORMAT, "reason": state.fmi2_refusal}
     return json.dumps(state, separators=(",", ":"), allow_nan=True).encode("utf-8")
 
 
@@ -113,10 +120,16 @@ def _dict(path, value, keys):
     return value
 
 
-def _number(path, value, finite=True, low=None, high=None):
+def _number(path, value, finite=True, low=None, high=None) -> float:
+    """``value`` as a float, if it is a number within the bounds; else StateRejected. JSON
+    integers beyond a double's range (10**400, say) are refused: no state holds them."""
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     if ok and isinstance(value, int):
-        value = float(value) if abs(value) < 2 ** 1023 else math.inf
+        try:
+            value = float(value)
+        except OverflowError:
+            _fail(path, f"an integer of {len(str(abs(value)))} digits",
+                  "a number within a double's range")
     if ok and finite:
         ok = math.isfinite(value)
     if ok and low is not None:
@@ -129,6 +142,7 @@ def _number(path, value, finite=True, low=None, high=None):
             what += f" in [{low if low is not None else '-inf'}, " \
                     f"{high if high is not None else 'inf'}]"
         _fail(path, value, what)
+    return value
 
 
 def _integer(path, value, low, high):
@@ -158,6 +172,8 @@ def check(state, interface) -> dict:
     the slave when it builds a screen from them."""
     if isinstance(state, RefusedBytes):
         raise StateRejected(state.fmi2_refusal)
+    if isinstance(state, dict) and state.get("format") == REFUSED_FORMAT:
+        raise StateRejected(f"these bytes serialise a refused state: {state.get('reason')!s:.2000}")
     if not isinstance(state, dict):
         _fail("(top)", state, f"an object of format {FORMAT!r}")
     if state.get("format") != FORMAT:
@@ -186,8 +202,7 @@ def check(state, interface) -> dict:
         path = f"values[{i}] ({spec['name']})"
         kind = spec["type"]
         if kind == "Real":
-            _number(path, value, finite=False)
-            values[i] = float(value)
+            values[i] = _number(path, value, finite=False)
         elif kind == "Integer":
             _integer(path, value, -2 ** 31, 2 ** 31 - 1)
         elif kind == "Boolean":

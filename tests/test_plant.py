@@ -236,6 +236,34 @@ def test_plant_fmus_refuse_bad_parameters(plant_dir):
                          start_values=bad)
 
 
+def test_after_fatal_the_loader_refuses_every_call_and_frees_only_its_own_part(plant_dir):
+    """The plant slaves raise on a bad parameter: pythonfmu logs the exception, returns
+    fmi2Fatal and releases its Python objects, keeping the pointers, so a later call used
+    them and fmi2FreeInstance released them a second time. The loader now refuses every
+    call after fmi2Fatal with fmi2Error, and fmi2FreeInstance frees its own part only."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+    fmu = str(plant_dir / "Crusher.fmu")
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fatal")
+    s.instantiate(loggingOn=True)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.setReal([vr["p80"]], [0.1])                      # not below f80
+    with pytest.raises(FMICallException) as info:
+        s.exitInitializationMode()
+    assert info.value.status == 4
+    for call in (lambda: s.doStep(0.0, 1e-3), lambda: s.getReal([vr["p80"]]), s.reset,
+                 s.getFMUstate):
+        with pytest.raises(FMICallException) as info:
+            call()
+        assert info.value.status == 3
+    s.freeInstance()                                   # returns: nothing released twice
+
+
 # ---------------------------------------------------------------- loaded trip, variable speed
 
 @pytest.fixture(scope="module")

@@ -596,6 +596,7 @@ typedef struct {
     fmi2Real discard_t, discard_h;       /* ... at this time, with this step */
     int changed;                         /* a value set since then differs */
     int wants_to_terminate;
+    int fatal;                           /* a call returned fmi2Fatal: see INSTANCE */
 } Instance;
 
 static int category_enabled(const Instance *in, fmi2String category) {
@@ -758,6 +759,7 @@ static long utf8_error(const unsigned char *s) {
 /* The status of a forwarded call: pythonfmu's, or the most severe the slave logged during
  * it (up to fmi2Error) if that is worse. fmi2Fatal stays: an exception ended the instance. */
 static fmi2Status merged(Instance *in, fmi2Status status) {
+    if (status == fmi2Fatal) in->fatal = 1;
     if (status == fmi2Fatal || status == fmi2Pending) return status;
     fmi2Status logged = in->logged > fmi2Error ? fmi2Error : in->logged;
     return logged > status ? logged : status;
@@ -789,9 +791,16 @@ static void free_held(Instance *in) {
     memset(h, 0, sizeof *h);
 }
 
+/* After fmi2Fatal (a Python exception) pythonfmu has released its Python objects but kept
+ * the pointers: a further call would use them, and its fmi2FreeInstance would release them
+ * again. FMI allows no call after fmi2Fatal; a host that makes one gets fmi2Error, and
+ * fmi2FreeInstance frees the loader's part only. */
 #define INSTANCE(c)                                                                      \
     Instance *in = (Instance *)(c);                                                      \
     if (!in || !in->inner || !real_handle) return fmi2Error;                             \
+    if (in->fatal) return refuse(in, "%s: a call on this instance returned fmi2Fatal "     \
+                                 "(its message says why); FMI allows no further call: "  \
+                                 "free it", __func__);                                   \
     in->logged = fmi2OK
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -843,7 +852,7 @@ static void free_categories(Instance *in) {
 void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (!in) return;
-    if (in->inner && real.FreeInstance) real.FreeInstance(in->inner);
+    if (in->inner && real.FreeInstance && !in->fatal) real.FreeInstance(in->inner);
     free_categories(in);
     free_held(in);
     free(in->vars);

@@ -55,8 +55,6 @@ KERNEL_SOURCE = SRC / "vibscreen" / "kernel.py"
 ENTRY_TEMPLATE = SRC / "fmu_entry.py"
 REAL_BINARY = "libpythonfmu-export.so"     # pythonfmu's binary, beside the loader
 PYTHONFMU_VERSION = "0.7.0"
-# The slave class's declaration (as pythonfmu's examples write it).
-CLASS_LINE = re.compile(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", re.MULTILINE)
 
 # name: (SI base-unit exponents, {display unit: factor}) with display = factor * value.
 UNITS = {
@@ -453,21 +451,24 @@ def entry_module(fmu: zipfile.ZipFile, name: str) -> tuple[str, str]:
     for n in sources:
         digest.update(n.encode() + b"\0" + fmu.read(n) + b"\0")
     module = f"{name}_fmu_{digest.hexdigest()[:12]}"
+    # pythonfmu names the model after the slave class it chose (the Fmi2Slave subclass of
+    # the module with the longest hierarchy: a plant slave derives from PlantSlave)
+    cs = ET.fromstring(fmu.read("modelDescription.xml")).find("CoSimulation")
+    cls = cs.get("modelIdentifier") if cs is not None else None
     slave_text = fmu.read(f"resources/{name}.py").decode("utf-8")
-    classes = CLASS_LINE.findall(slave_text)
-    if not classes:
-        raise SystemExit(f"build_fmu: {name}.py has no line 'class <Name>(Fmi2Slave):' "
-                         "declaring the slave class")
+    if not cls or not re.search(rf"^class {re.escape(cls)}\(", slave_text, re.MULTILINE):
+        raise SystemExit(f"build_fmu: pythonfmu's modelDescription names the slave class "
+                         f"{cls!r}, which {name}.py does not declare")
     tops = sorted({n.split("/")[1] for n in resources if n.count("/") >= 2 or n.endswith(".py")})
     packages = [t for t in tops if f"resources/{t}/__init__.py" in resources]
     modules = [t[:-3] for t in tops if t.endswith(".py") and t[:-3] != name]
-    config = dict(slave=name, cls=classes[0], isolate=packages + modules,
+    config = dict(slave=name, cls=cls, isolate=packages + modules,
                   # pythonfmu's package is imported as its __init__ does (its __main__ and
                   # csvbuilder import pythonfmu by its plain name); every other package whole.
                   walk=[p for p in packages if p != "pythonfmu"])
     text, n_config = re.subn(r"^_CONFIG = \{\}  # build_fmu.py writes this line$",
                              f"_CONFIG = {config!r}", template, flags=re.MULTILINE)
-    text, n_class = re.subn(r"^SlaveClass = _SLAVE_CLASS ", f"{classes[0]} = _SLAVE_CLASS ",
+    text, n_class = re.subn(r"^SlaveClass = _SLAVE_CLASS ", f"{cls} = _SLAVE_CLASS ",
                             text, flags=re.MULTILINE)
     if (n_config, n_class) != (1, 1):
         raise SystemExit(f"build_fmu: {ENTRY_TEMPLATE.relative_to(ROOT)} lost its marked lines "

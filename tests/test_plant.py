@@ -226,42 +226,100 @@ def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
     assert got == pytest.approx(ref, rel=1e-4)
 
 
-def test_plant_fmus_refuse_bad_parameters(plant_dir):
-    from fmpy import simulate_fmu
+def test_plant_fmus_refuse_bad_parameters_with_error_naming_them_and_can_be_set_again(plant_dir):
+    """A parameter outside its range or its rules: fmi2ExitInitializationMode returns
+    fmi2Error (not fmi2Fatal, which would leave an instance a host can only free) with a
+    message naming the value; doStep is refused too; the instance stays in initialization
+    mode, and with the parameter set right it initialises and steps."""
     from fmpy.fmi1 import FMICallException    # fmpy raises it for fmi2 calls too
-    for fmu, bad in (("ExciterMotor", {"breakdown_ratio": 0.8}), ("Crusher", {"p80": 0.1}),
-                     ("Feeder", {"stroke_min": 0.02})):
-        with pytest.raises(FMICallException):
-            simulate_fmu(str(plant_dir / f"{fmu}.fmu"), stop_time=0.01, output_interval=1e-3,
-                         start_values=bad)
+    for fmu, bad, good, named in (
+            ("ExciterMotor", {"breakdown_ratio": 0.8}, {"breakdown_ratio": 2.5}, "breakdown_ratio"),
+            ("ExciterMotor", {"slip_rated": 1.5}, {"slip_rated": 0.055}, "slip_rated"),
+            ("Crusher", {"p80": 0.1}, {"p80": 0.025}, "p80 (0.1 m)"),
+            ("Feeder", {"stroke_min": 0.02}, {"stroke_min": 0.0085}, "stroke_min = 0.02 m")):
+        s = _PlantInstance(plant_dir / f"{fmu}.fmu", fmu)
+        s.set(bad)
+        with pytest.raises(FMICallException) as info:
+            s.fmu.exitInitializationMode()
+        assert info.value.status == 3, (fmu, bad)
+        assert any(status == 3 and named in text for status, text in s.messages), s.messages
+        with pytest.raises(FMICallException) as info:
+            s.fmu.doStep(0.0, 1e-3)
+        assert info.value.status == 3
+        s.set(good)
+        s.fmu.exitInitializationMode()
+        s.fmu.doStep(0.0, 1e-3)
+        s.fmu.terminate()
+        s.fmu.freeInstance()
 
 
-def test_after_fatal_the_loader_refuses_every_call_and_frees_only_its_own_part(plant_dir):
-    """The plant slaves raise on a bad parameter: pythonfmu logs the exception, returns
-    fmi2Fatal and releases its Python objects, keeping the pointers, so a later call used
-    them and fmi2FreeInstance released them a second time. The loader now refuses every
-    call after fmi2Fatal with fmi2Error, and fmi2FreeInstance frees its own part only."""
-    from fmpy import extract, read_model_description
+def test_the_crusher_discards_a_step_fed_an_invalid_rate_and_says_why(plant_dir):
     from fmpy.fmi1 import FMICallException
-    from fmpy.fmi2 import FMU2Slave
-    fmu = str(plant_dir / "Crusher.fmu")
-    md = read_model_description(fmu)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fatal")
-    s.instantiate(loggingOn=True)
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.setReal([vr["p80"]], [0.1])                      # not below f80
+    s = _PlantInstance(plant_dir / "Crusher.fmu", "Crusher")
+    s.fmu.exitInitializationMode()
+    s.set({"feed_rate": -1.0})
     with pytest.raises(FMICallException) as info:
-        s.exitInitializationMode()
+        s.fmu.doStep(0.0, 1e-3)
+    assert info.value.status == 2
+    assert any("feed_rate = -1.0 kg/s" in text for _, text in s.messages), s.messages
+    s.set({"feed_rate": 10.0})
+    s.fmu.doStep(0.0, 1e-3)                           # the discarded step left it whole
+    s.fmu.freeInstance()
+
+
+class _PlantInstance:
+    """A plant FMU instantiated and in initialization mode, with its log."""
+
+    def __init__(self, fmu, name):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        from fmpy.simulation import calloc, free
+        md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.messages = []
+
+        def logger(component, instance, status, category, message):
+            self.messages.append((int(status), message.decode("utf-8", "replace")))
+        self._callbacks = fmi2CallbackFunctions()      # kept: the FMU calls them
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+
+    def set(self, values):
+        self.fmu.setReal([self.vr[n] for n in values], [float(v) for v in values.values()])
+
+
+def test_after_fatal_the_loader_refuses_every_call_and_frees_only_its_own_part(tmp_path):
+    """A slave that raises (a bug: tests/slaves/RaisingSlave.py): pythonfmu logs the
+    exception, returns fmi2Fatal and releases its Python objects, keeping the pointers, so
+    a later call used them and fmi2FreeInstance released them a second time. The loader
+    refuses every call after fmi2Fatal with fmi2Error, and fmi2FreeInstance frees its own
+    part only."""
+    from fmpy.fmi1 import FMICallException
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "tests" / "slaves"))
+    import build_fmu
+    from build_plant import _stage_interface
+    import RaisingSlave
+    fmu = build_fmu.build_slave(ROOT / "tests" / "slaves" / "RaisingSlave.py",
+                                RaisingSlave.INTERFACE, tmp_path, stage=_stage_interface)
+    s = _PlantInstance(fmu, "fatal")
+    s.fmu.exitInitializationMode()
+    with pytest.raises(FMICallException) as info:
+        s.fmu.doStep(0.0, 1e-3)
     assert info.value.status == 4
-    for call in (lambda: s.doStep(0.0, 1e-3), lambda: s.getReal([vr["p80"]]), s.reset,
-                 s.getFMUstate):
+    for call in (lambda: s.fmu.doStep(0.0, 1e-3), lambda: s.fmu.getReal([s.vr["steps_taken"]]),
+                 s.fmu.reset, s.fmu.getFMUstate):
         with pytest.raises(FMICallException) as info:
             call()
         assert info.value.status == 3
-    s.freeInstance()                                   # returns: nothing released twice
+    s.fmu.freeInstance()                               # returns: nothing released twice
 
 
 # ---------------------------------------------------------------- loaded trip, variable speed

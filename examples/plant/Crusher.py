@@ -8,10 +8,10 @@ about 70 mm); P80 to a 25 mm product.
 """
 import math
 
-from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
 
-from plant_interface import check_parameters, register, var
+from plant_interface import PlantSlave, var
 
 INTERFACE = [
     var("work_index", "Real", "parameter", 14.0 * 3600.0, "Bond work index of the ore "
@@ -34,20 +34,19 @@ INTERFACE = [
 ]
 
 
-class Crusher(Fmi2Slave):
+class Crusher(PlantSlave):
+    INTERFACE = INTERFACE
     author = "vibscreen project (plant example)"
     description = "Cone crusher: chamber holdup and Bond's power"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=60.0, step_size=1e-3)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        register(self, INTERFACE)
-
-    def exit_initialization_mode(self):
-        check_parameters(self, INTERFACE)
+    def parameter_problems(self):
         if not (self.p80 > 0.0 and self.f80 > self.p80 and self.chamber_time > 0.0):
-            raise ValueError(f"need 0 < p80 ({self.p80!r} m) < f80 ({self.f80!r} m) and "
-                             f"chamber_time ({self.chamber_time!r} s) > 0")
+            return [f"need 0 < p80 ({self.p80!r} m) < f80 ({self.f80!r} m) and "
+                    f"chamber_time ({self.chamber_time!r} s) > 0"]
+        return []
+
+    def initialise(self):
         um = 1e6
         self._energy = 10.0 * self.work_index * (1.0 / math.sqrt(self.p80 * um)
                                                  - 1.0 / math.sqrt(self.f80 * um))
@@ -58,9 +57,11 @@ class Crusher(Fmi2Slave):
         self.product_rate = self.chamber_mass / self.chamber_time
         self.power = self.power_idle + self._energy * self.product_rate
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         feed = self.feed_rate
         if not (math.isfinite(feed) and feed >= 0.0):
+            self.log(f"fmi2DoStep at t = {current_time!r} s: feed_rate = {feed!r} kg/s is "
+                     "invalid: expected a finite rate >= 0", Fmi2Status.discard)
             return False
         steady = feed * self.chamber_time       # exact for a feed held over the step
         self.chamber_mass = steady + (self.chamber_mass - steady) * math.exp(

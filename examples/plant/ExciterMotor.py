@@ -15,10 +15,9 @@ below the screen's).
 """
 import math
 
-from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from plant_interface import check_parameters, register, var
+from plant_interface import PlantSlave, var
 
 INTERFACE = [
     var("speed_sync", "Real", "parameter", 2.0 * math.pi * 1000.0 / 60.0,
@@ -47,20 +46,19 @@ INTERFACE = [
 _SUBSTEP_S = 1e-3
 
 
-class ExciterMotor(Fmi2Slave):
+class ExciterMotor(PlantSlave):
+    INTERFACE = INTERFACE
     author = "vibscreen project (plant example)"
     description = "Induction motor on the screen's exciter shafts (Kloss torque curve)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        register(self, INTERFACE)
-
-    def exit_initialization_mode(self):
-        check_parameters(self, INTERFACE)
+    def parameter_problems(self):
         if not self.breakdown_ratio > 1.0 or not 0.0 < self.slip_rated < 1.0:
-            raise ValueError(f"breakdown_ratio = {self.breakdown_ratio!r} must exceed 1 and "
-                             f"slip_rated = {self.slip_rated!r} lie in (0, 1)")
+            return [f"breakdown_ratio = {self.breakdown_ratio!r} must exceed 1 and "
+                    f"slip_rated = {self.slip_rated!r} lie in (0, 1)"]
+        return []
+
+    def initialise(self):
         k = self.breakdown_ratio
         self._slip_b = self.slip_rated * (k + math.sqrt(k * k - 1.0))
         self._torque_b = k * self.torque_rated
@@ -89,7 +87,7 @@ class ExciterMotor(Fmi2Slave):
         self.torque = self._motor_torque(self.speed)
         self.power = self.torque * self.speed
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         n = max(1, math.ceil(step_size / _SUBSTEP_S - 1e-9))
         h = step_size / n
         w = self.speed

@@ -9,10 +9,9 @@ excitation period, and a start-up passes through strokes far from the band.
 """
 import math
 
-from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from plant_interface import check_parameters, register, var
+from plant_interface import PlantSlave, var
 
 INTERFACE = [
     var("rate_nominal", "Real", "parameter", 12.0 * 78.231 / 3.6,
@@ -36,28 +35,30 @@ INTERFACE = [
 ]
 
 
-class Feeder(Fmi2Slave):
+class Feeder(PlantSlave):
+    INTERFACE = INTERFACE
     author = "vibscreen project (plant example)"
     description = "Apron feeder with a ramp and a stroke interlock"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=60.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        register(self, INTERFACE)
         self._t0 = 0.0
 
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
         self._t0 = float(start_time)
 
-    def exit_initialization_mode(self):
-        check_parameters(self, INTERFACE)
+    def parameter_problems(self):
         if not self.stroke_min < self.stroke_max:
-            raise ValueError(f"stroke_min = {self.stroke_min!r} m must be below stroke_max = "
-                             f"{self.stroke_max!r} m")
+            return [f"stroke_min = {self.stroke_min!r} m must be below stroke_max = "
+                    f"{self.stroke_max!r} m"]
+        return []
+
+    def initialise(self):
         self.feed_rate = self.rate_nominal if self.running_at_start else 0.0
         self.tripped = False
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         t_end = current_time + step_size
         if not self.tripped and t_end - self._t0 > self.bypass_time:
             s = self.screen_stroke

@@ -168,6 +168,14 @@ def test_a_series_summarises_successive_windows(tmp_path, full, capsys):
     assert first["decks"]["lower"]["12"]["front_m"] == pytest.approx(5.25 + 0.25)
     assert [c["diameter_mm"] for c in first["class_steadiness"]] == list(
         DeckProfiles.from_run(run, full, t0, t0 + dt).classes_mm)
+    # the class masses the window's read keeps give the pipeline's verdict, which reads
+    # the dumps again (only the order of the sums differs)
+    from vibscreen.dem.postprocess import class_accumulation
+    for got, want in zip(first["class_steadiness"],
+                         class_accumulation(run, full, *first["window_s"], 0.05)):
+        assert got["dumps"] == want["dumps"] == 16 and got["steady"] == want["steady"]
+        for key in ("mean_kg", "accumulation_kg_s", "standard_error_kg_s"):
+            assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     with pytest.raises(SystemExit):
         main([str(run), str(CONFIGS / "production_full.toml"), repr(t0), repr(t0 + dt),
               "--series", repr(2 * dt)])

@@ -41,6 +41,7 @@ import numpy as np
 
 from .config import DemConfig
 from .ledger import class_index
+from .postprocess import ore_on_decks_mask
 from .run_folder import dump_files, outlet_records, read_dump
 
 __all__ = ["DeckProfiles", "snapshot_profile", "summary", "deck_masks", "phase_cycles", "nan_ratio",
@@ -87,6 +88,9 @@ class DeckProfiles:
     over_end_kg_s: dict                  # {deck: per class, leaving over the deck's end}
     window_s: tuple                      # (first dump's time, last dump's time)
     n_dumps: int
+    # each dump's (time, ore per class in postprocess.ore_on_decks_mask's region: the
+    # steadiness criterion's mass, not the decks' masks above); None when not read from dumps
+    class_mass_on_decks_kg: tuple | None = None
 
     @property
     def centres_m(self) -> np.ndarray:
@@ -122,9 +126,13 @@ class DeckProfiles:
         lifted = {d: np.zeros((nc, n_bins)) for d in DECKS}
         passed_upper = np.zeros((nc, n_bins))
         previous = None
+        on_decks = []
         for step in steps:
             d = read_dump(paths[step])
             k, masks, sums = _dump_sums(d, cfg, edges, classes_m, paths[step])
+            counted = ore_on_decks_mask(d["x"], d["y"], cfg)
+            on_decks.append((step * cfg.dt_s, np.bincount(k[counted], weights=d["mass"][counted],
+                                                          minlength=nc)))
             for deck in DECKS:
                 mass[deck] += sums[deck][0]
                 at_deck[deck] += sums[deck][1]
@@ -181,7 +189,8 @@ class DeckProfiles:
                              for deck in DECKS},
                    passed_kg_s_per_m=dict(upper=passed_upper / span / width,
                                           lower=passed_lower / span / width),
-                   over_end_kg_s=over_end, window_s=(ta, tb_s), n_dumps=n)
+                   over_end_kg_s=over_end, window_s=(ta, tb_s), n_dumps=n,
+                   class_mass_on_decks_kg=tuple(on_decks))
 
 
 def snapshot_profile(dump_path: Path, cfg: DemConfig, bin_m: float = 0.5) -> dict:
@@ -337,7 +346,7 @@ def main(argv=None) -> int:
 
     from ..files import write_text_atomically
     from .config import load_config
-    from .postprocess import class_accumulation
+    from .postprocess import class_rates
     ap = argparse.ArgumentParser(prog="python -m vibscreen.dem.deck_profile",
                                  description="per deck and size class: holdup, speed, height, "
                                  "passage, outflow, and each class's rate of change, over a "
@@ -357,7 +366,9 @@ def main(argv=None) -> int:
     def window(t0, t1):
         p = DeckProfiles.from_run(run, cfg, t0, t1)
         s = summary(p)
-        s.update(class_steadiness=class_accumulation(run, cfg, *p.window_s, 0.05))
+        times, masses = zip(*p.class_mass_on_decks_kg)
+        s.update(class_steadiness=class_rates(cfg, times, masses, 0.05,
+                                              f"{run} between {t0} and {t1} s"))
         return s
 
     if a.series is None:

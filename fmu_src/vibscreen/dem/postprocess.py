@@ -199,12 +199,20 @@ def class_accumulation(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float,
     steady when its rate lies within its limit plus two standard errors of the fit."""
     if window is None:
         window = _read_window(run_dir, cfg, t0_s, t1_s)
-    if len(window) < 3:
-        raise ValueError(f"{run_dir}: {len(window)} particle dumps between {t0_s} and {t1_s} s; "
-                         "a class's rate of change needs at least 3")
+    return class_rates(cfg, [w.t_s for w in window], [w.class_mass_kg for w in window],
+                       max_accumulation, f"{run_dir} between {t0_s} and {t1_s} s")
+
+
+def class_rates(cfg: DemConfig, times_s, class_mass_kg, max_accumulation: float,
+                where: str) -> list[dict]:
+    """class_accumulation's verdict from the dumps' times and their ore on the decks per
+    class (one row per dump, ``ore_on_decks_mask``), for a reader that has them already."""
+    if len(times_s) < 3:
+        raise ValueError(f"{where}: {len(times_s)} particle dumps; a class's rate of change "
+                         "needs at least 3")
     classes = cfg.size_classes
-    t = np.array([w.t_s for w in window])
-    mass = np.array([w.class_mass_kg for w in window]).T
+    t = np.asarray(times_s, dtype=float)
+    mass = np.asarray(class_mass_kg, dtype=float).T
     tc = t - t.mean()
     out = []
     for k, c in enumerate(classes):

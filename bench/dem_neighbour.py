@@ -3,7 +3,7 @@ with several neighbour skins and bin sizes, LIGGGHTS' timing breakdown of each.
 
     python bench/dem_neighbour.py [--config dem_tables/configs/production_19mm.toml]
         [--checkpoint dem_tables/checkpoints/production_19mm_t150] [--cases 6 9 6:20]
-        [--steps 3000] [--repeats 2] [--np 2] [--keep DIR]
+        [--steps 3000] [--repeats 2] [--np 2] [--processors PX PY PZ] [--keep DIR]
 
 A case is ``SKIN`` or ``SKIN:BIN`` in mm (no bin: LIGGGHTS' default, half the neighbour
 cutoff, i.e. of the largest pair's contact distance plus the skin). Both are a matter of
@@ -57,7 +57,7 @@ def parse_case(text: str) -> tuple[float, float | None]:
 
 
 def one_run(config: Path, checkpoint: Path, skin_m: float, bin_m: float | None, steps: int,
-            np_procs: int, work: Path, tag: str) -> dict:
+            np_procs: int, work: Path, tag: str, processors=None) -> dict:
     start_s = read_checkpoint(checkpoint)["time_s"]
     cfg = load_config(config)
     toml = work / f"{tag}.toml"
@@ -66,7 +66,8 @@ def one_run(config: Path, checkpoint: Path, skin_m: float, bin_m: float | None, 
                     f"neighbor_skin_m = {skin_m:.9g}\n"
                     + (f"neighbor_bin_size_m = {bin_m:.9g}\n" if bin_m else ""))
     run_dir = work / tag
-    run(toml, run_dir, np_procs=np_procs, checkpoint=checkpoint, echo=lambda s: None)
+    run(toml, run_dir, np_procs=np_procs, checkpoint=checkpoint, processors=processors,
+        echo=lambda s: None)
     logs = sorted(run_dir.glob("seg*/log.liggghts"))
     return loop_timing(logs[-1].read_text())
 
@@ -81,6 +82,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--np", type=int, default=2, dest="np_procs")
+    p.add_argument("--processors", type=int, nargs=3, metavar=("PX", "PY", "PZ"),
+                   help="the MPI grid (a full bed at --np 2: 1 1 2, dem_tables/README.md)")
     p.add_argument("--keep", type=Path, default=None, help="keep the run folders here")
     a = p.parse_args(argv)
     try:
@@ -97,7 +100,7 @@ def main(argv=None) -> int:
         for r in range(a.repeats):              # interleaved: drift on the machine hits all
             for c, (skin_m, bin_m) in cases.items():
                 t = one_run(a.config, a.checkpoint, skin_m, bin_m, a.steps, a.np_procs, work,
-                            f"case{c.replace(':', '_')}_r{r}")
+                            f"case{c.replace(':', '_')}_r{r}", a.processors)
                 results[c].append(t)
                 print(f"  case {c}, repeat {r}: {1e3 * t['wall_s'] / t['steps']:.2f} ms/step, "
                       f"{t['builds']} builds, {t['dangerous']} dangerous", flush=True)
@@ -105,7 +108,8 @@ def main(argv=None) -> int:
         if a.keep is None:
             shutil.rmtree(work, ignore_errors=True)
     print(f"\n{a.checkpoint.name} + {a.steps} steps of {a.config.name}, --np {a.np_procs}, "
-          f"medians of {a.repeats} (ms/step: median, with the repeats' range)")
+          f"medians of {a.repeats} (ms/step: median, with the repeats' range)"
+          + (f", processors {' '.join(map(str, a.processors))}" if a.processors else ""))
     print("| skin (mm) | bin (mm) | ms/step | range | pair | neigh | comm | other | builds /1000 steps | "
           "dangerous | ratio |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")

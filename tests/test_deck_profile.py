@@ -171,11 +171,12 @@ def test_a_series_summarises_successive_windows(tmp_path, full, capsys):
     # the class masses the window's read keeps give the pipeline's verdict, which reads
     # the dumps again (only the order of the sums differs)
     from vibscreen.dem.postprocess import class_accumulation
-    for got, want in zip(first["class_steadiness"],
-                         class_accumulation(run, full, *first["window_s"], 0.05)):
+    reread = class_accumulation(run, full, *first["window_s"], 0.05)
+    assert len(first["class_steadiness"]) == len(reread) == len(full.size_classes)
+    for got, want in zip(first["class_steadiness"], reread):
         assert got["dumps"] == want["dumps"] == 16 and got["steady"] == want["steady"]
         for key in ("mean_kg", "accumulation_kg_s", "standard_error_kg_s"):
-            assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
+            assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-15), key
     with pytest.raises(SystemExit):
         main([str(run), str(CONFIGS / "production_full.toml"), repr(t0), repr(t0 + dt),
               "--series", repr(2 * dt)])

@@ -226,14 +226,17 @@ def test_feeder_trips_when_the_stroke_leaves_its_band(plant_dir):
     assert got == pytest.approx(ref, rel=1e-4)
 
 
-def test_plant_fmus_refuse_bad_parameters_with_error_naming_them_and_can_be_set_again(plant_dir):
+def test_plant_fmus_refuse_bad_parameters_with_error_naming_them_and_go_on_after_a_reset(plant_dir):
     """A parameter outside its range or its rules: fmi2ExitInitializationMode returns
-    fmi2Error (not fmi2Fatal, which would leave an instance a host can only free) with a
-    message naming the value; doStep is refused too; the instance stays in initialization
-    mode, and with the parameter set right it initialises and steps."""
+    fmi2Error (not fmi2Fatal, after which pythonfmu has released the instance) with a
+    message naming the value, and doStep is refused. After fmi2Reset (FMI 2.0 section
+    2.1.3) the instance takes the right value, initialises and steps."""
     from fmpy.fmi1 import FMICallException    # fmpy raises it for fmi2 calls too
     for fmu, bad, good, named in (
-            ("ExciterMotor", {"breakdown_ratio": 0.8}, {"breakdown_ratio": 2.5}, "breakdown_ratio"),
+            # breakdown_ratio is in its range (>= 1) and breaks the rule (> 1)
+            ("ExciterMotor", {"breakdown_ratio": 1.0}, {"breakdown_ratio": 2.5},
+             "breakdown_ratio = 1.0: expected > 1"),
+            ("ExciterMotor", {"inertia": 0.0}, {"inertia": 25.0}, "inertia = 0.0: expected > 0"),
             ("ExciterMotor", {"slip_rated": 1.5}, {"slip_rated": 0.055}, "slip_rated"),
             ("Crusher", {"p80": 0.1}, {"p80": 0.025}, "p80 (0.1 m)"),
             ("Feeder", {"stroke_min": 0.02}, {"stroke_min": 0.0085}, "stroke_min = 0.02 m")):
@@ -246,6 +249,9 @@ def test_plant_fmus_refuse_bad_parameters_with_error_naming_them_and_can_be_set_
         with pytest.raises(FMICallException) as info:
             s.fmu.doStep(0.0, 1e-3)
         assert info.value.status == 3
+        s.fmu.reset()
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
         s.set(good)
         s.fmu.exitInitializationMode()
         s.fmu.doStep(0.0, 1e-3)
@@ -253,18 +259,74 @@ def test_plant_fmus_refuse_bad_parameters_with_error_naming_them_and_can_be_set_
         s.fmu.freeInstance()
 
 
+def test_plant_fmus_refuse_calls_outside_fmis_states(plant_dir):
+    """FMI 2.0 section 4.2.4, as the screen keeps it: a second fmi2ExitInitializationMode,
+    a parameter set after initialisation, an output set, and doStep after fmi2Terminate are
+    fmi2Error, each naming the call and the state; a refused set changes nothing."""
+    from fmpy.fmi1 import FMICallException
+    s = _PlantInstance(plant_dir / "Crusher.fmu", "Crusher")
+    s.fmu.exitInitializationMode()
+    s.set({"feed_rate": 10.0})                        # an input: legal when stepping
+    s.fmu.doStep(0.0, 0.5)
+    mass = s.fmu.getReal([s.vr["chamber_mass"]])[0]
+    assert mass > 0.0
+    for call, says in ((s.fmu.exitInitializationMode, "fmi2ExitInitializationMode is not allowed: "
+                        "the FMU is stepComplete"),
+                       (lambda: s.set({"p80": 0.02}), "fmi2Set* (parameter) of p80 is not allowed"),
+                       (lambda: s.set({"power": 1.0}), "fmi2Set* (output) of power is not allowed")):
+        with pytest.raises(FMICallException) as info:
+            call()
+        assert info.value.status == 3
+        assert any(status == 3 and says in text for status, text in s.messages), s.messages
+    assert s.fmu.getReal([s.vr["p80"], s.vr["chamber_mass"]]) == [0.025, mass]
+    s.fmu.terminate()
+    with pytest.raises(FMICallException) as info:
+        s.fmu.doStep(0.5, 0.5)
+    assert info.value.status == 3
+    assert "the FMU is terminated" in s.messages[-1][1]
+    s.fmu.freeInstance()
+
+
 def test_the_crusher_discards_a_step_fed_an_invalid_rate_and_says_why(plant_dir):
     from fmpy.fmi1 import FMICallException
     s = _PlantInstance(plant_dir / "Crusher.fmu", "Crusher")
     s.fmu.exitInitializationMode()
+    s.set({"feed_rate": 10.0})
+    s.fmu.doStep(0.0, 0.5)
+    mass = s.fmu.getReal([s.vr["chamber_mass"]])[0]
     s.set({"feed_rate": -1.0})
     with pytest.raises(FMICallException) as info:
-        s.fmu.doStep(0.0, 1e-3)
+        s.fmu.doStep(0.5, 1e-3)
     assert info.value.status == 2
     assert any("feed_rate = -1.0 kg/s" in text for _, text in s.messages), s.messages
+    assert s.fmu.getReal([s.vr["chamber_mass"]])[0] == mass      # the step left it whole
     s.set({"feed_rate": 10.0})
-    s.fmu.doStep(0.0, 1e-3)                           # the discarded step left it whole
+    s.fmu.doStep(0.5, 1e-3)
     s.fmu.freeInstance()
+
+
+def test_an_exception_of_a_plant_model_is_an_error_that_says_what_not_fatal():
+    """PlantSlave catches what its model raises (a bug): logged with its type, fmi2Error
+    (the loader returns the most severe status logged), the instance kept. In-process:
+    the slave class as pythonfmu's binary would drive it."""
+    from plant_interface import PlantSlave, var
+
+    class Broken(PlantSlave):
+        INTERFACE = [var("speed", "Real", "parameter", 0.0, "a divisor", "1")]
+
+        def initialise(self):
+            self._inverse = 1.0 / self.speed
+
+        def step(self, current_time, step_size):
+            return True
+    s = Broken(instance_name="broken")
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    (message,) = [m for m in s.log_queue if int(m.status) == 3]
+    assert "fmi2ExitInitializationMode: ZeroDivisionError: float division by zero" in message.msg
+    assert s.do_step(0.0, 1e-3) is False          # still in initializationMode: refused
+    assert "fmi2DoStep at t = 0.0 s is not allowed: the FMU is initializationMode" in (
+        s.log_queue[-1].msg)
 
 
 class _PlantInstance:
@@ -314,7 +376,7 @@ def test_after_fatal_the_loader_refuses_every_call_and_frees_only_its_own_part(t
     with pytest.raises(FMICallException) as info:
         s.fmu.doStep(0.0, 1e-3)
     assert info.value.status == 4
-    for call in (lambda: s.fmu.doStep(0.0, 1e-3), lambda: s.fmu.getReal([s.vr["steps_taken"]]),
+    for call in (lambda: s.fmu.doStep(0.0, 1e-3), lambda: s.fmu.getReal([s.vr["level"]]),
                  s.fmu.reset, s.fmu.getFMUstate):
         with pytest.raises(FMICallException) as info:
             call()

@@ -53,10 +53,16 @@ class ExciterMotor(PlantSlave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
 
     def parameter_problems(self):
-        if not self.breakdown_ratio > 1.0 or not 0.0 < self.slip_rated < 1.0:
-            return [f"breakdown_ratio = {self.breakdown_ratio!r} must exceed 1 and "
-                    f"slip_rated = {self.slip_rated!r} lie in (0, 1)"]
-        return []
+        found = []
+        if not self.breakdown_ratio > 1.0:
+            found.append(f"breakdown_ratio = {self.breakdown_ratio!r}: expected > 1 (Kloss' "
+                         "curve has its breakdown above the rated torque)")
+        for name in ("slip_rated", "speed_sync", "inertia"):
+            if not getattr(self, name) > 0.0:
+                found.append(f"{name} = {getattr(self, name)!r}: expected > 0")
+        if not self.slip_rated < 1.0:
+            found.append(f"slip_rated = {self.slip_rated!r}: expected < 1")
+        return found
 
     def initialise(self):
         k = self.breakdown_ratio

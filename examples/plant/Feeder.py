@@ -41,13 +41,6 @@ class Feeder(PlantSlave):
     description = "Apron feeder with a ramp and a stroke interlock"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=60.0, step_size=1e-3)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._t0 = 0.0
-
-    def setup_experiment(self, start_time=0.0, *args, **kwargs):
-        self._t0 = float(start_time)
-
     def parameter_problems(self):
         if not self.stroke_min < self.stroke_max:
             return [f"stroke_min = {self.stroke_min!r} m must be below stroke_max = "
@@ -60,7 +53,7 @@ class Feeder(PlantSlave):
 
     def step(self, current_time, step_size):
         t_end = current_time + step_size
-        if not self.tripped and t_end - self._t0 > self.bypass_time:
+        if not self.tripped and t_end - self.start_time > self.bypass_time:
             s = self.screen_stroke
             if not (math.isfinite(s) and self.stroke_min <= s <= self.stroke_max):
                 self.tripped = True

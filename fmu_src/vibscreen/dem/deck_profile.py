@@ -41,7 +41,7 @@ import numpy as np
 
 from .config import DemConfig
 from .ledger import class_index
-from .postprocess import ore_on_decks_mask
+from .postprocess import ore_on_decks_mask, ore_per_class_kg
 from .run_folder import dump_files, outlet_records, read_dump
 
 __all__ = ["DeckProfiles", "snapshot_profile", "summary", "deck_masks", "phase_cycles", "nan_ratio",
@@ -130,9 +130,8 @@ class DeckProfiles:
         for step in steps:
             d = read_dump(paths[step])
             k, masks, sums = _dump_sums(d, cfg, edges, classes_m, paths[step])
-            counted = ore_on_decks_mask(d["x"], d["y"], cfg)
-            on_decks.append((step * cfg.dt_s, np.bincount(k[counted], weights=d["mass"][counted],
-                                                          minlength=nc)))
+            on_decks.append((step * cfg.dt_s, ore_per_class_kg(
+                d, ore_on_decks_mask(d["x"], d["y"], cfg), k, nc)))
             for deck in DECKS:
                 mass[deck] += sums[deck][0]
                 at_deck[deck] += sums[deck][1]

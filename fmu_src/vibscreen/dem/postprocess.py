@@ -47,6 +47,13 @@ def ore_on_decks_mask(x_m, y_m, cfg: DemConfig) -> np.ndarray:
             & (y < cfg.upper.y_feed_m - tb * x + cfg.band_above_upper_m))
 
 
+def ore_per_class_kg(dump: dict, on_decks: np.ndarray, class_of: np.ndarray,
+                     n_classes: int) -> np.ndarray:
+    """The mass of a dump's particles on the decks (``ore_on_decks_mask``) per size class
+    (``class_of``: each particle's class index): what the steadiness criterion fits."""
+    return np.array([dump["mass"][on_decks & (class_of == k)].sum() for k in range(n_classes)])
+
+
 def in_slots_mask(x_m, y_m, radius_m, cfg: DemConfig) -> np.ndarray:
     """Particles sitting in a slot: centre lower than half a radius above a deck's top
     surface (a sphere resting on the flat deck sits a radius above it; a 21 mm sphere
@@ -147,8 +154,8 @@ def _read_window(run_dir: Path, cfg: DemConfig, t0_s: float, t1_s: float) -> lis
             continue
         d = read_dump(path)
         on = ore_on_decks_mask(d["x"], d["y"], cfg)
-        k_of = class_index(2.0 * d["radius"], diameters)
-        by_class = np.array([d["mass"][on & (k_of == k)].sum() for k in range(len(diameters))])
+        by_class = ore_per_class_kg(d, on, class_index(2.0 * d["radius"], diameters),
+                                    len(diameters))
         row = None
         if on.any():
             ore = ore_from_particles(d["mass"][on], d["radius"][on], d["x"][on], d["y"][on],

@@ -25,6 +25,7 @@ from fmu_support import ROOT, Instance, built_fmu, simulate, unzipped_fmu
 sys.path.insert(0, str(ROOT / "fmu_src"))
 from vibscreen import dem_catalogue, dem_table, fmu_state  # noqa: E402
 from vibscreen.interface import FEED_RATE_MAX_KG_S, INPUTS, INTERFACE  # noqa: E402
+from vibscreen.products import FamilyHoldup  # noqa: E402
 from vibscreen.simulation import OUTPUT_NAMES  # noqa: E402
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
@@ -208,8 +209,14 @@ def test_no_single_step_in_range_poisons_the_run():
             for _ in range(3):
                 assert a.step(1e-3) == OK, (name, extreme, a.messages[-1])
     holdup = a.get(["ore_holdup"])[0]
-    assert math.isfinite(holdup) and holdup < 1e6
-    print(f"after every input at both ends of its range: holdup {holdup:.0f} kg")
+    # the holdup relaxes toward the steady holdup of the feed held, never past it: the
+    # largest feed's bounds every holdup the inputs in range can reach (the rest of the
+    # sequence adds at most a few kg in its millisecond steps)
+    law = FamilyHoldup(dem_catalogue.load_family(dem_catalogue.DEFAULT_TABLE_NAME, 12.0))
+    bound_kg = law.steady_mass_kg(law.simulated_share * FEED_RATE_MAX_KG_S)
+    assert math.isfinite(holdup) and holdup <= bound_kg
+    print(f"after every input at both ends of its range: holdup {holdup:.0f} kg "
+          f"(bound {bound_kg:.0f} kg)")
     a.free()
 
 

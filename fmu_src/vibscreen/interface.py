@@ -110,8 +110,8 @@ _PRODUCTION_FEED_KG_S = 12.0 * 78.231 / 3.6
 # speed the frequency parameter's ceiling; beyond them the screen could only leave its
 # supports. The feed stops at ten times the default family's heaviest run (150 % of the
 # production feed): the holdup relaxes toward the steady holdup of the feed held, so a
-# feed in range keeps it below that of ten times the heaviest run (about 82 t, static
-# sag a few cm), whatever the step size.
+# feed in range keeps it below that of ten times the heaviest run (about 102 t of the
+# simulated classes on the default family, static sag a few cm), whatever the step size.
 _FORCE_MAX_N = _RANGE["F"][1]
 _MOMENT_MAX_NM = 10.0 * _FORCE_MAX_N
 _SPEED_MAX_RAD_S = 2.0 * math.pi * _RANGE["f"][1]

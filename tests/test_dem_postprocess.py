@@ -138,6 +138,7 @@ def test_no_steady_window_is_an_error_unless_allowed():
     win = find_steady_window(_run_data(mass), 640, 50.0, band=0.03, min_periods=16,
                              require_steady=False)
     assert not win.steady and win.n_periods == 16
+    assert win.steadiness["steady_by_today"] is False
 
 
 def test_a_window_of_a_multiple_of_periods_drops_the_periods_before_it():
@@ -180,7 +181,7 @@ def test_a_window_keeps_a_margin_to_its_limit():
             continue
         win = find_steady_window(_run_data(mass), 640, 11.3, band=0.03, min_periods=16)
         st = win.steadiness
-        assert st["whole_margin"] == pytest.approx(0.7, rel=1e-3)
+        assert st["whole_margin"] == pytest.approx(0.7, rel=1e-3) and st["steady_by_today"]
         assert st["first_half_kg_s"] == pytest.approx(st["second_half_kg_s"], rel=1e-3)
 
 

@@ -39,20 +39,26 @@ class SteadyWindow:
 STEADY_MARGIN = 0.8
 
 
-def steadiness(per_period_mass_kg, period_s: float, max_rate_kg_s: float) -> dict:
+def steadiness(per_period_mass_kg, period_s: float, max_rate_kg_s: float,
+               in_band: bool | None = None) -> dict:
     """How steady a window is, against its limit on the rate of change: the fitted rate
     over the window (``whole_margin``: its share of the limit) and over each half
-    (``margin``: the largest of the three as a share of the limit)."""
+    (``margin``: the largest of the three as a share of the limit). Given whether its
+    per-period masses keep their band (``in_band``), also ``steady_by_today``: in the band
+    and the fitted rate within STEADY_MARGIN of the limit."""
     pm = np.asarray(per_period_mass_kg, dtype=float)
 
     def rate(x):
         return float(np.polyfit(np.arange(x.size) * period_s, x, 1)[0]) if x.size > 1 else 0.0
     half = pm.size // 2
     whole, first, second = rate(pm), rate(pm[:half]), rate(pm[half:])
-    return dict(accumulation_kg_s=whole, first_half_kg_s=first, second_half_kg_s=second,
-                limit_kg_s=float(max_rate_kg_s),
-                margin=float(max(abs(whole), abs(first), abs(second)) / max_rate_kg_s),
-                whole_margin=float(abs(whole) / max_rate_kg_s))
+    out = dict(accumulation_kg_s=whole, first_half_kg_s=first, second_half_kg_s=second,
+               limit_kg_s=float(max_rate_kg_s),
+               margin=float(max(abs(whole), abs(first), abs(second)) / max_rate_kg_s),
+               whole_margin=float(abs(whole) / max_rate_kg_s))
+    if in_band is not None:
+        out["steady_by_today"] = bool(in_band) and out["whole_margin"] <= STEADY_MARGIN
+    return out
 
 
 def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
@@ -141,7 +147,7 @@ def find_steady_window(data: RunData, steps_per_period: int, feed_kg_s: float,
                         mean_mass_kg=float(tail.mean()), accumulation_kg_s=rate,
                         max_accumulation_kg_s=max_rate,
                         per_period_mass_kg=[round(float(v), 4) for v in pm],
-                        steadiness=steadiness(tail, period_s, max_rate))
+                        steadiness=steadiness(tail, period_s, max_rate, in_band=steady))
 
 
 def main(argv=None) -> int:
@@ -165,8 +171,9 @@ def main(argv=None) -> int:
         per = mass.size // table.n_periods
         pm = mass[:per * table.n_periods].reshape(table.n_periods, per).mean(axis=1)
         loop = table.metadata["loop"]
-        st = steadiness(pm, 1.0 / table.frequency_hz, loop["max_accumulation_kg_s"])
-        st["steady_by_today"] = bool(loop.get("steady")) and st["whole_margin"] <= STEADY_MARGIN
+        # a table's loop.steady: its window kept the band (and the criterion of its day)
+        st = steadiness(pm, 1.0 / table.frequency_hz, loop["max_accumulation_kg_s"],
+                        in_band=bool(loop.get("steady")))
         print(f"{folder.name}: {table.n_periods} periods, rate {st['accumulation_kg_s']:+.3f} "
               f"kg/s ({st['whole_margin']:.2f} of the limit {st['limit_kg_s']:.3f}), halves "
               f"{st['first_half_kg_s']:+.3f} / {st['second_half_kg_s']:+.3f} kg/s; steady by "

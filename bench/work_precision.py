@@ -150,7 +150,10 @@ class StartupScene(Scene):
 
 class Case2Scene(Case1Scene):
     name = "case2"
-    fmu_start = dict(ore_mode=2, nonlinear=False, exciter=0, start_steady=True)
+    # the table's force alone, as the reference has it: the classes its run left out not
+    # carried as mass (the FMU's default since issue 27), no regimes (at speed they are 1)
+    fmu_start = dict(ore_mode=2, nonlinear=False, exciter=0, start_steady=True,
+                     carry_unsimulated=False, ore_regimes=False)
 
     def __init__(self):
         self.table, self.table_name = case2_table()

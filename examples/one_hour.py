@@ -18,6 +18,7 @@ import gc
 import os
 import resource
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -252,8 +253,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     args = ap.parse_args(argv)
     if args.fmu is None:
-        import build_fmu
-        args.fmu = build_fmu.build(ROOT / "dist")
+        # built in a process of its own: the build (Cython, the compiler) would otherwise
+        # set this process's peak resident set, which is meant to be the simulation's
+        subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True)
+        args.fmu = ROOT / "dist" / "VibratingScreen.fmu"
     result = run(args.fmu, args.duration, args.step, min(args.window, args.duration / 2),
                  args.set, progress=not args.quiet)
     m = minutes(result)

@@ -227,3 +227,36 @@ def test_a_completed_table_says_its_fines_are_the_rules_and_where_it_extrapolate
     assert note.endswith("10 mm lower deck 41 % held, <1 % of its passage")
     plain = complete_table(base, _record(base))      # a record from before the shares
     assert "extrapolated" not in fines_rule_note(plain)
+
+
+def test_a_speed_run_completed_by_fines_keeps_the_regime_law_fitted_on_it(tmp_path):
+    """The whole feed's family keeps the 19 mm family's run at 13.125 Hz, completed by the
+    rule's record, and the law fitted against that run (its speed_tables name the run
+    alone); a law fitted against another run is still refused."""
+    folder = tmp_path / "tables"
+    folder.mkdir()
+    names = ("production_19mm_feed50", BASE, "production_19mm_feed150", "production_19mm_13hz")
+    for name in names:
+        shutil.copytree(TABLES / name, folder / name,
+                        ignore=shutil.ignore_patterns("inputs", "*.png", "records"))
+    (folder / "fines").mkdir()
+    for name, extra in zip(names, (20.0, 40.0, 60.0, 45.0)):
+        (folder / "fines" / f"{name}.json").write_text(json.dumps(
+            _record(load_table(name), holdups=((0.0, 0.25 * extra), (0.0, 0.75 * extra)))))
+    law = json.loads((TABLES / "transients/coastdown_19mm_record/regime_law.json").read_text())
+    assert law["speed_tables"] == ["production_19mm_13hz"]
+    (folder / "law.json").write_text(json.dumps(law))
+    members = ", ".join(f'"{n} + fines/{n}.json"' for n in names[:3])
+    spec = (f'[whole]\ntables = [{members}]\n'
+            'speed_tables = ["production_19mm_13hz + fines/production_19mm_13hz.json"]\n'
+            'regime_law = "law.json"\n')
+    (folder / "families.toml").write_text(spec)
+    fam = load_family("whole", 12.0, folder)
+    assert fam.regime_law is not None and fam.simulated_share == pytest.approx(1.0)
+    assert fam.speed_members[0].table.frequency_hz == pytest.approx(13.125)
+    assert fam.speed_members[0].holdup_kg == pytest.approx(
+        12.0 * (load_table("production_19mm_13hz").metadata["loop"]["mean_ore_mass_kg"] + 45.0),
+        rel=1e-12)
+    (folder / "law.json").write_text(json.dumps({**law, "speed_tables": ["production_19mm"]}))
+    with pytest.raises(TableError, match="fitted against the runs at other speeds"):
+        load_family("whole", 12.0, folder)

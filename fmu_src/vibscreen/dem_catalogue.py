@@ -145,7 +145,11 @@ def load_family(name_or_path: str | Path, scale: float,
     if not with_law:
         return family
     family.regime_law = regime_law(name, folder)
-    if family.regime_law is not None and family.regime_law.speed_tables != tuple(speeds):
+    # a speed run completed by a fines record is the run the law was fitted against: the
+    # classes the record adds ride the decks on that run's motion (vibscreen.dem_fines),
+    # which is what the law says the whole bed does below lift-off
+    runs = tuple(_member_parts(m)[0] for m in speeds)
+    if family.regime_law is not None and family.regime_law.speed_tables != runs:
         raise TableError(f"{family.source}: its regime law {family.regime_law.source} was "
                          f"fitted against the runs at other speeds "
                          f"{list(family.regime_law.speed_tables)}, the family has {speeds}: "

@@ -218,11 +218,16 @@ def plot(result: dict, png: Path):
     axes[0].legend(fontsize=8)
     end = np.median(s["stroke_A"][s["t"] > s["t"][-1] - 60.0])
     ppm = lambda v: (v / end - 1.0) * 1e6  # noqa: E731
-    axes[1].plot(t_min, ppm(s["stroke_A"]), lw=0.8, label="median of the block's steps")
-    axes[1].plot(t_min, ppm(s["stroke_A_min"]), lw=0.5, alpha=0.7, label="lowest step of the block")
-    axes[1].set_ylim(-200, 50)
-    axes[1].set_ylabel("stroke_A / last minute - 1 (ppm)")
-    axes[1].legend(fontsize=8, loc="center right")
+    # the lowest single steps sit a hundred times further off than the blocks' medians
+    # (the Case 2 table's own variation): each on its own scale
+    axes[1].plot(t_min, ppm(s["stroke_A"]), lw=0.8, color="C0", label="median of the block's steps")
+    axes[1].set_ylabel("median / last minute - 1 (ppm)", color="C0")
+    low = axes[1].twinx()
+    full = s["stroke_A_min"] > 0.0       # the first block's first period has no stroke yet
+    low.plot(t_min[full], ppm(s["stroke_A_min"][full]) * 1e-4, lw=0.5, alpha=0.7, color="C1",
+             label="lowest step of the block")
+    low.set_ylabel("lowest step / last minute - 1 (%)", color="C1")
+    axes[1].set_title("stroke_A", fontsize=9)
     p = result["probes"]
     axes[2].plot(p["t"] / 60.0, p["rss"] / 2 ** 20, "o-", ms=2, lw=0.8, color="C2")
     axes[2].set_ylabel("resident set after gc (MB)")

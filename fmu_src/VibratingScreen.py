@@ -68,6 +68,9 @@ _ALLOWED = {
     "fmi2Get*": _ANY,            # also instantiated: pythonfmu's builder reads start values
     "fmi2GetFMUstate": _ANY,
     "fmi2SetFMUstate": _ANY,
+    # fmi2GetStatus and fmi2Get{Real,Integer,Boolean,String}Status: the loader reads the
+    # FMU's time (time_vr) before it answers any of them
+    "a status inquiry (fmi2Get*Status)": _STEP_COMPLETE | _TERMINATED,
 }
 
 
@@ -170,6 +173,8 @@ class VibratingScreen(Fmi2Slave):
             return self._values[self._every0:self._every1]
         if not self._real_vrs.issuperset(vrs):
             if vrs == [self._time_vr]:
+                if not self._legal("a status inquiry (fmi2Get*Status)"):
+                    return [math.nan]
                 return [self._last_successful_time()]
             if self._not_real("fmi2GetReal", vrs):
                 return [0.0] * len(vrs)

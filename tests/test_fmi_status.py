@@ -285,6 +285,44 @@ def test_a_status_the_fmu_cannot_give_is_discard_and_a_null_value_is_error():
     a.free()
 
 
+def test_status_inquiries_are_refused_before_initialisation():
+    """FMI 2.0's state machine (section 4.2.4; the Reference FMUs' MASK_fmi2GetStatus) has
+    status inquiries in stepComplete and terminated only. Before initialisation the FMU
+    has no step to report on: every inquiry, of any kind, is fmi2Error naming the state,
+    and the instance initialises and steps as one never asked."""
+    from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Status, fmi2Terminated
+    a = Instance("early", {"ore_mode": 0}, initialise=False)
+    lib = a.fmu.dll
+    value = {"fmi2GetStatus": fmi2Status(), "fmi2GetRealStatus": ctypes.c_double(),
+             "fmi2GetIntegerStatus": ctypes.c_int(), "fmi2GetBooleanStatus": ctypes.c_int(),
+             "fmi2GetStringStatus": ctypes.c_char_p()}
+
+    def refused_in(state):
+        for call, v in value.items():
+            f = getattr(lib, call)
+            f.restype = ctypes.c_int
+            for kind in (fmi2LastSuccessfulTime, fmi2Terminated, 42):
+                n0 = len(a.messages)
+                assert f(a.fmu.component, kind, ctypes.byref(v)) == ERROR, (state, call, kind)
+                said = _messages(a, ERROR, n0)
+                assert len(said) == 1 and f"the FMU is {state}" in said[0], (call, said)
+                assert "legal in stepComplete, terminated" in said[0]
+
+    refused_in("instantiated")
+    a.fmu.setupExperiment(startTime=0.5)
+    a.fmu.enterInitializationMode()
+    refused_in("initializationMode")
+    a.fmu.exitInitializationMode()
+    a.t = 0.5
+    assert a.fmu.getRealStatus(fmi2LastSuccessfulTime) == 0.5
+    assert not _terminated(a)
+    assert a.step(1e-3) == OK
+    assert a.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.501, abs=1e-12)
+    a.fmu.terminate()
+    assert a.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.501, abs=1e-12)
+    a.fmu.freeInstance()
+
+
 def test_a_state_given_for_reuse_is_overwritten_or_left_whole():
     """FMI lets a host pass a state to be overwritten (non-NULL *FMUstate). pythonfmu made
     a new one and dropped the given one (the loader now frees it); bytes that are refused

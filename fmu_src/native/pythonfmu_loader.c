@@ -1167,7 +1167,10 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
  * fmi2GetStatus with fmi2Error, and its fmi2LastSuccessfulTime is the time it computes from
  * the doStep arguments: NaN before the first step, unchanged by fmi2SetFMUstate, and the
  * asked-for communication point of a step discarded for not starting at the FMU's time.
- * A slave that answers time_vr (variables.txt) gives its own time instead. */
+ * A slave that answers time_vr (variables.txt) gives its own time instead, and refuses it
+ * (fmi2Error, its message naming the state) where FMI 2.0's state machine has no status
+ * to inquire: before initialisation (the Reference FMUs' MASK_fmi2GetStatus). Every
+ * inquiry reads it first, so that refusal comes before any other answer. */
 static const char *status_kind_name(fmi2StatusKind s) {
     switch (s) {
     case fmi2DoStepStatus: return "fmi2DoStepStatus";
@@ -1179,7 +1182,12 @@ static const char *status_kind_name(fmi2StatusKind s) {
 }
 
 static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, const void *v,
-                          int answers, fmi2StatusKind answered) {
+                          int answers, fmi2StatusKind answered, fmi2Real *time) {
+    if (in->has_time_vr) {
+        fmi2ValueReference vr = in->time_vr;
+        fmi2Status status = merged(in, real.GetReal(in->inner, &vr, 1, time));
+        if (status > fmi2Warning) return status;
+    }
     if (!v) return refuse(in, "%s: the value pointer is NULL", call);
     if ((int)s < (int)fmi2DoStepStatus || (int)s > (int)fmi2Terminated)
         return refuse(in, "%s: status kind %d is not an fmi2StatusKind (expected %d to %d)",
@@ -1194,31 +1202,36 @@ static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, cons
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetStatus", s, v, 0, fmi2DoStepStatus);
+    fmi2Real t;
+    return inquiry(in, "fmi2GetStatus", s, v, 0, fmi2DoStepStatus, &t);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetIntegerStatus", s, v, 0, fmi2DoStepStatus);
+    fmi2Real t;
+    return inquiry(in, "fmi2GetIntegerStatus", s, v, 0, fmi2DoStepStatus, &t);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
     INSTANCE(c);
-    return inquiry(in, "fmi2GetStringStatus", s, v, 0, fmi2DoStepStatus);
+    fmi2Real t;
+    return inquiry(in, "fmi2GetStringStatus", s, v, 0, fmi2DoStepStatus, &t);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *v) {
     INSTANCE(c);
-    fmi2Status status = inquiry(in, "fmi2GetRealStatus", s, v, 1, fmi2LastSuccessfulTime);
+    fmi2Real t;
+    fmi2Status status = inquiry(in, "fmi2GetRealStatus", s, v, 1, fmi2LastSuccessfulTime, &t);
     if (status != fmi2OK) return status;
     if (!in->has_time_vr) return merged(in, real.GetRealStatus(in->inner, s, v));
-    fmi2ValueReference vr = in->time_vr;
-    return merged(in, real.GetReal(in->inner, &vr, 1, v));
+    *v = t;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
     INSTANCE(c);
-    fmi2Status status = inquiry(in, "fmi2GetBooleanStatus", s, v, 1, fmi2Terminated);
+    fmi2Real t;
+    fmi2Status status = inquiry(in, "fmi2GetBooleanStatus", s, v, 1, fmi2Terminated, &t);
     if (status != fmi2OK) return status;
     *v = in->wants_to_terminate ? fmi2True : fmi2False;
     return fmi2OK;

@@ -141,8 +141,12 @@ def test_the_readout_and_the_divergence_check_are_the_same_in_both_runs():
                                                                       0.1, 0.01, 1, 1, 1]).tolist()]
         applied = [tuple(r) for r in rng.standard_normal((50, 3)).tolist()]
         strokes = [tuple(r) for r in rng.standard_normal((50, 3)).tolist()]
-        rows = K.readout_rows(mc, states, applied, strokes, nonlinear)
-        assert rows == PY.readout_rows(mp, states, applied, strokes, nonlinear)
+        arrays_in = [np.array(a) for a in (states, applied, strokes)]
+        rows = K.readout_rows(mc, *arrays_in, nonlinear)
+        assert rows == PY.readout_rows(mp, *arrays_in, nonlinear)
+        # a plan's rows are the step's own readout of each state
+        assert rows == [K.readout(mc, z, f, s, nonlinear)
+                        for z, f, s in zip(states, applied, strokes)]
         assert K.support_points(mc, states, nonlinear) == PY.support_points(mp, states, nonlinear)
         # the array forms plans and analyses read agree with the kernel's readout
         q, v = np.array(states)[:, :3], np.array(states)[:, 3:6]
@@ -155,6 +159,12 @@ def test_the_readout_and_the_divergence_check_are_the_same_in_both_runs():
     for kernel in (K, PY):
         assert kernel.first_off_supports(bad[:1], 1.0, 0.5) == -1
         assert [kernel.first_off_supports([bad[0], b], 1.0, 0.5) for b in bad[1:]] == [1] * 3
+        rows = np.array(bad)
+        assert kernel.first_off_supports_rows(rows[:1], 1.0, 0.5) == -1
+        assert [kernel.first_off_supports_rows(rows[[0, k]], 1.0, 0.5)
+                for k in (1, 2, 3)] == [1] * 3
+        # the rows of a strided view (a plan's step ends among its substeps)
+        assert kernel.first_off_supports_rows(np.repeat(rows, 2, axis=0)[1::2], 1.0, 0.5) == 1
 
 
 def _samples(n_steps=12000, seed=3):

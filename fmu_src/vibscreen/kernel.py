@@ -41,7 +41,8 @@ COMPILED = cython.compiled
 
 __all__ = ["ModelConstants", "SchemeConstants", "LinearStep", "StrokeWindowCore",
            "linear_substeps", "newton_substeps", "readout", "readout_rows",
-           "support_points", "first_off_supports", "equilibrium_acceleration"]
+           "support_points", "first_off_supports", "first_off_supports_rows",
+           "equilibrium_acceleration"]
 
 TWO_PI = cython.declare(cython.double, 2.0 * math.pi)
 PI = cython.declare(cython.double, math.pi)
@@ -570,18 +571,14 @@ def support_points(mc: ModelConstants, rows: list, nonlinear: cython.bint) -> li
     return out
 
 
-@cython.ccall
-def readout(mc: ModelConstants, z, applied, strokes, nonlinear: cython.bint) -> list:
-    """The outputs of one state, in the order of simulation.OUTPUT_NAMES: z (q, v, a),
-    the support motion (A.x, A.y, B.x, B.y), the dynamic support forces on the foundation
-    (+K u + C w per axis: A.F_x, A.F_y, B.F_x, B.F_y), the force applied at the cm
-    besides the exciter and the supports, the strokes."""
-    x: cython.double = z[0]
-    y: cython.double = z[1]
-    th: cython.double = z[2]
-    vx: cython.double = z[3]
-    vy: cython.double = z[4]
-    w: cython.double = z[5]
+@cython.cfunc
+def _readout_row(mc: ModelConstants, x: cython.double, y: cython.double, th: cython.double,
+                 vx: cython.double, vy: cython.double, w: cython.double, ax: cython.double,
+                 ay: cython.double, aw: cython.double, f0: cython.double, f1: cython.double,
+                 f2: cython.double, s0: cython.double, s1: cython.double, s2: cython.double,
+                 nonlinear: cython.bint) -> list:
+    """The outputs of one state (``readout``), its numbers given one by one: the one
+    place of the readout's arithmetic, for a state as a sequence and for rows of arrays."""
     sax: cython.double
     say: cython.double
     sbx: cython.double
@@ -609,21 +606,46 @@ def readout(mc: ModelConstants, z, applied, strokes, nonlinear: cython.bint) -> 
         uay = y + mc.ra_x * th
         ubx = x - mc.rb_y * th
         uby = y + mc.rb_x * th
-    return [x, y, th, vx, vy, w, z[6], z[7], z[8], uax, uay, ubx, uby,
+    return [x, y, th, vx, vy, w, ax, ay, aw, uax, uay, ubx, uby,
             uax * mc.ka_x + (vx - w * say) * mc.ca_x, uay * mc.ka_y + (vy + w * sax) * mc.ca_y,
             ubx * mc.kb_x + (vx - w * sby) * mc.cb_x, uby * mc.kb_y + (vy + w * sbx) * mc.cb_y,
-            applied[0], applied[1], applied[2], strokes[0], strokes[1], strokes[2]]
+            f0, f1, f2, s0, s1, s2]
 
 
 @cython.ccall
-def readout_rows(mc: ModelConstants, states: list, applied: list, strokes: list,
-                 nonlinear: cython.bint) -> list:
-    """``readout`` of many states (a plan's step ends), one row each."""
+def readout(mc: ModelConstants, z, applied, strokes, nonlinear: cython.bint) -> list:
+    """The outputs of one state, in the order of simulation.OUTPUT_NAMES: z (q, v, a),
+    the support motion (A.x, A.y, B.x, B.y), the dynamic support forces on the foundation
+    (+K u + C w per axis: A.F_x, A.F_y, B.F_x, B.F_y), the force applied at the cm
+    besides the exciter and the supports, the strokes."""
+    return _readout_row(mc, z[0], z[1], z[2], z[3], z[4], z[5], z[6], z[7], z[8],
+                        applied[0], applied[1], applied[2], strokes[0], strokes[1], strokes[2],
+                        nonlinear)
+
+
+@cython.ccall
+def readout_rows(mc: ModelConstants, states: cython.double[:, :], applied: cython.double[:, :],
+                 strokes: cython.double[:, :], nonlinear: cython.bint) -> list:
+    """``readout`` of many states (a plan's step ends), one row each, from arrays (n, 9),
+    (n, 3) and (n, 3) read in place. (Run as Python, the rows hold the arrays' numpy
+    floats: the same values.)"""
     out = []
     j: cython.Py_ssize_t
-    for j in range(len(states)):
-        out.append(readout(mc, states[j], applied[j], strokes[j], nonlinear))
+    for j in range(states.shape[0]):
+        out.append(_readout_row(mc, states[j, 0], states[j, 1], states[j, 2], states[j, 3],
+                                states[j, 4], states[j, 5], states[j, 6], states[j, 7],
+                                states[j, 8], applied[j, 0], applied[j, 1], applied[j, 2],
+                                strokes[j, 0], strokes[j, 1], strokes[j, 2], nonlinear))
     return out
+
+
+@cython.cfunc
+@cython.exceptval(check=False)
+def _off_supports(x: cython.double, y: cython.double, th: cython.double, total: cython.double,
+                  d: cython.double, r: cython.double) -> cython.bint:
+    """Whether a state with this q and this sum of all its numbers is not finite or has
+    left the supports: the criterion of every stepping path, in one place."""
+    return not (-d <= x <= d and -d <= y <= d and -r <= th <= r and total - total == 0.0)
 
 
 @cython.ccall
@@ -632,23 +654,32 @@ def first_off_supports(states: list, max_displacement_m: cython.double,
     """The index of the first state (q first, then v and a) that is not finite or has
     left the supports (|x| or |y| beyond max_displacement_m, |theta| beyond
     max_rotation_rad), or -1: the criterion of every stepping path."""
-    d: cython.double = max_displacement_m
-    r: cython.double = max_rotation_rad
-    x: cython.double
-    y: cython.double
-    th: cython.double
     total: cython.double
     j: cython.Py_ssize_t
     i: cython.Py_ssize_t
     for j in range(len(states)):
         z = states[j]
-        x = z[0]
-        y = z[1]
-        th = z[2]
         total = 0.0
         for i in range(len(z)):
             total += z[i]
-        if not (-d <= x <= d and -d <= y <= d and -r <= th <= r and total - total == 0.0):
+        if _off_supports(z[0], z[1], z[2], total, max_displacement_m, max_rotation_rad):
+            return j
+    return -1
+
+
+@cython.ccall
+def first_off_supports_rows(states: cython.double[:, :], max_displacement_m: cython.double,
+                            max_rotation_rad: cython.double) -> cython.Py_ssize_t:
+    """``first_off_supports`` of the rows of an array (n, 9), read in place."""
+    total: cython.double
+    j: cython.Py_ssize_t
+    i: cython.Py_ssize_t
+    for j in range(states.shape[0]):
+        total = 0.0
+        for i in range(states.shape[1]):
+            total += states[j, i]
+        if _off_supports(states[j, 0], states[j, 1], states[j, 2], total, max_displacement_m,
+                         max_rotation_rad):
             return j
     return -1
 

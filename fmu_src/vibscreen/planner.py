@@ -113,13 +113,12 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
         forces = F_t[:, None] * model.force_direction + extra
         Z = integ._run_linear(np.array(z0), h, forces, True)
     Zc = Z[m - 1::m]                                     # state at each step end
-    states = Zc.tolist()
     # the criterion of every stepping path: non-finite, or off the supports
-    first_bad = kernel.first_off_supports(states, integ.max_displacement_m,
-                                          integ.max_rotation_rad)
+    first_bad = kernel.first_off_supports_rows(Zc, integ.max_displacement_m,
+                                               integ.max_rotation_rad)
     if first_bad >= 0:
         if first_bad == 0:
-            integ.check_state(float(t_comm[0]), states[0])     # raises its message
+            integ.check_state(float(t_comm[0]), Zc[0].tolist())     # raises its message
         return _plan(sim, H, first_bad, held, changed, _cut(holdups, first_bad))
     nonlinear = sim.nonlinear
     motion_sub = model.support_motion(Z[:, 0:3], Z[:, 3:6], nonlinear)
@@ -134,8 +133,7 @@ def _plan(sim: ScreenSimulation, H: float, n: int, held: tuple, changed: bool,
     applied = sim.applied_forces(t_comm, None if holdups is None else
                                  np.asarray(holdups[1:n + 1], dtype=float))
     # the outputs as a step taken alone reads them (ScreenSimulation.output_row)
-    rows = kernel.readout_rows(model.constants, states, applied.tolist(), strokes.tolist(),
-                               nonlinear)
+    rows = kernel.readout_rows(model.constants, Zc, applied, strokes, nonlinear)
     return Plan(H=H, n=n, inputs=held, t_start=t_start, exciter_start=exciter_start,
                 t=t_comm, Z=Zc, rows=rows, win_phase=win_phase,
                 win_points=win_points, ends=ends, firsts=firsts,

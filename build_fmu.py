@@ -482,8 +482,9 @@ def variables_text(model_description: bytes, max_state_bytes=None,
     of the modelDescription, for the loader, which refuses a call naming a variable that is
     not the FMU's or not of the call's type before pythonfmu sees it, and holds the
     parameters' and inputs' values for reads (fmu_src/native/pythonfmu_loader.c reads it;
-    valueReferences from 0 in order), the largest serialised state, which it refuses
-    to pass on beyond, and the valueReference at which the slave gives its time."""
+    valueReferences from 0 in order), the modelDescription's guid, which fmi2Instantiate
+    must be given, the largest serialised state, which it refuses to pass on beyond, and
+    the valueReference at which the slave gives its time."""
     rows = sorted((int(sv.get("valueReference")), sv[0].tag, sv.get("causality", "local"),
                    sv.get("name"))
                   for sv in ET.fromstring(model_description).iter("ScalarVariable"))
@@ -493,8 +494,9 @@ def variables_text(model_description: bytes, max_state_bytes=None,
     bad = [row[3] for row in rows if any(c.isspace() for c in row[3])]
     if bad:
         raise SystemExit(f"build_fmu: variable names with white space: {bad}")
-    lines = ["# the FMU's loader reads this: max_state_bytes N, time_vr N, then "
-             "valueReference type causality name"]
+    lines = ["# the FMU's loader reads this: guid G, max_state_bytes N, time_vr N, then "
+             "valueReference type causality name",
+             f"guid {ET.fromstring(model_description).get('guid')}"]
     if max_state_bytes is not None:
         lines.append(f"max_state_bytes {int(max_state_bytes)}")
     if answers_time_vr:

@@ -40,7 +40,7 @@ from vibscreen import fmu_state, native
 from vibscreen.interface import (INTERFACE, Layout, build_stepper, interface_with_starts,
                                  make_interface, read_class_sizes, read_parameter_starts)
 from vibscreen.parameters import ParameterError
-from vibscreen.stepper import StepRejected
+from vibscreen.stepper import Stepper, StepRejected
 
 # The variables of this FMU's instances (a screen's own FMU may have other size classes'
 # flows): what its deserialisation, a static method without an instance, checks against.
@@ -85,6 +85,7 @@ class VibratingScreen(Fmi2Slave):
         super().__init__(**kwargs)
         self._state = _INSTANTIATED
         self._start_time = 0.0
+        self._stop_time = None      # fmi2SetupExperiment's, if the host gave one
         # a screen's own FMU starts from its screen's values and has its tables' size
         # classes (build_fmu.py --screen; the build has checked them); pythonfmu's builder
         # instantiates without them
@@ -127,6 +128,7 @@ class VibratingScreen(Fmi2Slave):
         self._time_vr = n
         self._stepper = None
         self._built_from = None
+        self._initial_key = None    # what a stepper built in initializationMode came from
         self.log("step path: " + native.step_path(), Fmi2Status.ok)
 
     # ------------------------------------------------------------------ call sequence
@@ -167,6 +169,8 @@ class VibratingScreen(Fmi2Slave):
         return bool(bad)
 
     def get_real(self, vrs):
+        if self._state == _INITIALIZATION_MODE:
+            self._outputs_for_initialization(vrs)
         # Hot path: importers read all outputs after every step, usually in declaration
         # order; that request is one list comparison and one slice.
         if vrs == self._out_vrs:
@@ -180,6 +184,31 @@ class VibratingScreen(Fmi2Slave):
                 return [0.0] * len(vrs)
         v = self._values
         return [v[i] for i in vrs]
+
+    def _outputs_for_initialization(self, vrs):
+        """Outputs read in initializationMode are what exitInitializationMode will give
+        (modelDescription: every output an InitialUnknown, calculated from the parameters
+        and the feed held): the screen is built from the values set so far, kept for
+        exitInitializationMode while nothing it is built from changes. A screen these
+        values cannot build leaves the outputs at 0 and the read gets fmi2Error, naming
+        why (exitInitializationMode refuses them the same way)."""
+        if not any(self._every0 <= vr < self._every1 for vr in vrs):
+            return
+        key = (self._parameter_values(self._values, self._start_time),
+               self._values[self._feed_vr])
+        if self._stepper is not None and key == self._initial_key:
+            return
+        self._stepper = None
+        try:
+            stepper = self._build_from(*key)
+        except Exception as e:   # noqa: BLE001 - refused whatever the cause, as at exit
+            self._values[self._every0:self._every1] = [0.0] * (self._every1 - self._every0)
+            self._fail(f"outputs in initializationMode: the screen cannot be built from the "
+                       f"values set: {type(e).__name__}: {e}")
+            return
+        self._stepper, self._initial_key = stepper, key
+        self._built_from = key[0]
+        self._write_outputs()
 
     def _last_successful_time(self):
         """The end of the last step taken (a discarded step leaves the FMU there), the state's
@@ -201,7 +230,7 @@ class VibratingScreen(Fmi2Slave):
                 self._set(vr, float(value))
 
     # ------------------------------------------------------------------ FMI calls
-    def setup_experiment(self, start_time=0.0, *args, **kwargs):
+    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
         if not self._legal("fmi2SetupExperiment"):
             return
         start_time = float(start_time)
@@ -210,7 +239,32 @@ class VibratingScreen(Fmi2Slave):
             self._fail(f"fmi2SetupExperiment: startTime = {start_time!r} s is invalid: "
                        "expected a finite time")
             return
+        if stop_time is not None and not (float(stop_time) >= start_time):   # NaN too
+            self._fail(f"fmi2SetupExperiment: stopTime = {stop_time!r} s is invalid: expected "
+                       f"a time at or after startTime = {start_time!r} s")
+            return
         self._start_time = start_time
+        self._stop_time = None if stop_time is None else float(stop_time)
+
+    # a step may end past stopTime by this share of it (fmpy's last communication point is
+    # math.isclose to stopTime, relative 1e-9) and the time tolerance of a step's start
+    STOP_TIME_REL = 1e-9
+
+    def _past_stop_time(self, current_time, step_size):
+        """Whether the step [t, t + H] ends past the stopTime the host set (FMI 2.0 2.1.6:
+        computing past it is fmi2Error); if so, refused (logged)."""
+        stop = self._stop_time
+        if stop is None:
+            return False
+        end = current_time + step_size
+        tol = (self.STOP_TIME_REL * abs(stop) + Stepper.H_REL_TOL * abs(step_size)
+               + Stepper.TIME_ULPS * math.ulp(stop))
+        if end <= stop + tol:
+            return False
+        self._fail(f"fmi2DoStep at t = {current_time!r} s with step {step_size!r} s ends at "
+                   f"{end!r} s, past stopTime = {stop!r} s (fmi2SetupExperiment; within "
+                   f"{tol:.3g} s); the state is kept at the last good step")
+        return True
 
     def enter_initialization_mode(self, *args, **kwargs):
         if self._legal("fmi2EnterInitializationMode"):
@@ -218,6 +272,12 @@ class VibratingScreen(Fmi2Slave):
 
     def exit_initialization_mode(self):
         if not self._legal("fmi2ExitInitializationMode"):
+            return
+        key = (self._parameter_values(self._values, self._start_time),
+               self._values[self._feed_vr])
+        if self._stepper is not None and key == self._initial_key:
+            # built when its outputs were read in initializationMode, from these values
+            self._state = _STEP_COMPLETE
             return
         try:
             self._stepper = self._build()
@@ -272,6 +332,8 @@ class VibratingScreen(Fmi2Slave):
             return self._illegal("fmi2DoStep", f" (doStep at t = {current_time!r} s)"
                                  + ("; it is not initialised" if self._state <= _INITIALIZATION_MODE
                                     else ""))
+        if self._stop_time is not None and self._past_stop_time(current_time, step_size):
+            return False
         stepper = self._stepper
         v = self._values
         try:
@@ -337,6 +399,7 @@ class VibratingScreen(Fmi2Slave):
         self._start_time = start_time
         self._values = values
         self._stepper = stepper
+        self._initial_key = None        # exitInitializationMode builds afresh
         if snap is not None:
             self._built_from = built_from
 

@@ -357,6 +357,193 @@ def test_a_state_given_for_reuse_is_overwritten_or_left_whole():
     twin.free()
 
 
+def test_a_freed_state_is_null_and_a_bad_state_argument_is_error():
+    """FMI 2.0 (2.1.8): fmi2FreeFMUstate returns a null pointer and ignores one; pythonfmu
+    left the pointer set, so a host that got a state again into the same variable had it
+    freed twice. A NULL state or size was a Python SystemError (fmi2Fatal, the instance
+    released) or a crash, and fmi2SerializeFMUstate copied as many bytes as the host said.
+    Each is now fmi2Error naming the argument, and the instance goes on."""
+    from fmpy.fmi2 import fmi2FMUstate
+    a, twin = Instance("free", {"ore_mode": 1}), Instance("twin", {"ore_mode": 1})
+    lib, c = a.fmu.dll, a.fmu.component
+    for name in ("fmi2GetFMUstate", "fmi2FreeFMUstate", "fmi2SetFMUstate",
+                 "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate"):
+        getattr(lib, name).restype = ctypes.c_int
+    state = fmi2FMUstate()
+    for _ in range(3):                          # get, free, get into the same variable
+        assert lib.fmi2GetFMUstate(c, ctypes.byref(state)) == OK and state.value
+        assert lib.fmi2FreeFMUstate(c, ctypes.byref(state)) == OK
+        assert state.value is None
+    assert lib.fmi2FreeFMUstate(c, ctypes.byref(state)) == OK        # NULL: ignored
+    assert lib.fmi2FreeFMUstate(c, None) == OK
+    assert lib.fmi2GetFMUstate(c, ctypes.byref(state)) == OK
+    size = ctypes.c_size_t()
+    refusals = [
+        (lambda: lib.fmi2SetFMUstate(c, None), "fmi2SetFMUstate: the state is NULL"),
+        (lambda: lib.fmi2SerializedFMUstateSize(c, None, ctypes.byref(size)),
+         "fmi2SerializedFMUstateSize: the state is NULL"),
+        (lambda: lib.fmi2SerializedFMUstateSize(c, state, None),
+         "fmi2SerializedFMUstateSize: the size pointer is NULL"),
+        (lambda: lib.fmi2SerializeFMUstate(c, state, None, 10),
+         "fmi2SerializeFMUstate: the byte array is NULL")]
+    assert lib.fmi2SerializedFMUstateSize(c, state, ctypes.byref(size)) == OK
+    n = size.value
+    for wrong in (n - 1, n + 1):
+        buf = ctypes.create_string_buffer(n + 1)
+        refusals.append((lambda wrong=wrong, buf=buf: lib.fmi2SerializeFMUstate(c, state, buf,
+                                                                                 wrong),
+                         f"fmi2SerializeFMUstate: the byte array has {wrong} bytes; this "
+                         f"state has {n}"))
+    for call, words in refusals:
+        n0 = len(a.messages)
+        assert call() == ERROR, words
+        assert words in _messages(a, ERROR, n0)[-1]
+    buf = ctypes.create_string_buffer(n)
+    assert lib.fmi2SerializeFMUstate(c, state, buf, n) == OK
+    assert json.loads(buf.raw)["fmi_state"] == "stepComplete"
+    for _ in range(5):
+        assert a.step(1e-3) == OK and twin.step(1e-3) == OK
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), twin.get(list(OUTPUT_NAMES)))
+    lib.fmi2FreeFMUstate(c, ctypes.byref(state))
+    a.free()
+    twin.free()
+
+
+def test_a_step_past_the_stop_time_is_error():
+    """FMI 2.0 (2.1.6): with stopTime defined, computing past it is fmi2Error. The FMU took
+    any step; now the step that would end past stopTime (beyond fmpy's math.isclose, 1e-9
+    of it) is refused naming both times, the state stays at the last good step, and fmpy's
+    simulate_fmu, which ends exactly at stopTime, runs as before."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+    a = Instance("stop", initialise=False)
+    n0 = len(a.messages)
+    with pytest.raises(FMICallException):
+        a.fmu.setupExperiment(startTime=1.0, stopTime=0.5)
+    assert "stopTime = 0.5 s is invalid" in _messages(a, ERROR, n0)[-1]
+    a.fmu.setupExperiment(startTime=0.0, stopTime=5e-3)
+    a.fmu.enterInitializationMode()
+    a.fmu.exitInitializationMode()
+    for _ in range(5):
+        assert a.step(1e-3) == OK
+    n0 = len(a.messages)
+    assert a.step(1e-3) == ERROR
+    assert "past stopTime = 0.005 s" in _messages(a, ERROR, n0)[-1]
+    assert a.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(5e-3, abs=1e-15)
+    a.free()
+    result = simulate({"ore_mode": 0}, stop_time=0.0125, step=1e-3)
+    assert result["time"][-1] == pytest.approx(0.0125, abs=1e-12)
+
+
+def test_log_all_is_every_category():
+    """The modelDescription declares "logAll" (Log all messages.); the loader had matched
+    it like any other name, so a host that asked for logAll lost the warnings (category
+    logStatusWarning). A category the host did not ask for stays out."""
+    said = {}
+    for categories in (["logAll"], ["logStatusWarning"], ["logStatusError"]):
+        a = Instance("categories", initialise=False)
+        a.fmu.setDebugLogging(True, categories)
+        n0 = len(a.messages)
+        a.initialise({"f": 13.0})                 # off the DEM runs' speed: a warning
+        said[categories[0]] = [m for m in _messages(a, WARNING, n0) if "f = 13.0 Hz" in m]
+        a.free()
+    assert len(said["logAll"]) == len(said["logStatusWarning"]) == 1
+    assert said["logStatusError"] == []
+
+
+def test_instantiate_refuses_another_guid_type_or_no_name():
+    """pythonfmu took any GUID and fmuType and aborted the host on a NULL name; the loader
+    refuses them as the Reference FMUs do: NULL, with a message."""
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation,
+                           fmi2ModelExchange)
+    from fmpy.simulation import calloc, free
+    unzipdir, md = unzipped_fmu()
+    probe = Instance("probe", initialise=False)
+    lib = probe.fmu.dll
+    said = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(
+        lambda env, name, status, category, message: said.append(message.decode()))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)   # pythonfmu's memory
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    resources = Path(unzipdir, "resources").as_uri().encode()
+    guid = md.guid.encode()
+    for name, kind, g, words in (
+            (b"x", fmi2CoSimulation, b"{another}", "fmuGUID {another} is not this FMU's"),
+            (b"x", fmi2ModelExchange, guid, "is not fmi2CoSimulation"),
+            (None, fmi2CoSimulation, guid, "the instance name is NULL"),
+            (b"", fmi2CoSimulation, guid, "the instance name is empty"),
+            (b"x", fmi2CoSimulation, None, "the fmuGUID is NULL")):
+        n0 = len(said)
+        assert lib.fmi2Instantiate(name, kind, g, resources, ctypes.byref(callbacks), 0, 0) \
+            is None, words
+        assert any(words in m for m in said[n0:]), (words, said[n0:])
+    c = lib.fmi2Instantiate(b"x", fmi2CoSimulation, guid, resources, ctypes.byref(callbacks),
+                            0, 0)
+    assert c
+    lib.fmi2FreeInstance(c)
+    probe.fmu.freeInstance()                 # never initialised: nothing to terminate
+
+
+def test_an_instance_freed_at_once_or_after_a_reset_does_not_crash_the_host():
+    """pythonfmu 0.7 passed the messages logged while its slave was built (the step path)
+    on only at the next call, and from its destructor through a logger already gone:
+    fmi2Instantiate or fmi2Reset followed by fmi2FreeInstance was a segmentation fault in
+    the host. Each sequence runs in a process of its own, so that a crash fails this test
+    alone."""
+    unzipdir, md = unzipped_fmu()
+    script = (
+        "import sys\n"
+        "from fmpy.fmi2 import FMU2Slave\n"
+        "fmu = FMU2Slave(guid=sys.argv[2], unzipDirectory=sys.argv[1],\n"
+        "                modelIdentifier='VibratingScreen', instanceName='a')\n"
+        "fmu.instantiate(loggingOn=False)\n"
+        "if sys.argv[3] == 'reset':\n"
+        "    fmu.reset()\n"
+        "fmu.freeInstance()\n"
+        "print('freed')\n")
+    for sequence in ("instantiate", "reset"):
+        run = subprocess.run([sys.executable, "-c", script, unzipdir, md.guid, sequence],
+                             capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0 and run.stdout.strip() == "freed", \
+            (sequence, run.returncode, run.stderr[-1500:])
+
+
+def test_outputs_in_initialization_mode_are_the_initial_outputs():
+    """Every output is an InitialUnknown (calculated at initialisation from the
+    parameters and the feed); they read 0 until exitInitializationMode, which a host
+    that propagates outputs at initialisation (libcosim's connections) passed on. Now a
+    read in initializationMode gives what exitInitializationMode will, with the values set
+    so far; one that cannot be built is fmi2Error, as at exit."""
+    from fmpy.fmi1 import FMICallException
+    names = ["y", "A.y", "B.y", "stroke_A", "ore_holdup"]
+    reference = Instance("reference", {"ore_mode": 2, "K_ay": 1.2e6})
+    expected = reference.get(names)
+    a = Instance("early", initialise=False)
+    a.fmu.setupExperiment(startTime=0.0)
+    a.fmu.enterInitializationMode()
+    a.set({"ore_mode": 2})
+    default = a.get(names)
+    assert default[0] < 0 and default[-1] > 0           # the ore's static sag, its holdup
+    a.set({"K_ay": 1.2e6})                               # softer: another sag
+    early = a.get(names)
+    assert np.array_equal(early, expected) and early[0] < default[0]
+    a.set({"K_ax": -1.0})                                # no screen
+    n0 = len(a.messages)
+    with pytest.raises(FMICallException):
+        a.get(names)
+    assert "K_ax = -1.0 is invalid" in _messages(a, ERROR, n0)[-1]
+    a.set({"K_ax": SPEC["K_ax"]["start"]})
+    a.fmu.exitInitializationMode()
+    assert np.array_equal(a.get(names), expected)
+    for _ in range(20):
+        assert a.step(1e-3) == OK and reference.step(1e-3) == OK
+    assert np.array_equal(a.get(list(OUTPUT_NAMES)), reference.get(list(OUTPUT_NAMES)))
+    a.free()
+    reference.free()
+
+
 # ---------------------------------------------------------------------- the FMU state
 def test_a_refused_state_leaves_the_instance_exactly_as_it_was():
     """A state whose z[0] is 1e300 passed the check; its restore raised a DivergenceError

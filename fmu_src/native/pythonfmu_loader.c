@@ -597,12 +597,30 @@ typedef struct {
     int changed;                         /* a value set since then differs */
     int wants_to_terminate;
     int fatal;                           /* a call returned fmi2Fatal: see INSTANCE */
+    fmi2FMUstate sized_state;            /* the state whose bytes' size ... */
+    size_t sized_bytes;                  /* ... was last asked for (state_size) */
+    char guid[64];                       /* the modelDescription's, from variables.txt */
 } Instance;
 
+/* The category of a message as the modelDescription declares them: pythonfmu logs some
+ * with none (NULL) or its own "cppfmu"; those go as the logStatus* of their status. */
+static fmi2String declared_category(fmi2String category, fmi2Status status) {
+    if (category && *category && strcmp(category, "cppfmu") != 0) return category;
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+/* No categories given, or "logAll" among them (declared "Log all messages."): every one. */
 static int category_enabled(const Instance *in, fmi2String category) {
     if (in->n_categories == 0) return 1;
     for (size_t i = 0; i < in->n_categories; i++)
-        if (!strcmp(in->categories[i], category ? category : "")) return 1;
+        if (!strcmp(in->categories[i], "logAll") || !strcmp(in->categories[i], category))
+            return 1;
     return 0;
 }
 
@@ -611,6 +629,7 @@ static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Stat
     Instance *in = (Instance *)env;
     if (status > in->logged && status <= fmi2Fatal) in->logged = status;
     if (!in->host.logger) return;
+    category = declared_category(category, status);
     if (status >= fmi2Discard || (in->logging_on && category_enabled(in, category))) {
         /* FMI's logger takes a printf format: hosts format it (fmpy's logger proxy,
            libcosim), so the slave's text goes with each '%' doubled, or "within 2% of"
@@ -657,6 +676,7 @@ static void read_variables(Instance *in, const char *resources) {
             in->max_state_bytes = (size_t)vr;
             continue;
         }
+        if (sscanf(line, "guid %63s", in->guid) == 1) continue;
         if (sscanf(line, "time_vr %lu", &vr) == 1) {
             in->has_time_vr = 1;
             in->time_vr = (fmi2ValueReference)vr;
@@ -806,10 +826,36 @@ static void free_held(Instance *in) {
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* pythonfmu 0.7 passes the messages a Python call logged on to the host at the end of
+ * every call but two: the slave's construction (fmi2Instantiate, fmi2Reset) and its
+ * destruction. Messages still queued when the instance is freed are passed on from its
+ * destructor through a logger already gone: fmi2Instantiate (or fmi2Reset) then
+ * fmi2FreeInstance crashed the host. A read of no variables passes them on now. */
+static fmi2Status flush_slave_log(Instance *in) {
+    fmi2ValueReference vr = 0;
+    fmi2Real value = 0.0;
+    return real.GetReal(in->inner, &vr, 0, &value);
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
+    /* pythonfmu builds C++ strings of these outside its error handling (a NULL aborts the
+     * host) and takes any fmuType and GUID; the Reference FMUs refuse them (NULL) */
+    if (!instanceName || !*instanceName || !fmuResourceLocation || !fmuGUID) {
+        report(functions, instanceName, fmi2Error, "fmi2Instantiate: the %s is %s",
+               !instanceName || !*instanceName ? "instance name" : !fmuResourceLocation ?
+               "fmuResourceLocation" : "fmuGUID", instanceName && !*instanceName ? "empty" :
+               "NULL");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        report(functions, instanceName, fmi2Error, "fmi2Instantiate: fmuType %d is not "
+               "fmi2CoSimulation (%d): this FMU is for co-simulation only", (int)fmuType,
+               (int)fmi2CoSimulation);
+        return NULL;
+    }
     pthread_mutex_lock(&load_lock);
     int ok = real_handle != NULL || load(fmuResourceLocation, functions, instanceName);
     pthread_mutex_unlock(&load_lock);
@@ -828,6 +874,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     char resources[PATH_MAX];
     uri_to_path(fmuResourceLocation, resources, sizeof resources);
     read_variables(in, resources);
+    if (in->guid[0] && strcmp(in->guid, fmuGUID) != 0) {
+        report(functions, instanceName, fmi2Error, "fmi2Instantiate: fmuGUID %s is not this "
+               "FMU's (%s, its modelDescription.xml): a modelDescription of another build?",
+               fmuGUID, in->guid);
+        free_held(in);
+        free(in->vars);
+        free(in->real_set);
+        free(in->real_seen);
+        free(in);
+        return NULL;
+    }
     /* debug logging on in pythonfmu, so that every message reaches relay_logger */
     in->inner = real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                  &in->relay, visible, fmi2True);
@@ -839,6 +896,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free(in);
         return NULL;
     }
+    flush_slave_log(in);
     return in;
 }
 
@@ -852,7 +910,10 @@ static void free_categories(Instance *in) {
 void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (!in) return;
-    if (in->inner && real.FreeInstance && !in->fatal) real.FreeInstance(in->inner);
+    if (in->inner && real.FreeInstance && !in->fatal) {
+        flush_slave_log(in);
+        real.FreeInstance(in->inner);
+    }
     free_categories(in);
     free_held(in);
     free(in->vars);
@@ -900,11 +961,56 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return status;
 }
 FORWARD(Terminate, (fmi2Component c), (in->inner))
-FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
-FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
-        (in->inner, s, size))
-FORWARD(SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size),
-        (in->inner, s, b, size))
+
+/* ---- FMU states. pythonfmu passes a NULL state or size on to Python (a SystemError:
+ * fmi2Fatal, the instance released) or dereferences it, copies exactly `size` bytes into
+ * the host's array whatever the state's size, and leaves the pointer fmi2FreeFMUstate
+ * freed set (FMI 2.0 2.1.8: "returns a null pointer"), so that a host getting a state
+ * again into the same variable had it freed a second time. */
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    INSTANCE(c);
+    if (!s || !*s) return fmi2OK;              /* 2.1.8: a null pointer is ignored */
+    in->sized_state = NULL;
+    fmi2Status status = merged(in, real.FreeFMUstate(in->inner, s));
+    *s = NULL;
+    return status;
+}
+
+/* The size of a state's bytes; the last one asked for is kept, since a host asks for it
+ * and then serialises the same state, and each costs a serialisation. */
+static fmi2Status state_size(Instance *in, fmi2FMUstate s, size_t *size) {
+    if (s == in->sized_state) {
+        *size = in->sized_bytes;
+        return fmi2OK;
+    }
+    fmi2Status status = merged(in, real.SerializedFMUstateSize(in->inner, s, size));
+    if (status <= fmi2Warning) {
+        in->sized_state = s;
+        in->sized_bytes = *size;
+    }
+    return status;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+    INSTANCE(c);
+    if (!s || !size)
+        return refuse(in, "fmi2SerializedFMUstateSize: the %s is NULL", s ? "size pointer" :
+                      "state");
+    return state_size(in, s, size);
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
+    INSTANCE(c);
+    if (!s || !b)
+        return refuse(in, "fmi2SerializeFMUstate: the %s is NULL", s ? "byte array" : "state");
+    size_t needed;
+    fmi2Status status = state_size(in, s, &needed);
+    if (status > fmi2Warning) return status;
+    if (size != needed)
+        return refuse(in, "fmi2SerializeFMUstate: the byte array has %zu bytes; this state "
+                      "has %zu (fmi2SerializedFMUstateSize)", size, needed);
+    return merged(in, real.SerializeFMUstate(in->inner, s, b, size));
+}
 FORWARD(GetDirectionalDerivative,
         (fmi2Component c, const fmi2ValueReference vu[], size_t nu,
          const fmi2ValueReference vk[], size_t nk, const fmi2Real dvk[], fmi2Real dvu[]),
@@ -994,6 +1100,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2Reset(fmi2Component c) {
     INSTANCE(c);
     fmi2Status status = merged(in, real.Reset(in->inner));
+    if (status <= fmi2Warning) flush_slave_log(in);
     forget_discard(in);
     forget_held(in);
     if (in->real_seen) memset(in->real_seen, 0, in->n_vars);
@@ -1002,6 +1109,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     INSTANCE(c);
+    if (!s) return refuse(in, "fmi2SetFMUstate: the state is NULL");
     fmi2Status status = merged(in, real.SetFMUstate(in->inner, s));
     if (status <= fmi2Warning) forget_discard(in);
     forget_held(in);       /* its parameters and inputs may be others; read them again */
@@ -1115,6 +1223,7 @@ static void free_replaced(Instance *in, fmi2Status status, fmi2FMUstate given,
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     INSTANCE(c);
     if (!s) return refuse(in, "fmi2GetFMUstate: the state pointer is NULL");
+    in->sized_state = NULL;               /* a state freed here may come back at its address */
     fmi2FMUstate given = *s;
     fmi2Status status = merged(in, real.GetFMUstate(in->inner, s));
     free_replaced(in, status, given, s);
@@ -1149,6 +1258,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
     if (!b || !s)
         return refuse(in, "fmi2DeSerializeFMUstate: the %s is NULL", b ? "state pointer" :
                       "byte array");
+    in->sized_state = NULL;
     fmi2FMUstate given = *s;
     fmi2Status status = real.DeSerializeFMUstate(in->inner, b, size, s);
     char why[MSG_MAX];

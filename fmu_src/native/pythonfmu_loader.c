@@ -826,6 +826,23 @@ static void free_held(Instance *in) {
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+static void free_categories(Instance *in) {
+    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
+    free(in->categories);
+    in->categories = NULL;
+    in->n_categories = 0;
+}
+
+/* The loader's part of an instance, freed (pythonfmu's is freed, or never made). */
+static void free_loader_part(Instance *in) {
+    free_categories(in);
+    free_held(in);
+    free(in->vars);
+    free(in->real_set);
+    free(in->real_seen);
+    free(in);
+}
+
 /* pythonfmu 0.7 passes the messages a Python call logged on to the host at the end of
  * every call but two: the slave's construction (fmi2Instantiate, fmi2Reset) and its
  * destruction. Messages still queued when the instance is freed are passed on from its
@@ -878,33 +895,18 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         report(functions, instanceName, fmi2Error, "fmi2Instantiate: fmuGUID %s is not this "
                "FMU's (%s, its modelDescription.xml): a modelDescription of another build?",
                fmuGUID, in->guid);
-        free_held(in);
-        free(in->vars);
-        free(in->real_set);
-        free(in->real_seen);
-        free(in);
+        free_loader_part(in);
         return NULL;
     }
     /* debug logging on in pythonfmu, so that every message reaches relay_logger */
     in->inner = real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                  &in->relay, visible, fmi2True);
     if (!in->inner) {
-        free_held(in);
-        free(in->vars);
-        free(in->real_set);
-        free(in->real_seen);
-        free(in);
+        free_loader_part(in);
         return NULL;
     }
     flush_slave_log(in);
     return in;
-}
-
-static void free_categories(Instance *in) {
-    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
@@ -914,12 +916,7 @@ void fmi2FreeInstance(fmi2Component c) {
         flush_slave_log(in);
         real.FreeInstance(in->inner);
     }
-    free_categories(in);
-    free_held(in);
-    free(in->vars);
-    free(in->real_set);
-    free(in->real_seen);
-    free(in);
+    free_loader_part(in);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,

@@ -86,6 +86,7 @@ class VibratingScreen(Fmi2Slave):
         self._state = _INSTANTIATED
         self._start_time = 0.0
         self._stop_time = None      # fmi2SetupExperiment's, if the host gave one
+        self._stop_limit = math.inf
         # a screen's own FMU starts from its screen's values and has its tables' size
         # classes (build_fmu.py --screen; the build has checked them); pythonfmu's builder
         # instantiates without them
@@ -245,26 +246,26 @@ class VibratingScreen(Fmi2Slave):
             return
         self._start_time = start_time
         self._stop_time = None if stop_time is None else float(stop_time)
+        # the last step end accepted, less the step's own share (do_step adds it): one
+        # comparison a step
+        self._stop_limit = math.inf if stop_time is None else (
+            self._stop_time + self.STOP_TIME_REL * abs(self._stop_time)
+            + Stepper.TIME_ULPS * math.ulp(self._stop_time))
 
     # a step may end past stopTime by this share of it (fmpy's last communication point is
     # math.isclose to stopTime, relative 1e-9) and the time tolerance of a step's start
     STOP_TIME_REL = 1e-9
 
-    def _past_stop_time(self, current_time, step_size):
-        """Whether the step [t, t + H] ends past the stopTime the host set (FMI 2.0 2.1.6:
-        computing past it is fmi2Error); if so, refused (logged)."""
+    def _refuse_past_stop_time(self, current_time, step_size):
+        """The step [t, t + H] ends past the stopTime the host set (FMI 2.0 2.1.6: computing
+        past it is fmi2Error): refused (logged)."""
         stop = self._stop_time
-        if stop is None:
-            return False
         end = current_time + step_size
-        tol = (self.STOP_TIME_REL * abs(stop) + Stepper.H_REL_TOL * abs(step_size)
-               + Stepper.TIME_ULPS * math.ulp(stop))
-        if end <= stop + tol:
-            return False
+        tol = self._stop_limit - stop + Stepper.H_REL_TOL * abs(step_size)
         self._fail(f"fmi2DoStep at t = {current_time!r} s with step {step_size!r} s ends at "
                    f"{end!r} s, past stopTime = {stop!r} s (fmi2SetupExperiment; within "
                    f"{tol:.3g} s); the state is kept at the last good step")
-        return True
+        return False
 
     def enter_initialization_mode(self, *args, **kwargs):
         if self._legal("fmi2EnterInitializationMode"):
@@ -332,8 +333,8 @@ class VibratingScreen(Fmi2Slave):
             return self._illegal("fmi2DoStep", f" (doStep at t = {current_time!r} s)"
                                  + ("; it is not initialised" if self._state <= _INITIALIZATION_MODE
                                     else ""))
-        if self._stop_time is not None and self._past_stop_time(current_time, step_size):
-            return False
+        if current_time + step_size > self._stop_limit + Stepper.H_REL_TOL * step_size:
+            return self._refuse_past_stop_time(current_time, step_size)
         stepper = self._stepper
         v = self._values
         try:

@@ -397,6 +397,8 @@ _CALLS = {
     "fmi2Set* (parameter)": lambda s: set_value(s, "K_ax", 2.1e6),
     "fmi2Set* (input)": lambda s: set_value(s, "F_y_ext", -100.0),
     "fmi2Get*": lambda s: s.get_real([s.vr["x"]]),
+    # the loader reads the FMU's time through this valueReference before any status inquiry
+    "a status inquiry (fmi2Get*Status)": lambda s: s.get_real([s._time_vr]),
     "fmi2GetFMUstate": lambda s: s._get_fmu_state(),
     "fmi2SetFMUstate": lambda s: s._set_fmu_state(s._get_fmu_state()),
 }

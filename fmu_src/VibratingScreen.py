@@ -129,7 +129,7 @@ class VibratingScreen(Fmi2Slave):
         self._time_vr = n
         self._stepper = None
         self._built_from = None
-        self._initial_key = None    # what a stepper built in initializationMode came from
+        self._initial_key = None    # what _initial_stepper's stepper was built from
         self.log("step path: " + native.step_path(), Fmi2Status.ok)
 
     # ------------------------------------------------------------------ call sequence
@@ -189,26 +189,18 @@ class VibratingScreen(Fmi2Slave):
     def _outputs_for_initialization(self, vrs):
         """Outputs read in initializationMode are what exitInitializationMode will give
         (modelDescription: every output an InitialUnknown, calculated from the parameters
-        and the feed held): the screen is built from the values set so far, kept for
-        exitInitializationMode while nothing it is built from changes. A screen these
-        values cannot build leaves the outputs at 0 and the read gets fmi2Error, naming
-        why (exitInitializationMode refuses them the same way)."""
+        and the feed held). A screen the values set so far cannot build leaves the outputs
+        at 0 and the read gets fmi2Error, naming why (exitInitializationMode refuses them
+        the same way)."""
         if not any(self._every0 <= vr < self._every1 for vr in vrs):
             return
-        key = (self._parameter_values(self._values, self._start_time),
-               self._values[self._feed_vr])
-        if self._stepper is not None and key == self._initial_key:
-            return
-        self._stepper = None
         try:
-            stepper = self._build_from(*key)
+            self._initial_stepper()
         except Exception as e:   # noqa: BLE001 - refused whatever the cause, as at exit
             self._values[self._every0:self._every1] = [0.0] * (self._every1 - self._every0)
             self._fail(f"outputs in initializationMode: the screen cannot be built from the "
                        f"values set: {type(e).__name__}: {e}")
             return
-        self._stepper, self._initial_key = stepper, key
-        self._built_from = key[0]
         self._write_outputs()
 
     def _last_successful_time(self):
@@ -274,14 +266,8 @@ class VibratingScreen(Fmi2Slave):
     def exit_initialization_mode(self):
         if not self._legal("fmi2ExitInitializationMode"):
             return
-        key = (self._parameter_values(self._values, self._start_time),
-               self._values[self._feed_vr])
-        if self._stepper is not None and key == self._initial_key:
-            # built when its outputs were read in initializationMode, from these values
-            self._state = _STEP_COMPLETE
-            return
         try:
-            self._stepper = self._build()
+            self._initial_stepper()
         except ParameterError as e:
             # fmi2Error: the instance stays in initializationMode (fmi2Reset, or free it)
             self._fail(f"initialisation failed: {e}")
@@ -301,11 +287,17 @@ class VibratingScreen(Fmi2Slave):
         vals["start_time"] = start_time
         return vals
 
-    def _build(self):
-        values = self._parameter_values(self._values, self._start_time)
-        stepper = self._build_from(values, float(self._values[self._feed_vr]))
-        self._built_from = values
-        return stepper
+    def _initial_stepper(self):
+        """The stepper of the values set so far (the parameters, the start time, the feed
+        held): the one a read in initializationMode built while none of them has changed,
+        else built now (raising as build_stepper does; then there is none)."""
+        key = (self._parameter_values(self._values, self._start_time),
+               float(self._values[self._feed_vr]))
+        if self._stepper is None or key != self._initial_key:
+            self._stepper = None
+            self._stepper = self._build_from(*key)
+            self._initial_key, self._built_from = key, key[0]
+        return self._stepper
 
     def _build_from(self, values, feed_kg_s):
         tables = os.path.join(self.resources, "dem_tables") if self.resources else None
@@ -400,7 +392,7 @@ class VibratingScreen(Fmi2Slave):
         self._start_time = start_time
         self._values = values
         self._stepper = stepper
-        self._initial_key = None        # exitInitializationMode builds afresh
+        self._initial_key = None        # the next _initial_stepper builds afresh
         if snap is not None:
             self._built_from = built_from
 

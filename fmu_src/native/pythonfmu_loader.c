@@ -1290,6 +1290,8 @@ static const char *status_kind_name(fmi2StatusKind s) {
 
 static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, const void *v,
                           int answers, fmi2StatusKind answered, fmi2Real *time) {
+    fmi2Real unused;
+    if (!time) time = &unused;               /* an inquiry that does not answer the time */
     if (in->has_time_vr) {
         fmi2ValueReference vr = in->time_vr;
         fmi2Status status = merged(in, real.GetReal(in->inner, &vr, 1, time));
@@ -1309,20 +1311,17 @@ static fmi2Status inquiry(Instance *in, const char *call, fmi2StatusKind s, cons
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v) {
     INSTANCE(c);
-    fmi2Real t;
-    return inquiry(in, "fmi2GetStatus", s, v, 0, fmi2DoStepStatus, &t);
+    return inquiry(in, "fmi2GetStatus", s, v, 0, fmi2DoStepStatus, NULL);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v) {
     INSTANCE(c);
-    fmi2Real t;
-    return inquiry(in, "fmi2GetIntegerStatus", s, v, 0, fmi2DoStepStatus, &t);
+    return inquiry(in, "fmi2GetIntegerStatus", s, v, 0, fmi2DoStepStatus, NULL);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
     INSTANCE(c);
-    fmi2Real t;
-    return inquiry(in, "fmi2GetStringStatus", s, v, 0, fmi2DoStepStatus, &t);
+    return inquiry(in, "fmi2GetStringStatus", s, v, 0, fmi2DoStepStatus, NULL);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *v) {

@@ -16,9 +16,9 @@ pythonfmu 0.7 facts this file is written around (docs/fmu.md, "Errors, and what 
   the most severe status the slave logged during a call. pythonfmu's own binary (win64)
   would return fmi2OK there, with the message logged;
 - ``do_step`` returning False gives fmi2Discard: a step that cannot be taken (an input
-  outside its range, Newton failure, divergence, wrong time or step size); the state stays
-  the last good one and the FMU does not ask to terminate (the loader answers
-  fmi2Terminated);
+  outside its range, Newton failure, divergence); the state stays the last good one and
+  the FMU does not ask to terminate (the loader answers fmi2Terminated). A wrong time or
+  step size is the host's error, which no smaller step mends: fmi2Error, state kept;
 - the FMU state's (de)serialisation are static methods (no instance to log with, and an
   exception would make pythonfmu release the instance with fmi2Fatal): bytes that are not
   a state come back as a ``fmu_state.RefusedBytes``, which the loader turns into fmi2Error;
@@ -40,7 +40,7 @@ from vibscreen import fmu_state, native
 from vibscreen.interface import (INTERFACE, Layout, build_stepper, interface_with_starts,
                                  make_interface, read_class_sizes, read_parameter_starts)
 from vibscreen.parameters import ParameterError
-from vibscreen.stepper import Stepper, StepRejected
+from vibscreen.stepper import Stepper, StepArgumentsRefused, StepRejected
 
 # The variables of this FMU's instances (a screen's own FMU may have other size classes'
 # flows): what its deserialisation, a static method without an instance, checks against.
@@ -332,6 +332,9 @@ class VibratingScreen(Fmi2Slave):
         try:
             v[self._out0:self._out1] = stepper.step(current_time, step_size,
                                                     v[self._in0:self._in1], v[self._feed_vr])
+        except StepArgumentsRefused as e:
+            self._fail(str(e) + "; the state is kept at the last good step")
+            return False
         except StepRejected as e:
             self.log(str(e), Fmi2Status.discard)
             return False

@@ -224,8 +224,8 @@ def test_no_single_step_in_range_poisons_the_run():
 def test_the_last_successful_time_is_the_fmus_own():
     """pythonfmu's fmi2LastSuccessfulTime was computed from doStep's arguments: NaN before a
     step, left at the last step's end by fmi2SetFMUstate, and the asked-for communication
-    point of a step discarded for not starting at the FMU's time. The loader now reads the
-    FMU's own time."""
+    point of a step refused for not starting at the FMU's time (fmi2Discard then, fmi2Error
+    since 25 December 2026). The loader now reads the FMU's own time."""
     from fmpy.fmi2 import fmi2LastSuccessfulTime
     a = Instance("lst", {"ore_mode": 0}, start_time=2.5)
 
@@ -238,7 +238,7 @@ def test_the_last_successful_time_is_the_fmus_own():
         assert a.step(1e-3) == OK
     assert last() == pytest.approx(2.504, abs=1e-12)
     a.t = 3.0                                               # not where the FMU is
-    assert a.step(1e-3) == DISCARD
+    assert a.step(1e-3) == ERROR
     assert last() == pytest.approx(2.504, abs=1e-12)
     a.fmu.setFMUstate(state)
     assert last() == 2.5

@@ -359,17 +359,26 @@ def test_non_finite_input_is_discarded_and_state_kept():
     assert np.allclose(a.get(names), b.get(names), rtol=1e-12, atol=0)
 
 
-def test_bad_step_sizes_and_times_are_rejected():
+def test_bad_step_sizes_and_times_are_the_hosts_error():
+    """No smaller step mends a step size <= 0, NaN or too small to advance the time, or a
+    step not starting where the last ended: fmi2Error (3), as the Reference FMUs give, not
+    fmi2Discard (2), which invites a retry with a smaller step. The instance is unchanged
+    and goes on."""
     a = Instance("a")
     assert a.step(1e-3) == 0
     before = a.get(["x", "v_x"])
-    for H in (0.0, -1e-3, math.nan):
-        assert a.step(H) == 2
-        assert any("step size" in m for s, m in a.messages if s == 2)
+    for H in (0.0, -1e-3, math.nan, math.inf, 1e-300):
+        a.messages.clear()
+        assert a.step(H) == 3, H
+        assert any("step size" in m and "kept at the last good step" in m
+                   for s, m in a.messages if s == 3), (H, a.messages)
+        assert not any(s == 2 for s, m in a.messages)
     assert np.array_equal(a.get(["x", "v_x"]), before)
+    from fmpy.fmi2 import fmi2Terminated
+    assert not a.fmu.getBooleanStatus(fmi2Terminated)
     a.t += 0.5                                           # a step not starting where the last ended
-    assert a.step(1e-3) == 2
-    assert any("must start where the last one ended" in m for s, m in a.messages if s == 2)
+    assert a.step(1e-3) == 3
+    assert any("must start where the last one ended" in m for s, m in a.messages if s == 3)
     a.t -= 0.5
     assert a.step(1e-3) == 0
 

@@ -24,6 +24,13 @@ class StepRejected(ValueError):
     """A doStep that cannot be taken; the message says why, the state is the last good one."""
 
 
+class StepArgumentsRefused(StepRejected):
+    """A doStep whose arguments no step can take: a step size that is not finite and > 0 or
+    does not advance the time, or a start that is not where the last step ended. The
+    host's error, not the model's: a smaller step cannot mend it (the FMU returns
+    fmi2Error, as the Reference FMUs do, where a rejected step is fmi2Discard)."""
+
+
 class Stepper:
     """What an FMU's doStep calls: one ScreenSimulation stepped on the importer's times.
 
@@ -292,17 +299,17 @@ class Stepper:
     def _slow_step(self, t: float, H: float, inputs, feed_kg_s: float) -> list:
         H_importer = H
         if not (math.isfinite(H) and H > 0.0):
-            raise StepRejected(f"doStep rejected: communication step size {H!r} s is invalid: "
-                               "expected a finite step > 0 s")
+            raise StepArgumentsRefused(f"doStep rejected: communication step size {H!r} s is "
+                                       "invalid: expected a finite step > 0 s")
         tol = self.H_REL_TOL * H + self.TIME_ULPS * math.ulp(abs(self._t))
         if not (math.isfinite(t) and abs(t - self._t) <= tol):
-            raise StepRejected(f"doStep rejected: currentCommunicationPoint = {t!r} s, but the "
-                               f"FMU is at t = {self._t!r} s (a step must start where the last "
-                               f"one ended, within {tol:.3g} s)")
+            raise StepArgumentsRefused(f"doStep rejected: currentCommunicationPoint = {t!r} s, "
+                                       f"but the FMU is at t = {self._t!r} s (a step must start "
+                                       f"where the last one ended, within {tol:.3g} s)")
         if not t + H > t:
-            raise StepRejected(f"doStep at t = {t!r} s rejected: communication step size {H!r} s "
-                               f"is invalid: expected a step that advances the time (doubles at "
-                               f"t are {math.ulp(t):.3g} s apart)")
+            raise StepArgumentsRefused(f"doStep at t = {t!r} s rejected: communication step "
+                                       f"size {H!r} s is invalid: expected a step that advances "
+                                       f"the time (doubles at t are {math.ulp(t):.3g} s apart)")
         held = self._check_inputs(t, inputs, feed_kg_s)
         sim = self.sim
         old = self._plan

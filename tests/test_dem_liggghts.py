@@ -328,6 +328,11 @@ def test_a_checkpoint_at_a_coarser_step_continues_at_a_finer_one(tmp_path):
     (span,) = ck["run"]["segment_spans"]
     assert span["start_step"] == 0 and span["end_step"] >= ck["step"]
     assert span["wall_time_s"] == ck["run"]["wall_time_s"] > 0 and not span["wall_time_estimated"]
+    # and over any stretch of it: the runner's clock at every thermo line, in order
+    stamps, steps = np.array(span["progress"]).T[:2]
+    assert len(steps) >= 2 and steps[-1] <= span["end_step"] and np.all(np.diff(steps) > 0)
+    assert np.all(np.diff(stamps) >= 0) and stamps[-1] - stamps[0] <= span["wall_time_s"] + 1
+    assert ck["run"]["earlier_folders"] == []             # a run from empty decks
     (tmp_path / "fine.toml").write_text(
         f'base = "{smoke}"\n[run]\nname = "smoke_fine"\nsteps_per_period = 2560\n'
         f'simulated_time_s = 0.8\n[start]\ncheckpoint = "ck"\n')

@@ -405,10 +405,46 @@ def test_segment_records_give_a_runs_rate_also_for_interrupted_segments(tmp_path
         (seg / "forces.txt").write_text("# step fx\n" + f"{1000 * k + 500} 0.0\n{1000 * k + 900} 0.0\n")
     t0 = calendar.timegm((2026, 12, 24, 10, 0, 0, 0, 0, 0))
     os.utime(run / "seg01" / "forces.txt", (t0 + 3600.0, t0 + 3600.0))
+    # the runner's progress record; a line cut short by the interruption is left out
+    (run / "seg01" / "progress.csv").write_text(
+        f"# utc_epoch_s,step,particles\n{t0 + 60},1500,300\n{t0 + 120},1900,310\n{t0 + 130},19")
     recs = segment_records(run)
     assert [(r["start_step"], r["end_step"], r["np_procs"]) for r in recs] == [(0, 900, 2), (1000, 1900, 2)]
     assert recs[0]["wall_time_s"] == 1800.0 and not recs[0]["wall_time_estimated"]
     assert recs[1]["wall_time_s"] == pytest.approx(3600.0, abs=1e-3) and recs[1]["wall_time_estimated"]
+    assert recs[0]["progress"] == [] and recs[1]["progress"] == [[t0 + 60, 1500, 300], [t0 + 120, 1900, 310]]
+
+
+def test_a_run_continued_in_a_new_folder_keeps_the_earlier_folders_segments(tmp_path):
+    """A run of one configuration resumed from its own checkpoint in a new folder (a new
+    machine): its checkpoints keep the segments of every folder before it, oldest first;
+    a run from another configuration's checkpoint starts a history of its own, and a
+    continued checkpoint that is not there is named instead of dropping the history."""
+    import json
+
+    from vibscreen.dem.checkpoint import CheckpointError, earlier_folders
+
+    def checkpoint(name, step, spans, before):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "checkpoint.json").write_text(json.dumps(dict(
+            config="full", step=step, time_s=step * 1e-3,
+            run=dict(wall_time_s=sum(r["wall_time_s"] for r in spans), segment_spans=spans,
+                     earlier_folders=before))))
+        return dict(checkpoint=str(folder), config="full", step=step)
+
+    span = lambda k, a, b: dict(segment=k, start_step=a, end_step=b, wall_time_s=10.0 * (b - a))
+    first = checkpoint("full_t1", 1000, [span(0, 0, 500), span(1, 480, 1000)], [])
+    assert earlier_folders(first, "other") == []          # another run's history
+    assert earlier_folders(None, "full") == []
+    kept = earlier_folders(first, "full")
+    second = checkpoint("full_t2", 2000, [span(0, 1000, 2000)], kept)
+    chain = earlier_folders(second, "full")
+    assert [(f["checkpoint"], f["step"], f["wall_time_s"]) for f in chain] == \
+        [("full_t1", 1000, 10200.0), ("full_t2", 2000, 10000.0)]
+    assert chain[0]["segment_spans"][1]["start_step"] == 480
+    with pytest.raises(CheckpointError, match="full_t9.*not there"):
+        earlier_folders(dict(checkpoint=str(tmp_path / "full_t9"), config="full"), "full")
 
 
 @pytest.mark.parametrize("command, ranks", [

@@ -6,7 +6,8 @@ session) starts from it instead of from empty decks.
 restart file (the final one of a finished run, else the newer of the alternating pair),
 gzipped, with ``checkpoint.json``: the configuration it belongs to (its text), the step
 and time, the feed mass inserted by then, the particles and the ore on the decks, the
-SHA-256 of the restart file, and how the run got there.
+SHA-256 of the restart file, and how the run got there: every segment's span, wall time
+and progress record, those of the run folders it continues included (``earlier_folders``).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from .config import load_config
 from .run_folder import DONE_FILE, read_run, restart_step_from_logs, segment_records
 
 __all__ = ["CheckpointError", "write_checkpoint", "read_checkpoint", "unpack_restart",
-           "CHECKPOINT_VERSION"]
+           "earlier_folders", "CHECKPOINT_VERSION"]
 
 CHECKPOINT_VERSION = 1
 RESTART_NAME = "restart.liggghts.gz"
@@ -68,6 +69,7 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
     k = min(range(len(data.step)), key=lambda i: abs(int(data.step[i]) - step))
     segments = [json.loads(p.read_text()) for p in sorted(run_dir.glob("seg[0-9][0-9]/segment.json"))]
     spans = segment_records(run_dir)
+    earlier = earlier_folders(origin, cfg.name)
     meta = dict(
         format="vibscreen-dem-checkpoint", format_version=CHECKPOINT_VERSION,
         config=cfg.name, config_file=os.path.basename(cfg.source_path),
@@ -81,6 +83,7 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
                  wall_time_s=sum(r["wall_time_s"] for r in spans),
                  wall_time_estimated=any(r["wall_time_estimated"] for r in spans),
                  segment_spans=spans,
+                 earlier_folders=earlier,
                  liggghts_version=segments[0]["liggghts_version"] if segments else None,
                  commands=[sg["command"] for sg in segments]),
     )
@@ -96,6 +99,29 @@ def write_checkpoint(run_dir: str | Path, out_dir: str | Path) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return meta
+
+
+def earlier_folders(origin: dict | None, config_name: str) -> list[dict]:
+    """The run folders this one continues, oldest first: a run of one configuration resumed
+    in a new folder from its own checkpoint (a later session, another machine) keeps the
+    segments of the folders before it, read from the checkpoint it started from, so that
+    its whole history of spans, wall times and progress stays in its newest checkpoint.
+    [] for a run from empty decks or from another configuration's checkpoint (another
+    run's history)."""
+    if origin is None or origin.get("config") != config_name:
+        return []
+    path = Path(origin["checkpoint"]) / "checkpoint.json"
+    if not path.is_file():
+        raise CheckpointError(f"the run continues checkpoint {origin['checkpoint']}, whose "
+                              f"checkpoint.json is not there: its earlier segments would be "
+                              "lost from the new checkpoint; restore it (it is in the "
+                              "repository's history) and write the checkpoint again")
+    before = json.loads(path.read_text())
+    run = before["run"]
+    return list(run.get("earlier_folders", [])) + [dict(
+        checkpoint=Path(origin["checkpoint"]).name, step=before["step"],
+        time_s=before["time_s"], wall_time_s=run["wall_time_s"],
+        segment_spans=run["segment_spans"])]
 
 
 def read_checkpoint(folder: str | Path) -> dict:

@@ -6,7 +6,8 @@
                         LIGGGHTS log, forces.txt and mass.txt (the screen meshes' forces and
                         the ore on the decks every nout steps), dumps (dump.<step>.txt) and
                         outlet logs (outlet_<name>.txt: every particle that crossed an
-                        outlet plane)
+                        outlet plane), progress.csv (the wall-clock time of every thermo
+                        line: the run's rate, recomputable)
     restart/            the two alternating restart files (a.restart, b.restart) and
                         final.restart
     DONE.json           written when the run has finished
@@ -28,13 +29,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["DONE_FILE", "RunError", "RunData", "read_run", "read_dump", "dump_files",
+__all__ = ["DONE_FILE", "PROGRESS_FILE", "RunError", "RunData", "read_run", "read_dump", "dump_files",
            "segments", "segment_starts", "segment_records", "last_step_of_segment",
-           "restart_step_from_logs",
+           "restart_step_from_logs", "read_progress",
            "OUTLETS", "OutletLog", "read_outlet", "outlet_records", "inserted_totals"]
 
 
 DONE_FILE = "DONE.json"
+# in each segment: "utc_epoch_s,step,particles" as each thermo line reached the runner
+PROGRESS_FILE = "progress.csv"
 
 
 
@@ -60,11 +63,30 @@ def last_step_of_segment(run_dir: Path, segment: int) -> int:
     return last
 
 
+def read_progress(segment_dir: Path) -> list[list[int]]:
+    """A segment's progress record: [utc_epoch_s, step, particles] per thermo line ([]
+    for a segment written before the runner kept it). A line cut short by the segment's
+    interruption is left out."""
+    path = Path(segment_dir) / PROGRESS_FILE
+    rows = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            fields = line.split(",")
+            if line.startswith("#") or len(fields) != 3:
+                continue
+            try:
+                rows.append([int(f) for f in fields])
+            except ValueError:
+                continue
+    return rows
+
+
 def segment_records(run_dir: Path) -> list[dict]:
     """Each segment's span and wall time, so a run's rate can be recomputed from its
-    records. A segment that was interrupted (every session boundary interrupts one) never
-    wrote its own wall time; its time runs from its start to the last write of its forces
-    file, and the record says it is estimated."""
+    records, and its progress record (``read_progress``: the rate over any part of it).
+    A segment that was interrupted (every session boundary interrupts one) never wrote
+    its own wall time; its time runs from its start to the last write of its forces file,
+    and the record says it is estimated."""
     out = []
     for k in segments(run_dir):
         path = run_dir / f"seg{k:02d}" / "segment.json"
@@ -82,7 +104,8 @@ def segment_records(run_dir: Path) -> list[dict]:
                         end_step=last_step_of_segment(run_dir, k),
                         np_procs=sg["np_procs"] if "np_procs" in sg else _np_of(sg["command"]),
                         wall_time_s=wall_s,
-                        wall_time_estimated=estimated))
+                        wall_time_estimated=estimated,
+                        progress=read_progress(path.parent)))
     return out
 
 

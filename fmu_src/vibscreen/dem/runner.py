@@ -21,8 +21,8 @@ from ..files import write_json_atomically
 from .checkpoint import read_checkpoint, unpack_restart
 from .config import DemConfig, load_config
 from .input_deck import render_run, render_step_conversion
-from .run_folder import (DONE_FILE, RunError, last_step_of_segment, restart_step_from_logs,
-                         segment_records, segments)
+from .run_folder import (DONE_FILE, PROGRESS_FILE, RunError, last_step_of_segment,
+                         restart_step_from_logs, segment_records, segments)
 
 __all__ = ["loop_timing", "liggghts_executable", "liggghts_version", "run", "progress_line",
            "launch_command"]
@@ -185,7 +185,13 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     echo(f"segment {segment}: {' '.join(cmd)} (from step {start_step})")
     wall0 = time.time()
     # '-screen none' crashes LIGGGHTS 3.8's STL reader, so the screen output is captured.
-    with open(log_path, "w") as log:
+    # the progress record keeps the wall clock of every thermo line, so that a rate quoted
+    # for any stretch of the run can be recomputed from what the run folder (and its
+    # checkpoints) keep; line-buffered, so an interrupted segment loses at most a line
+    with open(log_path, "w") as log, \
+            open(log_path.parent / PROGRESS_FILE, "w", buffering=1) as progress:
+        progress.write("# utc_epoch_s,step,particles: the runner's clock as each LIGGGHTS "
+                       "thermo line reached it\n")
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1)
         assert proc.stdout is not None
@@ -198,6 +204,7 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
                 # command, and a motion history runs one per sample interval
                 step, n_atoms = int(m.group(1)), int(m.group(2))
                 now = time.monotonic()
+                progress.write(f"{time.time():.0f},{step},{n_atoms}\n")
                 if not recent or step >= recent[-1][0] + cfg.thermo_every_steps:
                     recent = (recent + [(step, now)])[-6:]
                     if len(recent) > 1 and step > recent[0][0]:

@@ -21,7 +21,9 @@ Two input cases:
 
 libcosim (libcosimpy) steps the same FMUs over 10 s at 1 ms, reading all outputs after
 every step; in the changing case an override manipulator sets the two inputs before
-every step. Its figure is the FMU's per-step cost against the null FMU's in the same run.
+every step. Its figure is the FMU's per-step cost against the null FMUs' in the same run:
+against null-fast too, since reading every output after every step costs the stock null
+FMU more than the screen, whose get_real answers them in one slice.
 With --compare-fmu (an FMU built from other code, e.g. before a change) that FMU runs
 interleaved beside the others, for a before/after ratio measured in the same run.
 
@@ -205,18 +207,23 @@ def cold_start(fmu: Path) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def _report(title, cases, samples, n_steps, base_label):
+def _report(title, cases, samples, n_steps, base_label, other_base=None):
+    """Per-step medians and ranges; each screen's ratio to ``base_label`` (and, where
+    given, to ``other_base``, the null FMU with VibratingScreen's getters)."""
     medians = {label: statistics.median(samples[label]) for label, *_ in cases}
     print(title)
     for label, *_ in cases:
         times = samples[label]
         print(f"  {label:44s} median {medians[label] / n_steps * 1e6:7.2f} us per step "
               f"(min {min(times) / n_steps * 1e6:.2f}, max {max(times) / n_steps * 1e6:.2f})")
-    for label, *_ in cases:
-        if label != base_label and not label.startswith("null"):
-            print(f"  ratio {label:38s} / {base_label.split(' ')[0]} = "
-                  f"{medians[label] / medians[base_label]:.2f} (medians), "
-                  f"{min(samples[label]) / min(samples[base_label]):.2f} (fastest runs)")
+    for base in (base_label, other_base):
+        if base is None:
+            continue
+        for label, *_ in cases:
+            if not label.startswith("null"):
+                print(f"  ratio {label:38s} / {base.split(' ')[0].rstrip(',')} = "
+                      f"{medians[label] / medians[base]:.2f} (medians), "
+                      f"{min(samples[label]) / min(samples[base]):.2f} (fastest runs)")
 
 
 def main(argv=None):
@@ -258,7 +265,8 @@ def main(argv=None):
             for label, path, sv, ch in const + changing:
                 samples[label] += time_runs(path, sv, 1, ch)
         print(f"fmpy simulate_fmu, 10 s at 1 ms, all outputs recorded, {args.runs} interleaved runs")
-        _report("constant inputs (plans ahead):", const, samples, n_steps, const[0][0])
+        _report("constant inputs (plans ahead):", const, samples, n_steps, const[0][0],
+                const[1][0])
         _report("inputs changing every step (F_y_ext, exciter_speed):", changing, samples,
                 n_steps, changing[0][0])
         if not args.no_cold_start:
@@ -276,9 +284,12 @@ def main(argv=None):
             print("libcosimpy not installed: no libcosim timing")
             args.no_libcosim = True
         if not args.no_libcosim:
-            lc_const = [("null", null, {}, False)] + [
+            # null-fast too: libcosim's observer reads every output after every step, which
+            # the stock getters answer one variable at a time in Python
+            lc_const = [("null", null, {}, False), ("null-fast", null_fast, {}, False)] + [
                 (f"{name} linear", path, {"nonlinear": False}, False) for name, path in screens]
-            lc_changing = [("null, inputs changing", null, {}, True)]
+            lc_changing = [("null, inputs changing", null, {}, True),
+                           ("null-fast, inputs changing", null_fast, {}, True)]
             for name, path in screens:
                 lc_changing += [(f"{name} linear, inputs changing", path,
                                  dict(CHANGING_PARAMETERS, nonlinear=False), True),
@@ -290,8 +301,9 @@ def main(argv=None):
                     lc[label].append(libcosim_time(path, sv, ch))
             print(f"libcosim, 10 s at 1 ms, all outputs read every step, "
                   f"{max(3, args.runs // 2)} interleaved runs")
-            _report("constant inputs:", lc_const, lc, n_steps, "null")
-            _report("inputs changing every step:", lc_changing, lc, n_steps, lc_changing[0][0])
+            _report("constant inputs:", lc_const, lc, n_steps, "null", "null-fast")
+            _report("inputs changing every step:", lc_changing, lc, n_steps, lc_changing[0][0],
+                    lc_changing[1][0])
         print("aims: constant linear <= 1.3, nonlinear <= 2.5; changing linear <= 1.5, "
               "nonlinear <= 2.0 times null per step")
 

@@ -144,7 +144,7 @@ dump_modify parts pad 10
 restart         $restart_every restart/a.restart restart/b.restart
 thermo_style    custom step atoms ke cpu
 thermo          $thermo
-thermo_modify   lost ignore norm no
+thermo_modify   lost ignore norm no flush yes
 ${runs}write_restart   restart/final.restart
 """)
 

@@ -188,7 +188,10 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     # the progress record keeps the wall clock of every thermo line, so that a rate quoted
     # for any stretch of the run can be recomputed from what the run folder (and its
     # checkpoints) keep; line-buffered, so an interrupted segment loses at most a line
-    with open(log_path, "w") as log, \
+    # LIGGGHTS flushes its log at every thermo line (thermo_modify flush yes), so that the
+    # insertions it logs, the ledger's count of the feed, are on disk for a window read while
+    # the run goes on, and a segment stopped by a signal loses at most one thermo interval
+    with open(log_path, "w", buffering=1) as log, \
             open(log_path.parent / PROGRESS_FILE, "w", buffering=1) as progress:
         progress.write("# utc_epoch_s,step,particles: the runner's clock as each LIGGGHTS "
                        "thermo line reached it\n")

@@ -121,10 +121,16 @@ def _rendered(cfg):
 
 
 def test_production_input_renders_as_it_was_run():
-    """The shipped table's input, byte for byte (its first line names the config's path)."""
+    """The shipped table's input, byte for byte (its first line names the config's path),
+    but for the one output option added since it ran: LIGGGHTS flushing its log at every
+    thermo line (25 December 2026), which changes no particle's path."""
     cfg = load_config(CONFIGS / "production.toml")
     shipped = (CONFIGS.parent / "production" / "inputs" / "in.liggghts").read_text()
-    assert _rendered(cfg) == shipped.split("\n", 1)[1]
+    rendered = _rendered(cfg)
+    flushed = "thermo_modify   lost ignore norm no flush yes\n"
+    assert rendered.count(flushed) == 1
+    assert rendered.replace(flushed, "thermo_modify   lost ignore norm no\n") == \
+        shipped.split("\n", 1)[1]
 
 
 def test_fourier_motion_with_table2_values_renders_the_table2_input(tmp_path):

@@ -40,7 +40,7 @@ from vibscreen import fmu_state, native
 from vibscreen.interface import (INTERFACE, Layout, build_stepper, interface_with_starts,
                                  make_interface, read_class_sizes, read_parameter_starts)
 from vibscreen.parameters import ParameterError
-from vibscreen.stepper import Stepper, StepArgumentsRefused, StepRejected
+from vibscreen.stepper import STATE_KEPT, Stepper, StepArgumentsRefused, StepRejected
 
 # The variables of this FMU's instances (a screen's own FMU may have other size classes'
 # flows): what its deserialisation, a static method without an instance, checks against.
@@ -256,7 +256,7 @@ class VibratingScreen(Fmi2Slave):
         tol = self._stop_limit - stop + Stepper.H_REL_TOL * abs(step_size)
         self._fail(f"fmi2DoStep at t = {current_time!r} s with step {step_size!r} s ends at "
                    f"{end!r} s, past stopTime = {stop!r} s (fmi2SetupExperiment; within "
-                   f"{tol:.3g} s); the state is kept at the last good step")
+                   f"{tol:.3g} s); " + STATE_KEPT)
         return False
 
     def enter_initialization_mode(self, *args, **kwargs):
@@ -333,7 +333,7 @@ class VibratingScreen(Fmi2Slave):
             v[self._out0:self._out1] = stepper.step(current_time, step_size,
                                                     v[self._in0:self._in1], v[self._feed_vr])
         except StepArgumentsRefused as e:
-            self._fail(str(e) + "; the state is kept at the last good step")
+            self._fail(str(e))
             return False
         except StepRejected as e:
             self.log(str(e), Fmi2Status.discard)

@@ -20,6 +20,10 @@ from .simulation import INPUT_NAMES, OreMode, ScreenSimulation
 __all__ = ["Stepper", "StepRejected"]
 
 
+# how every refused step's message ends: the FMU goes on from where it was
+STATE_KEPT = "the state is kept at the last good step"
+
+
 class StepRejected(ValueError):
     """A doStep that cannot be taken; the message says why, the state is the last good one."""
 
@@ -286,7 +290,7 @@ class Stepper:
 
     def _reject_input(self, t, k, value):
         raise StepRejected(f"doStep at t = {t!r} s rejected: {problem(self.input_specs[k], value)}; "
-                           "the state is kept at the last good step")
+                           + STATE_KEPT)
 
     def _check_inputs(self, t, inputs, feed_kg_s) -> tuple:
         """The held inputs as a tuple of floats, each within its accepted range (in every
@@ -300,16 +304,18 @@ class Stepper:
         H_importer = H
         if not (math.isfinite(H) and H > 0.0):
             raise StepArgumentsRefused(f"doStep rejected: communication step size {H!r} s is "
-                                       "invalid: expected a finite step > 0 s")
+                                       "invalid: expected a finite step > 0 s; " + STATE_KEPT)
         tol = self.H_REL_TOL * H + self.TIME_ULPS * math.ulp(abs(self._t))
         if not (math.isfinite(t) and abs(t - self._t) <= tol):
             raise StepArgumentsRefused(f"doStep rejected: currentCommunicationPoint = {t!r} s, "
                                        f"but the FMU is at t = {self._t!r} s (a step must start "
-                                       f"where the last one ended, within {tol:.3g} s)")
+                                       f"where the last one ended, within {tol:.3g} s); "
+                                       + STATE_KEPT)
         if not t + H > t:
             raise StepArgumentsRefused(f"doStep at t = {t!r} s rejected: communication step "
                                        f"size {H!r} s is invalid: expected a step that advances "
-                                       f"the time (doubles at t are {math.ulp(t):.3g} s apart)")
+                                       f"the time (doubles at t are {math.ulp(t):.3g} s "
+                                       "apart); " + STATE_KEPT)
         held = self._check_inputs(t, inputs, feed_kg_s)
         sim = self.sim
         old = self._plan
@@ -382,7 +388,7 @@ class Stepper:
             acting = [f"{n} = {v!r}" for n, v in zip(INPUT_NAMES, held) if v != 0.0]
             under = f" under the inputs {', '.join(acting)}" if acting else ""
             raise StepRejected(f"doStep from t = {t!r} s with step {H!r} s failed{under}: {e}; "
-                               "the state is kept at the last good step") from None
+                               + STATE_KEPT) from None
         self._last = (H, held, feed_key)
         self._t = t + H_importer
         self._check_outside_data(t)

@@ -279,15 +279,18 @@ def fmu_path():
     return _FMU["path"]
 
 
-def with_every_input(table, fmu):
-    """``table`` with a constant column at its start value for each input it lacks: fmpy
-    warns of every input missing from a table and leaves it at its start value, which the
-    column now gives explicitly (the same run, without the warnings)."""
+def with_every_input(table):
+    """``table`` with a constant column at its start value for each input of the FMU
+    (``fmu_path``) it lacks: fmpy warns of every input missing from a table and leaves it
+    at its start value, which the column now gives explicitly (the same run, without the
+    warnings)."""
     if table is None:
         return None
-    from fmpy import read_model_description
-    missing = [v for v in read_model_description(fmu).modelVariables
-               if v.causality == "input" and v.name not in table.dtype.names]
+    if "inputs" not in _FMU:              # read once: every h_max and repeat asks again
+        from fmpy import read_model_description
+        _FMU["inputs"] = [v for v in read_model_description(fmu_path()).modelVariables
+                          if v.causality == "input"]
+    missing = [v for v in _FMU["inputs"] if v.name not in table.dtype.names]
     out = np.empty(len(table), dtype=table.dtype.descr + [(v.name, float) for v in missing])
     for name in table.dtype.names:
         out[name] = table[name]
@@ -302,7 +305,7 @@ def run_fmu(scene, h_max):
     start_values = {**scene.fmu_start, "h_max": h_max}
     if getattr(scene, "table_name", None):
         start_values["dem_table"] = scene.table_name
-    table = with_every_input(scene.fmu_input, fmu_path())
+    table = with_every_input(scene.fmu_input)
     start = time.process_time()
     res = simulate_fmu(fmu_path(), stop_time=scene.t_end, output_interval=H,
                        start_values=start_values, input=table,

@@ -415,6 +415,19 @@ def test_segment_records_give_a_runs_rate_also_for_interrupted_segments(tmp_path
     assert recs[0]["progress"] == [] and recs[1]["progress"] == [[t0 + 60, 1500, 300], [t0 + 120, 1900, 310]]
 
 
+def test_a_progress_line_cut_short_is_left_out_and_a_bad_one_is_named(tmp_path):
+    """The line an interruption cut short has no newline, and may have all three fields
+    with its last number cut ("113121" written as "11"): it is left out. A whole line that
+    is not three whole numbers is an error naming the file."""
+    from vibscreen.dem.run_folder import RunError, read_progress
+    (tmp_path / "progress.csv").write_text("# header\n100,2560,113121\n300,5120,11")
+    assert read_progress(tmp_path) == [[100, 2560, 113121]]
+    (tmp_path / "progress.csv").write_text("# header\n100,2560,113121\n300,5120\n")
+    with pytest.raises(RunError, match="progress.csv: '300,5120' is not a progress line"):
+        read_progress(tmp_path)
+    assert read_progress(tmp_path / "none") == []
+
+
 def test_a_run_continued_in_a_new_folder_keeps_the_earlier_folders_segments(tmp_path):
     """A run of one configuration resumed from its own checkpoint in a new folder (a new
     machine): its checkpoints keep the segments of every folder before it, oldest first;

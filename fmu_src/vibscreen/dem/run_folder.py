@@ -66,18 +66,20 @@ def last_step_of_segment(run_dir: Path, segment: int) -> int:
 def read_progress(segment_dir: Path) -> list[list[int]]:
     """A segment's progress record: [utc_epoch_s, step, particles] per thermo line ([]
     for a segment written before the runner kept it). A line cut short by the segment's
-    interruption is left out."""
+    interruption, the one without its newline, is left out (its last number may be cut
+    too)."""
     path = Path(segment_dir) / PROGRESS_FILE
+    if not path.is_file():
+        return []
     rows = []
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            fields = line.split(",")
-            if line.startswith("#") or len(fields) != 3:
-                continue
-            try:
-                rows.append([int(f) for f in fields])
-            except ValueError:
-                continue
+    for line in path.read_text().split("\n")[:-1]:
+        fields = line.split(",")
+        if line.startswith("#"):
+            continue
+        if len(fields) != 3 or not all(f.isdigit() for f in fields):
+            raise RunError(f"{path}: {line!r} is not a progress line: expected "
+                           "utc_epoch_s,step,particles (three whole numbers)")
+        rows.append([int(f) for f in fields])
     return rows
 
 

@@ -185,12 +185,12 @@ def run(config_path: str | Path, run_dir: str | Path, *, np_procs: int = 1,
     echo(f"segment {segment}: {' '.join(cmd)} (from step {start_step})")
     wall0 = time.time()
     # '-screen none' crashes LIGGGHTS 3.8's STL reader, so the screen output is captured.
-    # the progress record keeps the wall clock of every thermo line, so that a rate quoted
-    # for any stretch of the run can be recomputed from what the run folder (and its
-    # checkpoints) keep; line-buffered, so an interrupted segment loses at most a line
-    # LIGGGHTS flushes its log at every thermo line (thermo_modify flush yes), so that the
-    # insertions it logs, the ledger's count of the feed, are on disk for a window read while
-    # the run goes on, and a segment stopped by a signal loses at most one thermo interval
+    # Both files line-buffered, as LIGGGHTS flushes its own log at every thermo line
+    # (thermo_modify flush yes): what a window read while the run goes on needs (the
+    # insertions, the ledger's count of the feed) is on disk, and a segment stopped by a
+    # signal loses at most one thermo interval. The progress record keeps the wall clock of
+    # every thermo line, so that a rate quoted for any stretch of the run can be recomputed
+    # from the run folder and its checkpoints.
     with open(log_path, "w", buffering=1) as log, \
             open(log_path.parent / PROGRESS_FILE, "w", buffering=1) as progress:
         progress.write("# utc_epoch_s,step,particles: the runner's clock as each LIGGGHTS "

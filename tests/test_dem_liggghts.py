@@ -361,7 +361,7 @@ def test_a_checkpoint_at_a_coarser_step_continues_at_a_finer_one(tmp_path):
 def test_a_checkpoints_bed_written_as_a_dump(tmp_path):
     """python -m vibscreen.dem.snapshot: a checkpoint's particles as one dump (the beds the
     fines' rule is applied to), every particle of it, the ore on the decks the run's own
-    mass count; a configuration whose text is not the checkpoint's is refused."""
+    mass count; a configuration whose material is not the checkpoint's is refused."""
     from vibscreen.dem.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
     from vibscreen.dem.config import load_config
     from vibscreen.dem.postprocess import ore_on_decks_mask
@@ -382,7 +382,7 @@ def test_a_checkpoints_bed_written_as_a_dump(tmp_path):
     # the run samples its ore mass with the same region, on the same step
     assert d["mass"][on].sum() == pytest.approx(ck["ore_on_decks_kg"], rel=1e-3, abs=1e-3)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".snapshot_")] == []
-    cfg_path.write_text(cfg_path.read_text() + "# edited\n")
-    with pytest.raises(CheckpointError, match="not the text"):
+    cfg_path.write_text(cfg_path.read_text() + "[materials]\nfriction_pp = 0.31\n")
+    with pytest.raises(CheckpointError, match=r"not the text .*: materials\.friction_pp changed"):
         snapshot_checkpoint(tmp_path / "ck", tmp_path / "again.txt", config_path=cfg_path)
     assert not (tmp_path / "again.txt").exists()

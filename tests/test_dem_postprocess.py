@@ -473,3 +473,24 @@ def test_a_segment_without_its_ranks_gets_them_from_its_command(command, ranks):
     executable says, as the runner builds the command; an unknown launcher says nothing."""
     from vibscreen.dem.run_folder import _np_of
     assert _np_of(command) == ranks
+
+
+def test_a_checkpoints_configuration_may_change_only_in_its_run_control(tmp_path):
+    """The bed of a checkpoint whose run was extended past it (production_19mm_13hz_t190:
+    its configuration now ends at 205 s and writes forces every 12 steps) is still read with
+    that configuration; a change of what the bed is made of is refused, named."""
+    from vibscreen.dem.checkpoint import CheckpointError
+    from vibscreen.dem.snapshot import checkpoint_config
+    folder = tmp_path / "checkpoints" / "ck"
+    folder.mkdir(parents=True)
+    (tmp_path / "configs").mkdir()
+    recorded = f'base = "{CONFIGS / "production_19mm.toml"}"\n[run]\nname = "x"\n' \
+               'simulated_time_s = 190.0\n'
+    meta = dict(folder=str(folder), config_file="x.toml", config_text=recorded)
+    path = tmp_path / "configs" / "x.toml"
+    path.write_text(recorded.replace("190.0", "205.0") + "force_output_every_steps = 12\n"
+                    "# the run's second part\n")
+    assert checkpoint_config(meta).simulated_time_s == 205.0
+    path.write_text(recorded + "seed = 7\n[materials]\nfriction_pp = 0.3\n")
+    with pytest.raises(CheckpointError, match=r"materials\.friction_pp, run\.seed changed"):
+        checkpoint_config(meta)

@@ -5,8 +5,9 @@
 The checkpoint's restart is read by one serial LIGGGHTS run of no steps, with every fix
 its configuration defines (vibscreen.dem.input_deck.render_snapshot), which writes the
 particles in the run's own dump columns. The checkpoint's configuration is the file
-``checkpoint.json`` names, in the configurations folder beside the checkpoints (its text
-must be the one recorded), or ``--config``. The dump is written whole or not at all.
+``checkpoint.json`` names, in the configurations folder beside the checkpoints, or
+``--config``; its tables must be the recorded text's but for the keys that end a run or set
+its output and speed (a run extended past the checkpoint still holds its bed). The dump is written whole or not at all.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
 
 from .checkpoint import CheckpointError, read_checkpoint, unpack_restart
@@ -22,19 +24,52 @@ from .config import DemConfig, load_config
 from .input_deck import render_snapshot
 from .runner import liggghts_executable
 
-__all__ = ["checkpoint_config", "snapshot_checkpoint"]
+__all__ = ["RUN_CONTROL_KEYS", "changed_keys", "checkpoint_config", "snapshot_checkpoint"]
+
+
+# [run] keys that say when a run ends, what it writes and how fast it goes, never the state
+# it has reached at a given step: a run extended past its checkpoint (runner --extend),
+# given a denser force record or another processor grid after it, still holds that bed
+RUN_CONTROL_KEYS = frozenset({
+    "simulated_time_s", "force_output_every_steps", "dump_interval_s", "restart_interval_s",
+    "thermo_every_steps", "processors", "neighbor_skin_m", "neighbor_bin_size_m"})
+
+
+def changed_keys(recorded: dict, current: dict, where: str = "") -> list[str]:
+    """The dotted keys whose values differ between two configurations' tables (a key in
+    one only counts as changed)."""
+    out = []
+    for k in sorted(set(recorded) | set(current), key=str):
+        place = f"{where}.{k}" if where else str(k)
+        a, b = recorded.get(k), current.get(k)
+        if all(isinstance(v, dict) for v in (a, b) if v is not None):
+            out += changed_keys(a or {}, b or {}, place)    # a table in one only: its keys
+        elif k not in recorded or k not in current or a != b:
+            out.append(place)
+    return out
 
 
 def checkpoint_config(meta: dict, config_path: str | Path | None = None) -> DemConfig:
-    """The configuration a checkpoint was written by (its recorded text checked)."""
+    """The configuration a checkpoint was written by: the file's tables must be those its
+    recorded text has, but for the run-control keys (RUN_CONTROL_KEYS) of [run]."""
     path = (Path(config_path) if config_path is not None else
             Path(meta["folder"]).parent.parent / "configs" / meta["config_file"])
     if not path.exists():
         raise CheckpointError(f"{meta['folder']}: its configuration {path} does not exist "
                               "(give it with --config)")
-    if path.read_text() != meta["config_text"]:
+    try:
+        recorded = tomllib.loads(meta["config_text"])
+        current = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise CheckpointError(f"{path} or the text {meta['folder']}/checkpoint.json recorded "
+                              f"is not valid TOML: {exc}") from None
+    changed = [k for k in changed_keys(recorded, current)
+               if not (k.startswith("run.") and k[4:] in RUN_CONTROL_KEYS)]
+    if changed:
         raise CheckpointError(f"{path} is not the text {meta['folder']}/checkpoint.json "
-                              "recorded: the checkpoint was written by another version of it")
+                              f"recorded: {', '.join(changed)} changed since the checkpoint "
+                              "was written (only the run-control keys of [run] may: "
+                              f"{', '.join(sorted(RUN_CONTROL_KEYS))})")
     return load_config(path)
 
 

@@ -431,8 +431,10 @@ def test_a_progress_line_cut_short_is_left_out_and_a_bad_one_is_named(tmp_path):
 def test_a_run_continued_in_a_new_folder_keeps_the_earlier_folders_segments(tmp_path):
     """A run of one configuration resumed from its own checkpoint in a new folder (a new
     machine): its checkpoints keep the segments of every folder before it, oldest first;
-    a run from another configuration's checkpoint starts a history of its own, and a
-    continued checkpoint that is not there is named instead of dropping the history."""
+    a run from another configuration's checkpoint starts a history of its own; a folder
+    that goes on after its own checkpoint replaced the one it started from takes the
+    history from that checkpoint, and a continued checkpoint that is nowhere is named
+    instead of dropping the history."""
     import json
 
     from vibscreen.dem.checkpoint import CheckpointError, earlier_folders
@@ -456,6 +458,14 @@ def test_a_run_continued_in_a_new_folder_keeps_the_earlier_folders_segments(tmp_
     assert [(f["checkpoint"], f["step"], f["wall_time_s"]) for f in chain] == \
         [("full_t1", 1000, 10200.0), ("full_t2", 2000, 10000.0)]
     assert chain[0]["segment_spans"][1]["start_step"] == 480
+    # the folder that started from full_t2 went on (the same machine, a later session)
+    # after its own full_t3 replaced full_t2: full_t3 keeps the history
+    checkpoint("full_t3", 3000, [span(0, 2000, 3000)], chain)
+    meta = json.loads((tmp_path / "full_t3" / "checkpoint.json").read_text())
+    (tmp_path / "full_t3" / "checkpoint.json").write_text(json.dumps({**meta, "origin": second}))
+    (tmp_path / "full_t2" / "checkpoint.json").unlink()
+    (tmp_path / "full_t2").rmdir()
+    assert earlier_folders(second, "full") == chain
     with pytest.raises(CheckpointError, match="full_t9.*not there"):
         earlier_folders(dict(checkpoint=str(tmp_path / "full_t9"), config="full"), "full")
 

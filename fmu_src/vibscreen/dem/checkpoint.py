@@ -112,6 +112,9 @@ def earlier_folders(origin: dict | None, config_name: str) -> list[dict]:
         return []
     path = Path(origin["checkpoint"]) / "checkpoint.json"
     if not path.is_file():
+        kept = _earlier_folders_kept_beside(origin)
+        if kept is not None:
+            return kept
         raise CheckpointError(f"the run continues checkpoint {origin['checkpoint']}, whose "
                               f"checkpoint.json is not there: its earlier segments would be "
                               "lost from the new checkpoint; restore it (it is in the "
@@ -122,6 +125,21 @@ def earlier_folders(origin: dict | None, config_name: str) -> list[dict]:
         checkpoint=Path(origin["checkpoint"]).name, step=before["step"],
         time_s=before["time_s"], wall_time_s=run["wall_time_s"],
         segment_spans=run["segment_spans"])]
+
+
+def _earlier_folders_kept_beside(origin: dict) -> list[dict] | None:
+    """The earlier folders as a checkpoint written before from the same folder keeps them,
+    found beside the one the folder started from: a run continued in its own folder (a
+    later session on the same machine) after its newer checkpoint replaced that one in the
+    repository. None if there is none."""
+    for path in sorted(Path(origin["checkpoint"]).parent.glob("*/checkpoint.json")):
+        try:
+            meta = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if meta.get("origin") == origin:
+            return list(meta["run"].get("earlier_folders", []))
+    return None
 
 
 def read_checkpoint(folder: str | Path) -> dict:

@@ -15,7 +15,7 @@ from .geometry import DECK_TOPS, DeckSpec, SlotPattern, slot_pattern
 from .motion_history import HistoryError, MotionHistory, read_history
 
 __all__ = ["ConfigError", "SizeClass", "MotionHarmonic", "DemConfig", "load_config", "read_raw",
-           "merged"]
+           "merged", "changed_keys", "RUN_CONTROL_KEYS"]
 
 
 class ConfigError(ValueError):
@@ -352,6 +352,29 @@ def merged(base: dict, over: dict) -> dict:
             out[k] = merged(out[k], v)
         else:
             out[k] = v
+    return out
+
+
+# [run] keys that say when a run ends, what it writes and how fast it goes, never the state
+# it has reached at a given step: a run extended past its checkpoint (runner --extend),
+# given a denser force record or another processor grid after it, still holds that bed
+# (vibscreen.dem.snapshot). A new [run] key belongs here only if that holds for it too.
+RUN_CONTROL_KEYS = frozenset({
+    "simulated_time_s", "force_output_every_steps", "dump_interval_s", "restart_interval_s",
+    "thermo_every_steps", "processors", "neighbor_skin_m", "neighbor_bin_size_m"})
+
+
+def changed_keys(recorded: dict, current: dict, where: str = "") -> list[str]:
+    """The dotted keys whose values differ between two configurations' tables (a key in
+    one only counts as changed)."""
+    out = []
+    for k in sorted(set(recorded) | set(current), key=str):
+        place = f"{where}.{k}" if where else str(k)
+        a, b = recorded.get(k), current.get(k)
+        if all(isinstance(v, dict) for v in (a, b) if v is not None):
+            out += changed_keys(a or {}, b or {}, place)    # a table in one only: its keys
+        elif k not in recorded or k not in current or a != b:
+            out.append(place)
     return out
 
 

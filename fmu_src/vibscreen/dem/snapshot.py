@@ -7,7 +7,8 @@ its configuration defines (vibscreen.dem.input_deck.render_snapshot), which writ
 particles in the run's own dump columns. The checkpoint's configuration is the file
 ``checkpoint.json`` names, in the configurations folder beside the checkpoints, or
 ``--config``; its tables must be the recorded text's but for the keys that end a run or set
-its output and speed (a run extended past the checkpoint still holds its bed). The dump is written whole or not at all.
+its output and speed (a run extended past the checkpoint still holds its bed). The dump
+is written whole or not at all.
 """
 from __future__ import annotations
 
@@ -20,33 +21,11 @@ import tomllib
 from pathlib import Path
 
 from .checkpoint import CheckpointError, read_checkpoint, unpack_restart
-from .config import DemConfig, load_config
+from .config import RUN_CONTROL_KEYS, DemConfig, changed_keys, load_config
 from .input_deck import render_snapshot
 from .runner import liggghts_executable
 
-__all__ = ["RUN_CONTROL_KEYS", "changed_keys", "checkpoint_config", "snapshot_checkpoint"]
-
-
-# [run] keys that say when a run ends, what it writes and how fast it goes, never the state
-# it has reached at a given step: a run extended past its checkpoint (runner --extend),
-# given a denser force record or another processor grid after it, still holds that bed
-RUN_CONTROL_KEYS = frozenset({
-    "simulated_time_s", "force_output_every_steps", "dump_interval_s", "restart_interval_s",
-    "thermo_every_steps", "processors", "neighbor_skin_m", "neighbor_bin_size_m"})
-
-
-def changed_keys(recorded: dict, current: dict, where: str = "") -> list[str]:
-    """The dotted keys whose values differ between two configurations' tables (a key in
-    one only counts as changed)."""
-    out = []
-    for k in sorted(set(recorded) | set(current), key=str):
-        place = f"{where}.{k}" if where else str(k)
-        a, b = recorded.get(k), current.get(k)
-        if all(isinstance(v, dict) for v in (a, b) if v is not None):
-            out += changed_keys(a or {}, b or {}, place)    # a table in one only: its keys
-        elif k not in recorded or k not in current or a != b:
-            out.append(place)
-    return out
+__all__ = ["checkpoint_config", "snapshot_checkpoint"]
 
 
 def checkpoint_config(meta: dict, config_path: str | Path | None = None) -> DemConfig:
